@@ -1,0 +1,3 @@
+"""vmdsl: a checked language for virtual-model controllers."""
+
+__version__ = "0.1.0"

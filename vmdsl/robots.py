@@ -1,0 +1,343 @@
+"""Robot profiles: a TOML file in ``robots/`` naming a URDF that is already on disk, the
+controlled joints and their limits, simulator joint friction, named frames and a start pose.
+
+Loading a profile only reads TOML and the URDF's XML (fast, no pinocchio); the pinocchio model
+is built on first use by :meth:`RobotProfile.pin_model`.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib.util
+import os
+import sysconfig
+import tomllib
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+REPO_ROBOTS = Path(__file__).resolve().parent.parent / "robots"
+
+
+class ProfileError(Exception):
+    """A robot profile or its URDF cannot be loaded; the message says why and what to do."""
+
+
+@dataclass(frozen=True)
+class FrameSpec:
+    """A named frame fixed to a URDF link: ``link`` placement times the offset.
+
+    xyz: translation in the link frame [m]; rpy: roll, pitch, yaw [rad] (rotation
+    Rz(yaw) Ry(pitch) Rx(roll), as in URDF).
+    """
+
+    name: str
+    link: str
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def rotation(self) -> np.ndarray:
+        return rpy_matrix(*self.rpy)
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF rotation Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
+    cr, sr = np.cos(roll), np.sin(roll)
+    cp, sp = np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    """Everything vmdsl knows about one robot. Arrays are per controlled joint, in order."""
+
+    name: str
+    description: str
+    source: Path | None  # the profile file, None for a bare URDF
+    urdf_path: Path
+    mesh_root: Path  # relative mesh file names start here
+    package_dirs: tuple[Path, ...]  # roots for package:// mesh URIs
+    joint_names: tuple[str, ...]
+    locked_joints: dict[str, float]
+    q_lower: np.ndarray  # [rad]
+    q_upper: np.ndarray  # [rad]
+    dq_max: np.ndarray  # [rad/s]
+    tau_max: np.ndarray  # [N*m]
+    dtau_max: np.ndarray  # [N*m/s]
+    damping: np.ndarray  # [N*m*s/rad]
+    armature: np.ndarray  # [kg*m^2]
+    frictionloss: np.ndarray  # [N*m]
+    control_rate: float  # [Hz]
+    gravity_compensated: bool
+    frames: dict[str, FrameSpec]
+    q_start: np.ndarray  # [rad]
+    links: tuple[str, ...] = field(default=())
+
+    @property
+    def nq(self) -> int:
+        return len(self.joint_names)
+
+    def frame_names(self) -> list[str]:
+        """Names usable as ``<robot>.<name>`` in a .vm file: aliases, then URDF links."""
+        return list(self.frames) + [ln for ln in self.links if ln not in self.frames]
+
+    def frame_spec(self, name: str) -> FrameSpec | None:
+        if name in self.frames:
+            return self.frames[name]
+        if name in self.links:
+            return FrameSpec(name, name)
+        return None
+
+    def pin_model(self):
+        """The reduced pinocchio model (locked joints removed), built once per profile."""
+        return _pin_model(self)
+
+
+@functools.lru_cache(maxsize=None)
+def _pin_model_cached(urdf: str, locked: tuple[tuple[str, float], ...], joints: tuple[str, ...]):
+    import pinocchio as pin
+
+    full = pin.buildModelFromUrdf(urdf)
+    q_ref = pin.neutral(full)
+    lock_ids = []
+    for jname, value in locked:
+        if not full.existJointName(jname):
+            raise ProfileError(f"locked joint {jname!r} is not in {urdf}")
+        jid = int(full.getJointId(jname))
+        lock_ids.append(jid)
+        q_ref[full.joints[jid].idx_q] = value
+    extra = [
+        int(j)
+        for j in range(1, full.njoints)
+        if full.names[j] not in joints and j not in lock_ids
+    ]
+    lock_ids += extra
+    model = pin.buildReducedModel(full, sorted(lock_ids), q_ref) if lock_ids else full
+    names = [model.names[j] for j in range(1, model.njoints)]
+    if tuple(names) != joints:
+        raise ProfileError(f"URDF joints {names} do not match the profile's {list(joints)}")
+    return model
+
+
+def _pin_model(profile: RobotProfile):
+    return _pin_model_cached(
+        str(profile.urdf_path),
+        tuple(sorted(profile.locked_joints.items())),
+        profile.joint_names,
+    )
+
+
+def profile_search_path() -> list[Path]:
+    """Directories searched for ``<name>.toml``: $VMDSL_ROBOT_PATH (os.pathsep separated),
+    then the repository's ``robots/``."""
+    paths = [Path(p) for p in os.environ.get("VMDSL_ROBOT_PATH", "").split(os.pathsep) if p]
+    return paths + [REPO_ROBOTS]
+
+
+def available_profiles() -> list[str]:
+    names: list[str] = []
+    for d in profile_search_path():
+        if d.is_dir():
+            names += sorted(p.stem for p in d.glob("*.toml") if p.stem not in names)
+    return names
+
+
+def find_profile(name: str) -> Path | None:
+    for d in profile_search_path():
+        candidate = d / f"{name}.toml"
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def load_profile(name_or_path: str | os.PathLike) -> RobotProfile:
+    """Load a profile by name (``fr3``), by ``.toml`` path, or wrap a bare ``.urdf`` file."""
+    text = str(name_or_path)
+    if text.endswith(".urdf"):
+        return _load_bare_urdf(Path(text))
+    path = Path(text) if text.endswith(".toml") else find_profile(text)
+    if path is None or not path.is_file():
+        known = ", ".join(available_profiles()) or "none"
+        raise ProfileError(f"no robot profile {text!r} (available: {known})")
+    return _load_profile_file(path.resolve())
+
+
+@functools.lru_cache(maxsize=None)
+def _load_profile_file(path: Path) -> RobotProfile:
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ProfileError(f"{path}: {exc}") from None
+    try:
+        urdf_tab = data["urdf"]
+        urdf_path, mesh_root, package_dirs = _locate_urdf(urdf_tab, path.parent)
+        joints = data["joints"]
+        names = tuple(joints["names"])
+        n = len(names)
+
+        def arr(table: dict, key: str, default: float | None = None) -> np.ndarray:
+            if key not in table:
+                if default is None:
+                    raise ProfileError(f"{path}: [{_table_name(table, data)}] needs '{key}'")
+                return np.full(n, default)
+            value = np.asarray(table[key], dtype=float)
+            if value.shape == ():
+                value = np.full(n, float(value))
+            if value.shape != (n,):
+                raise ProfileError(f"{path}: '{key}' needs {n} values, got {value.size}")
+            return value
+
+        dyn = data.get("dynamics", {})
+        control = data.get("control", {})
+        frames = {
+            fname: FrameSpec(
+                fname,
+                spec["link"],
+                tuple(float(v) for v in spec.get("xyz", (0, 0, 0))),
+                tuple(float(v) for v in spec.get("rpy", (0, 0, 0))),
+            )
+            for fname, spec in data.get("frames", {}).items()
+        }
+        links = _urdf_links(urdf_path)
+        for spec in frames.values():
+            if spec.link not in links:
+                raise ProfileError(f"{path}: frame {spec.name!r} is on unknown link {spec.link!r}")
+        q_start = arr(data.get("start", {}), "q", 0.0)
+        return RobotProfile(
+            name=data.get("name", path.stem),
+            description=data.get("description", ""),
+            source=path,
+            urdf_path=urdf_path,
+            mesh_root=mesh_root,
+            package_dirs=package_dirs,
+            joint_names=names,
+            locked_joints={k: float(v) for k, v in urdf_tab.get("locked_joints", {}).items()},
+            q_lower=arr(joints, "lower"),
+            q_upper=arr(joints, "upper"),
+            dq_max=arr(joints, "velocity"),
+            tau_max=arr(joints, "effort"),
+            dtau_max=arr(joints, "torque_rate", np.inf),
+            damping=arr(dyn, "damping", 0.0),
+            armature=arr(dyn, "armature", 0.0),
+            frictionloss=arr(dyn, "frictionloss", 0.0),
+            control_rate=float(control.get("rate", 1000.0)),
+            gravity_compensated=bool(control.get("gravity_compensated", True)),
+            frames=frames,
+            q_start=q_start,
+            links=tuple(links),
+        )
+    except KeyError as exc:
+        raise ProfileError(f"{path}: missing key {exc}") from None
+
+
+def _table_name(table: dict, data: dict) -> str:
+    return next((k for k, v in data.items() if v is table), "?")
+
+
+def _locate_urdf(tab: dict, base: Path) -> tuple[Path, Path, tuple[Path, ...]]:
+    """Find a URDF without importing anything: an installed package's data, a cmeel share
+    folder (example-robot-data), or a file next to the profile."""
+    if "package" in tab:
+        spec = importlib.util.find_spec(tab["package"])
+        if spec is None or not spec.submodule_search_locations:
+            raise ProfileError(
+                f"the URDF comes from the Python package {tab['package']!r}, which is not "
+                f"installed; `pip install {tab['package'].replace('_', '-')}`"
+            )
+        root = Path(next(iter(spec.submodule_search_locations)))
+        urdf = root / tab["path"]
+        mesh_root = root / tab.get("mesh_root", Path(tab["path"]).parent)
+        package_dirs = (root.parent,)
+    elif "cmeel_share" in tab:
+        share = _cmeel_share()
+        if share is None:
+            raise ProfileError(
+                "the URDF comes from a cmeel package (example-robot-data), which is not "
+                "installed; `pip install example-robot-data` (or `pip install -e .[panda]`)"
+            )
+        urdf = share / tab["cmeel_share"]
+        mesh_root = urdf.parent
+        package_dirs = (share,)
+    elif "file" in tab:
+        urdf = (base / tab["file"]).resolve()
+        mesh_root = urdf.parent
+        package_dirs = (urdf.parent,)
+    else:
+        raise ProfileError("[urdf] needs one of 'package'+'path', 'cmeel_share' or 'file'")
+    if not urdf.is_file():
+        raise ProfileError(f"URDF not found: {urdf}")
+    return urdf, mesh_root, package_dirs
+
+
+def _cmeel_share() -> Path | None:
+    for key in ("purelib", "platlib"):
+        share = Path(sysconfig.get_paths()[key]) / "cmeel.prefix" / "share"
+        if share.is_dir():
+            return share
+    return None
+
+
+@functools.lru_cache(maxsize=None)
+def _urdf_links(urdf: Path) -> list[str]:
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise ProfileError(f"cannot read URDF {urdf}: {exc}") from None
+    return [el.get("name") for el in root.iter("link") if el.get("name")]
+
+
+def _load_bare_urdf(path: Path) -> RobotProfile:
+    """A profile synthesised from a URDF alone: every revolute/prismatic joint is controlled,
+    limits come from its <limit> tags, no friction, start at the middle of the joint range."""
+    path = path.resolve()
+    if not path.is_file():
+        raise ProfileError(f"URDF not found: {path}")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ProfileError(f"cannot read URDF {path}: {exc}") from None
+    names, lo, hi, vel, eff = [], [], [], [], []
+    for joint in root.iter("joint"):
+        if joint.get("type") not in ("revolute", "prismatic", "continuous"):
+            continue
+        limit = joint.find("limit")
+        get = (lambda k, d: float(limit.get(k, d))) if limit is not None else (lambda k, d: d)
+        names.append(joint.get("name"))
+        lo.append(get("lower", -np.pi))
+        hi.append(get("upper", np.pi))
+        vel.append(get("velocity", 1.0))
+        eff.append(get("effort", 10.0))
+    n = len(names)
+    lo_a, hi_a = np.array(lo), np.array(hi)
+    return RobotProfile(
+        name=path.stem,
+        description=f"bare URDF {path.name}",
+        source=None,
+        urdf_path=path,
+        mesh_root=path.parent,
+        package_dirs=(path.parent,),
+        joint_names=tuple(names),
+        locked_joints={},
+        q_lower=lo_a,
+        q_upper=hi_a,
+        dq_max=np.array(vel),
+        tau_max=np.array(eff),
+        dtau_max=np.full(n, np.inf),
+        damping=np.zeros(n),
+        armature=np.zeros(n),
+        frictionloss=np.zeros(n),
+        control_rate=1000.0,
+        gravity_compensated=True,
+        frames={},
+        q_start=(lo_a + hi_a) / 2,
+        links=tuple(_urdf_links(path)),
+    )
