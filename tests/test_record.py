@@ -1,0 +1,608 @@
+"""Tests of the rerun recording, replay and live stream (vmdsl.record).
+
+A synthetic rock-chop run (oscillating knife points, springs and dampers, switch events,
+a fault) stands in for the simulator; recordings are read back with rerun's own reader and
+checked with the ``rerun`` binary. ``-m slow`` adds the headless screenshot test.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import socket
+import subprocess
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vmdsl.geometry import Shape
+from vmdsl.record import (
+    Crossings,
+    ElementSpec,
+    LiveStream,
+    MechanismLayout,
+    PointSpec,
+    RecordError,
+    ReplayError,
+    decimation_indices,
+    entity_path,
+    event_text,
+    poincare_crossings,
+    replay,
+    rerun_binary,
+    write_recording,
+)
+from vmdsl.robots import load_profile
+from vmdsl.runlog import RunLog
+
+# ---------------------------------------------------------------------------------------------
+# A synthetic rock chop
+# ---------------------------------------------------------------------------------------------
+
+ROBOT_POINTS = ["p1", "p2", "p3", "p4", "p5", "p6"]
+VIRTUAL_POINTS = ["pa", "pb", "m3", "m4", "m5", "m6"]
+REFERENCE_POINTS = ["r21", "r22"]
+
+
+def rock_chop_layout() -> MechanismLayout:
+    """14 points and 15 elements shaped like the paper's mechanism (template instances are
+    dotted: ``p3.spring``)."""
+    points = (
+        [PointSpec(n, "robot") for n in ROBOT_POINTS]
+        + [PointSpec(n, "virtual") for n in VIRTUAL_POINTS]
+        + [PointSpec(n, "reference") for n in REFERENCE_POINTS]
+    )
+    elements = [
+        ElementSpec("k1", "spring", ("p1", "pa")),
+        ElementSpec("c1", "damper", ("p1", "pa")),
+        ElementSpec("k2", "spring", ("p2", "pb")),
+        ElementSpec("c2", "damper", ("p2", "pb")),
+        ElementSpec("kb", "spring", ("pb", "r21")),
+        ElementSpec("cb", "damper", ("pb", "r21")),
+    ]
+    for i in range(3, 7):
+        elements.append(ElementSpec(f"p{i}.spring", "spring", (f"p{i}", f"m{i}")))
+        elements.append(ElementSpec(f"p{i}.damper", "damper", (f"p{i}", f"m{i}")))
+    elements.append(ElementSpec("pa.slide", "follower", None))
+    return MechanismLayout(tuple(points), tuple(elements), ("cut", "raise"), "fr3")
+
+
+def rock_chop_log(seconds: float = 4.0, rate: float = 1000.0, fault: bool = True) -> RunLog:
+    """A fake rock-chop RunLog: the knife rocks at ~1.1 Hz, ``cut -> raise`` when the spine
+    is level, ``raise -> cut`` at the top; springs are linear, dampers viscous."""
+    layout = rock_chop_layout()
+    n = int(round(seconds * rate))
+    t = np.arange(n) / rate
+    w = 2 * np.pi * 1.1
+    phase = w * t
+    groups = {"t": 1, "q": 7, "dq": 7, "mode": 1, "wrench": 6}
+    for p in layout.points:
+        groups[f"point/{p.name}"] = 3
+    for e in layout.elements:
+        for qty in ("extension", "rate", "force", "power", "energy"):
+            groups[f"element/{e.name}/{qty}"] = 1
+        if e.ends:
+            groups[f"element/{e.name}/force_vec"] = 3
+    for term in ("stored", "virtual_kinetic", "robot_kinetic", "total"):
+        groups[f"energy/{term}"] = 1
+    log = RunLog(groups, capacity=max(n, 1), meta={"mechanism": "synthetic_rock_chop.vm",
+                                                 "scene": "board_and_knife", "k1": 400.0})
+    log.n = n
+    if n == 0:
+        return log
+    profile = load_profile("fr3")
+    q0 = profile.q_start
+    settle = 1 - 0.6 * np.exp(-t / 1.5)  # amplitude grows into the limit cycle
+    q = np.tile(q0, (n, 1))
+    q[:, 0] += 0.06 * settle * np.sin(phase)
+    q[:, 1] += 0.10 * settle * np.sin(phase + 0.4)
+    q[:, 3] += 0.14 * settle * np.sin(phase + 0.2)
+    q[:, 5] += 0.12 * settle * np.sin(phase - 0.3)
+    dq = np.gradient(q, t, axis=0) if n > 1 else np.zeros_like(q)
+    log["t"][:] = t
+    log["q"][:] = q
+    log["dq"][:] = dq
+    mode = (np.sin(phase) > 0).astype(float)  # 0 cut, 1 raise
+    log["mode"][:] = mode
+
+    centre = np.column_stack([0.45 + 0.0 * t, 0.02 * np.sin(phase / 2), 0.16 + 0.05 * np.sin(phase)])
+    spine = np.column_stack([0 * t, np.cos(0.3 * np.sin(phase)), 0.3 * np.sin(phase)])
+    spine /= np.linalg.norm(spine, axis=1, keepdims=True)
+    up = np.array([0.0, 0.0, 1.0])
+    side = np.array([1.0, 0.0, 0.0])
+    pos = {
+        "p1": centre + 0.10 * spine,
+        "p2": centre - 0.10 * spine,
+        "p3": centre + 0.06 * spine + 0.05 * up + 0.05 * side,
+        "p4": centre - 0.06 * spine + 0.05 * up + 0.05 * side,
+        "p5": centre + 0.06 * spine + 0.05 * up - 0.05 * side,
+        "p6": centre - 0.06 * spine + 0.05 * up - 0.05 * side,
+    }
+    pos["pa"] = np.column_stack([0.45 + 0 * t, pos["p1"][:, 1] - 0.01, 0.02 + 0 * t])
+    r21 = np.array([0.45, -0.10, 0.00])
+    r22 = np.array([0.45, -0.10, 0.30])
+    pb_target = np.where(mode[:, None] > 0.5, r22, r21)
+    pos["pb"] = pos["p2"] * 0.5 + pb_target * 0.5
+    pos["r21"] = np.tile(r21, (n, 1))
+    pos["r22"] = np.tile(r22, (n, 1))
+    for i in range(3, 7):
+        pos[f"m{i}"] = pos[f"p{i}"] * [0.0, 1.0, 1.0] + [0.45 + (0.05 if i < 5 else -0.05), 0, 0]
+    for name, xyz in pos.items():
+        log[f"point/{name}"][:] = xyz
+
+    stored = np.zeros(n)
+    for e in layout.elements:
+        if e.ends is None:
+            ext = 0.01 * np.sin(phase)
+            force = -50 * ext
+            vec = None
+        else:
+            a, b = pos[e.ends[0]], pos[e.ends[1]]
+            d = b - a
+            ext = np.linalg.norm(d, axis=1)
+            if e.category == "spring":
+                k = 400.0
+                vec = k * d
+                force = k * ext
+            else:
+                c = 20.0
+                vec = c * np.gradient(d, t, axis=0)
+                force = np.linalg.norm(vec, axis=1)
+            log[f"element/{e.name}/force_vec"][:] = vec
+        rate_ = np.gradient(ext, t)
+        log[f"element/{e.name}/extension"][:] = ext
+        log[f"element/{e.name}/rate"][:] = rate_
+        log[f"element/{e.name}/force"][:] = force
+        log[f"element/{e.name}/power"][:] = force * rate_
+        energy = 0.5 * 400.0 * ext**2 if e.category == "spring" else np.zeros(n)
+        log[f"element/{e.name}/energy"][:] = energy
+        stored += energy
+    kinetic_v = 0.5 * 2.0 * np.sum(np.gradient(pos["pa"], t, axis=0) ** 2, axis=1)
+    kinetic_r = 0.5 * np.sum(dq**2, axis=1)
+    log["energy/stored"][:] = stored
+    log["energy/virtual_kinetic"][:] = kinetic_v
+    log["energy/robot_kinetic"][:] = kinetic_r
+    log["energy/total"][:] = stored + kinetic_v + kinetic_r
+    cut = mode < 0.5
+    fz = np.where(cut, 8 + 6 * np.abs(np.sin(phase)), 1.0) + 0.2 * np.sin(37 * t)
+    log["wrench"][:] = np.column_stack([0.3 * np.sin(3 * t), 0.5 * np.cos(2 * t), fz,
+                                        0.01 * np.sin(t), 0.02 * np.cos(t), 0 * t])
+    changes = np.flatnonzero(mode[1:] != mode[:-1]) + 1
+    for i in changes:
+        src, dst = ("cut", "raise") if mode[i] > 0.5 else ("raise", "cut")
+        if src == "cut":
+            guards = {"abs(p1.z - p2.z)": float(abs(pos["p1"][i, 2] - pos["p2"][i, 2])),
+                      "delta1": 0.01}
+        else:
+            guards = {"abs(p2.z - r22.z)": float(abs(pos["p2"][i, 2] - r22[2])), "delta2": 0.02}
+        log.events.append({"t": float(t[i]), "kind": "switch", "rule": f"{src} -> {dst}",
+                           "from": src, "to": dst, "guards": guards})
+    if fault and n > 10:
+        log.events.append({"t": float(t[n * 3 // 4]), "kind": "fault",
+                           "reason": "torque rate limit on fr3_joint4 (synthetic)"})
+    return log
+
+
+def rock_chop_cycles(log: RunLog) -> list[dict]:
+    """Per-cycle metrics as the lead's analysis produces them: cycles between successive
+    ``raise -> cut`` switches, force and velocity over the cut phase, work F.dx."""
+    starts = [e["t"] for e in log.events if e.get("kind") == "switch" and e["to"] == "cut"]
+    t = log["t"]
+    f = np.linalg.norm(log["wrench"][:, :3], axis=1)
+    x = log["point/p2"]
+    v = np.linalg.norm(np.gradient(x, t, axis=0), axis=1)
+    cycles = []
+    for i, (a, b) in enumerate(zip(starts[:-1], starts[1:])):
+        sel = (t >= a) & (t < b)
+        cut = sel & (log["mode"] < 0.5)
+        idx = np.flatnonzero(sel)
+        work = float(np.sum(np.einsum("ij,ij->i", log["wrench"][idx[:-1], :3], np.diff(x[idx], axis=0))))
+        cycles.append({"index": i, "t_start": a, "t_end": b, "period": b - a,
+                       "F_avg": float(f[cut].mean()), "F_peak": float(f[cut].max()),
+                       "v_avg": float(v[cut].mean()), "v_peak": float(v[cut].max()),
+                       "work": work})
+    return cycles
+
+
+def rock_chop_shapes() -> list[Shape]:
+    eye = np.eye(3)
+    return [
+        Shape("board", "box", None, np.array([0.45, 0.0, -0.01]), eye,
+              np.array([0.15, 0.25, 0.01]), (0.75, 0.55, 0.35, 1.0)),
+        Shape("knife/blade", "box", "fr3_link8", np.array([0.0, 0.0, 0.16]), eye,
+              np.array([0.001, 0.11, 0.025]), (0.8, 0.8, 0.85, 1.0)),
+        Shape("knife/handle", "capsule", "fr3_link8", np.array([0.0, 0.0, 0.11]), eye,
+              np.array([0.012, 0.03, 0.0]), (0.1, 0.1, 0.1, 1.0)),
+        Shape("food", "box", None, np.array([0.45, -0.05, 0.03]), eye,
+              np.array([0.03, 0.08, 0.03]), (0.9, 0.5, 0.1, 0.3)),
+    ]
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading a recording back
+# ---------------------------------------------------------------------------------------------
+
+
+def read_store(path: Path):
+    from rerun.chunk import RrdReader
+
+    return RrdReader(path).store()
+
+
+def store_rows(store) -> dict[str, dict]:
+    """entity path -> {"rows": temporal rows, "static": bool, "timelines": set, "cols": set}
+    from the store's summary (one line per chunk)."""
+    out: dict[str, dict] = {}
+    for line in store.summary().splitlines():
+        line = line.strip()
+        if not line:
+            continue
+        entity, rest = line.split("  ", 1)
+        fields = dict(_summary_fields(rest))
+        info = out.setdefault(entity, {"rows": 0, "static": False, "timelines": set(), "cols": set()})
+        if fields.get("static") == "True":
+            info["static"] = True
+        else:
+            info["rows"] += int(fields.get("rows", 0))
+        info["timelines"] |= set(_list_field(fields.get("timelines", "[]")))
+        info["cols"] |= set(_list_field(fields.get("cols", "[]")))
+    return out
+
+
+def _summary_fields(rest: str):
+    key, buf, depth = None, "", 0
+    for token in rest.split():
+        if key is None and "=" in token:
+            key, _, buf = token.partition("=")
+        else:
+            buf += " " + token
+        depth = buf.count("[") - buf.count("]")
+        if key is not None and depth == 0:
+            yield key, buf
+            key, buf = None, ""
+
+
+def _list_field(text: str) -> list[str]:
+    text = text.strip().strip("[]")
+    return [s.strip().strip("'\"") for s in text.split(",") if s.strip()]
+
+
+def text_rows(path: Path, entity: str) -> list[tuple[int, str, str]]:
+    """(sim_time [ns], text, level) of a TextLog entity, read from the recording's chunks."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(path).stream().filter(content=entity):
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        tcol = next(n for n in names if n.endswith("sim_time") or n == "sim_time")
+        text = next(n for n in names if n.endswith("TextLog:text"))
+        level = next(n for n in names if n.endswith("TextLog:level"))
+        times = batch.column(tcol).cast("int64").to_pylist()
+        for ts, tx, lv in zip(times, batch.column(text).to_pylist(), batch.column(level).to_pylist()):
+            rows.append((ts, tx[0], lv[0]))
+    return sorted(rows)
+
+
+# ---------------------------------------------------------------------------------------------
+# Fixtures
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(autouse=True)
+def _mesh_cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("VMDSL_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "vmdsl-cache"))
+
+
+@pytest.fixture(scope="module")
+def run():
+    log = rock_chop_log()
+    return log, rock_chop_layout(), rock_chop_cycles(log), rock_chop_shapes()
+
+
+@pytest.fixture(scope="module")
+def recording(run, tmp_path_factory):
+    log, layout, cycles, shapes = run
+    path = tmp_path_factory.mktemp("rec") / "rock_chop.rrd"
+    write_recording(path, log, layout, "fr3", shapes, cycles=cycles, decimate_3d=100.0)
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# Recording contents
+# ---------------------------------------------------------------------------------------------
+
+
+def test_entities_of_layout_robot_and_scene_exist(run, recording):
+    log, layout, cycles, shapes = run
+    rows = store_rows(read_store(recording))
+    for p in layout.points:
+        assert entity_path("/mechanism/points", p.name) in rows, p.name
+    for e in layout.elements:
+        if e.ends:
+            assert entity_path("/mechanism/elements", e.name) in rows, e.name
+        for qty in ("extension", "force", "power", "energy"):
+            assert entity_path(f"/series/elements/{qty}", e.name) in rows, (e.name, qty)
+    assert "/mechanism/elements/p3/spring" in rows  # dotted names nest
+    profile = load_profile("fr3")
+    for link in ("fr3_link0", "fr3_link3", "fr3_link7", "fr3_hand"):
+        assert any(k.startswith(f"/robot/{link}/mesh_") for k in rows), link
+    for joint in profile.joint_names:
+        assert f"/robot/joints/{joint}" in rows
+    for shape in ("/scene/board", "/scene/knife/blade", "/scene/knife/handle", "/scene/food"):
+        assert shape in rows
+    for term in ("stored", "virtual_kinetic", "robot_kinetic", "total"):
+        assert f"/series/energy/{term}" in rows
+    for name in ("/series/wrench/force", "/series/wrench/force_norm", "/series/mode", "/mode",
+                 "/summary", "/poincare/section"):
+        assert name in rows, name
+
+
+def test_timelines_and_row_counts(run, recording):
+    log, layout, cycles, shapes = run
+    store = read_store(recording)
+    index_names = {c.name for c in store.schema().index_columns()}
+    assert {"sim_time", "cycle"} <= index_names
+    rows = store_rows(store)
+    n3 = len(decimation_indices(log["t"], 100.0))
+    assert n3 == 400  # 4 s at 100 Hz
+    assert rows["/mechanism/points/p1"]["rows"] == n3
+    assert rows["/mechanism/elements/k1"]["rows"] == n3
+    assert rows["/robot/joints/fr3_joint1"]["rows"] == n3
+    assert rows["/series/elements/force/k1"]["rows"] == len(log)  # scalars at full rate
+    assert rows["/series/energy/total"]["rows"] == len(log)
+    assert rows["/cycles/F_avg"]["rows"] == len(cycles)
+    assert {"sim_time", "cycle"} <= rows["/cycles/F_avg"]["timelines"]
+    assert rows["/mechanism/forces/k1"]["rows"] == n3
+    assert rows["/mechanism/points/p1"]["static"]  # colour, radius, frame
+
+
+def test_switch_events_equal_log_events(run, recording):
+    log, *_ = run
+    switches = [e for e in log.events if e["kind"] == "switch"]
+    logged = text_rows(recording, "/events/switch")
+    assert len(logged) == len(switches) > 4
+    for (ts, text, level), ev in zip(logged, sorted(switches, key=lambda e: e["t"])):
+        assert ts == round(ev["t"] * 1e9)
+        assert text == event_text(ev)
+        assert level == "INFO"
+        for guard in ev["guards"]:
+            assert guard in text
+    faults = text_rows(recording, "/events/fault")
+    assert [(f[1], f[2]) for f in faults] == [
+        ("fault: torque rate limit on fr3_joint4 (synthetic)", "ERROR")]
+
+
+def test_event_text_format():
+    ev = {"t": 1.234, "kind": "switch", "rule": "cut -> raise", "from": "cut", "to": "raise",
+          "guards": {"abs(p1.z - p2.z)": 0.0093, "delta1": 0.01}}
+    assert event_text(ev) == "switch cut -> raise | abs(p1.z - p2.z)=0.0093, delta1=0.01"
+    assert event_text({"t": 0, "kind": "fault", "reason": "x"}) == "fault: x"
+    assert event_text({"t": 0, "kind": "note", "a": 1}) == 'note: {"a": 1}'
+
+
+def test_rerun_verify_accepts_the_file(recording):
+    out = subprocess.run([rerun_binary(), "rrd", "verify", str(recording)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_empty_log_and_missing_columns(tmp_path):
+    layout = rock_chop_layout()
+    empty = RunLog({"t": 1})
+    path = write_recording(tmp_path / "empty.rrd", empty, layout, "fr3")
+    rows = store_rows(read_store(path))
+    assert "/robot/joints/fr3_joint1" in rows  # robot drawn at its start pose, statically
+    assert "/summary" in rows
+    # A log with only t and q: no points, no events, no cycles.
+    log = RunLog({"t": 1, "q": 7}, capacity=50)
+    for i in range(50):
+        log.append(t=i * 1e-3, q=np.zeros(7))
+    path = write_recording(tmp_path / "q_only.rrd", log, layout, "fr3", robot_meshes="none")
+    rows = store_rows(read_store(path))
+    assert rows["/robot/joints/fr3_joint1"]["rows"] == 5
+    assert not any(k.startswith("/events") for k in rows)
+    assert subprocess.run([rerun_binary(), "rrd", "verify", str(path)],
+                          capture_output=True).returncode == 0
+
+
+def test_bad_arguments_give_clear_errors(tmp_path, run):
+    log, layout, *_ = run
+    with pytest.raises(RecordError, match=r"\.rrd"):
+        write_recording(tmp_path / "x.txt", log, layout, "fr3")
+    with pytest.raises(RecordError, match="no robot profile"):
+        write_recording(tmp_path / "x.rrd", log, layout, "no_such_robot")
+    with pytest.raises(RecordError, match="no 't' column"):
+        write_recording(tmp_path / "x.rrd", RunLog({"q": 7}), layout, "fr3")
+    from vmdsl.record import LayoutError
+
+    with pytest.raises(LayoutError, match="unknown point 'zz'"):
+        MechanismLayout((PointSpec("a", "robot"),), (ElementSpec("k", "spring", ("a", "zz")),))
+    with pytest.raises(LayoutError, match="kind 'robto'"):
+        MechanismLayout((PointSpec("a", "robto"),), ())
+
+
+def test_file_is_closed_when_writing_fails(tmp_path, run):
+    log, layout, *_ = run
+    bad = [Shape("blob", "torus", None, np.zeros(3), np.eye(3), np.ones(3))]
+    path = tmp_path / "fail.rrd"
+    with pytest.raises(RecordError, match="torus"):
+        write_recording(path, log, layout, "fr3", bad, robot_meshes="none")
+    assert subprocess.run([rerun_binary(), "rrd", "verify", str(path)],
+                          capture_output=True).returncode == 0
+
+
+def test_decimation_and_crossings():
+    t = np.arange(20000) * 1e-3
+    assert len(decimation_indices(t, 100.0)) == 2000
+    assert len(decimation_indices(t, None)) == 20000
+    assert list(decimation_indices(t[:25], 100.0)) == [0, 10, 20]
+    q = np.column_stack([np.sin(2 * np.pi * t), np.cos(2 * np.pi * t)])
+    cr = poincare_crossings(t, q, angle=0.5)
+    # sin crosses 0.5 upwards at t = 1/12 + k
+    assert len(cr) == 20
+    assert np.allclose(cr.t, 1 / 12 + np.arange(20), atol=1e-6)
+    assert np.allclose(cr.q[:, 0], 0.5, atol=1e-9)
+    assert np.allclose(cr.dq[:, 0], 2 * np.pi * np.cos(2 * np.pi / 12), rtol=1e-3)
+
+
+def test_joint_transforms_match_rerun_urdf():
+    import rerun as rr
+
+    from vmdsl.record.recorder import _robot_model, joint_transforms
+
+    profile = load_profile("fr3")
+    tree = rr.urdf.UrdfTree.from_file_path(profile.urdf_path)
+    model = _robot_model(profile, "none")
+    values = np.array([-1.2, 0.0, 0.7])
+    for joint in model.joints:
+        ours_t, ours_q = joint_transforms(joint, values)
+        theirs = tree.get_joint_by_name(joint.name).compute_transform_columns(values, clamp=False)
+        arrays = {c.component_descriptor().component: c.as_arrow_array() for c in theirs}
+        tr = np.array(arrays["Transform3D:translation"].to_pylist()).reshape(-1, 3)
+        qt = np.array(arrays["Transform3D:quaternion"].to_pylist()).reshape(-1, 4)
+        assert np.allclose(ours_t, tr, atol=1e-6), joint.name
+        same = np.minimum(np.abs(ours_q - qt).max(axis=1), np.abs(ours_q + qt).max(axis=1))
+        assert np.all(same < 1e-6), joint.name
+
+
+def test_given_crossings_are_used(tmp_path, run):
+    log, layout, cycles, _ = run
+    cr = Crossings(np.array([0.5, 1.4, 2.3]), np.zeros((3, 7)), np.ones((3, 7)), joint=0, angle=0.0)
+    path = write_recording(tmp_path / "c.rrd", log, layout, "fr3", crossings=cr,
+                           robot_meshes="none")
+    rows = store_rows(read_store(path))
+    assert rows["/poincare/section"]["rows"] == 3
+    assert rows["/poincare/return_step"]["rows"] == 2
+
+
+# ---------------------------------------------------------------------------------------------
+# Replay
+# ---------------------------------------------------------------------------------------------
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_replay_errors(tmp_path, capsys):
+    with pytest.raises(ReplayError, match="no such recording"):
+        replay(tmp_path / "missing.rrd")
+    other = tmp_path / "notes.txt"
+    other.write_text("hello")
+    with pytest.raises(ReplayError, match="not a rerun recording"):
+        replay(other)
+    fake = tmp_path / "fake.rrd"
+    fake.write_text("not rerun data")
+    with pytest.raises(ReplayError, match="not a rerun recording"):
+        replay(fake)
+
+
+def test_replay_web_serves_and_stops(recording):
+    port = _free_port()
+    url, proc = replay(recording, web=True, port=port, grpc_port=_free_port())
+    try:
+        assert url.startswith(f"http://127.0.0.1:{port}")
+        deadline = time.time() + 30
+        status = None
+        while time.time() < deadline:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as resp:
+                    status = resp.status
+                    body = resp.read(2000)
+                break
+            except OSError:
+                time.sleep(0.2)
+        assert status == 200
+        assert b"<" in body
+    finally:
+        proc.stop()
+    assert proc.poll() is not None
+
+
+# ---------------------------------------------------------------------------------------------
+# Live stream
+# ---------------------------------------------------------------------------------------------
+
+
+def test_live_stream_decimates_and_writes(tmp_path, run):
+    log, layout, *_ = run
+    path = tmp_path / "live.rrd"
+    stream = LiveStream(layout, log.groups, profile="fr3", save=path, rate_3d=30.0,
+                        rate_scalars=100.0, batch_seconds=0.2)
+    with stream:
+        for i in range(len(log)):
+            stream.push(float(log.data[i, 0]), log.data[i])
+        for ev in log.events:
+            stream.event(ev)
+    assert stream.rows_3d == len(decimation_indices(log["t"], 30.0)) == 120
+    assert stream.rows_scalars == len(decimation_indices(log["t"], 100.0)) == 400
+    rows = store_rows(read_store(path))
+    assert rows["/mechanism/points/p1"]["rows"] == 120
+    assert rows["/robot/joints/fr3_joint2"]["rows"] == 120
+    assert rows["/series/elements/force/k1"]["rows"] == 400
+    assert len(text_rows(path, "/events/switch")) == sum(
+        1 for e in log.events if e["kind"] == "switch")
+
+
+def test_live_push_is_cheap(run):
+    log, layout, *_ = run
+    stream = LiveStream(layout, log.groups, profile="fr3", memory=True)
+    rows = log.data[: len(log)]
+    times = rows[:, 0].copy()
+    t0 = time.perf_counter()
+    for i in range(len(rows)):
+        stream.push(times[i], rows[i])
+    elapsed = time.perf_counter() - t0
+    stream.close()
+    per_tick = elapsed / len(rows)
+    assert per_tick < 20e-6, f"push costs {per_tick * 1e6:.1f} us per tick"
+
+
+def test_live_stream_to_a_grpc_viewer(run):
+    log, layout, *_ = run
+    grpc = _free_port()
+    server = subprocess.Popen(
+        [rerun_binary(), "--serve-grpc", "--port", str(grpc), "--bind", "127.0.0.1"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 20
+        while time.time() < deadline:
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", grpc)) == 0:
+                    break
+            time.sleep(0.1)
+        stream = LiveStream(layout, log.groups, profile="fr3",
+                            connect=f"rerun+http://127.0.0.1:{grpc}/proxy")
+        with stream:
+            for i in range(0, 1000):
+                stream.push(float(log.data[i, 0]), log.data[i])
+        assert stream.rows_3d == 30
+        assert server.poll() is None
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
+# ---------------------------------------------------------------------------------------------
+# Headless screenshot
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_screenshot_is_not_blank(recording, tmp_path):
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("xvfb-run is not installed: apt-get install -y xvfb mesa-vulkan-drivers")
+    from PIL import Image
+
+    from vmdsl.record import screenshot
+
+    out = screenshot(recording, tmp_path / "shot.png", size=(1400, 800))
+    img = np.asarray(Image.open(out).convert("L"), dtype=float)
+    assert img.shape[0] >= 800
+    assert img.std() > 10.0, f"pixel std {img.std():.1f}: blank screenshot?"

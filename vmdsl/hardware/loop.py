@@ -1,0 +1,824 @@
+"""The real-time run loop: one controller, one backend, one RunLog, one stop reason.
+
+Per control cycle (1 kHz on an FR3)::
+
+    state = backend.read_state()          # blocks until the next measurement
+    check state (finite, joint position/velocity limits with a margin)
+    tau = controller.step(ctx, t, q, dq)  # [N*m], gravity excluded
+    check tau (finite), clip to tau_max, clip the step to dtau_max / rate
+    backend.write_torque(tau)
+    fill one RunLog row; count deadline misses
+
+Before the first cycle the loop refuses to start when the start pose is outside the limits,
+the controller's stored energy exceeds ``energy_bound``, or its first torque exceeds
+``tau_max``. Every way out (completion, a safety stop, a lost connection, a robot error, an
+exception in the controller, Ctrl-C) stops the robot, saves ``out_dir/timeseries.parquet``,
+calls ``on_finish(log, result)`` and returns a :class:`RunResult` whose ``reason`` is one of
+:data:`REASONS`; nothing raises to the caller. See ``docs/hardware.md``.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import signal
+import threading
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, TextIO
+
+import numpy as np
+
+from vmdsl.hardware.backend import Backend, BackendError, Controller
+from vmdsl.robots import RobotProfile
+from vmdsl.runlog import RunLog
+
+TIMESERIES_NAME = "timeseries.parquet"
+TRACEBACK_NAME = "traceback.txt"
+MAX_PREALLOCATED_ROWS = 600_000  # 10 min at 1 kHz; longer runs grow the log by doubling
+
+
+@dataclass(frozen=True)
+class StopReason:
+    """Why a run ended. status: completed | refused | stopped | interrupted; exit_code: what
+    ``vmdsl run`` should exit with."""
+
+    code: str
+    status: str
+    exit_code: int
+    summary: str
+
+
+REASONS: dict[str, StopReason] = {
+    r.code: r
+    for r in (
+        StopReason("completed", "completed", 0, "ran for the requested duration"),
+        StopReason("internal_error", "stopped", 1, "bug in the hardware loop (traceback.txt)"),
+        StopReason("bad_config", "refused", 2, "controller, backend or limits do not fit"),
+        StopReason("connect_failed", "refused", 3, "cannot connect to the robot"),
+        StopReason("initial_state", "refused", 4, "start state not finite, or outside the limits"),
+        StopReason("initial_energy", "refused", 5, "initial stored energy above energy_bound"),
+        StopReason("initial_torque", "refused", 6, "first torque not finite or above tau_max"),
+        StopReason("nonfinite_state", "stopped", 10, "NaN/inf in q or dq"),
+        StopReason("nonfinite_torque", "stopped", 11, "controller returned NaN/inf torque"),
+        StopReason("joint_position_limit", "stopped", 12, "q within q_margin of a joint limit"),
+        StopReason("joint_velocity_limit", "stopped", 13, "|dq| above dq_fraction * dq_max"),
+        StopReason("energy_bound", "stopped", 14, "stored energy above energy_bound (monitor_energy)"),
+        StopReason("deadline_misses", "stopped", 15, "too many missed deadlines in miss_window"),
+        StopReason("controller_error", "stopped", 16, "controller raised or returned a bad shape"),
+        StopReason("connection_lost", "stopped", 17, "robot state stopped arriving / network error"),
+        StopReason("robot_error", "stopped", 18, "robot left torque control (reflex, watchdog)"),
+        StopReason("interrupted", "interrupted", 130, "Ctrl-C (SIGINT)"),
+    )
+}
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Safety limits of a run, per joint unless scalar.
+
+    q_lower / q_upper [rad]: joint range; the run stops when q comes within ``q_margin``
+    [rad] of it. dq_max [rad/s]: the run stops when |dq| exceeds ``dq_fraction * dq_max``.
+    tau_max [N*m]: commanded torques are clipped to +-tau_max. dtau_max [N*m/s]: the
+    commanded torque changes by at most ``dtau_max / rate`` per tick.
+    """
+
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    dq_max: np.ndarray
+    tau_max: np.ndarray
+    dtau_max: np.ndarray
+    q_margin: float = 0.05
+    dq_fraction: float = 0.9
+
+    @classmethod
+    def from_profile(cls, profile: RobotProfile, **overrides) -> "Limits":
+        """The profile's limits; ``overrides`` replace fields (e.g. ``q_margin=0.1``)."""
+        values = dict(
+            q_lower=profile.q_lower,
+            q_upper=profile.q_upper,
+            dq_max=profile.dq_max,
+            tau_max=profile.tau_max,
+            dtau_max=profile.dtau_max,
+        )
+        values.update(overrides)
+        return cls(**values)
+
+    def check(self, nq: int) -> str | None:
+        """A one-line problem with these limits for ``nq`` joints, or None."""
+        for name in ("q_lower", "q_upper", "dq_max", "tau_max", "dtau_max"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (nq,):
+                return f"limit {name} has shape {value.shape}, expected ({nq},)"
+            if np.isnan(value).any():
+                return f"limit {name} contains NaN"
+        if (np.asarray(self.tau_max) <= 0).any() or (np.asarray(self.dtau_max) <= 0).any():
+            return "tau_max and dtau_max must be positive"
+        if not np.isfinite(self.tau_max).all():
+            return "tau_max must be finite"
+        if not 0 < self.dq_fraction <= 1:
+            return f"dq_fraction must be in (0, 1], got {self.dq_fraction}"
+        if not self.q_margin >= 0:
+            return f"q_margin must be >= 0 [rad], got {self.q_margin}"
+        if (np.asarray(self.q_lower) + self.q_margin >= np.asarray(self.q_upper) - self.q_margin).any():
+            return "q_margin leaves no room inside a joint range"
+        return None
+
+
+@dataclass(frozen=True)
+class LoopStats:
+    """Loop timing over a run; times in [s].
+
+    period: wall-clock time between the starts of consecutive ticks (the robot's pace plus
+    the loop's lateness); compute: state received -> torque sent, controller included;
+    overhead: compute minus controller time (the loop's own cost: checks, clipping, send).
+
+    A tick *misses its deadline* when its compute time exceeds ``compute_deadline`` or more
+    than ``period_deadline`` of robot time passed since the previous tick (a robot cycle
+    went by without a new torque). On a real robot the robot clock is the wall clock; a
+    simulator that runs slower than real time (franky-sim on a busy machine) stretches the
+    wall-clock period without skipping cycles: such ticks are counted as ``late_states``,
+    not as misses. robot_cycles_skipped: robot measurements the loop never saw;
+    torque_clipped / rate_limited: ticks where the magnitude / rate clip changed the torque.
+    """
+
+    ticks: int
+    period_median: float
+    period_p99: float
+    period_max: float
+    compute_median: float
+    compute_p99: float
+    compute_max: float
+    controller_median: float
+    controller_p99: float
+    overhead_median: float
+    overhead_p99: float
+    deadline_misses: int
+    late_states: int
+    period_deadline: float
+    compute_deadline: float
+    robot_cycles_skipped: int
+    torque_clipped: int
+    rate_limited: int
+
+    @classmethod
+    def from_log(
+        cls, log: RunLog, limits: Limits, rate: float, period_deadline: float, compute_deadline: float
+    ) -> "LoopStats | None":
+        """Statistics of the completed ticks in ``log`` (rows with a commanded torque)."""
+        if len(log) == 0:
+            return None
+        tau = log["tau"]
+        done = np.isfinite(tau).all(axis=1)
+        if not done.any():
+            return None
+        t = log["t"]
+        robot_dt = np.concatenate([[0.0], np.diff(t)])[done]
+        period = log["loop/period"][done]
+        period = period[np.isfinite(period)]
+        compute = log["loop/compute"][done]
+        ctrl = log["loop/controller"][done]
+        wall = log["loop/period"][done]
+        req = log["loop/tau_request"][done]
+        tau = tau[done]
+        tau_max = np.asarray(limits.tau_max)
+        magnitude = np.minimum(np.maximum(req, -tau_max), tau_max)
+        skipped = robot_dt > period_deadline
+        steps = np.rint(robot_dt[1:] * rate)
+
+        def pct(values: np.ndarray, p: float) -> float:
+            return float(np.percentile(values, p)) if values.size else float("nan")
+
+        return cls(
+            ticks=int(done.sum()),
+            period_median=pct(period, 50),
+            period_p99=pct(period, 99),
+            period_max=float(period.max()) if period.size else float("nan"),
+            compute_median=pct(compute, 50),
+            compute_p99=pct(compute, 99),
+            compute_max=float(compute.max()),
+            controller_median=pct(ctrl, 50),
+            controller_p99=pct(ctrl, 99),
+            overhead_median=pct(compute - ctrl, 50),
+            overhead_p99=pct(compute - ctrl, 99),
+            deadline_misses=int((skipped | (compute > compute_deadline)).sum()),
+            late_states=int(((wall > period_deadline) & ~skipped).sum()),
+            period_deadline=period_deadline,
+            compute_deadline=compute_deadline,
+            robot_cycles_skipped=int(np.clip(steps - 1, 0, None).sum()),
+            torque_clipped=int((np.abs(req) > tau_max).any(axis=1).sum()),
+            rate_limited=int((np.abs(tau - magnitude) > 1e-12).any(axis=1).sum()),
+        )
+
+    def format(self) -> str:
+        ms = 1e3
+        return "\n".join(
+            [
+                f"loop timing over {self.ticks} ticks (deadline miss: compute > "
+                f"{ms * self.compute_deadline:.2f} ms or > {ms * self.period_deadline:.2f} ms of "
+                "robot time since the previous tick)",
+                f"  period      median {ms * self.period_median:.3f} ms  p99 "
+                f"{ms * self.period_p99:.3f} ms  max {ms * self.period_max:.3f} ms",
+                f"  compute     median {ms * self.compute_median:.3f} ms  p99 "
+                f"{ms * self.compute_p99:.3f} ms  max {ms * self.compute_max:.3f} ms",
+                f"  controller  median {ms * self.controller_median:.3f} ms  p99 "
+                f"{ms * self.controller_p99:.3f} ms; loop overhead median "
+                f"{ms * self.overhead_median:.3f} ms  p99 {ms * self.overhead_p99:.3f} ms",
+                f"  deadline misses {self.deadline_misses} (robot cycles skipped "
+                f"{self.robot_cycles_skipped}); late robot states {self.late_states} (period > "
+                f"{ms * self.period_deadline:.2f} ms, no cycle skipped)",
+                f"  torque clipped on {self.torque_clipped} ticks, rate-limited on "
+                f"{self.rate_limited} ticks",
+            ]
+        )
+
+
+@dataclass
+class RunResult:
+    """The outcome of :func:`run`.
+
+    status: completed | refused | stopped | interrupted; reason: a key of :data:`REASONS`;
+    message: one line saying what happened; exit_code: for the CLI; ticks: completed control
+    ticks; t_end: robot time of the last tick since the start [s]; initial_energy [J];
+    stats: loop timing (None if no tick completed); log_path: the saved time series (None if
+    saving failed); notes: problems after the stop (saving, on_finish).
+    """
+
+    status: str
+    reason: str
+    message: str
+    exit_code: int
+    out_dir: Path
+    ticks: int = 0
+    t_end: float = 0.0
+    initial_energy: float | None = None
+    stats: LoopStats | None = None
+    log_path: Path | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+    def summary(self) -> str:
+        """One line with the outcome, then the loop timing statistics and any notes."""
+        lines = [f"run {self.status}: {self.reason}: {self.message} (exit code {self.exit_code})"]
+        if self.stats is not None:
+            lines.append(self.stats.format())
+        if self.log_path is not None:
+            lines.append(f"time series: {self.log_path}")
+        lines += [f"note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in asdict(self).items() if k != "stats"}
+        d["out_dir"] = str(self.out_dir)
+        d["log_path"] = None if self.log_path is None else str(self.log_path)
+        d["stats"] = None if self.stats is None else asdict(self.stats)
+        return d
+
+
+class _Stop(Exception):
+    """Internal: the run ends for ``code`` (a key of REASONS) with a one-line message."""
+
+    def __init__(self, code: str, message: str):
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+class _SigintFlag:
+    """While active, SIGINT only sets ``flag[0]`` (main thread only; elsewhere a no-op)."""
+
+    def __init__(self) -> None:
+        self.flag = [False]
+        self._previous = None
+        self._installed = False
+
+    def __enter__(self) -> "_SigintFlag":
+        if threading.current_thread() is threading.main_thread():
+            def handler(signum, frame):
+                self.flag[0] = True
+
+            self._previous = signal.signal(signal.SIGINT, handler)
+            self._installed = True
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._installed:
+            signal.signal(signal.SIGINT, self._previous)
+            self._installed = False
+
+
+LOOP_GROUPS = ("t", "q", "dq", "tau", "wrench", "tau_ext")
+
+
+def run(
+    controller: Controller,
+    backend: Backend,
+    duration: float,
+    out_dir: str | Path,
+    *,
+    limits: Limits | None = None,
+    energy_bound: float = 10.0,
+    max_deadline_misses: int | None = 50,
+    miss_window: float = 1.0,
+    period_deadline: float | None = None,
+    compute_deadline: float | None = None,
+    monitor_energy: bool = False,
+    on_finish: Callable[[RunLog, RunResult], None] | None = None,
+    out: TextIO | None = None,
+    close_backend: bool = True,
+    meta: dict | None = None,
+) -> RunResult:
+    """Run ``controller`` on ``backend`` for ``duration`` [s] of robot time.
+
+    limits: safety limits (default: the controller's profile, :meth:`Limits.from_profile`);
+    energy_bound: refuse to start if the controller's stored energy exceeds it [J] (and, with
+    ``monitor_energy``, stop when it does during the run; logged as ``safety/energy``);
+    max_deadline_misses: stop when more than this many ticks miss their deadline within any
+    ``miss_window`` [s] (None: never); period_deadline / compute_deadline: deadline [s]
+    (default 1.5 and 1.0 control periods: 1.5 ms / 1 ms at 1 kHz);
+    on_finish: called as ``on_finish(log, result)`` after the log is saved, in every case;
+    out: if given, the result summary and loop statistics are printed there;
+    close_backend: close the backend at the end (else only stop it); meta: merged into the
+    RunLog's metadata.
+
+    Connects the backend if needed. Never raises for robot, controller or user events: the
+    returned :class:`RunResult` says what happened.
+    """
+    runner = _Runner(
+        controller,
+        backend,
+        float(duration),
+        Path(out_dir),
+        limits=limits,
+        energy_bound=float(energy_bound),
+        max_deadline_misses=max_deadline_misses,
+        miss_window=float(miss_window),
+        period_deadline=period_deadline,
+        compute_deadline=compute_deadline,
+        monitor_energy=monitor_energy,
+        meta=meta or {},
+    )
+    result = runner.execute(on_finish, close_backend)
+    if out is not None:
+        print(result.summary(), file=out, flush=True)
+    return result
+
+
+class _Runner:
+    def __init__(self, controller, backend, duration, out_dir, *, limits, energy_bound,
+                 max_deadline_misses, miss_window, period_deadline, compute_deadline,
+                 monitor_energy, meta):
+        self.controller = controller
+        self.backend = backend
+        self.duration = duration
+        self.out_dir = out_dir
+        self.limits = limits
+        self.energy_bound = energy_bound
+        self.max_misses = max_deadline_misses
+        self.miss_window = miss_window
+        rate = float(getattr(backend, "rate", 1000.0))
+        self.rate = rate
+        self.period_deadline = 1.5 / rate if period_deadline is None else float(period_deadline)
+        self.compute_deadline = 1.0 / rate if compute_deadline is None else float(compute_deadline)
+        self.monitor_energy = monitor_energy
+        self.meta = meta
+        self.log: RunLog | None = None
+        self.ctx = None
+        self.started = False
+        self.initial_energy: float | None = None
+        self.t_last = 0.0
+
+    # -- orchestration -------------------------------------------------------------------
+
+    def execute(self, on_finish, close_backend: bool) -> RunResult:
+        stop: _Stop
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            stop = _Stop("bad_config", f"cannot create the output directory {self.out_dir}: {exc}")
+            return self._result(stop)
+        with _SigintFlag() as sigint:
+            try:
+                self._prepare()
+                self._connect(sigint)
+                self._preflight(sigint)
+                self._loop(sigint)
+                stop = _Stop("completed", f"ran {self.duration:g} s")
+            except _Stop as exc:
+                stop = exc
+            except BackendError as exc:
+                stop = _Stop(exc.kind, exc.message)
+            except KeyboardInterrupt:
+                stop = _Stop("interrupted", "interrupted by Ctrl-C")
+            except Exception as exc:  # a bug here must still stop the robot
+                path = self._write_traceback()
+                stop = _Stop(
+                    "internal_error",
+                    f"{type(exc).__name__}: {exc} (traceback in {path})",
+                )
+            finally:
+                self._stop_backend(close_backend)
+        return self._finish(stop, on_finish)
+
+    def _stop_backend(self, close_backend: bool) -> None:
+        try:
+            self.backend.stop()
+            if close_backend:
+                self.backend.close()
+        except Exception:  # Backend.stop/close must not raise; guard anyway
+            pass
+
+    def _prepare(self) -> None:
+        c, b = self.controller, self.backend
+        if not isinstance(c, Controller):
+            raise _Stop("bad_config", f"{type(c).__name__} does not implement the Controller protocol")
+        profile = c.profile
+        if profile.nq != b.nq:
+            raise _Stop(
+                "bad_config",
+                f"the controller's robot {profile.name!r} has {profile.nq} joints, "
+                f"the backend {b.nq}",
+            )
+        if self.limits is None:
+            self.limits = Limits.from_profile(profile)
+        problem = self.limits.check(b.nq)
+        if problem:
+            raise _Stop("bad_config", problem)
+        if not self.duration >= 0:
+            raise _Stop("bad_config", f"duration must be >= 0 [s], got {self.duration}")
+        if not self.energy_bound >= 0:
+            raise _Stop("bad_config", f"energy_bound must be >= 0 [J], got {self.energy_bound}")
+        nq = b.nq
+        groups = {"t": 1, "q": nq, "dq": nq, "tau": nq}
+        if b.has_wrench:
+            groups["wrench"] = 6
+        if b.has_tau_ext:
+            groups["tau_ext"] = nq
+        groups.update(
+            {
+                "loop/tau_request": nq,
+                "loop/period": 1,
+                "loop/compute": 1,
+                "loop/controller": 1,
+                "loop/wall": 1,
+            }
+        )
+        if self.monitor_energy:
+            groups["safety/energy"] = 1
+        extra = dict(c.log_groups())
+        for name, width in extra.items():
+            if name in groups or name in LOOP_GROUPS or name.startswith(("loop/", "safety/")):
+                raise _Stop("bad_config", f"controller log group {name!r} clashes with the loop's columns")
+            if int(width) < 1:
+                raise _Stop("bad_config", f"controller log group {name!r} has width {width}")
+        groups.update(extra)
+        rows = int(min(self.duration * self.rate * 1.2 + 64, MAX_PREALLOCATED_ROWS))
+        self.log = RunLog(groups, capacity=rows)
+        self.log.meta.update(
+            {
+                "source": "vmdsl.hardware",
+                "robot": profile.name,
+                "joint_names": list(profile.joint_names),
+                "backend": b.describe(),
+                "duration": self.duration,
+                "limits": {k: v for k, v in asdict(self.limits).items()},
+                "energy_bound": self.energy_bound,
+                "deadlines": {
+                    "period": self.period_deadline,
+                    "compute": self.compute_deadline,
+                    "max_misses": self.max_misses,
+                    "window": self.miss_window,
+                },
+                **self.meta,
+            }
+        )
+
+    def _connect(self, sigint: _SigintFlag) -> None:
+        if not self.backend.connected:
+            self.backend.connect()
+        if sigint.flag[0]:
+            raise _Stop("interrupted", "interrupted by Ctrl-C before the start")
+
+    def _preflight(self, sigint: _SigintFlag) -> None:
+        c, b, lim = self.controller, self.backend, self.limits
+        names = c.profile.joint_names
+        st = b.read_state()
+        q0 = np.array(st.q, dtype=float)
+        dq0 = np.array(st.dq, dtype=float)
+        if q0.shape != (b.nq,) or not (np.isfinite(q0).all() and np.isfinite(dq0).all()):
+            raise _Stop("initial_state", f"the robot's start state is not finite: q={q0}, dq={dq0}")
+        problem = _position_problem(q0, lim, names) or _velocity_problem(dq0, lim, names)
+        if problem:
+            raise _Stop("initial_state", f"at the start, {problem}")
+        try:
+            self.ctx = c.new_context(q0)
+            energy = float(c.stored_energy(self.ctx))
+        except Exception as exc:
+            raise self._controller_fault(exc, "while creating its context") from None
+        self.initial_energy = energy
+        if not math.isfinite(energy) or energy > self.energy_bound:
+            raise _Stop(
+                "initial_energy",
+                f"initial stored energy {energy:.3g} J exceeds the bound {self.energy_bound:g} J; "
+                "start closer to the mechanism's rest pose or raise energy_bound",
+            )
+        try:
+            probe = c.new_context(q0)
+            tau0 = np.asarray(c.step(probe, 0.0, q0.copy(), dq0.copy()), dtype=float)
+        except Exception as exc:
+            raise self._controller_fault(exc, "on the first step") from None
+        if tau0.shape != (b.nq,):
+            raise _Stop("controller_error", f"controller returned a torque of shape {tau0.shape}, expected ({b.nq},)")
+        if not np.isfinite(tau0).all():
+            raise _Stop("initial_torque", f"the first torque is not finite: {np.array2string(tau0, precision=3)}")
+        over = np.abs(tau0) > lim.tau_max
+        if over.any():
+            j = int(np.argmax(over))
+            raise _Stop(
+                "initial_torque",
+                f"the first torque on {names[j]} is {tau0[j]:.3g} N*m, above its limit "
+                f"{lim.tau_max[j]:g} N*m",
+            )
+        if sigint.flag[0]:
+            raise _Stop("interrupted", "interrupted by Ctrl-C before the start")
+
+    # -- the real-time part ---------------------------------------------------------------
+
+    def _loop(self, sigint: _SigintFlag) -> None:
+        b, c, log, lim = self.backend, self.controller, self.log, self.limits
+        read, write = b.read_state, b.write_torque
+        step, write_log, energy_of = c.step, c.write_log, c.stored_energy
+        new_row = log.new_row
+        perf = time.perf_counter
+        isfinite = math.isfinite
+        minimum, maximum, subtract, absolute, add = (
+            np.minimum, np.maximum, np.subtract, np.abs, np.add
+        )
+        nq = b.nq
+        # q and dq are adjacent in a row, so one pass checks both: |x - centre| - half <= 0
+        # with x = [q, dq]; max() propagates NaN, so the same test catches non-finite states.
+        q_lo = np.asarray(lim.q_lower, dtype=float) + lim.q_margin
+        q_hi = np.asarray(lim.q_upper, dtype=float) - lim.q_margin
+        dq_lim = np.asarray(lim.dq_max, dtype=float) * lim.dq_fraction
+        bounded = np.isfinite(q_lo) & np.isfinite(q_hi)  # a joint with an infinite limit is not checked
+        centre = np.concatenate([np.where(bounded, (q_lo + q_hi) / 2, 0.0), np.zeros(nq)])
+        half = np.concatenate([np.where(bounded, (q_hi - q_lo) / 2, np.inf), dq_lim])
+        tau_hi = np.asarray(lim.tau_max, dtype=float).copy()
+        tau_lo = -tau_hi
+        step_hi = np.asarray(lim.dtau_max, dtype=float) / self.rate
+        step_lo = -step_hi
+        prev = np.zeros(nq)
+        tau = np.zeros(nq)
+        delta = np.empty(nq)
+        dev = np.empty(2 * nq)
+        sl = log.slices
+        s_q, s_dq, s_tau, s_req = sl["q"], sl["dq"], sl["tau"], sl["loop/tau_request"]
+        assert s_q.stop == s_dq.start, "q and dq must be adjacent log groups"
+        s_state = slice(s_q.start, s_dq.stop)
+        i_t, i_per, i_cmp, i_ctl, i_wall = (
+            sl[name].start
+            for name in ("t", "loop/period", "loop/compute", "loop/controller", "loop/wall")
+        )
+        s_w = sl.get("wrench")
+        s_te = sl.get("tau_ext")
+        i_e = sl["safety/energy"].start if "safety/energy" in sl else None
+        monitor, bound = self.monitor_energy, self.energy_bound
+        pd, cd = self.period_deadline, self.compute_deadline
+        max_misses = self.max_misses
+        window = self.miss_window
+        ring = [-math.inf] * ((max_misses or 0) + 1)
+        ring_i = 0
+        duration = self.duration
+        flag = sigint.flag
+        shape = (nq,)
+        ctx = self.ctx
+
+        gc_enabled = gc.isenabled()
+        gc.collect()
+        gc.disable()  # no collector pauses inside the loop; the loop makes no reference cycles
+        try:
+            if flag[0]:
+                raise _Stop("interrupted", "interrupted by Ctrl-C before the start")
+            b.start_torque_control()
+            self.started = True
+            wall0 = perf()
+            t0 = None
+            last_tick = None
+            t_prev = 0.0
+            while True:
+                if flag[0]:
+                    raise _Stop("interrupted", f"interrupted by Ctrl-C at t={self.t_last:.3f} s")
+                st = read()
+                tick = perf()
+                q, dq = st.q, st.dq
+                if t0 is None:
+                    t0 = st.t
+                t = st.t - t0
+                self.t_last = t
+                row = new_row()
+                row[i_t] = t
+                row[s_q] = q
+                row[s_dq] = dq
+                subtract(row[s_state], centre, out=dev)
+                absolute(dev, out=dev)
+                subtract(dev, half, out=dev)
+                if not dev.max() <= 0.0:
+                    raise self._state_fault(q, dq, t)
+
+                c0 = perf()
+                try:
+                    req = step(ctx, t, q, dq)
+                except Exception as exc:
+                    raise self._controller_fault(exc, f"at t={t:.3f} s") from None
+                c1 = perf()
+                row[i_ctl] = c1 - c0
+                if getattr(req, "shape", None) != shape:
+                    raise _Stop(
+                        "controller_error",
+                        f"controller returned {type(req).__name__} of shape "
+                        f"{getattr(req, 'shape', '?')} at t={t:.3f} s, expected ({nq},)",
+                    )
+                row[s_req] = req
+                treq = row[s_req]
+                if not isfinite(treq.dot(treq)) and not np.isfinite(treq).all():
+                    raise _Stop(
+                        "nonfinite_torque",
+                        f"controller returned a non-finite torque at t={t:.3f} s: "
+                        f"{np.array2string(treq, precision=3)}",
+                    )
+                minimum(treq, tau_hi, out=tau)
+                maximum(tau, tau_lo, out=tau)
+                subtract(tau, prev, out=delta)
+                minimum(delta, step_hi, out=delta)
+                maximum(delta, step_lo, out=delta)
+                add(prev, delta, out=tau)
+                write(tau)
+                done = perf()
+                prev, tau = tau, prev
+
+                compute = done - tick
+                period = 0.0 if last_tick is None else tick - last_tick
+                row[s_tau] = prev
+                row[i_cmp] = compute
+                row[i_wall] = tick - wall0
+                if last_tick is not None:
+                    row[i_per] = period
+                last_tick = tick
+                if s_w is not None and st.wrench_ext is not None:
+                    row[s_w] = st.wrench_ext
+                if s_te is not None and st.tau_ext is not None:
+                    row[s_te] = st.tau_ext
+                if monitor:
+                    energy = energy_of(ctx)
+                    row[i_e] = energy
+                    if not energy <= bound:
+                        raise _Stop(
+                            "energy_bound",
+                            f"stored energy {energy:.3g} J exceeds the bound {bound:g} J at t={t:.3f} s",
+                        )
+                write_log(ctx, row, sl)
+
+                # A miss: the compute took too long, or a robot cycle passed without a new
+                # torque (the robot clock advanced more than period_deadline since the
+                # previous tick). A late state that skipped no cycle is the robot's delay.
+                robot_dt = t - t_prev
+                t_prev = t
+                if (robot_dt > pd or compute > cd) and max_misses is not None:
+                    ring[ring_i] = tick
+                    ring_i = (ring_i + 1) % len(ring)
+                    if tick - ring[ring_i] <= window:
+                        raise _Stop(
+                            "deadline_misses",
+                            f"{max_misses + 1} deadline misses within {window:g} s at "
+                            f"t={t:.3f} s (last: {1e3 * robot_dt:.0f} ms of robot time since the "
+                            f"previous tick, compute {1e3 * compute:.2f} ms)",
+                        )
+                if t >= duration:
+                    return
+        finally:
+            if gc_enabled:
+                gc.enable()
+
+    def _state_fault(self, q: np.ndarray, dq: np.ndarray, t: float) -> _Stop:
+        """The reason a state failed the per-tick check (slow path, only on failure)."""
+        names = self.controller.profile.joint_names
+        if not (np.isfinite(q).all() and np.isfinite(dq).all()):
+            return _Stop(
+                "nonfinite_state",
+                f"non-finite robot state at t={t:.3f} s: q={np.array2string(q, precision=3)}, "
+                f"dq={np.array2string(dq, precision=3)}",
+            )
+        problem = _position_problem(q, self.limits, names)
+        if problem:
+            return _Stop("joint_position_limit", f"at t={t:.3f} s, {problem}")
+        return _Stop("joint_velocity_limit", f"at t={t:.3f} s, {_velocity_problem(dq, self.limits, names)}")
+
+    # -- faults and the end -------------------------------------------------------------
+
+    def _controller_fault(self, exc: Exception, where: str) -> _Stop:
+        path = self._write_traceback()
+        first = (str(exc).strip().splitlines() or [""])[0]
+        return _Stop(
+            "controller_error",
+            f"controller raised {type(exc).__name__}: {first} {where} (traceback in {path})",
+        )
+
+    def _write_traceback(self) -> Path | str:
+        path = self.out_dir / TRACEBACK_NAME
+        try:
+            path.write_text(traceback.format_exc())
+            return path
+        except OSError:
+            return "<not saved>"
+
+    def _result(self, stop: _Stop) -> RunResult:
+        info = REASONS[stop.code]
+        status = info.status
+        if not self.started and status == "stopped":
+            status = "refused"
+        return RunResult(
+            status=status,
+            reason=stop.code,
+            message=stop.message,
+            exit_code=info.exit_code,
+            out_dir=self.out_dir,
+            initial_energy=self.initial_energy,
+        )
+
+    def _finish(self, stop: _Stop, on_finish) -> RunResult:
+        result = self._result(stop)
+        log = self.log
+        if log is None:  # refused before the log existed: an empty log with the base columns
+            nq = getattr(self.backend, "nq", 7)
+            log = RunLog({"t": 1, "q": nq, "dq": nq, "tau": nq}, capacity=1)
+            self.log = log
+        if len(log) and self.limits is not None:
+            try:
+                result.stats = LoopStats.from_log(
+                    log, self.limits, self.rate, self.period_deadline, self.compute_deadline
+                )
+            except Exception as exc:
+                result.notes.append(f"could not compute loop statistics: {exc}")
+        if result.stats is not None:
+            result.ticks = result.stats.ticks
+        t = log["t"] if len(log) else np.zeros(0)
+        t = t[np.isfinite(t)]
+        result.t_end = float(t[-1]) if t.size else 0.0
+        log.events.append(
+            {"kind": "stop", "t": result.t_end, "reason": result.reason, "message": result.message}
+        )
+        log.meta["result"] = result.as_dict()
+        try:
+            result.log_path = log.save(self.out_dir / TIMESERIES_NAME)
+        except Exception as exc:
+            result.notes.append(f"could not save {self.out_dir / TIMESERIES_NAME}: {exc}")
+        if on_finish is not None:
+            try:
+                on_finish(log, result)
+            except (Exception, KeyboardInterrupt) as exc:
+                result.notes.append(f"on_finish failed: {type(exc).__name__}: {exc}")
+        return result
+
+
+def _position_problem(q: np.ndarray, lim: Limits, names) -> str | None:
+    lower = np.asarray(lim.q_lower) + lim.q_margin
+    upper = np.asarray(lim.q_upper) - lim.q_margin
+    for j in range(len(q)):
+        if q[j] < lower[j]:
+            return (
+                f"{names[j]} is at {q[j]:.4f} rad, within {lim.q_margin:g} rad of its lower "
+                f"limit {lim.q_lower[j]:.4f} rad"
+            )
+        if q[j] > upper[j]:
+            return (
+                f"{names[j]} is at {q[j]:.4f} rad, within {lim.q_margin:g} rad of its upper "
+                f"limit {lim.q_upper[j]:.4f} rad"
+            )
+    return None
+
+
+def _velocity_problem(dq: np.ndarray, lim: Limits, names) -> str | None:
+    cap = np.asarray(lim.dq_max) * lim.dq_fraction
+    for j in range(len(dq)):
+        if abs(dq[j]) > cap[j]:
+            return (
+                f"{names[j]} moves at {dq[j]:.3f} rad/s, above {100 * lim.dq_fraction:g}% of its "
+                f"limit {lim.dq_max[j]:g} rad/s"
+            )
+    return None
+
+
+__all__ = [
+    "Limits",
+    "LoopStats",
+    "REASONS",
+    "RunResult",
+    "StopReason",
+    "TIMESERIES_NAME",
+    "run",
+]

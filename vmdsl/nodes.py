@@ -1,0 +1,290 @@
+"""The syntax tree: plain dataclasses, each with the span of source it came from.
+
+The parser builds them; the checker reads them and never changes them. Statements and
+expressions are deliberately generic (a component is a category, a kind, arguments and an
+attachment), so new component kinds need no new node types.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .source import Span
+
+# ---------------------------------------------------------------- expressions
+
+
+@dataclass(frozen=True, eq=False)
+class Expr:
+    span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class Number(Expr):
+    """A literal with an optional unit: ``30 N/m``; ``unit_span`` covers the unit."""
+
+    value: float
+    unit: str | None = None
+    unit_span: Span | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Name(Expr):
+    id: str
+
+
+@dataclass(frozen=True, eq=False)
+class Blank(Expr):
+    """``_``: a free coordinate in the position of a sliding mass."""
+
+
+@dataclass(frozen=True, eq=False)
+class Attr(Expr):
+    """``value.name``: a component (``p1.z``), an axis or plane (``task.y``, ``task.yz``), a
+    robot frame (``arm.flange``) or a name in a template instance (``p3.mass``)."""
+
+    value: Expr
+    name: str
+    name_span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class Arg:
+    value: Expr
+    name: str | None = None
+    name_span: Span | None = None
+
+    @property
+    def span(self) -> Span:
+        return self.name_span.to(self.value.span) if self.name_span else self.value.span
+
+
+@dataclass(frozen=True, eq=False)
+class Call(Expr):
+    """``func(args) unit``: a builtin function, a point in a frame (``knife(0, 0.2, 0) m``),
+    a transform (``move(x, 0, 0)``)."""
+
+    func: str  # the called name, or the source text of a called expression
+    func_span: Span
+    args: tuple[Arg, ...]
+    unit: str | None = None
+    unit_span: Span | None = None
+    target: Expr | None = None  # a called expression that is not a plain name (arm.flange)
+
+
+@dataclass(frozen=True, eq=False)
+class Vector(Expr):
+    items: tuple[Expr, Expr, Expr]
+    unit: str | None = None
+    unit_span: Span | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class BinOp(Expr):
+    """Arithmetic (``+ - * / ^``), comparison (``< <= > >= == !=``) or logic (``and or``)."""
+
+    op: str
+    left: Expr
+    right: Expr
+    op_span: Span | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class UnaryOp(Expr):
+    op: str  # "-", "+", "not"
+    operand: Expr
+
+
+# ---------------------------------------------------------------- statements
+
+
+@dataclass(frozen=True, eq=False)
+class Stmt:
+    span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class NamedStmt(Stmt):
+    name: str
+    name_span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class Robot(Stmt):
+    """``robot fr3``, ``robot arm = fr3`` or ``robot arm = "my.urdf"``."""
+
+    binding: str
+    binding_span: Span
+    target: str
+    target_span: Span
+    is_path: bool
+
+
+@dataclass(frozen=True, eq=False)
+class Import(Stmt):
+    names: tuple[tuple[str, Span], ...]
+    path: str
+    path_span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class FrameDecl(NamedStmt):
+    value: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class ParamDecl(NamedStmt):
+    value: Expr
+    lower: Expr | None = None
+    upper: Expr | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class LetDecl(NamedStmt):
+    value: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class Assign:
+    name: str
+    name_span: Span
+    value: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class ParamSet(NamedStmt):
+    items: tuple[Assign, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class PointDecl(NamedStmt):
+    value: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class RefDecl(NamedStmt):
+    default: Expr | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    kind: str  # "free" (in a frame), "along" (an axis), "within" (a plane)
+    target: Expr
+    span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class MassDecl(NamedStmt):
+    mass: Expr
+    motion: Motion
+    at: Expr | None = None
+    near: Expr | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Attach:
+    kind: str  # "between" (from a to b) or "on" (a coordinate expression)
+    exprs: tuple[Expr, ...]
+    span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class ComponentDecl(NamedStmt):
+    category: str
+    category_span: Span
+    kind: str
+    kind_span: Span
+    args: tuple[Arg, ...]
+    attach: Attach
+
+
+@dataclass(frozen=True, eq=False)
+class TypeSpec:
+    kind: str  # "point", "frame", "axis", "plane", "scalar", "vector", "dim"
+    unit: str | None
+    span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class TemplateParam:
+    name: str
+    name_span: Span
+    type: TypeSpec | None
+    default: Expr | None
+
+
+@dataclass(frozen=True, eq=False)
+class TemplateDecl(NamedStmt):
+    params: tuple[TemplateParam, ...]
+    body: tuple[Stmt, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class UseDecl(NamedStmt):
+    template: str
+    template_span: Span
+    args: tuple[Arg, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class Bind(Stmt):
+    """``r2 = r21`` in a mode body."""
+
+    name: str
+    name_span: Span
+    value: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class Toggle(Stmt):
+    """``enable X`` / ``disable X`` (mode bodies and switch actions)."""
+
+    on: bool
+    name: str
+    name_span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class ModeDecl(NamedStmt):
+    initial: bool
+    body: tuple[Stmt, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class Shift(Stmt):
+    frame: str
+    frame_span: Span
+    by: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class SetParam(Stmt):
+    name: str
+    name_span: Span
+    value: Expr
+
+
+@dataclass(frozen=True, eq=False)
+class Count(Stmt):
+    name: str
+    name_span: Span
+
+
+@dataclass(frozen=True, eq=False)
+class SwitchDecl(Stmt):
+    source: str
+    source_span: Span
+    target: str
+    target_span: Span
+    guard: Expr
+    priority: Expr | None
+    dwell: Expr | None
+    actions: tuple[Stmt, ...]
+
+
+@dataclass(eq=False)
+class Module:
+    """One parsed file."""
+
+    source: object  # Source
+    items: list[Stmt] = field(default_factory=list)

@@ -1,0 +1,434 @@
+"""Text -> syntax tree. ``parse(source)`` returns a :class:`nodes.Module` or raises
+:class:`DiagnosticError` with one located syntax error (parsing stops at the first one)."""
+
+from __future__ import annotations
+
+import functools
+import re
+from pathlib import Path
+
+from lark import Lark, Token, Transformer, v_args
+from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
+
+from . import nodes as n
+from .diagnostics import Diagnostic, DiagnosticError, did_you_mean
+from .source import Source, Span
+from .units import UNIT_PATTERN, UNITS
+
+_GRAMMAR = Path(__file__).with_name("grammar.lark")
+
+STATEMENT_KEYWORDS = (
+    "robot", "import", "frame", "param", "let", "paramset", "point", "ref", "mass",
+    "template", "use", "mode", "initial", "switch",
+)
+
+
+@functools.lru_cache(maxsize=1)
+def _parser() -> Lark:
+    grammar = _GRAMMAR.read_text().replace("__UNIT__", UNIT_PATTERN.replace("/", "\\/"))
+    return Lark(grammar, parser="lalr", lexer="contextual", propagate_positions=True,
+                maybe_placeholders=False, cache=True, start=["start", "value"])
+
+
+def parse(source: Source, start: str = "start"):
+    parser = _parser()
+    try:
+        tree = parser.parse(source.text, start=start)
+    except UnexpectedInput as exc:
+        diag = _misspelt_unit(source, exc) or _syntax_diagnostic(source, exc, parser)
+        raise DiagnosticError([diag]) from None
+    try:
+        return _Build(source).transform(tree)
+    except VisitError as exc:  # a bug in the builder, never a user error
+        raise exc.orig_exc from None
+
+
+def parse_expression(text: str, name: str = "<value>") -> tuple[n.Expr, Source]:
+    """Parse one value (``150 N/m``, ``(0, 0.6, 0.4) m``)."""
+    source = Source(name, text)
+    return parse(source, start="value"), source
+
+
+# ---------------------------------------------------------------- syntax errors
+
+_AFTER_VALUE = re.compile(r"(?:[0-9]|\))[ \t]*([A-Za-z][A-Za-z0-9_]*(?:[*/^][A-Za-z0-9_-]+)*)")
+
+
+def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
+    """A word right after a number or ')' that is not a unit, on the line of the error or the
+    one before: ``30 Nm``. The grammar reads it as the start of a component, so the parser
+    only fails later; name the real mistake instead."""
+    from .components import CATEGORIES
+
+    if isinstance(exc, UnexpectedCharacters):
+        return None
+    tok = getattr(exc, "token", None)
+    pos = tok.start_pos if tok is not None and tok.start_pos is not None else len(source.text)
+    if tok is None or tok.type == "$END":
+        pos = len(source.text)
+    line_start = source.text.rfind("\n", 0, max(source.text.rfind("\n", 0, pos), 0)) + 1
+    window = source.text[line_start:pos + 1]
+    for m in reversed(list(_AFTER_VALUE.finditer(window))):
+        word = m.group(1)
+        head = re.split(r"[*/^]", word)[0]
+        if head in CATEGORIES or head in STATEMENT_KEYWORDS or head in _WORDS:
+            continue
+        if word in UNITS:
+            continue
+        start = line_start + m.start(1)
+        if start >= pos:  # the unexpected token itself: the parser's message is the right one
+            continue
+        joined = _split_units(word)
+        close = f"did you mean '{joined}'?" if joined else did_you_mean(word, UNITS)
+        hint = (close + " " if close else "") + "units: " + " ".join(UNITS) + \
+            "; combine them with * / ^ and no spaces, e.g. N*s/m"
+        return Diagnostic("E103", f"unknown unit '{word}'", source.span(start, start + len(word)), hint=hint)
+    return None
+
+
+def _split_units(word: str) -> str | None:
+    """'Nm' -> 'N*m', 'Ns' -> 'N*s': a word that is unit names run together."""
+    best: dict[int, list[str]] = {0: []}
+    for i in range(len(word)):
+        if i not in best:
+            continue
+        for unit in UNITS:
+            if word.startswith(unit, i) and i + len(unit) not in best:
+                best[i + len(unit)] = best[i] + [unit]
+    parts = best.get(len(word))
+    return "*".join(parts) if parts and len(parts) > 1 else None
+
+
+_WORDS = {"from", "to", "on", "in", "at", "near", "when", "priority", "dwell", "by", "and", "or",
+          "not", "free", "slides", "along"}
+
+_READABLE = {
+    "NAME": "a name", "NUMBER": "a number", "STRING": 'a string ("...")', "UNIT": "a unit",
+    "BLANK": "'_'", "$END": "the end of the file",
+}
+
+
+def _terminal_text(name: str, parser: Lark) -> str:
+    if name in _READABLE:
+        return _READABLE[name]
+    for term in parser.terminals:
+        if term.name == name:
+            if term.pattern.type == "str":
+                return f"'{term.pattern.value}'"
+            break
+    return name.lower()
+
+
+_VALUE_START = {"NAME", "NUMBER", "LPAR", "MINUS"}
+
+
+def _describe_expected(expected: set[str], parser: Lark) -> str:
+    if _VALUE_START <= expected:
+        rest = expected - _VALUE_START - {"PLUS", "BLANK", "NOT"}
+        extra = [_terminal_text(t, parser) for t in sorted(rest)]
+        return "expected a value (a number, a name, '(' ...)" + (" or " + ", ".join(extra) if extra else "")
+    names = sorted(expected)
+    keywords = [t for t in names if t.lower() in STATEMENT_KEYWORDS]
+    if len(keywords) >= 6:
+        others = [t for t in names if t not in keywords]
+        parts = [_terminal_text(t, parser) for t in others if t != "SEMICOLON"]
+        statement = "a statement (robot, frame, param, point, mass, a component, mode, switch, ...)"
+        parts = [p for p in parts if p != "a name"] + [statement]
+        return "expected " + ", ".join(parts)
+    texts = [_terminal_text(t, parser) for t in names]
+    if len(texts) > 8:
+        texts = texts[:8] + ["..."]
+    return "expected " + (texts[0] if len(texts) == 1 else "one of " + ", ".join(texts))
+
+
+def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Diagnostic:
+    if isinstance(exc, UnexpectedCharacters):
+        pos = exc.pos_in_stream
+        ch = source.text[pos] if pos < len(source.text) else ""
+        shown = repr(ch) if ch and not ch.isprintable() else f"'{ch}'"
+        hint = "strings use double quotes" if ch == "'" else None
+        return Diagnostic("E101", f"unexpected character {shown}", source.span(pos, pos + 1), hint=hint)
+    if isinstance(exc, UnexpectedEOF) or (isinstance(exc, UnexpectedToken) and exc.token.type == "$END"):
+        expected = set(getattr(exc, "expected", []) or [])
+        end = len(source.text.rstrip())
+        message = "unexpected end of file" + ("; " + _describe_expected(expected, parser) if expected else "")
+        return Diagnostic("E102", message, source.span(max(end - 1, 0), end))
+    assert isinstance(exc, UnexpectedToken)
+    tok = exc.token
+    start = tok.start_pos if tok.start_pos is not None else 0
+    span = source.span(start, start + len(str(tok)))
+    shown = f"'{tok}'" if tok.type not in ("NAME", "NUMBER", "STRING") else f"{_READABLE[tok.type][2:]} '{tok}'"
+    expected = set(exc.expected or [])
+    before = source.text[:start].rstrip(" \t")
+    if tok.type == "NAME" and "UNIT" in expected and before[-1:].isdigit() | (before[-1:] == ")"):
+        joined = _split_units(str(tok))
+        close = f"did you mean '{joined}'? " if joined else ((did_you_mean(str(tok), UNITS) or "") + " ")
+        return Diagnostic("E103", f"unknown unit '{tok}'", span,
+                          hint=close.lstrip() + "units: " + " ".join(UNITS) + "; combine them with * / ^ and no spaces")
+    message = f"unexpected {shown}; {_describe_expected(expected, parser)}"
+    hint = None
+    if tok.type == "NAME" and str(tok) in UNITS and "UNIT" not in expected:
+        hint = "a unit goes right after a number, a vector or a point: '30 N/m', '(0, 0.2, 0) m'"
+    elif tok.type == "NAME" and str(tok) == "between":
+        hint = "components attach with 'from A to B' or 'on <coordinate>'"
+    elif tok.type == "NAME" and str(tok) in ("and", "or") and "EQUAL" not in expected:
+        hint = None
+    return Diagnostic("E100", message, span, hint=hint)
+
+
+# ---------------------------------------------------------------- tree -> nodes
+
+
+def _tok_span(source: Source, tok: Token) -> Span:
+    return source.span(tok.start_pos, tok.end_pos)
+
+
+@v_args(meta=True)
+class _Build(Transformer):
+    def __init__(self, source: Source):
+        super().__init__()
+        self.src = source
+
+    def _span(self, meta) -> Span:
+        if getattr(meta, "empty", True):
+            return self.src.span(0, 0)
+        return self.src.span(meta.start_pos, meta.end_pos)
+
+    def _t(self, tok: Token) -> Span:
+        return _tok_span(self.src, tok)
+
+    # statements
+    def value(self, meta, ch):
+        return ch[0]
+
+    def start(self, meta, items):
+        return n.Module(self.src, [i for i in items if isinstance(i, n.Stmt)])
+
+    def empty(self, meta, _):
+        return None
+
+    def robot_stmt(self, meta, ch):
+        target = ch[-1]
+        binding = ch[0] if len(ch) == 2 else (target if target.type == "NAME" else None)
+        is_path = target.type == "STRING"
+        bname = str(binding) if binding is not None else "robot"
+        bspan = self._t(binding) if binding is not None else self._t(target)
+        tval = str(target)[1:-1] if is_path else str(target)
+        return n.Robot(self._span(meta), bname, bspan, tval, self._t(target), is_path)
+
+    def import_stmt(self, meta, ch):
+        names = tuple((str(t), self._t(t)) for t in ch[:-1])
+        return n.Import(self._span(meta), names, str(ch[-1])[1:-1], self._t(ch[-1]))
+
+    def frame_stmt(self, meta, ch):
+        return n.FrameDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
+
+    def param_stmt(self, meta, ch):
+        lower = upper = None
+        if len(ch) == 3:
+            lower, upper = ch[2]
+        return n.ParamDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1], lower, upper)
+
+    def bounds(self, meta, ch):
+        return (ch[0], ch[1])
+
+    def let_stmt(self, meta, ch):
+        return n.LetDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
+
+    def paramset_stmt(self, meta, ch):
+        return n.ParamSet(self._span(meta), str(ch[0]), self._t(ch[0]), tuple(ch[1:]))
+
+    def assign(self, meta, ch):
+        return n.Assign(str(ch[0]), self._t(ch[0]), ch[1])
+
+    def point_stmt(self, meta, ch):
+        return n.PointDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
+
+    def ref_stmt(self, meta, ch):
+        return n.RefDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1] if len(ch) > 1 else None)
+
+    def mass_stmt(self, meta, ch):
+        at = near = None
+        for extra in ch[3:]:
+            if extra[0] == "at":
+                at = extra[1]
+            else:
+                near = extra[1]
+        return n.MassDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1], ch[2], at, near)
+
+    def free(self, meta, ch):
+        return n.Motion("free", ch[0], self._span(meta))
+
+    def along(self, meta, ch):
+        return n.Motion("along", ch[0], self._span(meta))
+
+    def within(self, meta, ch):
+        return n.Motion("within", ch[0], self._span(meta))
+
+    def at_clause(self, meta, ch):
+        return ("at", ch[0])
+
+    def near_clause(self, meta, ch):
+        return ("near", ch[0])
+
+    def component_stmt(self, meta, ch):
+        cat, name, kind = ch[0], ch[1], ch[2]
+        args = ch[3] if len(ch) == 5 else ()
+        return n.ComponentDecl(self._span(meta), str(name), self._t(name), str(cat), self._t(cat),
+                               str(kind), self._t(kind), tuple(args), ch[-1])
+
+    def between(self, meta, ch):
+        return n.Attach("between", (ch[0], ch[1]), self._span(meta))
+
+    def on(self, meta, ch):
+        return n.Attach("on", (ch[0],), self._span(meta))
+
+    def template_stmt(self, meta, ch):
+        name, rest = ch[0], ch[1:]
+        params: tuple = ()
+        if rest and isinstance(rest[0], list):
+            params, rest = tuple(rest[0]), rest[1:]
+        body = tuple(s for s in rest if isinstance(s, n.Stmt))
+        return n.TemplateDecl(self._span(meta), str(name), self._t(name), params, body)
+
+    def tparams(self, meta, ch):
+        return list(ch)
+
+    def tparam(self, meta, ch):
+        name, rest = ch[0], ch[1:]
+        typ = next((c for c in rest if isinstance(c, n.TypeSpec)), None)
+        default = next((c for c in rest if isinstance(c, n.Expr)), None)
+        return n.TemplateParam(str(name), self._t(name), typ, default)
+
+    def t_point(self, meta, ch):
+        return n.TypeSpec("point", None, self._span(meta))
+
+    def t_frame(self, meta, ch):
+        return n.TypeSpec("frame", None, self._span(meta))
+
+    def t_name(self, meta, ch):
+        return n.TypeSpec(str(ch[0]), None, self._span(meta))
+
+    def t_dim(self, meta, ch):
+        return n.TypeSpec("dim", str(ch[0]), self._span(meta))
+
+    def t_dimless(self, meta, ch):
+        return n.TypeSpec("dim", None if str(ch[0]) == "1" else "?" + str(ch[0]), self._span(meta))
+
+    def use_stmt(self, meta, ch):
+        args = ch[2] if len(ch) == 3 else ()
+        return n.UseDecl(self._span(meta), str(ch[0]), self._t(ch[0]), str(ch[1]), self._t(ch[1]), tuple(args))
+
+    def initial(self, meta, ch):
+        return True
+
+    def mode_stmt(self, meta, ch):
+        initial = bool(ch) and ch[0] is True
+        rest = ch[1:] if initial else ch
+        name = rest[0]
+        body = tuple(rest[1]) if len(rest) > 1 else ()
+        return n.ModeDecl(self._span(meta), str(name), self._t(name), initial, body)
+
+    def mode_body(self, meta, ch):
+        return list(ch)
+
+    def bind(self, meta, ch):
+        return n.Bind(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
+
+    def enable(self, meta, ch):
+        return n.Toggle(self._span(meta), True, str(ch[0]), self._t(ch[0]))
+
+    def disable(self, meta, ch):
+        return n.Toggle(self._span(meta), False, str(ch[0]), self._t(ch[0]))
+
+    def switch_stmt(self, meta, ch):
+        source, target, guard, rest = ch[0], ch[1], ch[2], ch[3:]
+        priority = dwell = None
+        actions: tuple = ()
+        for r in rest:
+            if isinstance(r, tuple) and r[0] == "priority":
+                priority = r[1]
+            elif isinstance(r, tuple) and r[0] == "dwell":
+                dwell = r[1]
+            elif isinstance(r, list):
+                actions = tuple(r)
+        return n.SwitchDecl(self._span(meta), str(source), self._t(source), str(target), self._t(target),
+                            guard, priority, dwell, actions)
+
+    def priority(self, meta, ch):
+        return ("priority", ch[0])
+
+    def dwell(self, meta, ch):
+        return ("dwell", ch[0])
+
+    def action_block(self, meta, ch):
+        return list(ch)
+
+    def shift(self, meta, ch):
+        return n.Shift(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
+
+    def set_param(self, meta, ch):
+        return n.SetParam(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
+
+    def count(self, meta, ch):
+        return n.Count(self._span(meta), str(ch[0]), self._t(ch[0]))
+
+    # expressions
+    def _bin(op):  # noqa: N805 - a factory for the methods below
+        def method(self, meta, ch):
+            return n.BinOp(self._span(meta), op, ch[0], ch[1])
+
+        return method
+
+    or_op, and_op = _bin("or"), _bin("and")
+    lt, le, gt, ge, eq, ne = _bin("<"), _bin("<="), _bin(">"), _bin(">="), _bin("=="), _bin("!=")
+    add, sub, mul, div, pow = _bin("+"), _bin("-"), _bin("*"), _bin("/"), _bin("^")
+    del _bin
+
+    def not_op(self, meta, ch):
+        return n.UnaryOp(self._span(meta), "not", ch[0])
+
+    def neg(self, meta, ch):
+        return n.UnaryOp(self._span(meta), "-", ch[0])
+
+    def pos(self, meta, ch):
+        return n.UnaryOp(self._span(meta), "+", ch[0])
+
+    def attr(self, meta, ch):
+        return n.Attr(self._span(meta), ch[0], str(ch[1]), self._t(ch[1]))
+
+    def number(self, meta, ch):
+        unit = ch[1] if len(ch) > 1 else None
+        return n.Number(self._span(meta), float(ch[0]), str(unit) if unit else None,
+                        self._t(unit) if unit else None)
+
+    def name(self, meta, ch):
+        return n.Name(self._span(meta), str(ch[0]))
+
+    def call(self, meta, ch):
+        callee, rest = ch[0], ch[1:]
+        args: tuple = ()
+        unit = None
+        for r in rest:
+            if isinstance(r, list):
+                args = tuple(r)
+            elif isinstance(r, Token) and r.type == "UNIT":
+                unit = r
+        name = callee.id if isinstance(callee, n.Name) else callee.span.text
+        target = None if isinstance(callee, n.Name) else callee
+        return n.Call(self._span(meta), name, callee.span, args,
+                      str(unit) if unit else None, self._t(unit) if unit else None, target)
+
+    def vector(self, meta, ch):
+        unit = ch[3] if len(ch) > 3 else None
+        return n.Vector(self._span(meta), (ch[0], ch[1], ch[2]), str(unit) if unit else None,
+                        self._t(unit) if unit else None)
+
+    def blank(self, meta, ch):
+        return n.Blank(self._span(meta))
+
+    def arglist(self, meta, ch):
+        return [c if isinstance(c, n.Arg) else n.Arg(c) for c in ch]
+
+    def kwarg(self, meta, ch):
+        return n.Arg(ch[1], str(ch[0]), self._t(ch[0]))

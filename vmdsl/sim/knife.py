@@ -1,0 +1,470 @@
+"""Knife files (``robots/knives/<name>.toml``): a parametric rock-chop knife and its mount.
+
+Geometry lives in the *spine frame* S of the knife: origin on the spine where the printed mount
+clamps the blade, x normal to the blade plane, y along the spine towards the tip, z up (away
+from the edge). The scene places S in the robot's ``knife_mount`` frame (see
+:mod:`vmdsl.sim.scene`); for the bundled knives the two coincide.
+
+The blade outline is the spine (a straight line at z = 0 from the heel to the tip), the heel
+(a vertical line of height ``blade.height``) and the edge: one circular arc of radius
+``blade.belly_radius`` through the heel's edge point and the tip. The arc's lowest point lies
+between heel and tip, so the blade rolls on its belly. In MuJoCo the edge is a thin cylinder
+(a disk) of that radius: disks roll on a box without sticking (capsule chains and hull meshes
+catch on their corners).
+
+This module also holds the small dotted-key TOML schema helper shared with scene files.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+REPO_KNIVES = Path(__file__).resolve().parent.parent.parent / "robots" / "knives"
+
+
+class SceneError(Exception):
+    """A scene or knife file (or an override) is invalid; the message says why and what fits."""
+
+
+# --------------------------------------------------------------------------------------------
+# Dotted-key schema (shared with scene files)
+
+
+@dataclass(frozen=True)
+class Field:
+    """One key of a TOML schema.
+
+    default: value used when the file omits the key (None: the key is required);
+    kind: ``float`` | ``int`` | ``str`` | ``bool`` | ``vec2`` | ``vec3``;
+    doc: one line with the unit, shown in error messages;
+    check: optional ``value -> error message or None``.
+    """
+
+    default: object
+    kind: str
+    doc: str
+    check: Callable[[object], str | None] | None = None
+
+
+def positive(v) -> str | None:
+    return None if all(x > 0 for x in np.atleast_1d(v)) else "must be > 0"
+
+
+def nonnegative(v) -> str | None:
+    return None if all(x >= 0 for x in np.atleast_1d(v)) else "must be >= 0"
+
+
+def flatten(table: dict, prefix: str = "") -> dict[str, object]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (arrays are leaves)."""
+    out: dict[str, object] = {}
+    for key, value in table.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def unknown_key_message(where: str, key: str, valid: list[str]) -> str:
+    close = difflib.get_close_matches(key, valid, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    return f"{where}: unknown key {key!r}{hint}; valid keys: {', '.join(valid)}"
+
+
+def coerce(where: str, key: str, field: Field, value: object) -> object:
+    """Check one value against its field; return it in canonical Python form."""
+
+    def bad(msg: str) -> SceneError:
+        return SceneError(f"{where}: {key} = {value!r} {msg} ({field.doc})")
+
+    kind = field.kind
+    if kind in ("float", "int"):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad(f"must be a number")
+        if kind == "int" and float(value) != int(value):
+            raise bad("must be an integer")
+        out: object = int(value) if kind == "int" else float(value)
+        if not math.isfinite(float(out)):
+            raise bad("must be finite")
+    elif kind == "str":
+        if not isinstance(value, str):
+            raise bad("must be a string")
+        out = value
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise bad("must be true or false")
+        out = value
+    elif kind in ("vec2", "vec3"):
+        n = int(kind[-1])
+        if (
+            not isinstance(value, (list, tuple, np.ndarray))
+            or len(value) != n
+            or any(isinstance(x, bool) or not isinstance(x, (int, float, np.number)) for x in value)
+        ):
+            raise bad(f"must be a list of {n} numbers")
+        out = tuple(float(x) for x in value)
+        if not all(math.isfinite(x) for x in out):
+            raise bad("must be finite")
+    else:  # pragma: no cover - schema bug
+        raise ValueError(f"unknown field kind {kind!r}")
+    if field.check is not None:
+        msg = field.check(out)
+        if msg:
+            raise bad(msg)
+    return out
+
+
+def resolve(
+    where: str,
+    schema: dict[str, Field],
+    values: dict[str, object],
+    overrides: dict[str, object] | None = None,
+    override_where: str = "override",
+) -> dict[str, object]:
+    """Validate file values and overrides (both dotted) against ``schema``; fill defaults."""
+    valid = list(schema)
+    out: dict[str, object] = {}
+    for source, table in ((where, values), (override_where, overrides or {})):
+        for key, value in table.items():
+            if key not in schema:
+                raise SceneError(unknown_key_message(source, key, valid))
+            out[key] = coerce(source, key, schema[key], value)
+    for key, field in schema.items():
+        if key not in out:
+            if field.default is None:
+                raise SceneError(f"{where}: missing key {key!r} ({field.doc})")
+            out[key] = coerce(where, key, field, field.default)
+    return out
+
+
+def read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise SceneError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{path}: {exc}") from None
+
+
+def find_file(name_or_path: str | Path, folder: Path, what: str, base: Path | None = None) -> Path:
+    """A ``.toml`` path (relative to ``base`` or the working directory) or a name in ``folder``."""
+    text = str(name_or_path)
+    if text.endswith(".toml") or "/" in text or "\\" in text:
+        candidates = [Path(text)]
+        if base is not None and not Path(text).is_absolute():
+            candidates.insert(0, base / text)
+        for candidate in candidates:
+            if candidate.is_file():
+                return candidate.resolve()
+        raise SceneError(f"{what} file not found: {text}")
+    candidate = folder / f"{text}.toml"
+    if candidate.is_file():
+        return candidate.resolve()
+    known = ", ".join(sorted(p.stem for p in folder.glob("*.toml"))) or "none"
+    raise SceneError(f"no {what} {text!r} in {folder} (available: {known})")
+
+
+# --------------------------------------------------------------------------------------------
+# Mass properties
+
+
+@dataclass(frozen=True)
+class MassProperties:
+    """A rigid body's mass [kg], centre of mass ``com`` [m] and inertia about the COM
+    [kg*m^2], both in one reference frame."""
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+    def __add__(self, other: "MassProperties") -> "MassProperties":
+        m = self.mass + other.mass
+        com = (self.mass * self.com + other.mass * other.com) / m
+        inertia = self.shifted(com) + other.shifted(com)
+        return MassProperties(m, com, inertia)
+
+    def shifted(self, point: np.ndarray) -> np.ndarray:
+        """Inertia about ``point`` (parallel-axis theorem) [kg*m^2]."""
+        d = self.com - np.asarray(point, dtype=float)
+        return self.inertia + self.mass * (d @ d * np.eye(3) - np.outer(d, d))
+
+    def transformed(self, rot: np.ndarray, pos: np.ndarray) -> "MassProperties":
+        """The same body seen from a frame in which this one has rotation ``rot`` and
+        origin ``pos``."""
+        return MassProperties(self.mass, rot @ self.com + pos, rot @ self.inertia @ rot.T)
+
+
+def box_mass(mass: float, full_size, center) -> MassProperties:
+    """A solid box with edges ``full_size`` [m] along the frame axes."""
+    a, b, c = (float(s) for s in full_size)
+    inertia = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+    return MassProperties(mass, np.asarray(center, dtype=float), inertia)
+
+
+def cylinder_mass(mass: float, radius: float, height: float, center) -> MassProperties:
+    """A solid cylinder with its axis along the frame's z axis."""
+    ixx = mass * (3 * radius**2 + height**2) / 12.0
+    inertia = np.diag([ixx, ixx, mass * radius**2 / 2.0])
+    return MassProperties(mass, np.asarray(center, dtype=float), inertia)
+
+
+def plate_mass(mass: float, outline_yz: np.ndarray, thickness: float) -> MassProperties:
+    """A flat plate of uniform density in the y-z plane (x = 0 mid-plane), bounded by the
+    counter-clockwise polygon ``outline_yz`` (n, 2) [m]; exact polygon integrals."""
+    y, z = outline_yz[:, 0], outline_yz[:, 1]
+    y1, z1 = np.roll(y, -1), np.roll(z, -1)
+    c = y * z1 - y1 * z
+    area = c.sum() / 2.0
+    if area <= 0:
+        raise ValueError("plate outline must be counter-clockwise and non-degenerate")
+    cy = ((y + y1) * c).sum() / (6 * area)
+    cz = ((z + z1) * c).sum() / (6 * area)
+    iyy = ((y * y + y * y1 + y1 * y1) * c).sum() / 12.0  # integral of y^2 dA
+    izz = ((z * z + z * z1 + z1 * z1) * c).sum() / 12.0  # integral of z^2 dA
+    iyz = ((y * z1 + 2 * y * z + 2 * y1 * z1 + y1 * z) * c).sum() / 24.0
+    sigma = mass / area
+    t2 = mass * thickness**2 / 12.0
+    about_origin = np.array(
+        [
+            [sigma * (iyy + izz), 0.0, 0.0],
+            [0.0, sigma * izz + t2, -sigma * iyz],
+            [0.0, -sigma * iyz, sigma * iyy + t2],
+        ]
+    )
+    com = np.array([0.0, cy, cz])
+    inertia = about_origin - mass * (com @ com * np.eye(3) - np.outer(com, com))
+    return MassProperties(mass, com, inertia)
+
+
+# --------------------------------------------------------------------------------------------
+# The knife
+
+KNIFE_SCHEMA: dict[str, Field] = {
+    "name": Field("", "str", "knife name"),
+    "description": Field("", "str", "one line"),
+    "blade.length": Field(None, "float", "heel to tip along the spine [m]", positive),
+    "blade.height": Field(None, "float", "spine to edge at the heel [m]", positive),
+    "blade.belly_radius": Field(None, "float", "radius of the edge arc [m]", positive),
+    "blade.thickness": Field(0.002, "float", "blade thickness [m]", positive),
+    "blade.heel": Field(None, "float", "heel position along the spine frame y [m]"),
+    "blade.mass": Field(None, "float", "blade mass [kg]", positive),
+    "handle.length": Field(0.12, "float", "handle length from the heel [m]", positive),
+    "handle.height": Field(0.025, "float", "handle height [m]", positive),
+    "handle.width": Field(0.02, "float", "handle width [m]", positive),
+    "handle.drop": Field(0.01, "float", "handle axis below the spine [m]"),
+    "handle.mass": Field(0.05, "float", "handle mass [kg]", nonnegative),
+    "mount.offset": Field(0.10, "float", "flange to spine along the flange axis [m]", positive),
+    "mount.mass": Field(0.04, "float", "printed adapter mass (tool side) [kg]", nonnegative),
+    "mount.size": Field((0.03, 0.05), "vec2", "adapter cross-section x, y [m]", positive),
+    "sensor.height": Field(0.0375, "float", "wrist F/T sensor height [m]", positive),
+    "sensor.radius": Field(0.0375, "float", "wrist F/T sensor radius [m]", positive),
+    "sensor.mass": Field(0.30, "float", "wrist F/T sensor mass (flange side) [kg]", positive),
+}
+
+#: Number of straight segments approximating the edge arc in outlines and meshes.
+ARC_SEGMENTS = 48
+
+
+@dataclass(frozen=True)
+class Knife:
+    """A loaded knife. Lengths [m], masses [kg]; positions in the spine frame S.
+
+    Derived geometry: ``belly_center`` (y, z) of the edge circle, ``low_point`` (y, z) of the
+    edge's lowest point, ``tip`` and ``heel_edge`` (y, z) [m].
+    """
+
+    name: str
+    description: str
+    source: Path | None
+    length: float
+    height: float
+    belly_radius: float
+    thickness: float
+    heel: float
+    blade_mass: float
+    handle_length: float
+    handle_height: float
+    handle_width: float
+    handle_drop: float
+    handle_mass: float
+    mount_offset: float
+    mount_mass: float
+    mount_size: tuple[float, float]
+    sensor_height: float
+    sensor_radius: float
+    sensor_mass: float
+
+    @property
+    def tip(self) -> np.ndarray:
+        return np.array([self.heel + self.length, 0.0])
+
+    @property
+    def heel_edge(self) -> np.ndarray:
+        return np.array([self.heel, -self.height])
+
+    @property
+    def belly_center(self) -> np.ndarray:
+        p, q = self.heel_edge, self.tip
+        chord = q - p
+        c = float(np.hypot(*chord))
+        normal = np.array([-chord[1], chord[0]]) / c
+        return (p + q) / 2 + normal * math.sqrt(self.belly_radius**2 - c * c / 4)
+
+    @property
+    def low_point(self) -> np.ndarray:
+        yc, zc = self.belly_center
+        return np.array([yc, zc - self.belly_radius])
+
+    def edge_angles(self) -> tuple[float, float]:
+        """Angles [rad] of heel-edge and tip on the edge circle, measured from straight down
+        (positive towards the tip)."""
+        yc, zc = self.belly_center
+        heel = math.atan2(self.heel - yc, zc + self.height)
+        tip = math.atan2(self.heel + self.length - yc, zc)
+        return heel, tip
+
+    def edge_points(self, n: int = ARC_SEGMENTS + 1) -> np.ndarray:
+        """``n`` points along the edge from heel to tip, (n, 3) in the spine frame [m]."""
+        a0, a1 = self.edge_angles()
+        phi = np.linspace(a0, a1, n)
+        yc, zc = self.belly_center
+        r = self.belly_radius
+        return np.column_stack([np.zeros(n), yc + r * np.sin(phi), zc - r * np.cos(phi)])
+
+    def outline(self) -> np.ndarray:
+        """Blade outline (spine, heel, edge) as a counter-clockwise (y, z) polygon [m]."""
+        edge = self.edge_points()[:, 1:]
+        heel_top = np.array([[self.heel, 0.0]])
+        # heel top -> heel edge -> along the edge -> tip (last edge point), closed by the spine
+        return np.vstack([heel_top, edge])
+
+    def blade_mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """The blade as a closed triangle mesh: (vertices (2n, 3) [m], faces (m, 3) int),
+        the outline extruded by ``thickness`` along x, faces wound outwards."""
+        poly = self.outline()
+        n = len(poly)
+        h = self.thickness / 2
+        verts = np.vstack(
+            [
+                np.column_stack([np.full(n, h), poly]),  # +x side
+                np.column_stack([np.full(n, -h), poly]),  # -x side
+            ]
+        )
+        faces = []
+        for i in range(1, n - 1):  # the outline is convex: fans
+            faces.append((0, i, i + 1))  # +x face, counter-clockwise seen from +x
+            faces.append((n, n + i + 1, n + i))
+        for i in range(n):
+            j = (i + 1) % n
+            faces.append((i, n + i, n + j))
+            faces.append((i, n + j, j))
+        return verts, np.asarray(faces, dtype=np.int32)
+
+    def handle_center(self) -> np.ndarray:
+        """Centre of the handle box in the spine frame [m]."""
+        return np.array([0.0, self.heel - self.handle_length / 2, -self.handle_drop])
+
+    def tool_mass(self) -> MassProperties:
+        """Mass properties of everything below the sensor's measuring face (adapter, blade,
+        handle), in the spine frame."""
+        blade = plate_mass(self.blade_mass, self.outline(), self.thickness)
+        handle = box_mass(
+            self.handle_mass,
+            (self.handle_width, self.handle_length, self.handle_height),
+            self.handle_center(),
+        )
+        parts = blade + handle
+        if self.mount_mass > 0:
+            center, size = self.adapter_box()
+            parts = parts + box_mass(self.mount_mass, size, center)
+        return parts
+
+    def sensor_mass_properties(self) -> MassProperties:
+        """The F/T sensor body (flange side of the measuring face), in the spine frame."""
+        center = np.array([0.0, 0.0, self.mount_offset - self.sensor_height / 2])
+        return cylinder_mass(self.sensor_mass, self.sensor_radius, self.sensor_height, center)
+
+    @property
+    def sensor_face(self) -> np.ndarray:
+        """The wrench reference point (sensor measuring face centre) in the spine frame [m]."""
+        return np.array([0.0, 0.0, self.mount_offset - self.sensor_height])
+
+    def adapter_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, full size) of the printed adapter between the sensor face and the spine,
+        in the spine frame [m]."""
+        h = self.mount_offset - self.sensor_height
+        return np.array([0.0, 0.0, h / 2]), np.array([self.mount_size[0], self.mount_size[1], h])
+
+
+def belly_radius_range(length: float, height: float) -> tuple[float, float]:
+    """Radii [m] for which the edge arc through heel-edge and tip stays under the spine and has
+    its lowest point between heel and tip: ((L^2+H^2)/(2L), (L^2+H^2)/(2H))."""
+    s = length**2 + height**2
+    return s / (2 * length), s / (2 * height)
+
+
+def load_knife(name_or_path: str | Path, overrides: dict[str, object] | None = None,
+               base: Path | None = None) -> Knife:
+    """Load ``robots/knives/<name>.toml`` or a knife file by path.
+
+    overrides: dotted keys such as ``{"blade.belly_radius": 0.25}``; unknown keys raise
+    :class:`SceneError` listing the valid ones. base: directory for relative paths.
+    """
+    path = find_file(name_or_path, REPO_KNIVES, "knife", base)
+    values = resolve(str(path), KNIFE_SCHEMA, flatten(read_toml(path)), overrides, "knife override")
+    return knife_from_values(values, path)
+
+
+def knife_from_values(v: dict[str, object], source: Path | None) -> Knife:
+    where = str(source) if source else "knife"
+    length, height, radius = v["blade.length"], v["blade.height"], v["blade.belly_radius"]
+    lo, hi = belly_radius_range(length, height)
+    if not lo <= radius < hi:
+        raise SceneError(
+            f"{where}: blade.belly_radius = {radius} m does not fit a {length} m long, "
+            f"{height} m high blade; valid: {lo:.4f} <= belly_radius < {hi:.4f} m (smaller "
+            f"bends the edge above the spine, larger puts its lowest point behind the heel)"
+        )
+    if v["mount.offset"] <= v["sensor.height"]:
+        raise SceneError(
+            f"{where}: mount.offset = {v['mount.offset']} m must exceed sensor.height = "
+            f"{v['sensor.height']} m (the adapter sits between sensor and spine)"
+        )
+    if v["handle.drop"] + v["handle.height"] / 2 > height:
+        raise SceneError(f"{where}: the handle reaches below the heel's edge; lower handle.drop")
+    if v["blade.thickness"] >= height:
+        raise SceneError(f"{where}: blade.thickness must be much smaller than blade.height")
+    return Knife(
+        name=v["name"] or (source.stem if source else "knife"),
+        description=v["description"],
+        source=source,
+        length=length,
+        height=height,
+        belly_radius=radius,
+        thickness=v["blade.thickness"],
+        heel=v["blade.heel"],
+        blade_mass=v["blade.mass"],
+        handle_length=v["handle.length"],
+        handle_height=v["handle.height"],
+        handle_width=v["handle.width"],
+        handle_drop=v["handle.drop"],
+        handle_mass=v["handle.mass"],
+        mount_offset=v["mount.offset"],
+        mount_mass=v["mount.mass"],
+        mount_size=v["mount.size"],
+        sensor_height=v["sensor.height"],
+        sensor_radius=v["sensor.radius"],
+        sensor_mass=v["sensor.mass"],
+    )
+
+
+def available_knives() -> list[str]:
+    return sorted(p.stem for p in REPO_KNIVES.glob("*.toml"))

@@ -1,0 +1,686 @@
+"""The simulated plant: an FR3 (or any profile) with the knife on its flange, a cutting board
+and a wrist force/torque sensor, stepped in MuJoCo at the robot's control rate.
+
+Semantics, matching the real arm's torque interface:
+
+- ``step(tau_user)`` takes the *user* torque [N*m] (gravity excluded), clips it to ``tau_max``,
+  limits its rate to ``dtau_max`` [N*m/s] relative to the previously applied torque, holds it
+  for one control period (1 ms) and advances the physics by that period.
+- Gravity of robot and knife is compensated inside MuJoCo (``body.gravcomp = 1`` on every
+  body): exact for the modelled masses, applied at the joints (so the wrist sensor still feels
+  the knife's weight), outside the user torque limits, and free of per-tick Python work. The
+  real arm does the same with its model plus the configured end-effector load.
+- The wrist sensor samples every ``1 / sensor.rate`` s and holds the sample in between.
+
+    plant = Plant(load_scene("rock_chop"), seed=0)
+    plant.reset()                      # automatic start pose
+    while plant.time < 5.0:
+        plant.step(controller(plant.q, plant.dq))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from vmdsl.geometry import Shape
+from vmdsl.sim.knife import SceneError
+from vmdsl.sim.scene import Scene
+
+#: Mesh formats MuJoCo reads; URDF geoms with other meshes (e.g. .dae) are dropped (they are
+#: decoration only: robot geoms never collide).
+MESH_FORMATS = (".stl", ".obj", ".msh")
+
+_INTEGRATOR = {
+    "euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+}
+
+#: Sensor noise is drawn this many samples at a time (same seed, same sequence).
+NOISE_BLOCK = 256
+
+#: Collision bits: only the blade's edge disk (contype) meets the board (conaffinity).
+BLADE_BIT = 1
+
+
+class PlantFault(Exception):
+    """The simulation left the robot's safe envelope, like a reflex on the real arm.
+
+    reason: ``non_finite`` | ``bad_command`` | ``joint_position_limit`` |
+    ``joint_velocity_limit``; time: simulated time [s]; joint: joint name or None.
+    """
+
+    def __init__(self, reason: str, message: str, time: float, joint: str | None = None):
+        super().__init__(message)
+        self.reason = reason
+        self.message = message
+        self.time = time
+        self.joint = joint
+
+
+@dataclass(frozen=True)
+class BladeContact:
+    """The blade-board contact of the last physics step (all zeros/None if none).
+
+    point: world position [m]; point_knife: the same point in the knife frame K [m];
+    normal_force [N] (board on blade, >= 0); tangential_force: world vector [N];
+    penetration [m] (>= 0 when touching).
+    """
+
+    in_contact: bool
+    point: np.ndarray
+    point_knife: np.ndarray
+    normal_force: float
+    tangential_force: np.ndarray
+    penetration: float
+
+
+@dataclass
+class PlantState:
+    """Everything needed to restart a plant exactly (MuJoCo integration state, torque rate
+    limiter, sensor hold, sensor noise generator)."""
+
+    mj_state: np.ndarray
+    tick: int
+    applied: np.ndarray
+    wrench: np.ndarray
+    wrench_fresh: bool
+    rng_state: dict
+    noise: np.ndarray
+    noise_next: int
+
+
+# --------------------------------------------------------------------------------------------
+# Model construction
+
+
+def _quat(rot: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot, dtype=float).reshape(-1))
+    return q
+
+
+def _resolve_mesh(file: str, scene: Scene, urdf_dir: Path) -> Path | None:
+    profile = scene.profile
+    candidates: list[Path] = []
+    if file.startswith("package://"):
+        rest = file[len("package://"):]
+        candidates += [Path(d) / rest for d in profile.package_dirs]
+    else:
+        path = Path(file)
+        candidates += [path] if path.is_absolute() else [
+            urdf_dir / path, Path(profile.mesh_root) / path, Path(profile.mesh_root) / path.name
+        ]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def build_spec(scene: Scene) -> mujoco.MjSpec:
+    """The scene as an editable :class:`mujoco.MjSpec` (compile it yourself to add things).
+
+    From the profile's URDF: the bodies below the knife link (hand, fingers) and every
+    equality (finger mimic) are deleted; joint damping/armature/frictionloss come from the
+    profile; MuJoCo joint limits are off (leaving the range is a :class:`PlantFault`); one
+    motor per joint. Added: an F/T sensor body and a ``knife`` body (explicit inertia) on the
+    knife link, sites ``flange``, ``wrist``, ``knife_frame``, ``knife_tip``, ``knife_heel``,
+    the board (the only thing the blade's edge disk collides with), riser and food region
+    (visual).
+    """
+    profile = scene.profile
+    urdf = Path(profile.urdf_path)
+    try:
+        spec = mujoco.MjSpec.from_file(str(urdf))
+    except Exception as exc:  # mujoco raises ValueError with the parser message
+        raise SceneError(f"MuJoCo cannot read {urdf}: {exc}") from None
+    spec.modelname = f"vmdsl_{scene.name}"
+    spec.compiler.discardvisual = False  # keep visual geoms (the URDF importer drops them)
+    link = scene.knife_link
+    try:
+        link_body = spec.body(link)
+    except Exception:
+        link_body = None
+    if link_body is None:
+        raise SceneError(f"knife link {link!r} is not a body of {urdf.name}")
+
+    for eq in list(spec.equalities):
+        spec.delete(eq)
+    for child in list(link_body.bodies):
+        spec.delete(child)
+    link_body.fuse = 0  # keep the knife link as a body: shapes are placed in its frame
+
+    names = {j.name for j in spec.joints}
+    extra = sorted(names - set(profile.joint_names))
+    missing = [j for j in profile.joint_names if j not in names]
+    if extra or missing:
+        raise SceneError(
+            f"{urdf.name}: joints {extra} are not controlled by profile {profile.name!r} "
+            f"(or {missing} are missing); lock or remove them"
+        )
+    for i, jname in enumerate(profile.joint_names):
+        joint = spec.joint(jname)
+        joint.damping = [float(profile.damping[i]), 0.0, 0.0]
+        joint.armature = float(profile.armature[i])
+        joint.frictionloss = float(profile.frictionloss[i])
+        joint.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+        joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        act = spec.add_actuator(name=jname, target=jname,
+                                trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_motor()
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+
+    for geom in list(spec.geoms):
+        geom.contype = 0
+        geom.conaffinity = 0
+        geom.group = 2
+    used = {g.meshname for g in spec.geoms}
+    for mesh in list(spec.meshes):
+        found = _resolve_mesh(mesh.file, scene, urdf.parent)
+        if mesh.name not in used:
+            spec.delete(mesh)
+        elif found is None or found.suffix.lower() not in MESH_FORMATS:
+            for geom in [g for g in spec.geoms if g.meshname == mesh.name]:
+                spec.delete(geom)
+            spec.delete(mesh)
+        else:
+            mesh.file = str(found)
+    spec.meshdir = ""
+
+    _add_knife(spec, scene, link_body)
+    _add_world(spec, scene)
+    for body in spec.bodies:
+        if body.name != "world":
+            body.gravcomp = 1.0
+
+    opt = spec.option
+    opt.timestep = scene.physics.timestep
+    opt.integrator = _INTEGRATOR[scene.physics.integrator]
+    opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # report NaN, do not hide it
+    if scene.physics.integrator == "euler":
+        # Joint damping explicitly: h * b / (M + armature) < 2e-3 here, so the implicit
+        # damping factorisation (1.5 us a step) buys nothing.
+        opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    return spec
+
+
+def _add_knife(spec: mujoco.MjSpec, scene: Scene, link_body) -> None:
+    k = scene.knife
+    rot, pos = scene.spine_frame()
+    quat = _quat(rot)
+    c = scene.contact
+
+    sensor = link_body.add_body(name="ft_sensor", pos=pos, quat=quat)
+    smp = k.sensor_mass_properties()
+    _set_inertia(sensor, smp)
+    sensor.add_geom(name="ft_sensor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                    size=[k.sensor_radius, k.sensor_height / 2, 0], pos=smp.com,
+                    rgba=[0.25, 0.25, 0.28, 1], contype=0, conaffinity=0, group=1)
+
+    knife = link_body.add_body(name="knife", pos=pos, quat=quat)
+    knife.fuse = 0  # the wrist sensor measures the wrench between this body and the link
+    _set_inertia(knife, k.tool_mass())
+    center, size = k.adapter_box()
+    knife.add_geom(name="knife_mount", type=mujoco.mjtGeom.mjGEOM_BOX, size=size / 2,
+                   pos=center, rgba=[0.9, 0.9, 0.85, 1], contype=0, conaffinity=0, group=1)
+    verts, faces = k.blade_mesh()
+    spec.add_mesh(name="knife_blade", uservert=verts.reshape(-1).tolist(),
+                  userface=faces.reshape(-1).tolist())
+    knife.add_geom(name="knife_blade", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="knife_blade",
+                   rgba=[0.8, 0.82, 0.85, 1], contype=0, conaffinity=0, group=1)
+    knife.add_geom(name="knife_handle", type=mujoco.mjtGeom.mjGEOM_BOX,
+                   size=[k.handle_width / 2, k.handle_length / 2, k.handle_height / 2],
+                   pos=k.handle_center(), rgba=[0.15, 0.1, 0.08, 1], contype=0,
+                   conaffinity=0, group=1)
+    yc, zc = k.belly_center
+    knife.add_geom(name="knife_edge", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                   size=[k.belly_radius, k.thickness / 2, 0], pos=[0, yc, zc],
+                   quat=_quat(np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])),
+                   contype=BLADE_BIT, conaffinity=0, condim=3,
+                   friction=[c.friction, 0.0, 0.0], solref=list(c.solref),
+                   solimp=list(c.solimp) + [0.5, 2.0], rgba=[1, 0.3, 0.3, 0.1], group=3)
+    spine_z = scene.spine_offset()
+    knife.add_site(name="wrist", pos=k.sensor_face)
+    knife.add_site(name="knife_frame", pos=[0.0, 0.0, -spine_z])
+    knife.add_site(name="knife_tip", pos=[0.0, *k.tip])
+    knife.add_site(name="knife_heel", pos=[0.0, *k.heel_edge])
+    link_body.add_site(name="flange")
+
+
+def _set_inertia(body, mp) -> None:
+    body.explicitinertial = True
+    body.mass = mp.mass
+    body.ipos = mp.com
+    i = mp.inertia
+    body.fullinertia = [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
+
+
+def _add_world(spec: mujoco.MjSpec, scene: Scene) -> None:
+    world = spec.worldbody
+    for shape in scene.shapes():
+        if shape.parent_link is None:
+            world.add_geom(name=shape.name.replace("/", "_"), type=mujoco.mjtGeom.mjGEOM_BOX,
+                           size=shape.size, pos=shape.pos, rgba=list(shape.rgba), contype=0,
+                           conaffinity=0, group=1)
+    b, c = scene.board, scene.contact
+    common = dict(name="board_contact", contype=0, conaffinity=BLADE_BIT, condim=3,
+                  friction=[c.friction, 0.0, 0.0], solref=list(c.solref),
+                  solimp=list(c.solimp) + [0.5, 2.0], group=3, rgba=[0.5, 0.5, 0.5, 0.2])
+    if c.board_collision == "plane":  # the top face as a half-space: analytic, cheaper
+        world.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[*b.center, b.top],
+                       size=[b.size[0] / 2, b.size[1] / 2, 0.01], **common)
+    else:
+        world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX,
+                       pos=[*b.center, b.height_offset + b.size[2] / 2],
+                       size=[b.size[0] / 2, b.size[1] / 2, b.size[2] / 2], **common)
+
+
+# --------------------------------------------------------------------------------------------
+# The plant
+
+
+class Plant:
+    """A scene compiled into MuJoCo and stepped at the control rate.
+
+    scene: a :class:`vmdsl.sim.scene.Scene`; seed: seeds the sensor noise;
+    check_faults: run :meth:`check` after every step (raising :class:`PlantFault`).
+
+    Attributes: ``model``, ``data`` (MuJoCo), ``dt`` control period [s], ``nq`` joints.
+    """
+
+    def __init__(self, scene: Scene, seed: int = 0, *, check_faults: bool = True):
+        self.scene = scene
+        self.profile = scene.profile
+        self.spec = build_spec(scene)
+        try:
+            self.model = self.spec.compile()
+        except Exception as exc:
+            raise SceneError(f"MuJoCo cannot compile scene {scene.name!r}: {exc}") from None
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.nq = self.profile.nq
+        if m.nq != self.nq or m.nv != self.nq or m.nu != self.nq:
+            raise SceneError(f"expected {self.nq} joints in the MuJoCo model, got {m.nq}")
+        self.dt = scene.physics.control_period
+        self._substeps = scene.physics.substeps
+        self.seed = seed
+        self.check_faults = check_faults
+
+        def sid(name):
+            return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+
+        self._site = {n: sid(n) for n in ("flange", "wrist", "knife_frame", "knife_tip",
+                                          "knife_heel")}
+        self._site_wrist = self._site["wrist"]
+        self.knife_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "knife")
+        self._edge_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "knife_edge")
+        self._board_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "board_contact")
+        self._root = int(m.body_rootid[self.knife_body])
+        self._tool_mass = float(m.body_mass[self.knife_body])
+
+        p = self.profile
+        self._tau_max_list = [float(v) for v in p.tau_max]
+        self._rate_list = [float(v) * self.dt for v in p.dtau_max]
+        self._q_lower_list = [float(v) for v in p.q_lower]
+        self._q_upper_list = [float(v) for v in p.q_upper]
+        self._dq_max_list = [float(v) for v in p.dq_max]
+        self._dq_min_list = [-v for v in self._dq_max_list]
+        self._dq_max = np.asarray(p.dq_max, dtype=float).copy()
+        self._applied_list = [0.0] * self.nq
+        self._ctrl = self.data.ctrl
+        self._qpos = self.data.qpos
+        self._qvel = self.data.qvel
+        self._xfrc_set = False
+
+        sensor = scene.sensor
+        self._sample_every = int(round(1.0 / (sensor.rate * self.dt)))
+        self._force_noise = sensor.force_noise
+        self._torque_noise = sensor.torque_noise
+        self._tare = sensor.tare
+        self._bias = np.zeros(6)  # sensor frame
+        self._wrench = np.zeros(6)
+        self.wrench_fresh = False
+        self._rng = np.random.default_rng(seed)
+        self._noise = np.zeros((0, 6))
+        self._noise_next = 0
+        self._tick = 0
+        self._kin_tick = -1
+        self._fault: PlantFault | None = None
+        self._g = np.array(m.opt.gravity)
+
+        self.q = _readonly(self.data.qpos)
+        self.dq = _readonly(self.data.qvel)
+        self.applied_torque = _readonly(self.data.ctrl)
+        self.wrench = _readonly(self._wrench)
+        self.reset()
+
+    # --- state ----------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time since reset [s] (ticks times the control period, exact)."""
+        return self._tick * self.dt
+
+    @property
+    def tick(self) -> int:
+        """Control periods since reset."""
+        return self._tick
+
+    def reset(self, q0=None, dq0=None) -> None:
+        """Restart at joint positions ``q0`` [rad] (default: :func:`start_pose`) and
+        velocities ``dq0`` [rad/s] (default 0); time 0, applied torque 0, noise re-seeded,
+        sensor tared (``tare = "reset"``) and sampled."""
+        if q0 is None:
+            from vmdsl.sim.startpose import start_pose
+
+            q0 = start_pose(self.profile, self.scene)
+        q0 = np.asarray(q0, dtype=float)
+        dq0 = np.zeros(self.nq) if dq0 is None else np.asarray(dq0, dtype=float)
+        if q0.shape != (self.nq,) or dq0.shape != (self.nq,):
+            raise ValueError(f"reset needs q0 and dq0 of shape ({self.nq},)")
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = q0
+        self.data.qvel[:] = dq0
+        self._applied_list = [0.0] * self.nq
+        self._tick = 0
+        self._fault = None
+        self._rng = np.random.default_rng(self.seed)
+        self._refill_noise()
+        mujoco.mj_forward(self.model, self.data)
+        self._kin_tick = 0
+        self._bias[:] = self._weight_wrench_sensor() if self._tare == "reset" else 0.0
+        self._bias_list = self._bias.tolist()
+        self._sample()
+        self.check()
+
+    def get_state(self) -> PlantState:
+        """A copy of the complete state (for replay or Poincaré perturbations)."""
+        size = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_INTEGRATION)
+        buf = np.zeros(size)
+        mujoco.mj_getState(self.model, self.data, buf, mujoco.mjtState.mjSTATE_INTEGRATION)
+        return PlantState(buf, self._tick, self.data.ctrl.copy(), self._wrench.copy(),
+                          self.wrench_fresh, self._rng.bit_generator.state,
+                          self._noise.copy(), self._noise_next)
+
+    def set_state(self, state: PlantState) -> None:
+        """Restore a state from :meth:`get_state` (of a plant of the same scene)."""
+        mujoco.mj_setState(self.model, self.data, state.mj_state,
+                           mujoco.mjtState.mjSTATE_INTEGRATION)
+        self._tick = state.tick
+        self._applied_list = [float(v) for v in state.applied]
+        self._wrench[:] = state.wrench
+        self.wrench_fresh = state.wrench_fresh
+        self._rng.bit_generator.state = state.rng_state
+        self._noise = state.noise.copy()
+        self._noise_next = state.noise_next
+        self._fault = None
+        mujoco.mj_forward(self.model, self.data)
+        self._kin_tick = self._tick
+
+    # --- stepping -------------------------------------------------------------------------
+    def step(self, tau_user) -> None:
+        """Advance one control period with the user torque ``tau_user`` [N*m] (gravity
+        excluded). The command is clipped to ``tau_max``, rate-limited to ``dtau_max`` and
+        held for the whole period; :attr:`applied_torque` is what was used. Raises
+        :class:`PlantFault` (when ``check_faults``) if the step left the safe envelope."""
+        if self._fault is not None:
+            raise self._fault
+        # Plain Python on 7 floats: cheaper than numpy's per-call overhead here.
+        cmd = tau_user.tolist() if hasattr(tau_user, "tolist") else list(tau_user)
+        if len(cmd) != self.nq:
+            raise ValueError(f"step needs {self.nq} joint torques, got {len(cmd)}")
+        new = []
+        for a, c, tmax, rate in zip(self._applied_list, cmd, self._tau_max_list,
+                                    self._rate_list):
+            if c > tmax:
+                c = tmax
+            elif c < -tmax:
+                c = -tmax
+            elif c != c:
+                self._bad_command(cmd)
+            d = c - a
+            if d > rate:
+                d = rate
+            elif d < -rate:
+                d = -rate
+            new.append(a + d)
+        self._applied_list = new
+        self._ctrl[:] = new  # data.ctrl is the held command: applied_torque views it
+        model, data = self.model, self.data
+        if self._substeps == 1:
+            mujoco.mj_step(model, data)
+        else:
+            for _ in range(self._substeps):
+                mujoco.mj_step(model, data)
+        self._tick += 1
+        if self._xfrc_set:
+            data.xfrc_applied[self.knife_body] = 0.0
+            self._xfrc_set = False
+        if self._tick % self._sample_every == 0:
+            self._sample()
+        else:
+            self.wrench_fresh = False
+        if self.check_faults:
+            self.check()
+
+    def _bad_command(self, cmd) -> None:
+        bad = [n for n, v in zip(self.profile.joint_names, cmd) if not math.isfinite(v)]
+        self._fault = PlantFault("bad_command", f"torque command for {', '.join(bad)} is not "
+                                 f"finite at t = {self.time:.3f} s", self.time, bad[0])
+        raise self._fault
+
+    def check(self) -> None:
+        """Raise :class:`PlantFault` if the state is not finite or a joint is beyond its
+        position range or velocity limit (the profile's limits, no margin)."""
+        if self._fault is not None:
+            raise self._fault
+        for x, v, lo, hi, vlo, vhi in zip(self._qpos.tolist(), self._qvel.tolist(),
+                                          self._q_lower_list, self._q_upper_list,
+                                          self._dq_min_list, self._dq_max_list):
+            if not (lo <= x <= hi and vlo <= v <= vhi):  # also false for NaN
+                self._fault = self._diagnose()
+                raise self._fault
+
+    def _diagnose(self) -> PlantFault:
+        q, dq, p, t = self._qpos, self._qvel, self.profile, self.time
+        if not (np.isfinite(q).all() and np.isfinite(dq).all()):
+            return PlantFault("non_finite", f"the simulation became unstable (non-finite "
+                              f"joint state) at t = {t:.3f} s", t)
+        for i, name in enumerate(p.joint_names):
+            if q[i] < p.q_lower[i] or q[i] > p.q_upper[i]:
+                side, lim = ("below its lower", p.q_lower[i]) if q[i] < p.q_lower[i] else (
+                    "above its upper", p.q_upper[i])
+                return PlantFault("joint_position_limit", f"{name} at {q[i]:.4f} rad is {side} "
+                                  f"limit {lim:.4f} rad at t = {t:.3f} s", t, name)
+        for i, name in enumerate(p.joint_names):
+            if abs(dq[i]) > self._dq_max[i]:
+                return PlantFault("joint_velocity_limit", f"{name} moves at {dq[i]:.3f} rad/s, "
+                                  f"beyond its limit {self._dq_max[i]:.2f} rad/s at t = "
+                                  f"{t:.3f} s", t, name)
+        return PlantFault("non_finite", f"unexpected plant state at t = {t:.3f} s", t)
+
+    def apply_knife_wrench(self, force, torque=(0.0, 0.0, 0.0), point=None) -> None:
+        """Apply an external wrench on the knife during the next step only (the hook for a
+        food model). force [N], torque [N*m] in world axes; point: where the force acts, world
+        [m] (default: the knife body's centre of mass). The wrist sensor feels it."""
+        f = np.asarray(force, dtype=float)
+        tau = np.asarray(torque, dtype=float).copy()
+        if point is not None:
+            self._update_kinematics()
+            com = self.data.xipos[self.knife_body]
+            tau += _cross(np.asarray(point, dtype=float) - com, f)
+        self.data.xfrc_applied[self.knife_body, :3] += f
+        self.data.xfrc_applied[self.knife_body, 3:] += tau
+        self._xfrc_set = True
+
+    # --- sensor ---------------------------------------------------------------------------
+    def _weight_wrench_sensor(self) -> np.ndarray:
+        """:meth:`_weight_wrench_world` in sensor axes (the ``reset`` tare)."""
+        rot = self.data.site_xmat[self._site_wrist].reshape(3, 3)
+        w = self._weight_wrench_world()
+        return np.concatenate([rot.T @ w[:3], rot.T @ w[3:]])
+
+    def _sample(self) -> None:
+        """Take a sensor sample from the last physics step: the wrench the knife exerts on the
+        wrist (= minus the wrench the wrist applies to the knife), at the wrist point, minus
+        the tare, plus noise; world axes. (Isotropic noise has the same law in sensor and
+        world axes; the tare is a constant in sensor axes, rotated here.) Plain floats: this
+        runs at 100 Hz inside the 1 kHz loop."""
+        d = self.data
+        mujoco.mj_rnePostConstraint(self.model, d)
+        # link -> knife wrench (torque, force) about the c-frame origin, world axes
+        t0, t1, t2, f0, f1, f2 = d.cfrc_int[self.knife_body].tolist()
+        c = d.subtree_com[self._root].tolist()
+        p = d.site_xpos[self._site_wrist].tolist()
+        r0, r1, r2 = c[0] - p[0], c[1] - p[1], c[2] - p[2]
+        f0, f1, f2 = -f0, -f1, -f2  # knife -> wrist
+        w = [f0, f1, f2, r1 * f2 - r2 * f1 - t0, r2 * f0 - r0 * f2 - t1, r0 * f1 - r1 * f0 - t2]
+        if self._tare == "gravity":
+            g = self._weight_wrench_world().tolist()
+            w = [a - b for a, b in zip(w, g)]
+        elif self._tare == "reset":
+            m = d.site_xmat[self._site_wrist].tolist()  # row-major 3x3
+            b = self._bias_list
+            for i in range(3):
+                row = m[3 * i:3 * i + 3]
+                w[i] -= row[0] * b[0] + row[1] * b[1] + row[2] * b[2]
+                w[3 + i] -= row[0] * b[3] + row[1] * b[4] + row[2] * b[5]
+        k = self._noise_next
+        if k == len(self._noise):
+            self._refill_noise()
+            k = 0
+        n = self._noise[k].tolist()
+        self._noise_next = k + 1
+        self._wrench[:] = [a + e for a, e in zip(w, n)]
+        self.wrench_fresh = True
+
+    def _refill_noise(self) -> None:
+        block = self._rng.standard_normal((NOISE_BLOCK, 6))
+        block[:, :3] *= self._force_noise
+        block[:, 3:] *= self._torque_noise
+        self._noise = block
+        self._noise_next = 0
+
+    def _weight_wrench_world(self) -> np.ndarray:
+        """The wrench the tool side's weight exerts on the wrist, world axes."""
+        d = self.data
+        f = self._tool_mass * self._g
+        tau = _cross(d.xipos[self.knife_body] - d.site_xpos[self._site_wrist], f)
+        return np.concatenate([f, tau])
+
+    @property
+    def sample_period(self) -> float:
+        """Wrist sensor sample period [s]."""
+        return self._sample_every * self.dt
+
+    # --- kinematics -----------------------------------------------------------------------
+    def _update_kinematics(self) -> None:
+        if self._kin_tick != self._tick:
+            m, d = self.model, self.data
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_comVel(m, d)
+            self._kin_tick = self._tick
+
+    def site_position(self, name: str) -> np.ndarray:
+        """World position [m] of a site (``flange``, ``wrist``, ``knife_frame``,
+        ``knife_tip``, ``knife_heel``) at the current state; a copy."""
+        if name not in self._site:
+            raise KeyError(f"no site {name!r}; sites: {', '.join(self._site)}")
+        self._update_kinematics()
+        return self.data.site_xpos[self._site[name]].copy()
+
+    def site_rotation(self, name: str) -> np.ndarray:
+        """World rotation (3x3) of a site; a copy."""
+        if name not in self._site:
+            raise KeyError(f"no site {name!r}; sites: {', '.join(self._site)}")
+        self._update_kinematics()
+        return self.data.site_xmat[self._site[name]].reshape(3, 3).copy()
+
+    def site_velocity(self, name: str) -> np.ndarray:
+        """World linear velocity [m/s] of a site at the current state."""
+        self._update_kinematics()
+        res = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE,
+                                 self._site[name], res, 0)
+        return res[3:].copy()
+
+    def site_jacobian(self, name: str) -> np.ndarray:
+        """(6, nq) world-aligned Jacobian of a site: rows linear [m/rad] then angular."""
+        self._update_kinematics()
+        jp = np.zeros((3, self.model.nv))
+        jr = np.zeros((3, self.model.nv))
+        mujoco.mj_jacSite(self.model, self.data, jp, jr, self._site[name])
+        return np.vstack([jp, jr])
+
+    def wrist_position(self) -> np.ndarray:
+        """World position of the wrist (the sensor's measuring point) [m]."""
+        return self.site_position("wrist")
+
+    def wrist_velocity(self) -> np.ndarray:
+        """World linear velocity of the wrist point [m/s]."""
+        return self.site_velocity("wrist")
+
+    def knife_tip_position(self) -> np.ndarray:
+        return self.site_position("knife_tip")
+
+    def knife_heel_position(self) -> np.ndarray:
+        """World position of the heel's edge point [m]."""
+        return self.site_position("knife_heel")
+
+    def knife_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rot, pos) of the knife frame K in the world."""
+        return self.site_rotation("knife_frame"), self.site_position("knife_frame")
+
+    def gravity_torque(self) -> np.ndarray:
+        """The gravity compensation applied in the last step [N*m] (not part of
+        :attr:`applied_torque`)."""
+        return self.data.qfrc_gravcomp.copy()
+
+    def blade_contact(self) -> BladeContact:
+        """The blade-board contact found in the last physics step (position and force from
+        that step; ``point_knife`` uses the current knife pose, so it is off by at most one
+        step of motion, ~0.1 mm at 0.1 m/s)."""
+        m, d = self.model, self.data
+        best = None
+        for i in range(d.ncon):
+            con = d.contact[i]
+            if {int(con.geom[0]), int(con.geom[1])} == {self._edge_geom, self._board_geom}:
+                if best is None or con.dist < d.contact[best].dist:
+                    best = i
+        if best is None:
+            z = np.zeros(3)
+            return BladeContact(False, z, z.copy(), 0.0, z.copy(), 0.0)
+        con = d.contact[best]
+        res = np.zeros(6)
+        mujoco.mj_contactForce(m, d, best, res)
+        frame = con.frame.reshape(3, 3)  # rows: normal, tangent1, tangent2 (world)
+        sign = 1.0 if int(con.geom[1]) == self._edge_geom else -1.0  # force on geom[1]
+        f_world = frame.T @ res[:3] * sign
+        normal = frame[0] * sign
+        fn = float(f_world @ normal)
+        ft = f_world - fn * normal
+        point = con.pos.copy()
+        self._update_kinematics()  # knife pose now; the contact is from the last step
+        rot = d.site_xmat[self._site["knife_frame"]].reshape(3, 3)
+        origin = d.site_xpos[self._site["knife_frame"]]
+        return BladeContact(True, point, rot.T @ (point - origin), abs(fn), ft,
+                            max(0.0, -float(con.dist)))
+
+    # --- geometry -------------------------------------------------------------------------
+    def shapes(self) -> list[Shape]:
+        """Board, riser, food region and knife parts (see :meth:`Scene.shapes`)."""
+        return self.scene.shapes()
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (numpy's is ~50x slower on tiny arrays)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def _readonly(array: np.ndarray) -> np.ndarray:
+    view = array.view()
+    view.flags.writeable = False
+    return view

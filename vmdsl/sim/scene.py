@@ -1,0 +1,403 @@
+"""Scene files (``robots/scenes/<name>.toml``): robot, knife, board, food region, first slice,
+sensor, physics and contact settings of one simulated setup.
+
+Frames: the world frame is the robot's base frame, z up. The knife frame K is the robot
+profile's ``knife_mount`` frame; the knife's spine frame S (see :mod:`vmdsl.sim.knife`) is K
+shifted along its z axis so that the spine lies ``mount.offset`` below the flange (S = K for
+the bundled knives). Non-URDF geometry is exposed as :class:`vmdsl.geometry.Shape` data.
+
+    scene = load_scene("rock_chop", {"board.height_offset": 0.04, "knife": "knife2"})
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vmdsl.geometry import Shape
+from vmdsl.robots import ProfileError, RobotProfile, load_profile
+from vmdsl.sim.knife import (
+    KNIFE_SCHEMA,
+    Field,
+    Knife,
+    SceneError,
+    flatten,
+    load_knife,
+    nonnegative,
+    positive,
+    read_toml,
+    find_file,
+    resolve,
+    unknown_key_message,
+)
+
+REPO_SCENES = Path(__file__).resolve().parent.parent.parent / "robots" / "scenes"
+
+TARE_MODES = ("reset", "gravity", "none")
+INTEGRATORS = ("euler", "implicitfast", "implicit")
+
+
+def _one_of(options):
+    def check(v):
+        return None if v in options else f"must be one of {', '.join(map(repr, options))}"
+
+    return check
+
+
+def _at_most_1ms(v):
+    return None if 0 < v <= 0.001 + 1e-12 else "must be in (0, 0.001] s"
+
+
+def _unit_interval(v):
+    return None if all(0 < x < 1 for x in v) else "needs 0 < dmin, dmax < 1 and width > 0"
+
+
+SCENE_SCHEMA: dict[str, Field] = {
+    "name": Field("", "str", "scene name"),
+    "description": Field("", "str", "one line"),
+    "robot": Field("fr3", "str", "robot profile name or .toml path"),
+    "knife": Field("knife1", "str", "knife name in robots/knives or .toml path"),
+    "board.center": Field((0.45, 0.55), "vec2", "board centre x, y in the world [m]"),
+    "board.size": Field((0.30, 0.50, 0.025), "vec3", "board extent x, y and thickness [m]",
+                        positive),
+    "board.height_offset": Field(0.0, "float", "board raised by this much [m]", nonnegative),
+    "food.center": Field((0.445, 0.56), "vec2", "food region centre x, y [m]"),
+    "food.size": Field((0.10, 0.03, 0.025), "vec3", "food region extent x, y, height [m]",
+                       positive),
+    "slice.x0": Field(0.40, "float", "first slicing plane, world x [m]"),
+    "start.tilt": Field(0.05, "float", "start pose: tip below heel, about knife x [rad]"),
+    "start.clearance": Field(0.02, "float", "start pose: edge above food top [m]", positive),
+    "sensor.rate": Field(100.0, "float", "wrist F/T sample rate [Hz]", positive),
+    "sensor.force_noise": Field(0.1, "float", "force noise std per axis [N]", nonnegative),
+    "sensor.torque_noise": Field(0.005, "float", "torque noise std per axis [N*m]",
+                                 nonnegative),
+    "sensor.tare": Field("reset", "str", "bias removal: reset | gravity | none",
+                         _one_of(TARE_MODES)),
+    "physics.timestep": Field(0.001, "float", "MuJoCo timestep [s]", _at_most_1ms),
+    "physics.control_period": Field(0.001, "float", "each command is held this long [s]",
+                                    positive),
+    "physics.integrator": Field("euler", "str", "euler | implicitfast | implicit",
+                                _one_of(INTEGRATORS)),
+    "contact.friction": Field(0.3, "float", "blade-board sliding friction [-]", positive),
+    "contact.solref": Field((0.004, 1.0), "vec2", "timeconst [s], damping ratio [-]", positive),
+    "contact.solimp": Field((0.95, 0.99, 0.001), "vec3", "dmin, dmax [-], width [m]",
+                            _unit_interval),
+    "contact.board_collision": Field("plane", "str", "board collides as: plane | box",
+                                     _one_of(("plane", "box"))),
+}
+
+
+@dataclass(frozen=True)
+class Board:
+    """A box on the table. center: x, y [m]; size: extent x, y and thickness [m];
+    height_offset: riser under the board [m]."""
+
+    center: tuple[float, float]
+    size: tuple[float, float, float]
+    height_offset: float
+
+    @property
+    def top(self) -> float:
+        """World z of the board's top face [m]."""
+        return self.height_offset + self.size[2]
+
+    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
+        return (
+            abs(x - self.center[0]) <= self.size[0] / 2 - margin
+            and abs(y - self.center[1]) <= self.size[1] / 2 - margin
+        )
+
+
+@dataclass(frozen=True)
+class FoodRegion:
+    """Placeholder volume on the board where food goes (no physics yet).
+    center: x, y [m]; size: extent x, y and height [m]; bottom: world z [m]."""
+
+    center: tuple[float, float]
+    size: tuple[float, float, float]
+    bottom: float
+
+    @property
+    def top(self) -> float:
+        return self.bottom + self.size[2]
+
+    @property
+    def position(self) -> np.ndarray:
+        """Centre of the region's box in the world [m]."""
+        return np.array([self.center[0], self.center[1], self.bottom + self.size[2] / 2])
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Wrist F/T sensor: rate [Hz], noise std per axis [N] and [N*m], tare mode."""
+
+    rate: float
+    force_noise: float
+    torque_noise: float
+    tare: str
+
+
+@dataclass(frozen=True)
+class PhysicsSpec:
+    """timestep [s] (<= 1 ms), control_period [s] (a multiple of it), integrator name."""
+
+    timestep: float
+    control_period: float
+    integrator: str
+
+    @property
+    def substeps(self) -> int:
+        return int(round(self.control_period / self.timestep))
+
+
+@dataclass(frozen=True)
+class ContactSpec:
+    """Blade-board contact: friction [-], solref (timeconst [s], damping ratio), solimp,
+    board_collision: ``plane`` (the board's top face as a half-space) or ``box``."""
+
+    friction: float
+    solref: tuple[float, float]
+    solimp: tuple[float, float, float]
+    board_collision: str
+
+
+@dataclass(frozen=True)
+class StartSpec:
+    """Start pose request: tilt [rad] (tip below heel), clearance [m] of the lowest edge point
+    above the food region's top."""
+
+    tilt: float
+    clearance: float
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A loaded scene. ``values`` holds every resolved key (dotted, knife keys prefixed
+    ``knife.``) for run metadata."""
+
+    name: str
+    description: str
+    source: Path | None
+    profile: RobotProfile
+    knife: Knife
+    board: Board
+    food: FoodRegion
+    slice_x0: float
+    start: StartSpec
+    sensor: SensorSpec
+    physics: PhysicsSpec
+    contact: ContactSpec
+    values: dict
+
+    # --- frames ---------------------------------------------------------------------------
+    @property
+    def knife_link(self) -> str:
+        """URDF link the knife is fixed to (the knife_mount frame's link)."""
+        return self.profile.frames["knife_mount"].link
+
+    def knife_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rot, pos) of the knife frame K in the knife link's frame."""
+        spec = self.profile.frames["knife_mount"]
+        return spec.rotation(), np.array(spec.xyz, dtype=float)
+
+    def spine_offset(self) -> float:
+        """z of the spine frame S in the knife frame K [m]: the flange's height above K minus
+        the knife's mount offset (0 for the bundled knives)."""
+        rot, pos = self.knife_frame()
+        flange_height = float((rot.T @ -pos)[2])
+        return flange_height - self.knife.mount_offset
+
+    def spine_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rot, pos) of the spine frame S in the knife link's frame."""
+        rot, pos = self.knife_frame()
+        return rot, pos + rot @ np.array([0.0, 0.0, self.spine_offset()])
+
+    # --- shapes ---------------------------------------------------------------------------
+    def shapes(self) -> list[Shape]:
+        """Board, riser, food region and knife parts as :class:`Shape` data. Knife parts are
+        fixed to :attr:`knife_link` with poses in that link's frame. ``tags["role"]`` is
+        ``visual``, ``collision`` (the blade's rolling disk: draw it hidden or not at all) or
+        ``food_region``."""
+        out: list[Shape] = []
+        b = self.board
+        eye = np.eye(3)
+        out.append(Shape("board", "box", None,
+                         np.array([b.center[0], b.center[1], b.height_offset + b.size[2] / 2]),
+                         eye, np.array(b.size) / 2, (0.76, 0.60, 0.42, 1.0),
+                         tags={"role": "visual", "collides": True}))
+        if b.height_offset > 1e-9:
+            out.append(Shape("board/riser", "box", None,
+                             np.array([b.center[0], b.center[1], b.height_offset / 2]), eye,
+                             np.array([b.size[0] / 2, b.size[1] / 2, b.height_offset / 2]),
+                             (0.55, 0.45, 0.35, 1.0), tags={"role": "visual"}))
+        f = self.food
+        out.append(Shape("food_region", "box", None, f.position, eye, np.array(f.size) / 2,
+                         (0.3, 0.8, 0.3, 0.35), tags={"role": "food_region", "physics": False}))
+        out += self.knife_shapes()
+        return out
+
+    def knife_shapes(self) -> list[Shape]:
+        k = self.knife
+        link = self.knife_link
+        rot, pos = self.spine_frame()
+
+        def place(local_pos, local_rot=np.eye(3)):
+            return pos + rot @ np.asarray(local_pos, dtype=float), rot @ local_rot
+
+        shapes = []
+        p, r = place(k.sensor_mass_properties().com)
+        shapes.append(Shape("knife/sensor", "cylinder", link, p, r,
+                            np.array([k.sensor_radius, k.sensor_height / 2, 0.0]),
+                            (0.25, 0.25, 0.28, 1.0), tags={"role": "visual"}))
+        center, size = k.adapter_box()
+        p, r = place(center)
+        shapes.append(Shape("knife/mount", "box", link, p, r, size / 2, (0.9, 0.9, 0.85, 1.0),
+                            tags={"role": "visual"}))
+        verts, faces = k.blade_mesh()
+        p, r = place(np.zeros(3))
+        shapes.append(Shape("knife/blade", "mesh", link, p, r, np.ones(3),
+                            (0.80, 0.82, 0.85, 1.0), vertices=verts, faces=faces,
+                            tags={"role": "visual"}))
+        p, r = place(k.handle_center())
+        shapes.append(Shape("knife/handle", "box", link, p, r,
+                        np.array([k.handle_width, k.handle_length, k.handle_height]) / 2,
+                        (0.15, 0.10, 0.08, 1.0), tags={"role": "visual"}))
+        yc, zc = k.belly_center
+        p, r = place((0.0, yc, zc), _z_to_x())
+        shapes.append(Shape("knife/edge_disk", "cylinder", link, p, r,
+                            np.array([k.belly_radius, k.thickness / 2, 0.0]),
+                            (1.0, 0.3, 0.3, 0.15), tags={"role": "collision"}))
+        return shapes
+
+
+def _z_to_x() -> np.ndarray:
+    """Rotation taking a shape's local z axis onto the parent's x axis."""
+    return np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+
+
+def scene_keys() -> list[str]:
+    """Every key an override may name: scene keys, then ``knife.<knife key>``."""
+    return list(SCENE_SCHEMA) + [f"knife.{k}" for k in KNIFE_SCHEMA]
+
+
+def available_scenes() -> list[str]:
+    return sorted(p.stem for p in REPO_SCENES.glob("*.toml"))
+
+
+def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = None) -> Scene:
+    """Load ``robots/scenes/<name>.toml`` or a scene file by path.
+
+    overrides: dotted keys, e.g. ``{"board.height_offset": 0.04, "knife": "knife2",
+    "knife.blade.belly_radius": 0.25}``. An unknown key, a wrong type or an out-of-range value
+    raises :class:`SceneError` whose message lists what is valid.
+    """
+    path = find_file(name_or_path, REPO_SCENES, "scene")
+    raw = flatten(read_toml(path))
+    scene_over: dict[str, object] = {}
+    knife_over: dict[str, object] = {}
+    for key, value in (overrides or {}).items():
+        if key.startswith("knife."):
+            sub = key[len("knife."):]
+            if sub not in KNIFE_SCHEMA:
+                raise SceneError(unknown_key_message("override", key, scene_keys()))
+            knife_over[sub] = value
+        elif key in SCENE_SCHEMA:
+            scene_over[key] = value
+        else:
+            raise SceneError(unknown_key_message("override", key, scene_keys()))
+    for key in raw:
+        if key not in SCENE_SCHEMA:
+            raise SceneError(unknown_key_message(str(path), key, list(SCENE_SCHEMA)))
+    v = resolve(str(path), SCENE_SCHEMA, raw, scene_over)
+    try:
+        profile = load_profile(v["robot"])
+    except ProfileError as exc:
+        raise SceneError(f"{path}: robot: {exc}") from None
+    if "knife_mount" not in profile.frames:
+        raise SceneError(
+            f"{path}: robot profile {profile.name!r} has no 'knife_mount' frame (frames: "
+            f"{', '.join(profile.frames)}); add [frames.knife_mount] to its profile"
+        )
+    knife = load_knife(v["knife"], knife_over, base=path.parent)
+    return _build(path, v, profile, knife)
+
+
+def _build(path: Path, v: dict, profile: RobotProfile, knife: Knife) -> Scene:
+    where = str(path)
+    board = Board(v["board.center"], v["board.size"], v["board.height_offset"])
+    food = FoodRegion(v["food.center"], v["food.size"], board.top)
+    physics = PhysicsSpec(v["physics.timestep"], v["physics.control_period"],
+                          v["physics.integrator"])
+    ratio = physics.control_period / physics.timestep
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise SceneError(
+            f"{where}: physics.control_period = {physics.control_period} s must be a whole "
+            f"multiple of physics.timestep = {physics.timestep} s"
+        )
+    sensor = SensorSpec(v["sensor.rate"], v["sensor.force_noise"], v["sensor.torque_noise"],
+                        v["sensor.tare"])
+    period_ticks = 1.0 / (sensor.rate * physics.control_period)
+    if abs(period_ticks - round(period_ticks)) > 1e-6 or round(period_ticks) < 1:
+        raise SceneError(
+            f"{where}: sensor.rate = {sensor.rate} Hz must divide the control rate "
+            f"{1 / physics.control_period:g} Hz (e.g. 100, 200, 500, 1000)"
+        )
+    fx, fy = food.center
+    corners_in = all(
+        board.contains(fx + sx * food.size[0] / 2, fy + sy * food.size[1] / 2)
+        for sx in (-1, 1) for sy in (-1, 1)
+    )
+    if not corners_in:
+        raise SceneError(
+            f"{where}: the food region (centre {food.center}, size {food.size[:2]}) must lie "
+            f"on the board (centre {board.center}, size {board.size[:2]})"
+        )
+    if not board.contains(v["slice.x0"], board.center[1]):
+        lo = board.center[0] - board.size[0] / 2
+        raise SceneError(
+            f"{where}: slice.x0 = {v['slice.x0']} m is off the board; valid: "
+            f"{lo:.3f} .. {lo + board.size[0]:.3f} m"
+        )
+    values = dict(v)
+    values.update({f"knife.{k}": val for k, val in _knife_values(knife).items()})
+    return Scene(
+        name=v["name"] or path.stem,
+        description=v["description"],
+        source=path,
+        profile=profile,
+        knife=knife,
+        board=board,
+        food=food,
+        slice_x0=v["slice.x0"],
+        start=StartSpec(v["start.tilt"], v["start.clearance"]),
+        sensor=sensor,
+        physics=physics,
+        contact=ContactSpec(v["contact.friction"], v["contact.solref"], v["contact.solimp"],
+                            v["contact.board_collision"]),
+        values=values,
+    )
+
+
+def _knife_values(k: Knife) -> dict[str, object]:
+    return {
+        "name": k.name,
+        "blade.length": k.length,
+        "blade.height": k.height,
+        "blade.belly_radius": k.belly_radius,
+        "blade.thickness": k.thickness,
+        "blade.heel": k.heel,
+        "blade.mass": k.blade_mass,
+        "handle.length": k.handle_length,
+        "handle.height": k.handle_height,
+        "handle.width": k.handle_width,
+        "handle.drop": k.handle_drop,
+        "handle.mass": k.handle_mass,
+        "mount.offset": k.mount_offset,
+        "mount.mass": k.mount_mass,
+        "mount.size": k.mount_size,
+        "sensor.height": k.sensor_height,
+        "sensor.radius": k.sensor_radius,
+        "sensor.mass": k.sensor_mass,
+    }

@@ -1,0 +1,137 @@
+"""Automatic start pose: inverse kinematics (pinocchio, damped least squares) putting the knife
+frame above the first slice, the blade over the food region, clear of food and board.
+
+The target (:func:`start_target`): knife frame K world-aligned but for a tilt of
+``start.tilt`` [rad] about its x axis (tip down); K's origin in the slicing plane
+x = ``slice.x0``; the edge's lowest point above the food region's centre line (y) and
+``start.clearance`` [m] above the food region's top (z), the whole edge over the board.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vmdsl.robots import RobotProfile
+from vmdsl.sim.knife import SceneError
+from vmdsl.sim.scene import Scene
+
+#: Stay this far inside the joint ranges [rad].
+LIMIT_MARGIN = 0.02
+
+
+_MODELS: dict[tuple, tuple] = {}
+
+
+def _knife_model(profile: RobotProfile):
+    spec = profile.frames["knife_mount"]
+    key = (str(profile.urdf_path), profile.joint_names, spec)
+    if key not in _MODELS:
+        _MODELS[key] = _build_knife_model(profile, spec)
+    return _MODELS[key]
+
+
+def _build_knife_model(profile: RobotProfile, spec):
+    import pinocchio as pin
+
+    model = profile.pin_model().copy()
+    parent = model.getFrameId(spec.link)
+    if parent >= len(model.frames):
+        raise SceneError(f"link {spec.link!r} is not in the pinocchio model of {profile.name}")
+    frame = model.frames[parent]
+    placement = frame.placement * pin.SE3(spec.rotation(), np.array(spec.xyz, dtype=float))
+    fid = model.addFrame(
+        pin.Frame("vmdsl_knife_frame", int(frame.parentJoint), int(parent), placement,
+                  pin.FrameType.OP_FRAME)
+    )
+    return model, int(fid)
+
+
+def knife_frame_model(profile: RobotProfile):
+    """(pinocchio model, frame id) of the reduced model with the knife frame K added as
+    ``vmdsl_knife_frame``. Cached per profile; do not modify the model."""
+    return _knife_model(profile)
+
+
+def tilt_rotation(tilt: float) -> np.ndarray:
+    """Rotation about x lowering the +y axis (the tip) by ``tilt`` [rad]."""
+    c, s = math.cos(tilt), math.sin(tilt)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
+
+
+def start_target(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """(rot, pos) of the knife frame K in the world at the start pose."""
+    rot = tilt_rotation(scene.start.tilt)
+    edge = scene.knife.edge_points(200) + np.array([0.0, 0.0, scene.spine_offset()])
+    edge_w = edge @ rot.T  # edge points relative to K's origin, world axes
+    low = int(np.argmin(edge_w[:, 2]))
+    board, food = scene.board, scene.food
+    y = food.center[1] - edge_w[low, 1]
+    lo = board.center[1] - board.size[1] / 2 - edge_w[:, 1].min()
+    hi = board.center[1] + board.size[1] / 2 - edge_w[:, 1].max()
+    if lo > hi:
+        raise SceneError(
+            f"the blade ({np.ptp(edge_w[:, 1]):.3f} m) is longer than the board "
+            f"({board.size[1]:.3f} m along y)"
+        )
+    y = min(max(y, lo), hi)
+    z = max(food.top, board.top) + scene.start.clearance - edge_w[low, 2]
+    return rot, np.array([scene.slice_x0, y, z])
+
+
+def start_pose(profile: RobotProfile, scene: Scene, *, tol: float = 1e-10,
+               max_iter: int = 300) -> np.ndarray:
+    """Joint positions [rad] reaching :func:`start_target`, found by damped least squares
+    from ``profile.q_start`` (base and last joint turned towards the target), with a
+    null-space pull towards that seed and joint ranges enforced (``LIMIT_MARGIN`` inside).
+
+    tol: twist error norm to reach [m, rad]. Raises :class:`SceneError` if it cannot.
+    """
+    rot, pos = start_target(scene)
+    return solve_ik(profile, rot, pos, tol=tol, max_iter=max_iter)
+
+
+def solve_ik(profile: RobotProfile, rot: np.ndarray, pos: np.ndarray, *, q_seed=None,
+             tol: float = 1e-10, max_iter: int = 300) -> np.ndarray:
+    """Joint positions [rad] putting the knife frame K at (rot, pos) in the world."""
+    import pinocchio as pin
+
+    model, fid = _knife_model(profile)
+    data = model.createData()
+    target = pin.SE3(np.asarray(rot, dtype=float), np.asarray(pos, dtype=float))
+    lo = profile.q_lower + LIMIT_MARGIN
+    hi = profile.q_upper - LIMIT_MARGIN
+    if q_seed is None:
+        q_seed = np.array(profile.q_start, dtype=float)
+        pin.framesForwardKinematics(model, data, q_seed)
+        p0 = data.oMf[fid].translation
+        turn = math.atan2(pos[1], pos[0]) - math.atan2(p0[1], p0[0])
+        q_seed[0] += turn
+        q_seed[-1] += turn  # keep the knife's yaw: the last axis points down at q_start
+    q_seed = np.clip(np.asarray(q_seed, dtype=float), lo, hi)
+    q = q_seed.copy()
+    eye6 = np.eye(6)
+    err_norm = math.inf
+    for _ in range(max_iter):
+        pin.framesForwardKinematics(model, data, q)
+        err = pin.log6(data.oMf[fid].actInv(target)).vector
+        err_norm = float(np.linalg.norm(err))
+        if err_norm < tol:
+            return q
+        jac = pin.computeFrameJacobian(model, data, q, fid, pin.ReferenceFrame.LOCAL)
+        damping = 1e-8 + 1e-3 * min(err_norm, 1.0) ** 2
+        jjt = jac @ jac.T + damping * eye6
+        step = jac.T @ np.linalg.solve(jjt, err)
+        if err_norm > 1e-4:  # null space: drift towards the seed posture while far away
+            null = (q_seed - q) - jac.T @ np.linalg.solve(jjt, jac @ (q_seed - q))
+            step += 0.1 * null
+        biggest = np.abs(step).max()
+        if biggest > 0.2:
+            step *= 0.2 / biggest
+        q = np.clip(q + step, lo, hi)
+    raise SceneError(
+        f"no start pose: the knife frame cannot reach {np.round(pos, 3).tolist()} m with the "
+        f"requested orientation (residual {err_norm:.2e}); move slice.x0 or the food region "
+        f"closer to the robot, or lower board.height_offset"
+    )
