@@ -6,7 +6,7 @@ setup(
         Extension(
             "vmdsl._kernel",
             sources=["vmdsl/_kernel.c"],
-            extra_compile_args=["-O2", "-std=c99"],
+            extra_compile_args=["-O3", "-std=c99"],
         )
     ]
 )

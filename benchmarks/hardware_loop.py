@@ -142,7 +142,9 @@ def main(argv: list[str] | None = None) -> int:
         server = SimServer(q0=profile.q_start).start()
         print(f"franky-sim up on {server.hostname} in {time.monotonic() - t0:.1f} s")
     try:
-        backend = FrankaBackend(args.hostname or server.hostname, FrankaConfig(realtime="ignore"))
+        backend = FrankaBackend(
+            args.hostname or server.hostname, FrankaConfig(realtime="ignore", state_timeout=0.04)
+        )
         result = run(controller, backend, args.duration, out / "sim", out=sys.stdout)
     finally:
         if server is not None:

@@ -295,6 +295,34 @@ def test_bad_config_and_failing_hook(tmp_path):
     assert result.ok and any("disk full" in n for n in result.notes)
 
 
+def test_sigterm_is_a_clean_interrupt(tmp_path):
+    class Terminates(JointPD):
+        def step(self, ctx, t, q, dq):
+            if ctx.ticks == 50:
+                os.kill(os.getpid(), signal.SIGTERM)
+            return super().step(ctx, t, q, dq)
+
+    before = signal.getsignal(signal.SIGTERM)
+    robot = FakeRobot()
+    result = run(Terminates(PROFILE.q_start), robot, 5.0, tmp_path)
+    assert (result.status, result.reason, result.exit_code) == ("interrupted", "interrupted", 130)
+    assert "SIGTERM" in result.message and result.ticks == 51
+    assert robot.stopped >= 1 and robot.closed >= 1
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_energy_monitor_stops(tmp_path):
+    class Charging(JointPD):
+        def stored_energy(self, ctx):
+            return 0.01 * ctx.ticks  # [J], grows by 10 J/s
+
+    result = run(Charging(PROFILE.q_start), FakeRobot(), 5.0, tmp_path, energy_bound=1.0,
+                 monitor_energy=True)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "energy_bound", 14)
+    log = RunLog.load(result.log_path)
+    assert log["safety/energy"][-1] > 1.0 >= log["safety/energy"][-2]
+
+
 def test_reason_table_is_consistent():
     codes = [r.exit_code for r in REASONS.values()]
     assert len(set(codes)) == len(codes)
@@ -325,9 +353,11 @@ def sim(no_hang):
 
 
 def franka(sim):
+    """A backend for franky-sim: no RT kernel here, and a state timeout with headroom for a
+    simulator that shares two cores with the test (the default 20 ms suits a real arm)."""
     from vmdsl.hardware import FrankaBackend, FrankaConfig
 
-    return FrankaBackend(sim.hostname, FrankaConfig(realtime="ignore"))
+    return FrankaBackend(sim.hostname, FrankaConfig(realtime="ignore", state_timeout=0.04))
 
 
 @pytest.mark.hardware
@@ -429,7 +459,7 @@ def test_refuses_excessive_first_torque(sim, tmp_path):
     "kd7, reason, code, words",
     [
         (4.0, "joint_position_limit", 12, "upper limit"),  # creeps into the position limit
-        (1.0, "joint_velocity_limit", 13, "rad/s"),  # underdamped: too fast first
+        (0.5, "joint_velocity_limit", 13, "rad/s"),  # underdamped: too fast first
     ],
 )
 def test_joint_limits_stop(sim, tmp_path, kd7, reason, code, words):
@@ -437,7 +467,9 @@ def test_joint_limits_stop(sim, tmp_path, kd7, reason, code, words):
     target[6] = 3.6  # beyond fr3_joint7's upper limit 3.0159 rad
     kp = np.array([20, 20, 20, 20, 5, 5, 3.0])
     kd = np.array([3, 3, 3, 3, 1, 1, kd7])
-    result = run(JointPD(target, kp=kp, kd=kd), franka(sim), 8.0, tmp_path, energy_bound=20.0)
+    limits = Limits.from_profile(PROFILE, dq_fraction=0.5)  # stop at 2.63 rad/s on joint 7
+    result = run(JointPD(target, kp=kp, kd=kd), franka(sim), 8.0, tmp_path, energy_bound=20.0,
+                 limits=limits)
     assert (result.status, result.reason, result.exit_code) == ("stopped", reason, code)
     assert "fr3_joint7" in result.message and words in result.message
     log = RunLog.load(tmp_path / "timeseries.parquet")
@@ -445,8 +477,10 @@ def test_joint_limits_stop(sim, tmp_path, kd7, reason, code, words):
     assert np.isnan(log["tau"][-1]).all()
     if reason == "joint_position_limit":
         assert log["q"][-1, 6] > PROFILE.q_upper[6] - 0.05
+        assert np.abs(log["dq"][:, 6]).max() <= 0.5 * PROFILE.dq_max[6]
     else:
-        assert abs(log["dq"][-1, 6]) > 0.9 * PROFILE.dq_max[6]
+        assert abs(log["dq"][-1, 6]) > 0.5 * PROFILE.dq_max[6]
+        assert log["q"][-1, 6] < PROFILE.q_upper[6] - 0.05
 
 
 @pytest.mark.hardware
@@ -463,7 +497,7 @@ def test_sigint_stops_and_saves(sim, tmp_path):
     assert result.ticks > 100
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == result.ticks
     assert hook.calls
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
 @pytest.mark.hardware
@@ -473,3 +507,28 @@ def test_deadline_misses_stop(sim, tmp_path):
     assert (result.status, result.reason, result.exit_code) == ("stopped", "deadline_misses", 15)
     assert result.stats.deadline_misses >= 20
     assert result.stats.compute_median > 0.003
+
+
+@pytest.mark.hardware
+@needs_sim
+def test_connect_failed_without_server(no_hang, tmp_path):
+    from vmdsl.hardware import FrankaBackend, FrankaConfig
+    from vmdsl.hardware.simserver import free_loopback_address
+
+    backend = FrankaBackend(free_loopback_address(), FrankaConfig(realtime="ignore"))
+    hook = Finished()
+    result = run(JointPD(PROFILE.q_start), backend, 1.0, tmp_path, on_finish=hook)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_failed", 3)
+    assert "cannot connect to a Franka at 127.0." in result.message
+    assert hook.calls and (tmp_path / "timeseries.parquet").is_file()
+
+
+@pytest.mark.hardware
+@needs_sim
+@pytest.mark.skipif(os.path.exists("/sys/kernel/realtime"), reason="this kernel is PREEMPT_RT")
+def test_enforced_realtime_needs_an_rt_kernel(sim, tmp_path):
+    from vmdsl.hardware import FrankaBackend, FrankaConfig
+
+    result = run(JointPD(PROFILE.q_start), FrankaBackend(sim.hostname, FrankaConfig()), 1.0, tmp_path)
+    assert (result.status, result.reason) == ("refused", "connect_failed")
+    assert "realtime" in result.message and "realtime='ignore'" in result.message

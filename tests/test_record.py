@@ -240,7 +240,8 @@ def store_rows(store) -> dict[str, dict]:
         line = line.strip()
         if not line:
             continue
-        entity, rest = line.split("  ", 1)
+        entity, rest = line.split(" rows=", 1)
+        rest = "rows=" + rest
         fields = dict(_summary_fields(rest))
         info = out.setdefault(entity, {"rows": 0, "static": False, "timelines": set(), "cols": set()})
         if fields.get("static") == "True":
@@ -352,12 +353,27 @@ def test_timelines_and_row_counts(run, recording):
     assert rows["/mechanism/points/p1"]["rows"] == n3
     assert rows["/mechanism/elements/k1"]["rows"] == n3
     assert rows["/robot/joints/fr3_joint1"]["rows"] == n3
-    assert rows["/series/elements/force/k1"]["rows"] == len(log)  # scalars at full rate
-    assert rows["/series/energy/total"]["rows"] == len(log)
+    ns = len(decimation_indices(log["t"], 250.0))
+    assert ns == 1000  # series at the default 250 Hz
+    assert rows["/series/elements/force/k1"]["rows"] == ns
+    assert rows["/series/energy/total"]["rows"] == ns
+    assert rows["/series/wrench/force_norm"]["rows"] == ns
     assert rows["/cycles/F_avg"]["rows"] == len(cycles)
     assert {"sim_time", "cycle"} <= rows["/cycles/F_avg"]["timelines"]
     assert rows["/mechanism/forces/k1"]["rows"] == n3
     assert rows["/mechanism/points/p1"]["static"]  # colour, radius, frame
+
+
+def test_series_at_every_tick(run, tmp_path):
+    log, layout, cycles, shapes = run
+    path = write_recording(tmp_path / "full.rrd", log, layout, "fr3", scalar_rate=None,
+                           decimate_3d=None, robot_meshes="none",
+                           quantities=("extension", "rate", "force", "power", "energy"))
+    rows = store_rows(read_store(path))
+    assert rows["/series/elements/rate/p3/damper"]["rows"] == len(log)
+    assert rows["/mechanism/points/pa"]["rows"] == len(log)
+    with pytest.raises(RecordError, match="unknown element quantities"):
+        write_recording(tmp_path / "bad.rrd", log, layout, "fr3", quantities=("speed",))
 
 
 def test_switch_events_equal_log_events(run, recording):

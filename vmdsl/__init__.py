@@ -1,3 +1,67 @@
-"""vmdsl: a checked language for virtual-model controllers."""
+"""vmdsl: a checked language for virtual-model controllers.
+
+    import vmdsl
+    mech = vmdsl.compile("mechanisms/rock_chop.vm", params="sim", overrides={"k2": "150 N/m"})
+    ctx = mech.new_context(q0)
+    tau = mech.step(ctx, t, q, dq)
+"""
+
+from __future__ import annotations
 
 __version__ = "0.1.0"
+
+__all__ = ["compile", "check", "CompileError", "__version__"]
+
+
+class CompileError(Exception):
+    """A .vm file (or its parameters) that cannot be compiled; ``diagnostics`` says why."""
+
+    def __init__(self, diagnostics, message: str | None = None):
+        from .diagnostics import render_all
+
+        self.diagnostics = list(diagnostics)
+        super().__init__(message or render_all(self.diagnostics))
+
+
+def check(path, robot: str | None = None):
+    """Parse and check a .vm file: a :class:`vmdsl.checker.CheckResult`."""
+    from .checker import check as _check
+
+    return _check(path, robot=robot)
+
+
+def compile(path, *, robot: str | None = None, params: str | None = None, overrides=None):  # noqa: A001
+    """Compile a .vm file into a :class:`vmdsl.runtime.Mechanism`.
+
+    robot: another robot profile than the file's (name or path); params: a named parameter
+    set; overrides: ``{"k2": "150 N/m"}`` or SI numbers, or ``["k2=150N/m"]``.
+    Raises :class:`CompileError` with located diagnostics.
+    """
+    from .checker import check as _check
+    from .lower import LoweringError, lower
+    from .overrides import resolve_params
+    from .robots import ProfileError, load_profile
+    from .runtime import Mechanism, ParameterError
+
+    result = _check(path, robot=robot)
+    errors = [d for d in result.diagnostics if d.severity == "error"]
+    if errors or result.mechanism is None:
+        raise CompileError(errors or result.diagnostics)
+    mech = result.mechanism
+    values, diags = resolve_params(mech, params, overrides)
+    errors = [d for d in diags if d.severity == "error"]
+    if errors:
+        raise CompileError(errors)
+    profile = None
+    if mech.robot is not None:
+        try:
+            profile = load_profile(mech.robot.target)
+        except ProfileError as exc:
+            raise CompileError([], str(exc)) from None
+    try:
+        program = lower(mech, profile)
+        mechanism = Mechanism(program, values)
+        mechanism.new_context()  # validates parameter-dependent values once
+    except (LoweringError, ParameterError) as exc:
+        raise CompileError([], f"{path}: {exc}") from None
+    return mechanism

@@ -19,7 +19,7 @@ from .evaluate import EvalError, evaluate_const
 from .ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_BOOL, T_ERROR, T_FRAME,
                  T_PLANE, T_POINT, T_TRANSFORM, TRANSFORM, VECTOR, Type, Var)
 from .loader import Loader
-from .robots import ProfileError, available_profiles, load_profile
+from .robots import ProfileError, available_profiles, frame_table
 from .source import Source, Span
 from .units import LENGTH, MASS, NONE, TIME, Dim, UnitError, describe, format_dim, parse_unit, UNITS
 
@@ -180,9 +180,8 @@ class Checker:
         try:
             if item.is_path and not self.robot_override:
                 base = source.path.parent if source.path else Path.cwd()
-                profile = load_profile(str(base / item.target))
-            else:
-                profile = load_profile(target)
+                target = str((base / item.target).resolve())
+            profile = frame_table(target)
         except ProfileError as exc:
             known = available_profiles()
             hint = did_you_mean(target, known) or (f"available profiles: {', '.join(known)}" if known else None)
@@ -549,6 +548,11 @@ class Checker:
             b = self.point_expr(b_node, scope, f"the second end of {node.category} '{node.name}'")
             if a is None or b is None:
                 return None
+            if not scope.dry:
+                if not isinstance(a, ir.PointRef):
+                    a = self.synthetic_point(sym.name + ".from", a)
+                if not isinstance(b, ir.PointRef):
+                    b = self.synthetic_point(sym.name + ".to", b)
             coord = ir.Op(Type(VECTOR, LENGTH), max(a.var, b.var), node.attach.span, "pdiff", (b, a))
             if isinstance(a, ir.PointRef) and isinstance(b, ir.PointRef):
                 ends = (a.name, b.name)
@@ -705,6 +709,8 @@ class Checker:
             return None
         inst_scope = Scope(prefix=sym.name + ".", dry=scope.dry, template=tmpl, use_span=node.span)
         for name, e in bound.items():
+            if e.type.kind == POINT and not isinstance(e, ir.PointRef) and not scope.dry:
+                e = self.synthetic_point(sym.name + "." + name, e)
             inst_scope.symbols[name] = Sym("tparam", name, None, inst_scope, bound=e,
                                            span=next(p.name_span for p in tmpl.params if p.name == name))
         self.use_stack.append(tmpl.name)
@@ -720,6 +726,13 @@ class Checker:
         if not scope.dry:
             self.instances[sym.name] = inst
         return inst
+
+    def synthetic_point(self, name: str, e: ir.E) -> ir.E:
+        """Name an inline point (a template argument, a component end) so it can be logged and drawn."""
+        if name not in self.mech.points:
+            self.mech.points[name] = ir.PointDef(name, e, e.span)
+            self.by_name[name] = ("point", self.mech.points[name])
+        return ir.PointRef(T_POINT, e.var, e.span, name)
 
     def collect_template_body(self, tmpl: n.TemplateDecl, scope: Scope) -> None:
         for item in tmpl.body:

@@ -55,6 +55,40 @@ def cmd_check(args) -> int:
     return EXIT_INPUT if errors else EXIT_OK
 
 
+def compile_or_report(args):
+    """Compile the mechanism of a command, or print its diagnostics; None on failure."""
+    import vmdsl
+    from .diagnostics import render_all
+
+    try:
+        return vmdsl.compile(args.file, robot=getattr(args, "robot", None), params=getattr(args, "params", None),
+                             overrides=getattr(args, "set", None) or None)
+    except vmdsl.CompileError as exc:
+        if exc.diagnostics:
+            print(render_all(exc.diagnostics, "text", color=_color(sys.stderr)), file=sys.stderr)
+        else:
+            print(f"error: {exc}", file=sys.stderr)
+        return None
+
+
+def cmd_graph(args) -> int:
+    from .graph import to_dot, to_text
+
+    mech = compile_or_report(args)
+    if mech is None:
+        return EXIT_INPUT
+    print(to_dot(mech.program) if args.format == "dot" else to_text(mech.program), end="")
+    return EXIT_OK
+
+
+def _add_mechanism_args(p) -> None:
+    p.add_argument("file", metavar="FILE", help="a .vm mechanism")
+    p.add_argument("--robot", help="another robot profile than the file's (e.g. panda)")
+    p.add_argument("--params", help="a named parameter set of the file")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a parameter, e.g. --set k2=150N/m (repeatable)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="vmdsl", description="Virtual-model controllers from .vm files.")
     parser.add_argument("--version", action="version", version=f"vmdsl {_version()}")
@@ -69,6 +103,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also check a parameter override, e.g. --set k2=150N/m")
     p.add_argument("--no-warnings", dest="warnings", action="store_false", help="report errors only")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("graph", help="show the evaluation graph of a compiled mechanism")
+    _add_mechanism_args(p)
+    p.add_argument("--format", choices=("text", "dot"), default="text")
+    p.set_defaults(func=cmd_graph)
     return parser
 
 

@@ -239,8 +239,8 @@ class SwitchDef:
 @dataclass(eq=False)
 class RobotBinding:
     name: str  # the name used in the file (``arm``)
-    target: str  # profile name or URDF path
-    profile: object | None  # RobotProfile, None when it failed to load
+    target: str  # profile name, profile .toml path or URDF path
+    profile: object | None  # robots.FrameTable, None when it failed to load
     span: Span
 
 

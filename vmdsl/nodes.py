@@ -14,12 +14,12 @@ from .source import Span
 # ---------------------------------------------------------------- expressions
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Expr:
     span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Number(Expr):
     """A literal with an optional unit: ``30 N/m``; ``unit_span`` covers the unit."""
 
@@ -28,17 +28,17 @@ class Number(Expr):
     unit_span: Span | None = None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Name(Expr):
     id: str
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Blank(Expr):
     """``_``: a free coordinate in the position of a sliding mass."""
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Attr(Expr):
     """``value.name``: a component (``p1.z``), an axis or plane (``task.y``, ``task.yz``), a
     robot frame (``arm.flange``) or a name in a template instance (``p3.mass``)."""
@@ -48,7 +48,7 @@ class Attr(Expr):
     name_span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Arg:
     value: Expr
     name: str | None = None
@@ -59,7 +59,7 @@ class Arg:
         return self.name_span.to(self.value.span) if self.name_span else self.value.span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Call(Expr):
     """``func(args) unit``: a builtin function, a point in a frame (``knife(0, 0.2, 0) m``),
     a transform (``move(x, 0, 0)``)."""
@@ -72,14 +72,14 @@ class Call(Expr):
     target: Expr | None = None  # a called expression that is not a plain name (arm.flange)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Vector(Expr):
     items: tuple[Expr, Expr, Expr]
     unit: str | None = None
     unit_span: Span | None = None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class BinOp(Expr):
     """Arithmetic (``+ - * / ^``), comparison (``< <= > >= == !=``) or logic (``and or``)."""
 
@@ -89,7 +89,7 @@ class BinOp(Expr):
     op_span: Span | None = None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class UnaryOp(Expr):
     op: str  # "-", "+", "not"
     operand: Expr
@@ -98,18 +98,18 @@ class UnaryOp(Expr):
 # ---------------------------------------------------------------- statements
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Stmt:
     span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class NamedStmt(Stmt):
     name: str
     name_span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Robot(Stmt):
     """``robot fr3``, ``robot arm = fr3`` or ``robot arm = "my.urdf"``."""
 
@@ -120,60 +120,60 @@ class Robot(Stmt):
     is_path: bool
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Import(Stmt):
     names: tuple[tuple[str, Span], ...]
     path: str
     path_span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class FrameDecl(NamedStmt):
     value: Expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class ParamDecl(NamedStmt):
     value: Expr
     lower: Expr | None = None
     upper: Expr | None = None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class LetDecl(NamedStmt):
     value: Expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Assign:
     name: str
     name_span: Span
     value: Expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class ParamSet(NamedStmt):
     items: tuple[Assign, ...]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class PointDecl(NamedStmt):
     value: Expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class RefDecl(NamedStmt):
     default: Expr | None = None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Motion:
     kind: str  # "free" (in a frame), "along" (an axis), "within" (a plane)
     target: Expr
     span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class MassDecl(NamedStmt):
     mass: Expr
     motion: Motion
@@ -181,14 +181,14 @@ class MassDecl(NamedStmt):
     near: Expr | None = None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Attach:
     kind: str  # "between" (from a to b) or "on" (a coordinate expression)
     exprs: tuple[Expr, ...]
     span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class ComponentDecl(NamedStmt):
     category: str
     category_span: Span
@@ -198,14 +198,14 @@ class ComponentDecl(NamedStmt):
     attach: Attach
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class TypeSpec:
     kind: str  # "point", "frame", "axis", "plane", "scalar", "vector", "dim"
     unit: str | None
     span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class TemplateParam:
     name: str
     name_span: Span
@@ -213,20 +213,20 @@ class TemplateParam:
     default: Expr | None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class TemplateDecl(NamedStmt):
     params: tuple[TemplateParam, ...]
     body: tuple[Stmt, ...]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class UseDecl(NamedStmt):
     template: str
     template_span: Span
     args: tuple[Arg, ...]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Bind(Stmt):
     """``r2 = r21`` in a mode body."""
 
@@ -235,7 +235,7 @@ class Bind(Stmt):
     value: Expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Toggle(Stmt):
     """``enable X`` / ``disable X`` (mode bodies and switch actions)."""
 
@@ -244,33 +244,33 @@ class Toggle(Stmt):
     name_span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class ModeDecl(NamedStmt):
     initial: bool
     body: tuple[Stmt, ...]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Shift(Stmt):
     frame: str
     frame_span: Span
     by: Expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class SetParam(Stmt):
     name: str
     name_span: Span
     value: Expr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class Count(Stmt):
     name: str
     name_span: Span
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class SwitchDecl(Stmt):
     source: str
     source_span: Span

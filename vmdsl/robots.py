@@ -16,8 +16,6 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 REPO_ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 
 
@@ -38,12 +36,14 @@ class FrameSpec:
     xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
-    def rotation(self) -> np.ndarray:
+    def rotation(self):
         return rpy_matrix(*self.rpy)
 
 
-def rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """URDF rotation Rz(yaw) @ Ry(pitch) @ Rx(roll)."""
+def rpy_matrix(roll: float, pitch: float, yaw: float):
+    """URDF rotation Rz(yaw) @ Ry(pitch) @ Rx(roll) as a (3, 3) numpy array."""
+    import numpy as np
+
     cr, sr = np.cos(roll), np.sin(roll)
     cp, sp = np.cos(pitch), np.sin(pitch)
     cy, sy = np.cos(yaw), np.sin(yaw)
@@ -162,6 +162,72 @@ def find_profile(name: str) -> Path | None:
 def load_profile(name_or_path: str | os.PathLike) -> RobotProfile:
     """Load a profile by name (``fr3``), by ``.toml`` path, or wrap a bare ``.urdf`` file."""
     text = str(name_or_path)
+    return _load(text)
+
+
+def frame_table(name_or_path: str | os.PathLike) -> "FrameTable":
+    """Only the frames of a profile (aliases and URDF links): what ``vmdsl check`` needs,
+    without numpy or pinocchio."""
+    text = str(name_or_path)
+    if text.endswith(".urdf"):
+        path = Path(text).resolve()
+        if not path.is_file():
+            raise ProfileError(f"URDF not found: {path}")
+        return FrameTable(path.stem, {}, tuple(_urdf_links(path)))
+    path = Path(text) if text.endswith(".toml") else find_profile(text)
+    if path is None or not path.is_file():
+        known = ", ".join(available_profiles()) or "none"
+        raise ProfileError(f"no robot profile {text!r} (available: {known})")
+    data = _read_toml(path.resolve())
+    try:
+        urdf, _, _ = _locate_urdf(data["urdf"], path.parent)
+    except KeyError as exc:
+        raise ProfileError(f"{path}: missing key {exc}") from None
+    return FrameTable(data.get("name", path.stem), _frames(data, path, _urdf_links(urdf)), tuple(_urdf_links(urdf)))
+
+
+@dataclass(frozen=True)
+class FrameTable:
+    name: str
+    frames: dict
+    links: tuple
+
+    def frame_names(self) -> list[str]:
+        return list(self.frames) + [ln for ln in self.links if ln not in self.frames]
+
+    def frame_spec(self, name: str) -> FrameSpec | None:
+        if name in self.frames:
+            return self.frames[name]
+        if name in self.links:
+            return FrameSpec(name, name)
+        return None
+
+
+@functools.lru_cache(maxsize=None)
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ProfileError(f"{path}: {exc}") from None
+
+
+def _frames(data: dict, path: Path, links) -> dict[str, FrameSpec]:
+    frames = {
+        fname: FrameSpec(
+            fname,
+            spec["link"],
+            tuple(float(v) for v in spec.get("xyz", (0, 0, 0))),
+            tuple(float(v) for v in spec.get("rpy", (0, 0, 0))),
+        )
+        for fname, spec in data.get("frames", {}).items()
+    }
+    for spec in frames.values():
+        if spec.link not in links:
+            raise ProfileError(f"{path}: frame {spec.name!r} is on unknown link {spec.link!r}")
+    return frames
+
+
+def _load(text: str) -> RobotProfile:
     if text.endswith(".urdf"):
         return _load_bare_urdf(Path(text))
     path = Path(text) if text.endswith(".toml") else find_profile(text)
@@ -173,10 +239,9 @@ def load_profile(name_or_path: str | os.PathLike) -> RobotProfile:
 
 @functools.lru_cache(maxsize=None)
 def _load_profile_file(path: Path) -> RobotProfile:
-    try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ProfileError(f"{path}: {exc}") from None
+    import numpy as np
+
+    data = _read_toml(path)
     try:
         urdf_tab = data["urdf"]
         urdf_path, mesh_root, package_dirs = _locate_urdf(urdf_tab, path.parent)
@@ -184,7 +249,7 @@ def _load_profile_file(path: Path) -> RobotProfile:
         names = tuple(joints["names"])
         n = len(names)
 
-        def arr(table: dict, key: str, default: float | None = None) -> np.ndarray:
+        def arr(table: dict, key: str, default: float | None = None):
             if key not in table:
                 if default is None:
                     raise ProfileError(f"{path}: [{_table_name(table, data)}] needs '{key}'")
@@ -198,19 +263,8 @@ def _load_profile_file(path: Path) -> RobotProfile:
 
         dyn = data.get("dynamics", {})
         control = data.get("control", {})
-        frames = {
-            fname: FrameSpec(
-                fname,
-                spec["link"],
-                tuple(float(v) for v in spec.get("xyz", (0, 0, 0))),
-                tuple(float(v) for v in spec.get("rpy", (0, 0, 0))),
-            )
-            for fname, spec in data.get("frames", {}).items()
-        }
         links = _urdf_links(urdf_path)
-        for spec in frames.values():
-            if spec.link not in links:
-                raise ProfileError(f"{path}: frame {spec.name!r} is on unknown link {spec.link!r}")
+        frames = _frames(data, path, links)
         q_start = arr(data.get("start", {}), "q", 0.0)
         return RobotProfile(
             name=data.get("name", path.stem),
@@ -298,6 +352,8 @@ def _urdf_links(urdf: Path) -> list[str]:
 def _load_bare_urdf(path: Path) -> RobotProfile:
     """A profile synthesised from a URDF alone: every revolute/prismatic joint is controlled,
     limits come from its <limit> tags, no friction, start at the middle of the joint range."""
+    import numpy as np
+
     path = path.resolve()
     if not path.is_file():
         raise ProfileError(f"URDF not found: {path}")

@@ -29,6 +29,7 @@ __all__ = [
     "RobotState",
     "RunResult",
     "SimServer",
+    "SimServerError",
     "StopReason",
     "run",
 ]

@@ -169,14 +169,16 @@ class FrankaBackend(Backend):
             ) from None
         except Exception as exc:
             raise BackendError(
-                "connect_failed", f"cannot connect to a Franka at {self.hostname}: {_first_line(exc)}"
+                "connect_failed",
+                f"cannot connect to a Franka at {self.hostname}: {_first_line(exc)}",
             ) from None
         try:
             if self.config.recover_errors and robot.has_errors:
                 robot.recover_from_errors()
         except Exception as exc:
             raise BackendError(
-                "connect_failed", f"the robot reports errors and recovery failed: {_first_line(exc)}"
+                "connect_failed",
+                f"the robot reports errors and recovery failed: {_first_line(exc)}",
             ) from None
         self._robot = robot
         self._lost = False

@@ -12,9 +12,10 @@ Per control cycle (1 kHz on an FR3)::
 Before the first cycle the loop refuses to start when the start pose is outside the limits,
 the controller's stored energy exceeds ``energy_bound``, or its first torque exceeds
 ``tau_max``. Every way out (completion, a safety stop, a lost connection, a robot error, an
-exception in the controller, Ctrl-C) stops the robot, saves ``out_dir/timeseries.parquet``,
-calls ``on_finish(log, result)`` and returns a :class:`RunResult` whose ``reason`` is one of
-:data:`REASONS`; nothing raises to the caller. See ``docs/hardware.md``.
+exception in the controller, Ctrl-C or SIGTERM) stops the robot, saves
+``out_dir/timeseries.parquet``, calls ``on_finish(log, result)`` and returns a
+:class:`RunResult` whose ``reason`` is one of :data:`REASONS`; nothing raises to the caller.
+See ``docs/hardware.md``.
 """
 
 from __future__ import annotations
@@ -70,7 +71,7 @@ REASONS: dict[str, StopReason] = {
         StopReason("controller_error", "stopped", 16, "controller raised or returned a bad shape"),
         StopReason("connection_lost", "stopped", 17, "robot state stopped arriving / network error"),
         StopReason("robot_error", "stopped", 18, "robot left torque control (reflex, watchdog)"),
-        StopReason("interrupted", "interrupted", 130, "Ctrl-C (SIGINT)"),
+        StopReason("interrupted", "interrupted", 130, "Ctrl-C (SIGINT) or SIGTERM"),
     )
 }
 
@@ -122,7 +123,8 @@ class Limits:
             return f"dq_fraction must be in (0, 1], got {self.dq_fraction}"
         if not self.q_margin >= 0:
             return f"q_margin must be >= 0 [rad], got {self.q_margin}"
-        if (np.asarray(self.q_lower) + self.q_margin >= np.asarray(self.q_upper) - self.q_margin).any():
+        lower = np.asarray(self.q_lower) + self.q_margin
+        if (lower >= np.asarray(self.q_upper) - self.q_margin).any():
             return "q_margin leaves no room inside a joint range"
         return None
 
@@ -289,27 +291,29 @@ class _Stop(Exception):
         self.message = message
 
 
-class _SigintFlag:
-    """While active, SIGINT only sets ``flag[0]`` (main thread only; elsewhere a no-op)."""
+class _StopSignals:
+    """While active, SIGINT and SIGTERM only set ``flag[0]`` to the signal's name, so the
+    loop stops the robot itself (main thread only; elsewhere signals cannot arrive)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
-        self.flag = [False]
-        self._previous = None
-        self._installed = False
+        self.flag: list[str | None] = [None]
+        self._previous: dict = {}
 
-    def __enter__(self) -> "_SigintFlag":
+    def __enter__(self) -> "_StopSignals":
         if threading.current_thread() is threading.main_thread():
             def handler(signum, frame):
-                self.flag[0] = True
+                self.flag[0] = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else "SIGTERM"
 
-            self._previous = signal.signal(signal.SIGINT, handler)
-            self._installed = True
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, handler)
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._installed:
-            signal.signal(signal.SIGINT, self._previous)
-            self._installed = False
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
+        self._previous = {}
 
 
 LOOP_GROUPS = ("t", "q", "dq", "tau", "wrench", "tau_ext")
@@ -339,8 +343,10 @@ def run(
     energy_bound: refuse to start if the controller's stored energy exceeds it [J] (and, with
     ``monitor_energy``, stop when it does during the run; logged as ``safety/energy``);
     max_deadline_misses: stop when more than this many ticks miss their deadline within any
-    ``miss_window`` [s] (None: never); period_deadline / compute_deadline: deadline [s]
-    (default 1.5 and 1.0 control periods: 1.5 ms / 1 ms at 1 kHz);
+    ``miss_window`` [s] (None: never); a tick misses its deadline when more than
+    ``period_deadline`` [s] of robot time passed since the previous tick (a skipped robot
+    cycle) or its compute time exceeds ``compute_deadline`` [s] (defaults: 1.5 and 1.0
+    control periods, 1.5 ms / 1 ms at 1 kHz; see :class:`LoopStats`);
     on_finish: called as ``on_finish(log, result)`` after the log is saved, in every case;
     out: if given, the result summary and loop statistics are printed there;
     close_backend: close the backend at the end (else only stop it); meta: merged into the
@@ -401,25 +407,25 @@ class _Runner:
             self.out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             stop = _Stop("bad_config", f"cannot create the output directory {self.out_dir}: {exc}")
-            return self._result(stop)
-        with _SigintFlag() as sigint:
+            return self._finish(stop, on_finish)
+        with _StopSignals() as signals:
             try:
                 self._prepare()
-                self._connect(sigint)
-                self._preflight(sigint)
-                self._loop(sigint)
+                self._connect(signals)
+                self._preflight(signals)
+                self._loop(signals)
                 stop = _Stop("completed", f"ran {self.duration:g} s")
             except _Stop as exc:
                 stop = exc
             except BackendError as exc:
                 stop = _Stop(exc.kind, exc.message)
             except KeyboardInterrupt:
-                stop = _Stop("interrupted", "interrupted by Ctrl-C")
+                stop = _Stop("interrupted", f"interrupted by Ctrl-C at t={self.t_last:.3f} s")
             except Exception as exc:  # a bug here must still stop the robot
                 path = self._write_traceback()
                 stop = _Stop(
                     "internal_error",
-                    f"{type(exc).__name__}: {exc} (traceback in {path})",
+                    f"{type(exc).__name__}: {_first_line(exc)} (traceback in {path})",
                 )
             finally:
                 self._stop_backend(close_backend)
@@ -436,7 +442,9 @@ class _Runner:
     def _prepare(self) -> None:
         c, b = self.controller, self.backend
         if not isinstance(c, Controller):
-            raise _Stop("bad_config", f"{type(c).__name__} does not implement the Controller protocol")
+            raise _Stop(
+                "bad_config", f"{type(c).__name__} does not implement the Controller protocol"
+            )
         profile = c.profile
         if profile.nq != b.nq:
             raise _Stop(
@@ -470,10 +478,15 @@ class _Runner:
         )
         if self.monitor_energy:
             groups["safety/energy"] = 1
-        extra = dict(c.log_groups())
+        try:
+            extra = dict(c.log_groups())
+        except Exception as exc:
+            raise self._controller_fault(exc, "in log_groups()") from None
         for name, width in extra.items():
             if name in groups or name in LOOP_GROUPS or name.startswith(("loop/", "safety/")):
-                raise _Stop("bad_config", f"controller log group {name!r} clashes with the loop's columns")
+                raise _Stop(
+                    "bad_config", f"controller log group {name!r} clashes with the loop's columns"
+                )
             if int(width) < 1:
                 raise _Stop("bad_config", f"controller log group {name!r} has width {width}")
         groups.update(extra)
@@ -498,20 +511,24 @@ class _Runner:
             }
         )
 
-    def _connect(self, sigint: _SigintFlag) -> None:
+    def _connect(self, signals: _StopSignals) -> None:
         if not self.backend.connected:
             self.backend.connect()
-        if sigint.flag[0]:
-            raise _Stop("interrupted", "interrupted by Ctrl-C before the start")
+        if signals.flag[0]:
+            raise _Stop("interrupted", f"interrupted by {signals.flag[0]} before the start")
 
-    def _preflight(self, sigint: _SigintFlag) -> None:
+    def _preflight(self, signals: _StopSignals) -> None:
         c, b, lim = self.controller, self.backend, self.limits
         names = c.profile.joint_names
         st = b.read_state()
         q0 = np.array(st.q, dtype=float)
         dq0 = np.array(st.dq, dtype=float)
         if q0.shape != (b.nq,) or not (np.isfinite(q0).all() and np.isfinite(dq0).all()):
-            raise _Stop("initial_state", f"the robot's start state is not finite: q={q0}, dq={dq0}")
+            raise _Stop(
+                "initial_state",
+                f"the robot's start state is not finite: q={np.array2string(q0, precision=3)}, "
+                f"dq={np.array2string(dq0, precision=3)}",
+            )
         problem = _position_problem(q0, lim, names) or _velocity_problem(dq0, lim, names)
         if problem:
             raise _Stop("initial_state", f"at the start, {problem}")
@@ -533,9 +550,15 @@ class _Runner:
         except Exception as exc:
             raise self._controller_fault(exc, "on the first step") from None
         if tau0.shape != (b.nq,):
-            raise _Stop("controller_error", f"controller returned a torque of shape {tau0.shape}, expected ({b.nq},)")
+            raise _Stop(
+                "controller_error",
+                f"controller returned a torque of shape {tau0.shape}, expected ({b.nq},)",
+            )
         if not np.isfinite(tau0).all():
-            raise _Stop("initial_torque", f"the first torque is not finite: {np.array2string(tau0, precision=3)}")
+            raise _Stop(
+                "initial_torque",
+                f"the first torque is not finite: {np.array2string(tau0, precision=3)}",
+            )
         over = np.abs(tau0) > lim.tau_max
         if over.any():
             j = int(np.argmax(over))
@@ -544,12 +567,12 @@ class _Runner:
                 f"the first torque on {names[j]} is {tau0[j]:.3g} N*m, above its limit "
                 f"{lim.tau_max[j]:g} N*m",
             )
-        if sigint.flag[0]:
-            raise _Stop("interrupted", "interrupted by Ctrl-C before the start")
+        if signals.flag[0]:
+            raise _Stop("interrupted", f"interrupted by {signals.flag[0]} before the start")
 
     # -- the real-time part ---------------------------------------------------------------
 
-    def _loop(self, sigint: _SigintFlag) -> None:
+    def _loop(self, signals: _StopSignals) -> None:
         b, c, log, lim = self.backend, self.controller, self.log, self.limits
         read, write = b.read_state, b.write_torque
         step, write_log, energy_of = c.step, c.write_log, c.stored_energy
@@ -565,7 +588,7 @@ class _Runner:
         q_lo = np.asarray(lim.q_lower, dtype=float) + lim.q_margin
         q_hi = np.asarray(lim.q_upper, dtype=float) - lim.q_margin
         dq_lim = np.asarray(lim.dq_max, dtype=float) * lim.dq_fraction
-        bounded = np.isfinite(q_lo) & np.isfinite(q_hi)  # a joint with an infinite limit is not checked
+        bounded = np.isfinite(q_lo) & np.isfinite(q_hi)  # joints with an infinite limit: unchecked
         centre = np.concatenate([np.where(bounded, (q_lo + q_hi) / 2, 0.0), np.zeros(nq)])
         half = np.concatenate([np.where(bounded, (q_hi - q_lo) / 2, np.inf), dq_lim])
         tau_hi = np.asarray(lim.tau_max, dtype=float).copy()
@@ -594,7 +617,7 @@ class _Runner:
         ring = [-math.inf] * ((max_misses or 0) + 1)
         ring_i = 0
         duration = self.duration
-        flag = sigint.flag
+        flag = signals.flag
         shape = (nq,)
         ctx = self.ctx
 
@@ -603,7 +626,7 @@ class _Runner:
         gc.disable()  # no collector pauses inside the loop; the loop makes no reference cycles
         try:
             if flag[0]:
-                raise _Stop("interrupted", "interrupted by Ctrl-C before the start")
+                raise _Stop("interrupted", f"interrupted by {flag[0]} before the start")
             b.start_torque_control()
             self.started = True
             wall0 = perf()
@@ -612,7 +635,7 @@ class _Runner:
             t_prev = 0.0
             while True:
                 if flag[0]:
-                    raise _Stop("interrupted", f"interrupted by Ctrl-C at t={self.t_last:.3f} s")
+                    raise _Stop("interrupted", f"interrupted by {flag[0]} at t={self.t_last:.3f} s")
                 st = read()
                 tick = perf()
                 q, dq = st.q, st.dq
@@ -674,14 +697,22 @@ class _Runner:
                 if s_te is not None and st.tau_ext is not None:
                     row[s_te] = st.tau_ext
                 if monitor:
-                    energy = energy_of(ctx)
+                    try:
+                        energy = energy_of(ctx)
+                    except Exception as exc:
+                        where = f"in stored_energy() at t={t:.3f} s"
+                        raise self._controller_fault(exc, where) from None
                     row[i_e] = energy
                     if not energy <= bound:
                         raise _Stop(
                             "energy_bound",
-                            f"stored energy {energy:.3g} J exceeds the bound {bound:g} J at t={t:.3f} s",
+                            f"stored energy {energy:.3g} J exceeds the bound {bound:g} J at "
+                            f"t={t:.3f} s",
                         )
-                write_log(ctx, row, sl)
+                try:
+                    write_log(ctx, row, sl)
+                except Exception as exc:
+                    raise self._controller_fault(exc, f"in write_log() at t={t:.3f} s") from None
 
                 # A miss: the compute took too long, or a robot cycle passed without a new
                 # torque (the robot clock advanced more than period_deadline since the
@@ -716,16 +747,17 @@ class _Runner:
         problem = _position_problem(q, self.limits, names)
         if problem:
             return _Stop("joint_position_limit", f"at t={t:.3f} s, {problem}")
-        return _Stop("joint_velocity_limit", f"at t={t:.3f} s, {_velocity_problem(dq, self.limits, names)}")
+        problem = _velocity_problem(dq, self.limits, names)
+        return _Stop("joint_velocity_limit", f"at t={t:.3f} s, {problem}")
 
     # -- faults and the end -------------------------------------------------------------
 
     def _controller_fault(self, exc: Exception, where: str) -> _Stop:
         path = self._write_traceback()
-        first = (str(exc).strip().splitlines() or [""])[0]
         return _Stop(
             "controller_error",
-            f"controller raised {type(exc).__name__}: {first} {where} (traceback in {path})",
+            f"controller raised {type(exc).__name__}: {_first_line(exc)} {where} "
+            f"(traceback in {path})",
         )
 
     def _write_traceback(self) -> Path | str:
@@ -783,6 +815,11 @@ class _Runner:
             except (Exception, KeyboardInterrupt) as exc:
                 result.notes.append(f"on_finish failed: {type(exc).__name__}: {exc}")
         return result
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else type(exc).__name__
 
 
 def _position_problem(q: np.ndarray, lim: Limits, names) -> str | None:

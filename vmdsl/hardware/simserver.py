@@ -18,6 +18,7 @@ start pose and clean SIGTERM/SIGINT handling.
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import random
 import signal
@@ -88,6 +89,8 @@ class SimServer:
     ):
         self.hostname = hostname
         self.q0 = None if q0 is None else [float(v) for v in q0]
+        if self.q0 is not None and len(self.q0) != 7:
+            raise ValueError(f"q0 needs 7 joint positions [rad], got {len(self.q0)}")
         self.startup_timeout = startup_timeout
         self._own_log = log_path is None
         self.log_path = Path(log_path) if log_path is not None else None
@@ -114,9 +117,11 @@ class SimServer:
             tried.add(host)
             if self._launch(host):
                 self.hostname = host
+                atexit.register(self.stop)  # no stray server or log if the caller forgets
                 return self
         raise SimServerError(
-            f"could not start franky-sim on {', '.join(sorted(tried))}: {self._log_tail()}"
+            f"could not start franky-sim on {', '.join(sorted(tried))}: address already in use "
+            "(another server runs there; pass hostname=None to pick a free one)"
         )
 
     def _launch(self, host: str) -> bool:
@@ -148,16 +153,18 @@ class SimServer:
                 return True
             if self.proc.poll() is not None:
                 if self.proc.returncode == EXIT_BIND_FAILED or BIND_FAILED in text:
-                    self.proc = None
+                    self.proc = None  # the address was taken meanwhile: the caller tries another
+                    if self._own_log:
+                        self.log_path.unlink(missing_ok=True)
                     return False
-                raise SimServerError(
-                    f"franky-sim exited with code {self.proc.returncode}: {self._log_tail()}"
-                )
+                tail = self._log_tail()
+                code = self.proc.returncode
+                self.stop()
+                raise SimServerError(f"franky-sim exited with code {code}: {tail}")
             time.sleep(0.02)
+        tail = self._log_tail()
         self.stop()
-        raise SimServerError(
-            f"franky-sim did not start within {self.startup_timeout:.0f} s: {self._log_tail()}"
-        )
+        raise SimServerError(f"franky-sim did not start within {self.startup_timeout:.0f} s: {tail}")
 
     def _read_log(self) -> str:
         try:
@@ -177,6 +184,7 @@ class SimServer:
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the server (SIGTERM, then SIGKILL after ``timeout`` [s]). Idempotent."""
+        atexit.unregister(self.stop)
         proc = self.proc
         if proc is not None and proc.poll() is None:
             try:

@@ -923,12 +923,12 @@ class RecordOptions:
     """
 
     decimate_3d: float | None = 100.0
-    scalar_rate: float | None = None
+    scalar_rate: float | None = 250.0
     robot_meshes: str = "visual"
     poincare_joint: int = 0
     poincare_angle: float | None = None
     poincare_projection: int | None = None
-    quantities: tuple[str, ...] = ELEMENT_QUANTITIES
+    quantities: tuple[str, ...] = ("extension", "force", "power", "energy")
     joint_series: bool = True
     arrows: bool = True
 
@@ -944,12 +944,13 @@ def write_recording(
     application_id: str = "vmdsl",
     decimate_3d: float | None = 100.0,
     *,
-    scalar_rate: float | None = None,
+    scalar_rate: float | None = 250.0,
     robot_meshes: str = "visual",
     recording_id: str | None = None,
     poincare_joint: int = 0,
     poincare_angle: float | None = None,
     poincare_projection: int | None = None,
+    quantities: Sequence[str] = ("extension", "force", "power", "energy"),
 ) -> Path:
     """Write ``log`` as a rerun recording at ``path`` (``.rrd``) and return the path.
 
@@ -965,7 +966,10 @@ def write_recording(
     No viewer is started. The file is flushed and closed even when writing fails.
     """
     opts = RecordOptions(decimate_3d, scalar_rate, robot_meshes, poincare_joint,
-                         poincare_angle, poincare_projection)
+                         poincare_angle, poincare_projection, tuple(quantities))
+    unknown = [q for q in opts.quantities if q not in ELEMENT_QUANTITIES]
+    if unknown:
+        raise RecordError(f"unknown element quantities {unknown}; choose from {list(ELEMENT_QUANTITIES)}")
     path = Path(path)
     if path.suffix != ".rrd":
         raise RecordError(f"a rerun recording must end in .rrd, got {path}")
@@ -1098,7 +1102,9 @@ class _Writer:
         for joint in model.joints:
             entity = "/robot/joints/" + rr.escape_entity_path_part(joint.name)
             moving = joint.kind in ("revolute", "continuous", "prismatic")
-            if moving and q is not None and joint.name in names and len(self.i3):
+            if moving and q is not None and joint.name in names:
+                if not len(self.i3):
+                    continue
                 values = np.asarray(q, dtype=float).reshape(len(self.log), -1)[
                     self.i3, names.index(joint.name)]
                 trans, quat = joint_transforms(joint, np.nan_to_num(values))
@@ -1487,6 +1493,8 @@ _MODELS: dict[tuple, RobotModel] = {}
 
 
 def _robot_model(profile: RobotProfile, meshes: str) -> RobotModel:
+    if not str(profile.urdf_path):
+        return RobotModel("none", "world", [], [])
     key = (str(profile.urdf_path), meshes)
     if key not in _MODELS:
         _MODELS[key] = load_robot_model(profile, meshes)

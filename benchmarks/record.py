@@ -1,0 +1,113 @@
+"""Cost of recording a run: write time of a 20 s rock-chop recording as a fraction of the
+simulation it records (20,000 ticks at 35 us/tick = 0.7 s), and the live stream's cost per
+tick.
+
+    PYTHONPATH=. python benchmarks/record.py [--repeat 5] [--json out.json]
+
+The run is the synthetic rock chop of tests/test_record.py (14 points, 15 elements, 7 joints,
+~45 events, ~21 cycles). Robot meshes are timed twice: cold (empty mesh cache: the URDF's
+meshes are parsed and simplified) and warm (cache filled, the normal case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+SIM_SECONDS = 20.0
+TICK_COST = 35e-6  # [s] simulation cost per 1 ms tick
+BUDGET = 0.25  # recording may slow a simulation by at most this fraction
+
+
+def timed(fn, repeat: int) -> tuple[float, float]:
+    """Median wall and CPU time (all threads) of ``fn`` over ``repeat`` calls [s]."""
+    walls, cpus = [], []
+    for _ in range(repeat):
+        c0, t0 = time.process_time(), time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--json", help="also write the numbers to this file")
+    args = parser.parse_args(argv)
+
+    tmp = Path(tempfile.mkdtemp(prefix="vmdsl-bench-"))
+    os.environ["VMDSL_CACHE_DIR"] = str(tmp / "cache")
+
+    from test_record import rock_chop_cycles, rock_chop_layout, rock_chop_log, rock_chop_shapes
+
+    from vmdsl.record import LiveStream, write_recording
+
+    log = rock_chop_log(SIM_SECONDS)
+    layout = rock_chop_layout()
+    cycles = rock_chop_cycles(log)
+    shapes = rock_chop_shapes()
+    sim = len(log) * TICK_COST
+    out = tmp / "bench.rrd"
+    results: dict[str, dict] = {}
+
+    def record(**kw):
+        return lambda: write_recording(out, log, layout, "fr3", shapes, cycles=cycles, **kw)
+
+    wall, cpu = timed(record(), 1)
+    results["cold mesh cache (first run on a machine)"] = {"wall": wall, "cpu": cpu}
+    configs = {
+        "default (3D 100 Hz, series 250 Hz)": {},
+        "series at every tick (1 kHz)": {"scalar_rate": None},
+        "3D 30 Hz, series 100 Hz": {"decimate_3d": 30.0, "scalar_rate": 100.0},
+        "default without robot meshes": {"robot_meshes": "none"},
+    }
+    for name, kw in configs.items():
+        wall, cpu = timed(record(**kw), args.repeat)
+        results[name] = {"wall": wall, "cpu": cpu, "size_MB": out.stat().st_size / 1e6}
+
+    rows = log.data[: len(log)]
+    times = rows[:, 0].copy()
+    for mode in ("process", "thread"):
+        path = tmp / f"live_{mode}.rrd"
+        stream = LiveStream(layout, log.groups, profile="fr3", shapes=shapes, save=path,
+                            process=(mode == "process"))
+        t0 = time.perf_counter()
+        for i in range(len(rows)):
+            stream.push(times[i], rows[i])
+        push = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        stream.close()
+        results[f"live push ({mode})"] = {"per_tick_us": push / len(rows) * 1e6,
+                                          "close": time.perf_counter() - t1}
+
+    print(f"20 s run: {len(log)} ticks, {len(layout.points)} points, {len(layout.elements)} "
+          f"elements; simulation at {TICK_COST * 1e6:.0f} us/tick = {sim:.2f} s")
+    print(f"{'configuration':44s} {'wall [s]':>9s} {'cpu [s]':>8s} {'of sim':>7s} {'size':>8s}")
+    for name, r in results.items():
+        if "wall" in r:
+            size = f"{r['size_MB']:.1f} MB" if "size_MB" in r else ""
+            r["fraction"] = r["wall"] / sim
+            print(f"{name:44s} {r['wall']:9.3f} {r['cpu']:8.3f} {r['fraction']:7.1%} {size:>8s}")
+    for name, r in results.items():
+        if "per_tick_us" in r:
+            print(f"{name:44s} {r['per_tick_us']:6.2f} us/tick (close {r['close']:.2f} s)")
+    default = results["default (3D 100 Hz, series 250 Hz)"]["fraction"]
+    print(f"default recording costs {default:.1%} of the simulation (budget {BUDGET:.0%})")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+    return 0 if default < BUDGET else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

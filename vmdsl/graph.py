@@ -1,0 +1,100 @@
+"""The evaluation graph of a compiled mechanism, with its .vm names: text or Graphviz dot."""
+
+from __future__ import annotations
+
+from .lower import BINARY, OUT_FIELDS, Program
+
+_LAW_NAMES = {1: "linear spring", 2: "tanh spring", 3: "linear damper"}
+
+
+def _operands(program: Program, i: int) -> list[int]:
+    nd = program.nodes[i]
+    if nd.op == "select":
+        return program.select[nd.a:nd.a + len(program.mode_names)]
+    if nd.op in ("const", "robot_point", "robot_axis", "vpoint", "time", "mode_time", "counter"):
+        return []
+    return [nd.a, nd.b] if nd.op in BINARY else [nd.a]
+
+
+def _describe(program: Program, i: int) -> str:
+    nd = program.nodes[i]
+    if nd.op == "robot_point":
+        return f"robot point on joint {program.hosts[nd.a].name}"
+    if nd.op == "robot_axis":
+        return f"robot axis on joint {program.hosts[nd.a].name}"
+    if nd.op == "vpoint":
+        name = program.mass_names[nd.a]
+        dof, ndof, *axes = program.masses[nd.a][:5]
+        free = "".join("xyz"[a] for a in axes[:ndof])
+        return f"virtual mass, free {free} (DoF {program.nq + dof}..{program.nq + dof + ndof - 1})"
+    if nd.op == "select":
+        cands = _operands(program, i)
+        return "ref: " + ", ".join(f"{m} -> #{c}" for m, c in zip(program.mode_names, cands))
+    if nd.op == "const":
+        return "parameter-level value"
+    ops = _operands(program, i)
+    extra = f" [{nd.b}]" if nd.op == "comp" else ""
+    return f"{nd.op}{extra}(" + ", ".join(f"#{o}" for o in ops) + ")"
+
+
+def to_text(program: Program) -> str:
+    mech = program.mech
+    robot = f"{program.profile.name} ({program.nq} joints)" if program.profile else "no robot"
+    lines = [f"mechanism {mech.path}: {robot}, {program.nv} virtual DoFs, {len(program.nodes)} nodes", ""]
+    lines.append("nodes (evaluation order; * = Jacobian computed)")
+    for i, nd in enumerate(program.nodes):
+        star = "*" if nd.needs_jac else " "
+        kind = "vec" if nd.dim == 3 else "num"
+        label = nd.label.replace("\n", " ")
+        if len(label) > 38:
+            label = label[:35] + "..."
+        lines.append(f"  #{i:<3}{star} {kind} {label:<40} {_describe(program, i)}")
+    lines.append("")
+    lines.append("components (force on the coordinate; torque = -J^T F)")
+    for ci, comp in enumerate(program.components):
+        laws = [program.laws[k] for k in range(program.comp_rows[ci][2], program.comp_rows[ci][2] + program.comp_rows[ci][3])]
+        ends = f"from {comp.ends[0]} to {comp.ends[1]}" if comp.ends else "on a coordinate"
+        lines.append(f"  {comp.name:<18} {comp.category + '/' + comp.kind:<16} {ends:<32} "
+                     f"coordinate #{laws[0][2]}: " + " + ".join(_LAW_NAMES[law[0]] for law in laws))
+    if program.mass_names:
+        lines.append("")
+        lines.append("virtual masses")
+        for name in program.mass_names:
+            m = mech.masses[name]
+            free = "".join("xyz"[a] for a in m.free)
+            lines.append(f"  {name:<18} in frame {m.frame}, free {free}" + (" (near a point at start)" if m.near else ""))
+    lines.append("")
+    lines.append(f"modes: {', '.join(program.mode_names)} (initial: {program.mode_names[program.initial_mode]})")
+    for k, sw in enumerate(program.switches):
+        dwell = " after its dwell time" if sw.dwell is not None else ""
+        acts = "; ".join(f"{a.kind} {a.target}" for a in sw.actions)
+        lines.append(f"  {k}. {sw.text:<18} when {sw.guard_text} (guard #{program.switch_rows[k][2]}){dwell}"
+                     + (f" then {acts}" if acts else ""))
+    lines.append("")
+    lines.append(f"each tick: kinematics (pinocchio), nodes #0..#{len(program.nodes) - 1}, switch rules in the order "
+                 f"above (at most one fires), component forces, torques, virtual masses (implicit Euler)")
+    lines.append(f"per element outputs: {', '.join(OUT_FIELDS)}")
+    return "\n".join(lines) + "\n"
+
+
+def to_dot(program: Program) -> str:
+    def q(s: str) -> str:
+        return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+    out = ["digraph mechanism {", "  rankdir=LR;", '  node [fontname="Helvetica", fontsize=10];']
+    colors = {"robot_point": "lightblue", "robot_axis": "lightblue", "vpoint": "orange", "select": "gold",
+              "const": "gray90"}
+    for i, nd in enumerate(program.nodes):
+        label = f"#{i} {nd.label or nd.op}\\n{nd.op}"
+        out.append(f"  n{i} [label={q(label)}, shape=box, style=filled, fillcolor={colors.get(nd.op, 'white')}];")
+        for o in _operands(program, i):
+            out.append(f"  n{o} -> n{i};")
+    for ci, comp in enumerate(program.components):
+        node = program.laws[program.comp_rows[ci][2]][2]
+        out.append(f"  c{ci} [label={q(comp.category + ' ' + comp.name)}, shape=ellipse, style=filled, fillcolor=palegreen];")
+        out.append(f"  n{node} -> c{ci};")
+    for k, sw in enumerate(program.switches):
+        out.append(f"  s{k} [label={q('switch ' + sw.text)}, shape=diamond];")
+        out.append(f"  n{program.switch_rows[k][2]} -> s{k};")
+    out.append("}")
+    return "\n".join(out) + "\n"
