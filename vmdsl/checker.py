@@ -1796,6 +1796,17 @@ class CheckResult:
 def check(path: str | Path, *, robot: str | None = None, display: str | None = None,
           text: str | None = None) -> CheckResult:
     """Check one file (or ``text`` given as that file). Never raises for bad input."""
+    try:
+        return _check(path, robot, display, text)
+    except RecursionError:
+        reporter = Reporter()
+        reporter.error("E005", "expressions are nested too deeply to check (thousands of levels)",
+                       None, file=display or str(path),
+                       hint="split the expression with 'let' definitions")
+        return CheckResult(None, reporter.diagnostics)
+
+
+def _check(path, robot, display, text) -> CheckResult:
     reporter = Reporter()
     loader = Loader(reporter)
     path = Path(path)

@@ -21,6 +21,7 @@ CODES: dict[str, tuple[str, str]] = {
     "E002": ("binary-file", "the file is not UTF-8 text"),
     "E003": ("file-too-large", "the file is larger than the input limit"),
     "E004": ("empty-mechanism", "the file declares nothing"),
+    "E005": ("too-deep", "expressions nested more deeply than vmdsl can check"),
     # syntax
     "E100": ("syntax", "the text does not follow the grammar"),
     "E101": ("unexpected-character", "a character that cannot start any token"),

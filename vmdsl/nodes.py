@@ -288,3 +288,32 @@ class Module:
 
     source: object  # Source
     items: list[Stmt] = field(default_factory=list)
+
+
+def dump(node, indent: int = 0) -> str:
+    """A stable text form of a syntax tree: node names, fields and line:col of every node,
+    for golden tests (``tests/regen_goldens.py`` writes them)."""
+    from dataclasses import fields, is_dataclass
+
+    pad = "  " * indent
+    if isinstance(node, Module):
+        return "".join(dump(item, 0) + "\n" for item in node.items)
+    if isinstance(node, (list, tuple)):
+        if not node:
+            return "[]"
+        return "[\n" + "".join(pad + "  " + dump(x, indent + 1) + "\n" for x in node) + pad + "]"
+    if isinstance(node, Span):
+        return f"@{node.line}:{node.col}"
+    if not is_dataclass(node):
+        return repr(node)
+    span = getattr(node, "span", None)
+    where = f"@{span.line}:{span.col}" if isinstance(span, Span) else ""
+    parts = []
+    for f in fields(node):
+        if f.name == "span" or f.name.endswith("_span"):
+            continue
+        value = getattr(node, f.name)
+        if value is None or value == ():
+            continue
+        parts.append(f"{f.name}={dump(value, indent + 1)}")
+    return f"{type(node).__name__}{where}(" + ", ".join(parts) + ")"

@@ -73,7 +73,7 @@ def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
         head = re.split(r"[*/^]", word)[0]
         if head in CATEGORIES or head in STATEMENT_KEYWORDS or head in _WORDS:
             continue
-        if word in UNITS:
+        if _is_unit(word):
             continue
         start = line_start + m.start(1)
         if start >= pos:  # the unexpected token itself: the parser's message is the right one
@@ -84,6 +84,16 @@ def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
             "; combine them with * / ^ and no spaces, e.g. N*s/m"
         return Diagnostic("E103", f"unknown unit '{word}'", source.span(start, start + len(word)), hint=hint)
     return None
+
+
+def _is_unit(word: str) -> bool:
+    from .units import UnitError, parse_unit
+
+    try:
+        parse_unit(word)
+        return True
+    except UnitError:
+        return False
 
 
 def _split_units(word: str) -> str | None:

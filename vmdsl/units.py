@@ -84,6 +84,8 @@ def parse_unit(text: str) -> tuple[float, Dim]:
     pos, factor, dim = 0, 1.0, NONE
     if not text:
         raise UnitError("empty unit")
+    if text.startswith("1/"):  # as printed for pure denominators: 1/m/s
+        pos = 1
     while pos < len(text):
         m = _FACTOR_RE.match(text, pos)
         if not m or (pos == 0 and m.group(1)) or (pos > 0 and not m.group(1)):
@@ -130,9 +132,7 @@ def _compose(factors: list[tuple[str, int]]) -> str:
 
     if not num and not den:
         return "1"
-    if not num:
-        return "1/" + part(den) if len(den) == 1 else "1/(" + part(den) + ")"
-    text = part(num)
+    text = part(num) if num else "1"
     for u, e in den:
         text += "/" + (u if e == 1 else f"{u}^{e}")
     return text

@@ -81,7 +81,7 @@ SCENE_SCHEMA: dict[str, Field] = {
     "physics.integrator": Field("euler", "str", "euler | implicitfast | implicit",
                                 _one_of(INTEGRATORS)),
     "contact.friction": Field(0.3, "float", "blade-board sliding friction [-]", positive),
-    "contact.solref": Field((0.004, 1.0), "vec2", "timeconst [s], damping ratio [-]", positive),
+    "contact.solref": Field((0.02, 1.0), "vec2", "timeconst [s], damping ratio [-]", positive),
     "contact.solimp": Field((0.95, 0.99, 0.001), "vec3", "dmin, dmax [-], width [m]",
                             _unit_interval),
     "contact.board_collision": Field("plane", "str", "board collides as: plane | box",

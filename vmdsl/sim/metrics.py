@@ -1,0 +1,369 @@
+"""The paper's cutting performance metrics, computed from a :class:`vmdsl.runlog.RunLog`.
+
+Columns read: ``t`` [s], ``mode`` (mechanism mode index), ``wrench`` (6, world axes
+[N, N*m], the force the knife exerts on the wrist first), ``wrist_pos`` [m] and ``wrist_vel``
+[m/s] (3 each), and optionally ``wrench_fresh`` (1 on rows where a new sensor sample
+arrived). Sensor quantities use only the fresh samples: the rows with ``wrench_fresh`` set,
+or every ``sample_every``-th row, or every row if the log has neither (a log at the sensor
+rate). Velocities use every row of a phase (the robot state is sampled at the control rate).
+
+Definitions (Zhang et al., "Periodic robust robotic rock chop via virtual model control"):
+
+- Cutting phase i: a maximal run of rows in the cutting mode, with sensor sampling times
+  C_cut,i = {t_1..t_Ni}:  F_avg,i = sum_{t in C_cut,i} |F(t)| / N_i,
+  F_peak,i = max_{t in C_cut,i} |F(t)|, and v_avg,i, v_peak,i the same for |v| of the wrist.
+- f_cut = (N_switch - 1) / T, N_switch the number of cut -> raise transitions in the run,
+  T its duration (t_last - t_first). With no switch at all f_cut is 0.
+- Cycle j runs from one cut -> raise switch to the next (so a run with N_switch switches has
+  N_switch - 1 cycles, and each cycle ends with one complete cutting phase). Its work is
+  E_C,j = sum_{t_i in C_j \\ {t_N}} F(t_i)^T (x(t_{i+1}) - x(t_i)) over the cycle's sensor
+  samples C_j = {t_1..t_N}, x the wrist position, and F the force the robot applies to the
+  environment: F = -wrench[:3] (``force_sign``), so dissipation by food and board counts
+  positive.
+- Periodicity: after skipping the first ``skip`` cycles, mean, population std and relative std
+  of the cycle period and of the cycles' F_peak (and of E_C).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vmdsl.runlog import RunLog
+
+
+class MetricsError(Exception):
+    """The run log lacks what the metrics need; the message names the missing columns."""
+
+
+@dataclass
+class PhaseMetrics:
+    """One cutting phase: times [s], forces [N], speeds [m/s]; ``complete`` if it ended with
+    a cut -> raise switch (rather than with the end of the log)."""
+
+    index: int
+    t_start: float
+    t_end: float
+    n_samples: int
+    f_avg: float
+    f_peak: float
+    v_avg: float
+    v_peak: float
+    complete: bool
+
+
+@dataclass
+class CycleMetrics:
+    """One cycle between consecutive cut -> raise switches: times [s], work [J], and the
+    cutting phase that ends it."""
+
+    index: int
+    t_start: float
+    t_end: float
+    period: float
+    work: float
+    n_samples: int
+    f_avg: float
+    f_peak: float
+    v_avg: float
+    v_peak: float
+
+
+@dataclass
+class Spread:
+    """Cycle-to-cycle spread of one quantity over ``n`` cycles: mean, population std,
+    relative std (std / |mean|)."""
+
+    n: int
+    mean: float
+    std: float
+    rel_std: float
+
+
+@dataclass
+class CuttingMetrics:
+    """Everything :func:`cutting_metrics` computes; :meth:`to_dict` is JSON-ready."""
+
+    duration: float
+    n_switch: int
+    f_cut: float
+    n_cycles: int
+    skip: int
+    cut_mode: int
+    phases: list[PhaseMetrics] = field(default_factory=list)
+    cycles: list[CycleMetrics] = field(default_factory=list)
+    period: Spread | None = None
+    f_peak: Spread | None = None
+    work: Spread | None = None
+    f_avg_mean: float = math.nan
+    f_peak_mean: float = math.nan
+    v_avg_mean: float = math.nan
+    v_peak_mean: float = math.nan
+
+    def to_dict(self) -> dict:
+        """Plain data (NaN becomes None) for ``metrics.json``."""
+        return _clean(asdict(self))
+
+    def save_json(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        return path
+
+
+def _clean(value):
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return None if not math.isfinite(float(value)) else float(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+REQUIRED = ("t", "mode", "wrench", "wrist_pos", "wrist_vel")
+
+
+def cutting_metrics(
+    log: RunLog,
+    cut_mode: int,
+    *,
+    raise_mode: int | None = None,
+    skip: int = 2,
+    sample_every: int | None = None,
+    force_sign: float = -1.0,
+) -> CuttingMetrics:
+    """The paper's metrics for one run.
+
+    cut_mode: mode index of the cutting phase; raise_mode: index of the raising phase (None:
+    any other mode counts as raising for the switch count); skip: cycles ignored by the
+    periodicity spread; sample_every: use every k-th row as a sensor sample instead of the
+    ``wrench_fresh`` column; force_sign: F = force_sign * wrench[:3] in the work (-1: the
+    force the robot applies to the environment).
+    """
+    missing = [c for c in REQUIRED if c not in log]
+    if missing:
+        raise MetricsError(
+            f"the run log lacks column(s) {', '.join(missing)}; it has {', '.join(log.names())}"
+        )
+    if skip < 0:
+        raise ValueError("skip must be >= 0")
+    n = len(log)
+    t = np.asarray(log["t"], dtype=float)
+    duration = float(t[-1] - t[0]) if n > 1 else 0.0
+    mode = np.asarray(log["mode"], dtype=float)
+    cutting = np.isfinite(mode) & (np.rint(mode) == cut_mode)
+    if raise_mode is None:
+        raising = ~cutting
+    else:
+        raising = np.isfinite(mode) & (np.rint(mode) == raise_mode)
+    force = np.linalg.norm(np.asarray(log["wrench"], dtype=float)[:, :3], axis=1)
+    speed = np.linalg.norm(np.asarray(log["wrist_vel"], dtype=float), axis=1)
+    fresh = _fresh_rows(log, n, sample_every)
+
+    switches = np.flatnonzero(cutting[:-1] & raising[1:]) + 1  # first raising row
+    n_switch = int(len(switches))
+    f_cut = (n_switch - 1) / duration if n_switch >= 1 and duration > 0 else 0.0
+
+    phases = []
+    for i, (a, b) in enumerate(_runs(cutting)):  # rows a..b-1
+        complete = b < n and raising[b]
+        phases.append(_phase(i, t, a, b, force, speed, fresh, complete))
+
+    wrench_f = force_sign * np.asarray(log["wrench"], dtype=float)[:, :3]
+    pos = np.asarray(log["wrist_pos"], dtype=float)
+    cycles = []
+    phase_by_end = {int(np.searchsorted(t, p.t_end, side="right")): p for p in phases}
+    for j in range(n_switch - 1):
+        a, b = int(switches[j]), int(switches[j + 1])  # rows a..b-1
+        rows = np.flatnonzero(fresh[a:b]) + a
+        work = float(np.sum(np.einsum("ij,ij->i", wrench_f[rows[:-1]],
+                                      pos[rows[1:]] - pos[rows[:-1]]))) if len(rows) > 1 else 0.0
+        cut = phase_by_end.get(b)  # the cutting phase whose last row is b - 1
+        cycles.append(CycleMetrics(
+            index=j, t_start=float(t[a]), t_end=float(t[b]), period=float(t[b] - t[a]),
+            work=work, n_samples=int(len(rows)),
+            f_avg=cut.f_avg if cut else math.nan, f_peak=cut.f_peak if cut else math.nan,
+            v_avg=cut.v_avg if cut else math.nan, v_peak=cut.v_peak if cut else math.nan,
+        ))
+
+    used = cycles[skip:]
+    complete = [p for p in phases if p.complete]
+    return CuttingMetrics(
+        duration=duration,
+        n_switch=n_switch,
+        f_cut=f_cut,
+        n_cycles=len(cycles),
+        skip=skip,
+        cut_mode=int(cut_mode),
+        phases=phases,
+        cycles=cycles,
+        period=_spread([c.period for c in used]),
+        f_peak=_spread([c.f_peak for c in used]),
+        work=_spread([c.work for c in used]),
+        f_avg_mean=_mean([p.f_avg for p in complete]),
+        f_peak_mean=_mean([p.f_peak for p in complete]),
+        v_avg_mean=_mean([p.v_avg for p in complete]),
+        v_peak_mean=_mean([p.v_peak for p in complete]),
+    )
+
+
+def _fresh_rows(log: RunLog, n: int, sample_every: int | None) -> np.ndarray:
+    if sample_every is not None:
+        if sample_every < 1:
+            raise ValueError("sample_every must be >= 1")
+        fresh = np.zeros(n, dtype=bool)
+        fresh[::sample_every] = True
+        return fresh
+    if "wrench_fresh" in log:
+        col = np.asarray(log["wrench_fresh"], dtype=float)
+        return np.isfinite(col) & (col > 0.5)
+    return np.ones(n, dtype=bool)
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) row ranges of the True runs of ``mask``."""
+    if not len(mask):
+        return []
+    padded = np.concatenate([[False], mask, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def _phase(i, t, a, b, force, speed, fresh, complete) -> PhaseMetrics:
+    samples = force[a:b][fresh[a:b]]
+    v = speed[a:b]
+    return PhaseMetrics(
+        index=i,
+        t_start=float(t[a]),
+        t_end=float(t[b - 1]),
+        n_samples=int(len(samples)),
+        f_avg=float(samples.mean()) if len(samples) else math.nan,
+        f_peak=float(samples.max()) if len(samples) else math.nan,
+        v_avg=float(v.mean()),
+        v_peak=float(v.max()),
+        complete=bool(complete),
+    )
+
+
+def _mean(values) -> float:
+    vals = [v for v in values if math.isfinite(v)]
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def _spread(values) -> Spread | None:
+    vals = np.array([v for v in values if math.isfinite(v)], dtype=float)
+    if not len(vals):
+        return None
+    mean = float(vals.mean())
+    std = float(vals.std())  # population std, as the paper's variances (1/N)
+    return Spread(int(len(vals)), mean, std, std / abs(mean) if mean != 0 else math.nan)
+
+
+def format_summary(m: CuttingMetrics, *, per_cycle: bool = False) -> str:
+    """A terminal table of the summary (and optionally one line per cycle)."""
+
+    def num(v, fmt):
+        return "-" if v is None or not math.isfinite(v) else format(v, fmt)
+
+    lines = [
+        f"cutting metrics: {m.duration:.2f} s, cutting mode {m.cut_mode}",
+        f"  cut->raise switches {m.n_switch:5d}    f_cut = (N_switch - 1) / T = "
+        f"{num(m.f_cut, '.3f')} Hz",
+        f"  cycles              {m.n_cycles:5d}    periodicity over cycles {m.skip}.."
+        f"{max(m.n_cycles - 1, m.skip)}",
+        "",
+        f"  {'quantity':<16}{'mean':>10}{'std':>10}{'rel std':>10}",
+    ]
+    for label, spread in (("period [s]", m.period), ("F_peak [N]", m.f_peak),
+                          ("work E_C [J]", m.work)):
+        if spread is None:
+            lines.append(f"  {label:<16}{'-':>10}{'-':>10}{'-':>10}")
+        else:
+            rel = "-" if not math.isfinite(spread.rel_std) else f"{100 * spread.rel_std:.1f}%"
+            lines.append(f"  {label:<16}{spread.mean:>10.4g}{spread.std:>10.3g}{rel:>10}")
+    lines += [
+        "",
+        f"  per cutting phase (mean of {sum(p.complete for p in m.phases)} complete phases): "
+        f"F_avg {num(m.f_avg_mean, '.2f')} N, F_peak {num(m.f_peak_mean, '.2f')} N, "
+        f"v_avg {num(m.v_avg_mean, '.3f')} m/s, v_peak {num(m.v_peak_mean, '.3f')} m/s",
+    ]
+    if per_cycle and m.cycles:
+        lines += ["", f"  {'cycle':>5}{'start [s]':>11}{'period [s]':>12}{'F_avg [N]':>11}"
+                      f"{'F_peak [N]':>12}{'v_peak [m/s]':>14}{'E_C [J]':>10}"]
+        for c in m.cycles:
+            lines.append(f"  {c.index:>5}{c.t_start:>11.3f}{c.period:>12.3f}"
+                         f"{num(c.f_avg, '.2f'):>11}{num(c.f_peak, '.2f'):>12}"
+                         f"{num(c.v_peak, '.3f'):>14}{c.work:>10.4f}")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Poincare section
+
+
+@dataclass
+class Crossings:
+    """Upward crossings of a Poincare section q_j = qbar: ``times`` [s] (linear
+    interpolation), ``index`` k (the crossing lies between rows k and k+1), ``fraction`` in
+    (0, 1], and the interpolated ``q`` (n, nq) [rad] and ``dq`` (n, nq) [rad/s] (None if no
+    velocities were given)."""
+
+    times: np.ndarray
+    index: np.ndarray
+    fraction: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray | None
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def periods(self) -> np.ndarray:
+        """Return times between consecutive crossings [s]."""
+        return np.diff(self.times)
+
+
+def section_crossings(t, q, qbar: float, *, joint: int = 0, dq=None) -> Crossings:
+    """Times where joint ``joint`` passes ``qbar`` [rad] upwards (the section
+    q_1 = qbar, dq_1 > 0 of the paper), from samples ``t`` (n,) and ``q`` (n,) or (n, nq).
+
+    A crossing is q[k] < qbar <= q[k+1]; with velocities ``dq`` it must also have an
+    interpolated dq_joint > 0. The state is interpolated linearly between rows k and k+1.
+    """
+    t = np.asarray(t, dtype=float)
+    q2 = np.asarray(q, dtype=float)
+    q2 = q2[:, None] if q2.ndim == 1 else q2
+    dq2 = None if dq is None else np.asarray(dq, dtype=float)
+    if dq2 is not None and dq2.ndim == 1:
+        dq2 = dq2[:, None]
+    if q2.shape[0] != t.shape[0]:
+        raise ValueError("t and q need the same number of rows")
+    if not 0 <= joint < q2.shape[1]:
+        raise ValueError(f"joint {joint} out of range 0..{q2.shape[1] - 1}")
+    x = q2[:, joint]
+    k = np.flatnonzero((x[:-1] < qbar) & (x[1:] >= qbar))
+    frac = (qbar - x[k]) / (x[k + 1] - x[k])
+    times = t[k] + frac * (t[k + 1] - t[k])
+    qi = q2[k] + frac[:, None] * (q2[k + 1] - q2[k])
+    dqi = None
+    if dq2 is not None:
+        dqi = dq2[k] + frac[:, None] * (dq2[k + 1] - dq2[k])
+        keep = dqi[:, joint] > 0
+        k, frac, times, qi, dqi = k[keep], frac[keep], times[keep], qi[keep], dqi[keep]
+    return Crossings(times, k, frac, qi, dqi)
+
+
+def poincare_crossings(log: RunLog, qbar: float, *, joint: int = 0) -> Crossings:
+    """:func:`section_crossings` on a run log's ``t``, ``q`` and (if present) ``dq``."""
+    missing = [c for c in ("t", "q") if c not in log]
+    if missing:
+        raise MetricsError(f"the run log lacks column(s) {', '.join(missing)}")
+    dq = log["dq"] if "dq" in log else None
+    return section_crossings(log["t"], log["q"], qbar, joint=joint, dq=dq)
