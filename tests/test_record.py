@@ -566,9 +566,10 @@ def test_live_stream_decimates_and_writes(tmp_path, run):
         1 for e in log.events if e["kind"] == "switch")
 
 
-def test_live_push_is_cheap(run):
+def test_live_push_is_cheap(run, tmp_path):
+    """The default (child-process) sender: the caller only copies rows and queues batches."""
     log, layout, *_ = run
-    stream = LiveStream(layout, log.groups, profile="fr3", memory=True)
+    stream = LiveStream(layout, log.groups, profile="fr3", save=tmp_path / "cheap.rrd")
     rows = log.data[: len(log)]
     times = rows[:, 0].copy()
     t0 = time.perf_counter()
@@ -577,7 +578,18 @@ def test_live_push_is_cheap(run):
     elapsed = time.perf_counter() - t0
     stream.close()
     per_tick = elapsed / len(rows)
-    assert per_tick < 20e-6, f"push costs {per_tick * 1e6:.1f} us per tick"
+    assert per_tick < 10e-6, f"push costs {per_tick * 1e6:.1f} us per tick"
+    assert stream.dropped == 0
+
+
+def test_live_stream_in_memory(run):
+    log, layout, *_ = run
+    stream = LiveStream(layout, log.groups, profile=None, memory=True, batch_seconds=0.5)
+    for i in range(500):
+        stream.push(float(log.data[i, 0]), log.data[i])
+    stream.close()
+    assert stream.rows_3d == 15 and stream.rows_scalars == 50
+    assert stream.memory.num_msgs() > 0
 
 
 def test_live_stream_to_a_grpc_viewer(run):

@@ -30,11 +30,13 @@ def check(path, robot: str | None = None):
     return _check(path, robot=robot)
 
 
-def compile(path, *, robot: str | None = None, params: str | None = None, overrides=None):  # noqa: A001
+def compile(path, *, robot: str | None = None, params: str | None = None, overrides=None,  # noqa: A001
+            control_rate: float | None = None):
     """Compile a .vm file into a :class:`vmdsl.runtime.Mechanism`.
 
     robot: another robot profile than the file's (name or path); params: a named parameter
-    set; overrides: ``{"k2": "150 N/m"}`` or SI numbers, or ``["k2=150N/m"]``.
+    set; overrides: ``{"k2": "150 N/m"}`` or SI numbers, or ``["k2=150N/m"]``;
+    control_rate: ticks per second [Hz] (default: the robot profile's, else 1000).
     Raises :class:`CompileError` with located diagnostics.
     """
     from .checker import check as _check
@@ -60,7 +62,7 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
             raise CompileError([], str(exc)) from None
     try:
         program = lower(mech, profile)
-        mechanism = Mechanism(program, values)
+        mechanism = Mechanism(program, values, control_rate=control_rate)
         mechanism.new_context()  # validates parameter-dependent values once
     except (LoweringError, ParameterError) as exc:
         raise CompileError([], f"{path}: {exc}") from None

@@ -658,8 +658,13 @@ static void finish(Kernel *K, double *buf, const double *dq) {
             }
         }
     }
-    /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v) */
+    /* kinetic energy of the virtual masses at this tick (before they advance) */
     double vkin = 0.0;
+    for (int m = 0; m < L[L_NMASS]; m++) {
+        const int *mr = K->masses + m * MW;
+        for (int k = 0; k < mr[1]; k++) vkin += 0.5 * P[mr[5]] * v[mr[0] + k] * v[mr[0] + k];
+    }
+    /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v) */
     if (nv > 0) {
         const double h = K->h;
         for (int m = 0; m < L[L_NMASS]; m++) {
@@ -676,10 +681,6 @@ static void finish(Kernel *K, double *buf, const double *dq) {
             }
         }
         for (int i = 0; i < nv; i++) { v[i] += rhs[i]; x[i] += h * v[i]; }
-        for (int m = 0; m < L[L_NMASS]; m++) {
-            const int *mr = K->masses + m * MW;
-            for (int k = 0; k < mr[1]; k++) vkin += 0.5 * P[mr[5]] * v[mr[0] + k] * v[mr[0] + k];
-        }
     }
     E[E_STORED] = stored;
     E[E_VKIN] = vkin;

@@ -89,7 +89,7 @@ class Context:
 class Mechanism:
     """A .vm file compiled against a robot. Build one with :func:`vmdsl.compile`."""
 
-    def __init__(self, program: Program, params: dict[str, object]):
+    def __init__(self, program: Program, params: dict[str, object], control_rate: float | None = None):
         from . import _kernel
 
         self.program = program
@@ -97,7 +97,8 @@ class Mechanism:
         self.profile = program.profile
         self.lay = program.layout
         self.defaults = dict(params)
-        self.control_period = 1.0 / (self.profile.control_rate if self.profile else 1000.0)  # [s]
+        rate = control_rate or (self.profile.control_rate if self.profile else 1000.0)
+        self.control_period = 1.0 / rate  # [s] the virtual masses advance by this each tick
         if program.nq:
             import pinocchio as pin
 

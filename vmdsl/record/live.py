@@ -23,6 +23,7 @@ import multiprocessing as mp
 import os
 import queue as queue_mod
 import signal
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -109,6 +110,7 @@ class LiveStream:
         self._next3 = self._nexts = -math.inf
         self.rows_3d = self.rows_scalars = self.batches = self.dropped = 0
         self.memory = None
+        self.failed = False
         self._closed = False
         self._proc = None
         self._queue = None
@@ -171,10 +173,24 @@ class LiveStream:
         if self._sender is not None:
             self._sender.handle(message)
             return
+        if self.failed:
+            self.dropped += 1
+            return
+        if not self._proc.is_alive():
+            self._sender_died()
+            self.dropped += 1
+            return
         try:
             self._queue.put_nowait(message)
         except queue_mod.Full:
             self.dropped += 1
+
+    def _sender_died(self) -> None:
+        self.failed = True
+        self._queue.cancel_join_thread()  # never block on a pipe nobody reads
+        warnings.warn(f"the live sender stopped (exit code {self._proc.exitcode}); "
+                      "the simulation goes on without the live view", RuntimeWarning,
+                      stacklevel=4)
 
     # -- events and shutdown --------------------------------------------------------------
 
@@ -198,11 +214,13 @@ class LiveStream:
         if self._sender is not None:
             self._sender.close()
             return
-        try:
-            self._queue.put(("close", None), timeout=timeout)
-        except queue_mod.Full:
-            pass
+        if not self.failed and self._proc.is_alive():
+            try:
+                self._queue.put(("close", None), timeout=timeout)
+            except queue_mod.Full:
+                pass
         self._proc.join(timeout)
+        self._queue.cancel_join_thread()
         if self._proc.is_alive():
             self._proc.terminate()
             self._proc.join(5)

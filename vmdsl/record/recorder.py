@@ -1063,6 +1063,10 @@ class _Writer:
     def frame(self, name: str | None = None) -> list[_Column]:
         return static_columns("CoordinateFrame", frame=[name or self.world])
 
+    def block(self, name: str) -> np.ndarray:
+        """Column group ``name`` as an (n, width) float array (also for an empty log)."""
+        return np.asarray(self.log.data[: len(self.log), self.log.slices[name]], dtype=float)
+
     def column(self, name: str) -> np.ndarray | None:
         if name in self.log:
             return np.asarray(self.log[name], dtype=float)
@@ -1105,8 +1109,7 @@ class _Writer:
             if moving and q is not None and joint.name in names:
                 if not len(self.i3):
                     continue
-                values = np.asarray(q, dtype=float).reshape(len(self.log), -1)[
-                    self.i3, names.index(joint.name)]
+                values = self.block("q")[self.i3, names.index(joint.name)]
                 trans, quat = joint_transforms(joint, np.nan_to_num(values))
                 n = len(values)
                 self.send(entity, [self.times3], [
@@ -1247,7 +1250,7 @@ class _Writer:
             term = name.split("/", 1)[1]
             self._series(entity_path("/series/energy", term), np.asarray(self.log[name]), [term])
         if "wrench" in self.log:
-            w = np.asarray(self.log["wrench"], dtype=float).reshape(len(self.log), -1)
+            w = self.block("wrench")
             self._series("/series/wrench/force", w[:, :3], ["fx", "fy", "fz"])
             self._series("/series/wrench/force_norm", np.linalg.norm(w[:, :3], axis=1), ["|F|"])
             if w.shape[1] >= 6:
@@ -1257,7 +1260,7 @@ class _Writer:
         joints = list(self.profile.joint_names)
         for group in ("q", "dq", "tau") if self.opts.joint_series else ():
             if group in self.log:
-                v = np.asarray(self.log[group], dtype=float).reshape(len(self.log), -1)
+                v = self.block(group)
                 labels = joints if len(joints) == v.shape[1] else [f"{group}{i + 1}" for i in range(v.shape[1])]
                 self._series(f"/series/joints/{group}", v, labels)
         if "mode" in self.log:

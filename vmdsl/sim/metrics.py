@@ -173,20 +173,21 @@ def cutting_metrics(
     f_cut = (n_switch - 1) / duration if n_switch >= 1 and duration > 0 else 0.0
 
     phases = []
+    phase_by_stop = {}
     for i, (a, b) in enumerate(_runs(cutting)):  # rows a..b-1
-        complete = b < n and raising[b]
+        complete = bool(b < n and raising[b])
         phases.append(_phase(i, t, a, b, force, speed, fresh, complete))
+        phase_by_stop[b] = phases[-1]
 
     wrench_f = force_sign * np.asarray(log["wrench"], dtype=float)[:, :3]
     pos = np.asarray(log["wrist_pos"], dtype=float)
     cycles = []
-    phase_by_end = {int(np.searchsorted(t, p.t_end, side="right")): p for p in phases}
     for j in range(n_switch - 1):
         a, b = int(switches[j]), int(switches[j + 1])  # rows a..b-1
         rows = np.flatnonzero(fresh[a:b]) + a
         work = float(np.sum(np.einsum("ij,ij->i", wrench_f[rows[:-1]],
                                       pos[rows[1:]] - pos[rows[:-1]]))) if len(rows) > 1 else 0.0
-        cut = phase_by_end.get(b)  # the cutting phase whose last row is b - 1
+        cut = phase_by_stop.get(b)  # the cutting phase whose last row is b - 1
         cycles.append(CycleMetrics(
             index=j, t_start=float(t[a]), t_end=float(t[b]), period=float(t[b] - t[a]),
             work=work, n_samples=int(len(rows)),

@@ -433,12 +433,12 @@ class Plant:
         new = []
         for a, c, tmax, rate in zip(self._applied_list, cmd, self._tau_max_list,
                                     self._rate_list):
+            if c - c:  # NaN or +-inf
+                self._bad_command(cmd)
             if c > tmax:
                 c = tmax
             elif c < -tmax:
                 c = -tmax
-            elif c != c:
-                self._bad_command(cmd)
             d = c - a
             if d > rate:
                 d = rate
@@ -454,13 +454,13 @@ class Plant:
             for _ in range(self._substeps):
                 mujoco.mj_step(model, data)
         self._tick += 1
+        if self._tick % self._sample_every == 0:
+            self._sample()  # before clearing xfrc_applied: the sensor feels it
+        else:
+            self.wrench_fresh = False
         if self._xfrc_set:
             data.xfrc_applied[self.knife_body] = 0.0
             self._xfrc_set = False
-        if self._tick % self._sample_every == 0:
-            self._sample()
-        else:
-            self.wrench_fresh = False
         if self.check_faults:
             self.check()
 
@@ -483,6 +483,16 @@ class Plant:
                 raise self._fault
 
     def _diagnose(self) -> PlantFault:
+        fault = self._classify()
+        if fault.reason in ("non_finite", "joint_velocity_limit"):
+            depth = self.blade_contact().penetration if np.isfinite(self._qpos).all() else 0.0
+            if depth > 0.002:
+                fault.message += (f" (the blade is {1e3 * depth:.0f} mm inside the board: "
+                                  f"start above it)")
+                fault.args = (fault.message,)
+        return fault
+
+    def _classify(self) -> PlantFault:
         q, dq, p, t = self._qpos, self._qvel, self.profile, self.time
         if not (np.isfinite(q).all() and np.isfinite(dq).all()):
             return PlantFault("non_finite", f"the simulation became unstable (non-finite "

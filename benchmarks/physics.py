@@ -1,0 +1,119 @@
+"""Cost of the simulation plant per 1 ms of simulated time (one control tick).
+
+    PYTHONPATH=. python benchmarks/physics.py [--scene rock_chop] [--repeats 15]
+
+Rows: ``mj_step`` alone and ``Plant.step`` (torque limits, physics, 100 Hz sensor, fault
+checks) with the knife in the air and with the blade on the board (pressed statically, and
+rolling under a test impedance controller whose own cost is not counted), for both board
+collision shapes; then start-pose IK and model construction. Times are medians over
+``--repeats`` batches [us per call]; the machine's load shows in the spread (min..max).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+
+import mujoco
+import numpy as np
+
+from vmdsl.sim import Plant, load_scene, start_pose
+from vmdsl.sim.startpose import solve_ik, start_target, tilt_rotation
+
+
+def batches(fn, n: int, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        out.append((time.perf_counter() - t0) / n * 1e6)
+    return out
+
+
+def pressed(plant: Plant, depth: float = 0.0005) -> np.ndarray:
+    """Put the blade on the board and return a constant torque pressing it with ~20 N."""
+    scene = plant.scene
+    rot, pos = start_target(scene)
+    pos = pos.copy()
+    pos[2] -= scene.food.top - scene.board.top + scene.start.clearance + depth
+    plant.reset(solve_ik(scene.profile, rot, pos))
+    jac = plant.site_jacobian("knife_frame")
+    tau = jac[:3].T @ np.array([0.0, 0.0, -20.0])
+    for _ in range(300):
+        plant.step(tau)
+    assert plant.blade_contact().in_contact
+    return tau
+
+
+def rolling_step_times(plant: Plant, seconds: float) -> list[float]:
+    """Per-tick Plant.step times [us] while an impedance controller rolls the blade."""
+    scene, k = plant.scene, plant.scene.knife
+    plant.reset()
+    yc, zc = k.belly_center
+    center_k = np.array([0.0, yc, zc + scene.spine_offset()])
+    c0 = np.array([scene.slice_x0, plant.knife_frame()[1][1] + yc, scene.board.top + k.belly_radius])
+    times = []
+    for _ in range(int(seconds / plant.dt)):
+        t = plant.time
+        theta = 0.17 + 0.25 * math.sin(math.pi * t)
+        rot_ref = tilt_rotation(theta)
+        pos_ref = c0 + [0.0, k.belly_radius * theta, -0.015 * min(1.0, t / 0.5)] - rot_ref @ center_k
+        rot, pos = plant.knife_frame()
+        jac = plant.site_jacobian("knife_frame")
+        v = jac @ plant.dq
+        err = rot_ref @ rot.T
+        e = 0.5 * np.array([err[2, 1] - err[1, 2], err[0, 2] - err[2, 0], err[1, 0] - err[0, 1]])
+        tau = jac[:3].T @ (2000.0 * (pos_ref - pos) - 126.0 * v[:3]) + jac[3:].T @ (
+            60.0 * e - 3.5 * v[3:]) - 0.5 * plant.dq
+        t0 = time.perf_counter()
+        plant.step(tau)
+        times.append((time.perf_counter() - t0) * 1e6)
+    return times[int(0.5 / plant.dt):]
+
+
+def row(label: str, values: list[float]) -> str:
+    return (f"  {label:<44}{statistics.median(values):>8.1f}"
+            f"{min(values):>8.1f} .. {max(values):<8.1f}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="rock_chop")
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--ticks", type=int, default=1000, help="ticks per batch")
+    args = ap.parse_args()
+    n, r = args.ticks, args.repeats
+    print(f"plant cost per 1 ms tick, scene {args.scene!r}: median, min .. max of {r} batches "
+          f"of {n} [us]")
+    zero = np.zeros(7)
+    for collision in ("plane", "box"):
+        scene = load_scene(args.scene, {"contact.board_collision": collision})
+        plant = Plant(scene, seed=0)
+        m, d = plant.model, plant.data
+        print(f" board collision = {collision!r}")
+        plant.reset()
+        print(row("mj_step, knife in the air", batches(lambda: mujoco.mj_step(m, d), n, r)))
+        plant.reset()
+        print(row("Plant.step(0), knife in the air", batches(lambda: plant.step(zero), n, r)))
+        tau = pressed(plant)
+        state = plant.get_state()
+        print(row("mj_step, blade pressed on the board", batches(lambda: mujoco.mj_step(m, d), n, r)))
+        plant.set_state(state)
+        print(row("Plant.step, blade pressed on the board", batches(lambda: plant.step(tau), n, r)))
+        roll = rolling_step_times(plant, 3.0)
+        print(row("Plant.step, blade rolling (per tick)", [statistics.median(roll[i::r]) for i in range(r)]))
+    scene = load_scene(args.scene)
+    plant = Plant(scene)
+    print(" other")
+    print(row("wrist_position() + wrist_velocity() after a step",
+              batches(lambda: (plant.step(zero), plant.wrist_position(), plant.wrist_velocity()), n, r)))
+    print(row("  (minus Plant.step)", batches(lambda: plant.step(zero), n, r)))
+    print(row("start_pose (IK) [us per solve]", batches(lambda: start_pose(scene.profile, scene), 20, r)))
+    print(row("Plant(scene) construction [us]", batches(lambda: Plant(scene), 3, 5)))
+
+
+if __name__ == "__main__":
+    main()

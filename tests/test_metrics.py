@@ -1,0 +1,282 @@
+"""The paper's cutting metrics and the Poincare-section helper on synthetic run logs with
+known answers (vmdsl.sim.metrics)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vmdsl.runlog import RunLog
+from vmdsl.sim.metrics import (
+    MetricsError,
+    cutting_metrics,
+    format_summary,
+    poincare_crossings,
+    section_crossings,
+)
+
+DT = 0.001  # 1 kHz control
+RAISE, CUT, APPROACH = 0, 1, 2
+GROUPS = {"t": 1, "mode": 1, "wrench": 6, "wrench_fresh": 1, "wrist_pos": 3, "wrist_vel": 3}
+
+
+def make_log(segments, *, speed=0.1, fresh_every=10, with_fresh=True):
+    """A synthetic run at 1 kHz. segments: (mode, rows, force [N]) in order. In the cutting
+    mode the wrist moves down at ``speed`` [m/s] and the knife presses on the wrist with
+    (0, 0, force); otherwise it moves up at ``speed`` with no force."""
+    groups = dict(GROUPS)
+    if not with_fresh:
+        del groups["wrench_fresh"]
+    log = RunLog(groups, capacity=sum(n for _, n, _ in segments))
+    k, z = 0, 0.5
+    for mode, rows, force in segments:
+        for _ in range(rows):
+            down = mode == CUT
+            z += (-speed if down else speed) * DT if k else 0.0
+            values = dict(
+                t=k * DT, mode=mode,
+                wrench=[0.0, 0.0, force if down else 0.0, 0.0, 0.0, 0.0],
+                wrist_pos=[0.4, 0.55, z],
+                wrist_vel=[0.0, 0.0, -speed if down else speed],
+            )
+            if with_fresh:
+                values["wrench_fresh"] = 1.0 if k % fresh_every == 0 else 0.0
+            log.append(**values)
+            k += 1
+    return log
+
+
+def cycles(n, raise_rows=500, cut_rows=500, force=10.0):
+    """n x (raise, cut), then a final raise: n cut -> raise switches."""
+    segs = []
+    for _ in range(n):
+        segs += [(RAISE, raise_rows, 0.0), (CUT, cut_rows, force)]
+    return segs + [(RAISE, raise_rows, 0.0)]
+
+
+def test_constant_force_known_answers():
+    log = make_log(cycles(5))
+    m = cutting_metrics(log, CUT)
+    assert m.n_switch == 5
+    assert m.n_cycles == 4
+    assert m.duration == pytest.approx((len(log) - 1) * DT)
+    assert m.f_cut == pytest.approx(4 / m.duration)  # (N_switch - 1) / T
+    assert len(m.phases) == 5 and all(p.complete for p in m.phases)
+    for p in m.phases:
+        assert p.n_samples == 50
+        assert p.f_avg == pytest.approx(10.0) and p.f_peak == pytest.approx(10.0)
+        assert p.v_avg == pytest.approx(0.1) and p.v_peak == pytest.approx(0.1)
+    for c in m.cycles:
+        assert c.period == pytest.approx(1.0)
+        # E_C = sum over the cycle's samples but the last of F.dx, F = -wrench (the force on
+        # the board): 49 intervals of 10 ms at 0.1 m/s under 10 N in the cutting phase
+        assert c.work == pytest.approx(49 * 10.0 * 0.1 * 0.010)
+        assert c.f_peak == pytest.approx(10.0)
+    assert m.period.n == 2 and m.period.std == pytest.approx(0.0, abs=1e-12)
+    assert m.f_peak_mean == pytest.approx(10.0) and m.v_peak_mean == pytest.approx(0.1)
+
+
+def test_force_sign_flips_work():
+    log = make_log(cycles(3))
+    pos = cutting_metrics(log, CUT)
+    neg = cutting_metrics(log, CUT, force_sign=1.0)
+    assert pos.cycles[0].work == pytest.approx(-neg.cycles[0].work) and pos.cycles[0].work > 0
+
+
+@pytest.mark.parametrize("with_fresh, sample_every", [(True, None), (False, 10)])
+def test_sensor_rows(with_fresh, sample_every):
+    """wrench_fresh and sample_every select the same 100 Hz samples."""
+    log = make_log(cycles(4), with_fresh=with_fresh)
+    m = cutting_metrics(log, CUT, sample_every=sample_every)
+    assert [p.n_samples for p in m.phases] == [50] * 4
+    assert m.cycles[0].work == pytest.approx(0.49)
+
+
+def test_only_fresh_samples_count():
+    """A spike between sensor samples is not a sample: F_peak ignores it."""
+    log = make_log(cycles(3))
+    spike = int(np.flatnonzero(log["mode"] == CUT)[5])  # not a multiple of 10
+    assert log["wrench_fresh"][spike] == 0
+    log.data[spike, log.slices["wrench"]] = [0, 0, 500.0, 0, 0, 0]
+    m = cutting_metrics(log, CUT)
+    assert m.phases[0].f_peak == pytest.approx(10.0)
+    assert cutting_metrics(log, CUT, sample_every=1).phases[0].f_peak == pytest.approx(500.0)
+
+
+def test_periodicity_after_skip():
+    raises = [500, 500, 600, 400, 500, 700, 500]
+    forces = [10.0, 20.0, 30.0, 12.0, 14.0, 16.0, 18.0]
+    segs = []
+    for r, f in zip(raises, forces):
+        segs += [(RAISE, r, 0.0), (CUT, 500, f)]
+    segs.append((RAISE, 300, 0.0))
+    m = cutting_metrics(make_log(segs), CUT, skip=2)
+    periods = [(r + 500) * DT for r in raises[1:]]  # cycle j: raise j+1 then cut j+1
+    assert [c.period for c in m.cycles] == pytest.approx(periods)
+    used = np.array(periods[2:])
+    assert m.period.n == len(used)
+    assert m.period.mean == pytest.approx(used.mean())
+    assert m.period.std == pytest.approx(used.std())  # population std
+    assert m.period.rel_std == pytest.approx(used.std() / used.mean())
+    peaks = np.array(forces[1:][2:])
+    assert [c.f_peak for c in m.cycles] == pytest.approx(forces[1:])
+    assert m.f_peak.mean == pytest.approx(peaks.mean())
+    assert m.f_peak.std == pytest.approx(peaks.std())
+    assert cutting_metrics(make_log(segs), CUT, skip=0).period.n == len(periods)
+
+
+def test_no_cutting_phase():
+    m = cutting_metrics(make_log([(RAISE, 2000, 0.0)]), CUT)
+    assert m.n_switch == 0 and m.f_cut == 0.0 and m.n_cycles == 0
+    assert m.phases == [] and m.cycles == []
+    assert m.period is None and m.f_peak is None
+    text = json.dumps(m.to_dict(), allow_nan=False)  # NaN becomes null
+    assert '"f_avg_mean": null' in text
+    assert "cycles                  0" in format_summary(m)
+
+
+def test_one_cycle():
+    m = cutting_metrics(make_log(cycles(2)), CUT)
+    assert m.n_switch == 2 and m.n_cycles == 1
+    assert m.f_cut == pytest.approx(1 / m.duration)
+    assert m.period is None  # skipped (skip = 2)
+    one = cutting_metrics(make_log(cycles(2)), CUT, skip=0)
+    assert one.period.n == 1 and one.period.std == 0.0 and one.period.mean == pytest.approx(1.0)
+
+
+def test_single_switch_has_zero_frequency():
+    m = cutting_metrics(make_log(cycles(1)), CUT)
+    assert m.n_switch == 1 and m.f_cut == 0.0 and m.n_cycles == 0
+
+
+def test_run_ending_in_a_cut():
+    segs = cycles(3) + [(CUT, 200, 50.0)]
+    m = cutting_metrics(make_log(segs), CUT)
+    assert m.n_switch == 3
+    assert len(m.phases) == 4 and not m.phases[-1].complete
+    assert m.phases[-1].f_peak == pytest.approx(50.0)
+    assert m.f_peak_mean == pytest.approx(10.0)  # incomplete phases are left out
+
+
+def test_raise_mode_filters_other_transitions():
+    """cut -> approach is not a cut -> raise switch when the raising mode is named."""
+    segs = [(APPROACH, 300, 0.0), (CUT, 300, 10.0), (APPROACH, 300, 0.0), (CUT, 300, 10.0),
+            (RAISE, 300, 0.0), (CUT, 300, 10.0), (RAISE, 300, 0.0)]
+    log = make_log(segs)
+    assert cutting_metrics(log, CUT).n_switch == 3
+    assert cutting_metrics(log, CUT, raise_mode=RAISE).n_switch == 2
+
+
+def test_nan_mode_rows_are_not_cutting():
+    log = make_log(cycles(3))
+    rows = np.flatnonzero(log["mode"] == CUT)[:100]
+    log.data[rows, log.slices["mode"]] = np.nan
+    m = cutting_metrics(log, CUT)
+    assert m.n_switch == 3 and m.phases[0].t_start == pytest.approx((rows[-1] + 1) * DT)
+
+
+def test_missing_columns():
+    log = RunLog({"t": 1, "mode": 1}, capacity=4)
+    log.append(t=0.0, mode=0)
+    with pytest.raises(MetricsError, match="wrench, wrist_pos, wrist_vel"):
+        cutting_metrics(log, CUT)
+
+
+def test_json_and_summary(tmp_path):
+    m = cutting_metrics(make_log(cycles(6)), CUT)
+    path = m.save_json(tmp_path / "metrics.json")
+    data = json.loads(path.read_text())
+    assert data["n_switch"] == 6 and len(data["cycles"]) == 5
+    assert data["cycles"][0]["work"] == pytest.approx(0.49)
+    assert data["period"]["mean"] == pytest.approx(1.0)
+    text = format_summary(m, per_cycle=True)
+    assert "f_cut = (N_switch - 1) / T" in text
+    assert "period [s]" in text and "F_peak [N]" in text and "work E_C [J]" in text
+    assert len([ln for ln in text.splitlines() if ln.strip().startswith(("0 ", "4 "))]) == 2
+
+
+def test_metrics_survive_a_saved_log(tmp_path):
+    log = make_log(cycles(4))
+    back = RunLog.load(log.save(tmp_path / "run.parquet"))
+    assert cutting_metrics(back, CUT).to_dict() == cutting_metrics(log, CUT).to_dict()
+
+
+# ------------------------------------------------------------------------------------------
+# Poincare section
+
+
+def _sine(amplitude, freq, phase, offset, seconds=5.0):
+    t = np.arange(0.0, seconds, DT)
+    w = 2 * math.pi * freq
+    q1 = offset + amplitude * np.sin(w * t + phase)
+    dq1 = amplitude * w * np.cos(w * t + phase)
+    q = np.column_stack([q1, 0.5 * q1, np.full_like(t, -1.0)])
+    dq = np.column_stack([dq1, 0.5 * dq1, np.zeros_like(t)])
+    return t, q, dq
+
+
+def _expected_crossings(amplitude, freq, phase, offset, qbar, seconds):
+    """Upward crossings of offset + A sin(w t + phase) = qbar."""
+    w = 2 * math.pi * freq
+    base = math.asin((qbar - offset) / amplitude)  # upward branch: cos > 0
+    times = []
+    for k in range(-2, int(seconds * freq) + 3):
+        tk = (base - phase + 2 * math.pi * k) / w
+        if DT <= tk < seconds - DT:
+            times.append(tk)
+    return np.array(times)
+
+
+def test_section_crossings_known_times():
+    t, q, dq = _sine(0.3, 0.8, 0.2, 0.1, seconds=6.0)
+    qbar = 0.25
+    c = section_crossings(t, q, qbar, dq=dq)
+    expect = _expected_crossings(0.3, 0.8, 0.2, 0.1, qbar, 6.0)
+    assert len(c) == len(expect)
+    assert np.abs(c.times - expect).max() < 1e-6
+    assert np.allclose(c.q[:, 0], qbar)
+    assert np.allclose(c.q[:, 1], 0.5 * qbar)  # the whole state is interpolated
+    assert (c.dq[:, 0] > 0).all()
+    assert np.allclose(c.periods(), 1 / 0.8, atol=1e-6)
+
+
+def test_section_crossings_edge_cases():
+    t, q, dq = _sine(0.3, 1.0, 0.0, 0.0, seconds=3.0)
+    assert len(section_crossings(t, q, 0.5)) == 0  # never reached
+    assert len(section_crossings(t, q[:, 0], 0.1)) == 3  # a 1-d signal works too
+    assert len(section_crossings(t, -q, 0.1, dq=-dq)) == 3  # only upward passes count
+    with pytest.raises(ValueError, match="joint 5 out of range"):
+        section_crossings(t, q, 0.1, joint=5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(amplitude=st.floats(0.05, 1.0), freq=st.floats(0.3, 2.0),
+       phase=st.floats(0.0, 2 * math.pi), level=st.floats(-0.9, 0.9))
+def test_section_crossings_property(amplitude, freq, phase, level):
+    t, q, dq = _sine(amplitude, freq, phase, 0.0, seconds=4.0)
+    qbar = level * amplitude
+    c = section_crossings(t, q, qbar, dq=dq)
+    expect = _expected_crossings(amplitude, freq, phase, 0.0, qbar, 4.0)
+    # crossings within one sample of the ends may be missed or found: compare the interior
+    inner = expect[(expect > 2 * DT) & (expect < 4.0 - 2 * DT)]
+    found = c.times[(c.times > 2 * DT) & (c.times < 4.0 - 2 * DT)]
+    assert len(found) == len(inner)
+    curvature = amplitude * (2 * math.pi * freq) ** 2
+    slope = max(amplitude * 2 * math.pi * freq * math.sqrt(1 - level**2), 1e-9)
+    assert np.abs(found - inner).max(initial=0.0) < curvature * DT**2 / slope + 1e-9
+
+
+def test_poincare_crossings_from_a_log():
+    t, q, dq = _sine(0.3, 1.0, 0.0, 0.2, seconds=3.0)
+    log = RunLog({"t": 1, "q": 3, "dq": 3}, capacity=len(t))
+    for row in zip(t, q, dq):
+        log.append(t=row[0], q=row[1], dq=row[2])
+    c = poincare_crossings(log, 0.3)
+    assert len(c) == 3 and (c.dq[:, 0] > 0).all()
+    with pytest.raises(MetricsError, match="q"):
+        poincare_crossings(RunLog({"t": 1}), 0.1)
