@@ -54,13 +54,15 @@ def rolling_step_times(plant: Plant, seconds: float) -> list[float]:
     plant.reset()
     yc, zc = k.belly_center
     center_k = np.array([0.0, yc, zc + scene.spine_offset()])
-    c0 = np.array([scene.slice_x0, plant.knife_frame()[1][1] + yc, scene.board.top + k.belly_radius])
+    y0 = plant.knife_frame()[1][1]
+    c0 = np.array([scene.slice_x0, y0 + yc, scene.board.top + k.belly_radius])
     times = []
     for _ in range(int(seconds / plant.dt)):
         t = plant.time
         theta = 0.17 + 0.25 * math.sin(math.pi * t)
         rot_ref = tilt_rotation(theta)
-        pos_ref = c0 + [0.0, k.belly_radius * theta, -0.015 * min(1.0, t / 0.5)] - rot_ref @ center_k
+        center = c0 + [0.0, k.belly_radius * theta, -0.015 * min(1.0, t / 0.5)]
+        pos_ref = center - rot_ref @ center_k
         rot, pos = plant.knife_frame()
         jac = plant.site_jacobian("knife_frame")
         v = jac @ plant.dq
@@ -100,18 +102,21 @@ def main() -> None:
         print(row("Plant.step(0), knife in the air", batches(lambda: plant.step(zero), n, r)))
         tau = pressed(plant)
         state = plant.get_state()
-        print(row("mj_step, blade pressed on the board", batches(lambda: mujoco.mj_step(m, d), n, r)))
+        print(row("mj_step, blade pressed on the board",
+                  batches(lambda: mujoco.mj_step(m, d), n, r)))
         plant.set_state(state)
         print(row("Plant.step, blade pressed on the board", batches(lambda: plant.step(tau), n, r)))
         roll = rolling_step_times(plant, 3.0)
-        print(row("Plant.step, blade rolling (per tick)", [statistics.median(roll[i::r]) for i in range(r)]))
+        print(row("Plant.step, blade rolling (per tick)",
+                  [statistics.median(roll[i::r]) for i in range(r)]))
     scene = load_scene(args.scene)
     plant = Plant(scene)
     print(" other")
-    print(row("wrist_position() + wrist_velocity() after a step",
-              batches(lambda: (plant.step(zero), plant.wrist_position(), plant.wrist_velocity()), n, r)))
-    print(row("  (minus Plant.step)", batches(lambda: plant.step(zero), n, r)))
-    print(row("start_pose (IK) [us per solve]", batches(lambda: start_pose(scene.profile, scene), 20, r)))
+    print(row("Plant.step(0) + wrist_state()",
+              batches(lambda: (plant.step(zero), plant.wrist_state()), n, r)))
+    print(row("Plant.step(0) alone, same plant", batches(lambda: plant.step(zero), n, r)))
+    print(row("start_pose (IK) [us per solve]",
+              batches(lambda: start_pose(scene.profile, scene), 20, r)))
     print(row("Plant(scene) construction [us]", batches(lambda: Plant(scene), 3, 5)))
 
 

@@ -108,28 +108,28 @@ def rock_chop_log(seconds: float = 4.0, rate: float = 1000.0, fault: bool = True
     mode = (np.sin(phase) > 0).astype(float)  # 0 cut, 1 raise
     log["mode"][:] = mode
 
-    centre = np.column_stack([0.45 + 0.0 * t, 0.02 * np.sin(phase / 2), 0.16 + 0.05 * np.sin(phase)])
-    spine = np.column_stack([0 * t, np.cos(0.3 * np.sin(phase)), 0.3 * np.sin(phase)])
-    spine /= np.linalg.norm(spine, axis=1, keepdims=True)
-    up = np.array([0.0, 0.0, 1.0])
-    side = np.array([1.0, 0.0, 0.0])
-    pos = {
-        "p1": centre + 0.10 * spine,
-        "p2": centre - 0.10 * spine,
-        "p3": centre + 0.06 * spine + 0.05 * up + 0.05 * side,
-        "p4": centre - 0.06 * spine + 0.05 * up + 0.05 * side,
-        "p5": centre + 0.06 * spine + 0.05 * up - 0.05 * side,
-        "p6": centre - 0.06 * spine + 0.05 * up - 0.05 * side,
+    knife_origin, knife_rot = knife_frames(profile, q)
+    local = {  # in the knife frame: x normal to the blade, y towards the tip, z up
+        "p1": (0.0, 0.10, -0.03), "p2": (0.0, -0.08, -0.03),
+        "p3": (0.05, 0.05, 0.06), "p4": (0.05, -0.05, 0.06),
+        "p5": (-0.05, 0.05, 0.06), "p6": (-0.05, -0.05, 0.06),
     }
-    pos["pa"] = np.column_stack([0.45 + 0 * t, pos["p1"][:, 1] - 0.01, 0.02 + 0 * t])
-    r21 = np.array([0.45, -0.10, 0.00])
-    r22 = np.array([0.45, -0.10, 0.30])
+    pos = {name: knife_origin + np.einsum("nij,j->ni", knife_rot, np.array(xyz))
+           for name, xyz in local.items()}
+    board_top = float(pos["p1"][:, 2].min()) - 0.004
+    log.meta["board_top"] = board_top
+    x0 = float(pos["p1"][:, 0].mean())
+    y2 = float(pos["p2"][:, 1].mean())
+    pos["pa"] = np.column_stack([np.full(n, x0), pos["p1"][:, 1], np.full(n, board_top - 0.02)])
+    r21 = np.array([x0, y2, board_top - 0.03])
+    r22 = np.array([x0, y2, board_top + 0.22])
     pb_target = np.where(mode[:, None] > 0.5, r22, r21)
     pos["pb"] = pos["p2"] * 0.5 + pb_target * 0.5
     pos["r21"] = np.tile(r21, (n, 1))
     pos["r22"] = np.tile(r22, (n, 1))
     for i in range(3, 7):
-        pos[f"m{i}"] = pos[f"p{i}"] * [0.0, 1.0, 1.0] + [0.45 + (0.05 if i < 5 else -0.05), 0, 0]
+        plane = x0 + (0.05 if i < 5 else -0.05)
+        pos[f"m{i}"] = pos[f"p{i}"] * [0.0, 1.0, 1.0] + [plane, 0.0, 0.0]
     for name, xyz in pos.items():
         log[f"point/{name}"][:] = xyz
 
@@ -186,6 +186,28 @@ def rock_chop_log(seconds: float = 4.0, rate: float = 1000.0, fault: bool = True
     return log
 
 
+def knife_frames(profile, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World origin (n, 3) [m] and rotation (n, 3, 3) of the profile's ``knife_mount`` frame
+    at joint values ``q`` (pinocchio forward kinematics)."""
+    import pinocchio as pin
+
+    from vmdsl.robots import rpy_matrix
+
+    model = profile.pin_model()
+    data = model.createData()
+    spec = profile.frames["knife_mount"]
+    fid = model.getFrameId(spec.link)
+    offset_rot = rpy_matrix(*spec.rpy)
+    origin = np.empty((len(q), 3))
+    rot = np.empty((len(q), 3, 3))
+    for i, qi in enumerate(q):
+        pin.framesForwardKinematics(model, data, qi)
+        frame = data.oMf[fid]
+        origin[i] = frame.translation + frame.rotation @ np.array(spec.xyz)
+        rot[i] = frame.rotation @ offset_rot
+    return origin, rot
+
+
 def rock_chop_cycles(log: RunLog) -> list[dict]:
     """Per-cycle metrics as the lead's analysis produces them: cycles between successive
     ``raise -> cut`` switches, force and velocity over the cut phase, work F.dx."""
@@ -207,17 +229,28 @@ def rock_chop_cycles(log: RunLog) -> list[dict]:
     return cycles
 
 
-def rock_chop_shapes() -> list[Shape]:
+def rock_chop_shapes(log: RunLog | None = None) -> list[Shape]:
+    """Board and food in the world (under the knife of ``log``), blade and handle fixed to
+    the flange link ``fr3_link8`` along the profile's knife frame."""
+    from vmdsl.robots import rpy_matrix
+
     eye = np.eye(3)
+    spec = load_profile("fr3").frames["knife_mount"]
+    knife = rpy_matrix(*spec.rpy)
+    top = float(log.meta.get("board_top", 0.3)) if log is not None else 0.3
+    x0 = float(log["point/p1"][:, 0].mean()) if log is not None and len(log) else 0.46
+    y0 = float(log["point/p1"][:, 1].mean()) if log is not None and len(log) else 0.0
+    blade = np.array(spec.xyz) + knife @ np.array([0.0, 0.01, -0.005])
+    handle_axis = knife @ rpy_matrix(-np.pi / 2, 0.0, 0.0)  # capsule z along the spine
     return [
-        Shape("board", "box", None, np.array([0.45, 0.0, -0.01]), eye,
-              np.array([0.15, 0.25, 0.01]), (0.75, 0.55, 0.35, 1.0)),
-        Shape("knife/blade", "box", "fr3_link8", np.array([0.0, 0.0, 0.16]), eye,
-              np.array([0.001, 0.11, 0.025]), (0.8, 0.8, 0.85, 1.0)),
-        Shape("knife/handle", "capsule", "fr3_link8", np.array([0.0, 0.0, 0.11]), eye,
-              np.array([0.012, 0.03, 0.0]), (0.1, 0.1, 0.1, 1.0)),
-        Shape("food", "box", None, np.array([0.45, -0.05, 0.03]), eye,
-              np.array([0.03, 0.08, 0.03]), (0.9, 0.5, 0.1, 0.3)),
+        Shape("board", "box", None, np.array([x0, y0, top - 0.012]), eye,
+              np.array([0.14, 0.22, 0.012]), (0.72, 0.52, 0.32, 1.0)),
+        Shape("knife/blade", "box", spec.link, blade, knife,
+              np.array([0.001, 0.11, 0.028]), (0.82, 0.82, 0.86, 1.0)),
+        Shape("knife/handle", "capsule", spec.link, np.array(spec.xyz) + knife @ np.array([0, -0.13, 0.0]),
+              handle_axis, np.array([0.012, 0.04, 0.0]), (0.1, 0.1, 0.1, 1.0)),
+        Shape("food", "box", None, np.array([x0, y0 - 0.03, top + 0.025]), eye,
+              np.array([0.025, 0.07, 0.025]), (0.9, 0.5, 0.1, 0.3)),
     ]
 
 
@@ -271,6 +304,20 @@ def _list_field(text: str) -> list[str]:
     return [s.strip().strip("'\"") for s in text.split(",") if s.strip()]
 
 
+def static_strings(path: Path, entity: str, component: str) -> list[str]:
+    """The strings of a static component (e.g. ``SeriesLines:names``) of ``entity``."""
+    from rerun.chunk import RrdReader
+
+    for chunk in RrdReader(path).stream().filter(content=entity):
+        if not chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith(component):
+                return batch.column(name).to_pylist()[0]
+    raise AssertionError(f"no static {component} on {entity}")
+
+
 def text_rows(path: Path, entity: str) -> list[tuple[int, str, str]]:
     """(sim_time [ns], text, level) of a TextLog entity, read from the recording's chunks."""
     from rerun.chunk import RrdReader
@@ -301,7 +348,7 @@ def _mesh_cache(tmp_path_factory, monkeypatch):
 @pytest.fixture(scope="module")
 def run():
     log = rock_chop_log()
-    return log, rock_chop_layout(), rock_chop_cycles(log), rock_chop_shapes()
+    return log, rock_chop_layout(), rock_chop_cycles(log), rock_chop_shapes(log)
 
 
 @pytest.fixture(scope="module")
@@ -325,8 +372,16 @@ def test_entities_of_layout_robot_and_scene_exist(run, recording):
     for e in layout.elements:
         if e.ends:
             assert entity_path("/mechanism/elements", e.name) in rows, e.name
+    names = {}
+    for e in layout.elements:
         for qty in ("extension", "force", "power", "energy"):
-            assert entity_path(f"/series/elements/{qty}", e.name) in rows, (e.name, qty)
+            entity = f"/series/elements/{qty}/{e.category}"
+            assert entity in rows, (e.name, qty)
+            if entity not in names:
+                names[entity] = static_strings(recording, entity, "SeriesLines:names")
+            assert e.name in names[entity], (e.name, entity)
+    assert names["/series/elements/force/spring"] == [
+        e.name for e in layout.elements if e.category == "spring"]
     assert "/mechanism/elements/p3/spring" in rows  # dotted names nest
     profile = load_profile("fr3")
     for link in ("fr3_link0", "fr3_link3", "fr3_link7", "fr3_hand"):
@@ -335,8 +390,8 @@ def test_entities_of_layout_robot_and_scene_exist(run, recording):
         assert f"/robot/joints/{joint}" in rows
     for shape in ("/scene/board", "/scene/knife/blade", "/scene/knife/handle", "/scene/food"):
         assert shape in rows
-    for term in ("stored", "virtual_kinetic", "robot_kinetic", "total"):
-        assert f"/series/energy/{term}" in rows
+    assert static_strings(recording, "/series/energy", "SeriesLines:names") == [
+        "stored", "virtual_kinetic", "robot_kinetic", "total"]
     for name in ("/series/wrench/force", "/series/wrench/force_norm", "/series/mode", "/mode",
                  "/summary", "/poincare/section"):
         assert name in rows, name
@@ -355,8 +410,8 @@ def test_timelines_and_row_counts(run, recording):
     assert rows["/robot/joints/fr3_joint1"]["rows"] == n3
     ns = len(decimation_indices(log["t"], 250.0))
     assert ns == 1000  # series at the default 250 Hz
-    assert rows["/series/elements/force/k1"]["rows"] == ns
-    assert rows["/series/energy/total"]["rows"] == ns
+    assert rows["/series/elements/force/spring"]["rows"] == ns
+    assert rows["/series/energy"]["rows"] == ns
     assert rows["/series/wrench/force_norm"]["rows"] == ns
     assert rows["/cycles/F_avg"]["rows"] == len(cycles)
     assert {"sim_time", "cycle"} <= rows["/cycles/F_avg"]["timelines"]
@@ -370,7 +425,7 @@ def test_series_at_every_tick(run, tmp_path):
                            decimate_3d=None, robot_meshes="none",
                            quantities=("extension", "rate", "force", "power", "energy"))
     rows = store_rows(read_store(path))
-    assert rows["/series/elements/rate/p3/damper"]["rows"] == len(log)
+    assert rows["/series/elements/rate/damper"]["rows"] == len(log)
     assert rows["/mechanism/points/pa"]["rows"] == len(log)
     with pytest.raises(RecordError, match="unknown element quantities"):
         write_recording(tmp_path / "bad.rrd", log, layout, "fr3", quantities=("speed",))
@@ -561,7 +616,7 @@ def test_live_stream_decimates_and_writes(tmp_path, run):
     rows = store_rows(read_store(path))
     assert rows["/mechanism/points/p1"]["rows"] == 120
     assert rows["/robot/joints/fr3_joint2"]["rows"] == 120
-    assert rows["/series/elements/force/k1"]["rows"] == 400
+    assert rows["/series/elements/force/spring"]["rows"] == 400
     assert len(text_rows(path, "/events/switch")) == sum(
         1 for e in log.events if e["kind"] == "switch")
 

@@ -237,6 +237,35 @@ def test_mujoco_and_pinocchio_agree(scene, plant):
             assert np.abs(plant.site_jacobian(site) - jac).max() < 1e-9
 
 
+@pytest.mark.parametrize("name", ["rock_chop", "rock_chop_knife2"])
+def test_pinocchio_plant_dynamics_match_mujoco(name):
+    """pinocchio_model(scene) (hand removed, sensor and knife added, armature) has MuJoCo's
+    gravity compensation torque and mass matrix."""
+    import mujoco
+    import pinocchio as pin
+
+    from vmdsl.sim.plant import pinocchio_model
+
+    scene = load_scene(name)
+    plant = Plant(scene)
+    model, knife_id = pinocchio_model(scene)
+    data = model.createData()
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        q = rng.uniform(scene.profile.q_lower, scene.profile.q_upper)
+        plant.reset(q)
+        gravity = pin.computeGeneralizedGravity(model, data, q)
+        assert np.abs(gravity - plant.gravity_torque()).max() < 1e-9
+        mass = pin.crba(model, data, q)
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        mass_mj = np.zeros((7, 7))
+        mujoco.mj_fullM(plant.model, plant.data, mass_mj)
+        assert np.abs(mass - mass_mj).max() < 1e-9
+        pin.framesForwardKinematics(model, data, q)
+        knife = data.oMf[knife_id].translation
+        assert np.abs(knife - plant.site_position("knife_frame")).max() < 1e-9
+
+
 def test_knife_frame_world_aligned_at_q_start(scene, plant):
     plant.reset(scene.profile.q_start)
     rot, _ = plant.knife_frame()
@@ -300,6 +329,16 @@ def test_torque_clip_and_rate_limit(scene):
     # a step down is rate limited as well
     plant.step(np.zeros(7))
     assert plant.applied_torque[0] == pytest.approx(86.0)
+
+
+def test_wrist_state_matches_jacobian(plant):
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        plant.step(rng.normal(0.0, 3.0, 7))
+    state = plant.wrist_state()
+    assert np.allclose(state[:3], plant.wrist_position())
+    assert np.allclose(state[3:], plant.site_jacobian("wrist")[:3] @ plant.dq, atol=1e-12)
+    assert np.allclose(state[3:], plant.wrist_velocity())
 
 
 def test_commands_are_read_only_views(plant):

@@ -26,8 +26,11 @@ enum {
 };
 enum { LAW_LINEAR_SPRING = 1, LAW_TANH_SPRING, LAW_LINEAR_DAMPER };
 
-/* node record: op, dim, a, b, c, val, jac, flags */
-#define NW 8
+/* node record: op, dim, a, b, c, val, jac, flags, r0, r1, v0, v1: the Jacobian is zero outside the
+ * robot columns [r0, r1) and the virtual columns [v0, v1) (absolute column indices) */
+#define NW 12
+/* loop k over the node's nonzero Jacobian columns */
+#define COLS(k) for (int seg_ = 0, k; seg_ < 2; seg_++) for (k = seg_ ? lo1 : lo0; k < (seg_ ? hi1 : hi0); k++)
 /* law record: type, component, coord node, dim, kdim, p0, p1, p2 */
 #define LW 8
 /* mass record: dof, ndof, ax0, ax1, ax2, mass slot, origin slot, R slot, fixed slot */
@@ -132,6 +135,8 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds) {
         int *nd = self->nodes + i * NW, op = nd[0], dim = nd[1];
         int ok = op > 0 && op < OP_LAST && (dim == 1 || dim == 3) && nd[5] >= 0 && L[L_VAL] + nd[5] + dim <= size &&
                  (nd[6] < 0 || L[L_JAC] + nd[6] + dim * (L[L_NQ] + L[L_NV]) <= size);
+        const int NQ = L[L_NQ], NN = L[L_NQ] + L[L_NV];
+        ok = ok && 0 <= nd[8] && nd[8] <= nd[9] && nd[9] <= NQ && NQ <= nd[10] && nd[10] <= nd[11] && nd[11] <= NN;
         if (op == OP_CONST) ok = ok && nd[2] >= 0 && nd[2] + dim <= nparams;
         else if (op == OP_ROBOT_POINT || op == OP_ROBOT_AXIS)
             ok = ok && nd[2] >= 0 && nd[2] < L[L_NHOST] && nd[3] >= 0 && nd[3] + 3 <= nparams;
@@ -198,7 +203,8 @@ static void eval_nodes(Kernel *K, double *buf, const double *dq) {
     const int mode = (int)buf[L[L_MODE]];
     for (int i = 0; i < nn; i++) {
         const int *nd = K->nodes + i * NW;
-        const int op = nd[0], dim = nd[1], a = nd[2], b = nd[3], c = nd[4];
+        const int op = nd[0], dim = nd[1], a = nd[2], b = nd[3];
+        const int lo0 = nd[8], hi0 = nd[9], lo1 = nd[10], hi1 = nd[11];
         double *val = V + nd[5];
         double *jac = nd[6] >= 0 ? JB + nd[6] : NULL;
         const int *A = K->nodes + a * NW, *B = K->nodes + b * NW;
@@ -210,38 +216,28 @@ static void eval_nodes(Kernel *K, double *buf, const double *dq) {
                             op == OP_PROJ_AXIS || op == OP_PROJ_PLANE || (op >= OP_LT && op <= OP_OR));
         const double *vb = binary ? V + B[5] : NULL;
         const double *jb = (binary && B[6] >= 0) ? JB + B[6] : NULL;
+#define JA(r, k) (ja ? ja[(r) * N + (k)] : 0.0)
+#define JB_(r, k) (jb ? jb[(r) * N + (k)] : 0.0)
         switch (op) {
         case OP_CONST:
             for (int r = 0; r < dim; r++) val[r] = P[a + r];
             if (jac) memset(jac, 0, sizeof(double) * dim * N);
             break;
-        case OP_ROBOT_POINT: {
+        case OP_ROBOT_POINT: case OP_ROBOT_AXIS: {
             const double *R = K->host_R[a], *t = K->host_t[a], *o = P + b;
-            for (int r = 0; r < 3; r++) val[r] = R[r] * o[0] + R[r + 3] * o[1] + R[r + 6] * o[2] + t[r];
+            const int point = op == OP_ROBOT_POINT;
+            for (int r = 0; r < 3; r++)
+                val[r] = R[r] * o[0] + R[r + 3] * o[1] + R[r + 6] * o[2] + (point ? t[r] : 0.0);
             if (jac) {
                 const int *sup = K->support + a * nq;
-                memset(jac, 0, sizeof(double) * 3 * N);
-                for (int col = 0; col < nq; col++) {
-                    if (!sup[col]) continue;
-                    const double *Jc = K->J + 6 * col;  /* v (0..2), w (3..5) */
-                    double wxp[3];
-                    cross(Jc + 3, val, wxp);
-                    for (int r = 0; r < 3; r++) jac[r * N + col] = Jc[r] + wxp[r];
-                }
-            }
-            break;
-        }
-        case OP_ROBOT_AXIS: {
-            const double *R = K->host_R[a], *o = P + b;
-            for (int r = 0; r < 3; r++) val[r] = R[r] * o[0] + R[r + 3] * o[1] + R[r + 6] * o[2];
-            if (jac) {
-                const int *sup = K->support + a * nq;
-                memset(jac, 0, sizeof(double) * 3 * N);
-                for (int col = 0; col < nq; col++) {
-                    if (!sup[col]) continue;
-                    double wxa[3];
-                    cross(K->J + 6 * col + 3, val, wxa);
-                    for (int r = 0; r < 3; r++) jac[r * N + col] = wxa[r];
+                for (int col = lo0; col < hi0; col++) {
+                    double w[3] = {0, 0, 0};
+                    if (sup[col]) {
+                        const double *Jc = K->J + 6 * col;  /* linear (0..2), angular (3..5) */
+                        cross(Jc + 3, val, w);
+                        if (point) { w[0] += Jc[0]; w[1] += Jc[1]; w[2] += Jc[2]; }
+                    }
+                    for (int r = 0; r < 3; r++) jac[r * N + col] = w[r];
                 }
             }
             break;
@@ -253,106 +249,80 @@ static void eval_nodes(Kernel *K, double *buf, const double *dq) {
             for (int k = 0; k < m[1]; k++) local[m[2 + k]] += x[m[0] + k];
             for (int r = 0; r < 3; r++)
                 val[r] = o[r] + R[3 * r] * local[0] + R[3 * r + 1] * local[1] + R[3 * r + 2] * local[2];
-            if (jac) {
-                memset(jac, 0, sizeof(double) * 3 * N);
+            if (jac)
                 for (int k = 0; k < m[1]; k++)
                     for (int r = 0; r < 3; r++) jac[r * N + nq + m[0] + k] = R[3 * r + m[2 + k]];
-            }
             break;
         }
         case OP_SELECT: {
-            const int src = K->select[a + mode];
-            const int *S = K->nodes + src * NW;
+            const int *S = K->nodes + K->select[a + mode] * NW;
+            const double *js = S[6] >= 0 ? JB + S[6] : NULL;
             for (int r = 0; r < dim; r++) val[r] = V[S[5] + r];
-            if (jac) {
-                if (S[6] >= 0) memcpy(jac, JB + S[6], sizeof(double) * dim * N);
-                else memset(jac, 0, sizeof(double) * dim * N);
-            }
+            if (jac)
+                for (int r = 0; r < dim; r++) COLS(k) jac[r * N + k] = js ? js[r * N + k] : 0.0;
             break;
         }
         case OP_ADD: case OP_SUB: {
             const double s = op == OP_ADD ? 1.0 : -1.0;
             for (int r = 0; r < dim; r++) val[r] = va[r] + s * vb[r];
-            if (jac) {
-                for (int k = 0; k < dim * N; k++) jac[k] = (ja ? ja[k] : 0.0) + s * (jb ? jb[k] : 0.0);
-            }
+            if (jac) for (int r = 0; r < dim; r++) COLS(k) jac[r * N + k] = JA(r, k) + s * JB_(r, k);
             break;
         }
         case OP_NEG:
             for (int r = 0; r < dim; r++) val[r] = -va[r];
-            if (jac) for (int k = 0; k < dim * N; k++) jac[k] = ja ? -ja[k] : 0.0;
+            if (jac) for (int r = 0; r < dim; r++) COLS(k) jac[r * N + k] = -JA(r, k);
             break;
         case OP_SCALE: { /* a scalar, b vector */
             const double s = va[0];
             for (int r = 0; r < 3; r++) val[r] = s * vb[r];
-            if (jac)
-                for (int r = 0; r < 3; r++)
-                    for (int k = 0; k < N; k++)
-                        jac[r * N + k] = (ja ? vb[r] * ja[k] : 0.0) + (jb ? s * jb[r * N + k] : 0.0);
+            if (jac) for (int r = 0; r < 3; r++) COLS(k) jac[r * N + k] = vb[r] * JA(0, k) + s * JB_(r, k);
             break;
         }
         case OP_MUL:
             val[0] = va[0] * vb[0];
-            if (jac) for (int k = 0; k < N; k++) jac[k] = (ja ? vb[0] * ja[k] : 0.0) + (jb ? va[0] * jb[k] : 0.0);
+            if (jac) COLS(k) jac[k] = vb[0] * JA(0, k) + va[0] * JB_(0, k);
             break;
         case OP_DIV: {
             const double d = vb[0];
             val[0] = d != 0.0 ? va[0] / d : NAN;
-            if (jac)
-                for (int k = 0; k < N; k++)
-                    jac[k] = ((ja ? ja[k] : 0.0) - val[0] * (jb ? jb[k] : 0.0)) / d;
+            if (jac) COLS(k) jac[k] = (JA(0, k) - val[0] * JB_(0, k)) / d;
             break;
         }
         case OP_VDIV: { /* a vector, b scalar */
             const double d = vb[0];
             for (int r = 0; r < 3; r++) val[r] = d != 0.0 ? va[r] / d : NAN;
-            if (jac)
-                for (int r = 0; r < 3; r++)
-                    for (int k = 0; k < N; k++)
-                        jac[r * N + k] = ((ja ? ja[r * N + k] : 0.0) - val[r] * (jb ? jb[k] : 0.0)) / d;
+            if (jac) for (int r = 0; r < 3; r++) COLS(k) jac[r * N + k] = (JA(r, k) - val[r] * JB_(0, k)) / d;
             break;
         }
         case OP_COMP:
             val[0] = va[b];
-            if (jac) {
-                if (ja) memcpy(jac, ja + b * N, sizeof(double) * N);
-                else memset(jac, 0, sizeof(double) * N);
-            }
+            if (jac) COLS(k) jac[k] = JA(b, k);
             break;
         case OP_NORM: {
             const double nrm = sqrt(va[0] * va[0] + va[1] * va[1] + va[2] * va[2]);
             val[0] = nrm;
             if (jac) {
-                memset(jac, 0, sizeof(double) * N);
-                if (ja && nrm > 1e-12)
-                    for (int r = 0; r < 3; r++)
-                        for (int k = 0; k < N; k++) jac[k] += va[r] / nrm * ja[r * N + k];
+                const double inv = nrm > 1e-12 ? 1.0 / nrm : 0.0;
+                COLS(k) jac[k] = inv * (va[0] * JA(0, k) + va[1] * JA(1, k) + va[2] * JA(2, k));
             }
             break;
         }
         case OP_DOT:
             val[0] = va[0] * vb[0] + va[1] * vb[1] + va[2] * vb[2];
-            if (jac) {
-                memset(jac, 0, sizeof(double) * N);
-                for (int r = 0; r < 3; r++)
-                    for (int k = 0; k < N; k++)
-                        jac[k] += (ja ? vb[r] * ja[r * N + k] : 0.0) + (jb ? va[r] * jb[r * N + k] : 0.0);
-            }
+            if (jac)
+                COLS(k) jac[k] = vb[0] * JA(0, k) + vb[1] * JA(1, k) + vb[2] * JA(2, k) +
+                                 va[0] * JB_(0, k) + va[1] * JB_(1, k) + va[2] * JB_(2, k);
             break;
         case OP_ABS: {
             const double s = va[0] > 0 ? 1.0 : (va[0] < 0 ? -1.0 : 0.0);
             val[0] = fabs(va[0]);
-            if (jac) for (int k = 0; k < N; k++) jac[k] = ja ? s * ja[k] : 0.0;
+            if (jac) COLS(k) jac[k] = s * JA(0, k);
             break;
         }
         case OP_MIN: case OP_MAX: {
             const int first = op == OP_MIN ? va[0] <= vb[0] : va[0] >= vb[0];
             val[0] = first ? va[0] : vb[0];
-            if (jac) {
-                const double *js = first ? ja : jb;
-                if (js) memcpy(jac, js, sizeof(double) * N);
-                else memset(jac, 0, sizeof(double) * N);
-            }
+            if (jac) COLS(k) jac[k] = first ? JA(0, k) : JB_(0, k);
             break;
         }
         case OP_SQRT: case OP_SIN: case OP_COS: case OP_TAN: case OP_EXP: case OP_LOG: case OP_TANH:
@@ -370,15 +340,13 @@ static void eval_nodes(Kernel *K, double *buf, const double *dq) {
             default: { const double e = P[b]; f = pow(u, e); df = e * pow(u, e - 1.0); }
             }
             val[0] = f;
-            if (jac) for (int k = 0; k < N; k++) jac[k] = ja ? df * ja[k] : 0.0;
+            if (jac) COLS(k) jac[k] = df * JA(0, k);
             break;
         }
         case OP_ATAN2: { /* atan2(a, b) */
             const double y = va[0], xx = vb[0], d = y * y + xx * xx;
             val[0] = atan2(y, xx);
-            if (jac)
-                for (int k = 0; k < N; k++)
-                    jac[k] = d > 0 ? (xx * (ja ? ja[k] : 0.0) - y * (jb ? jb[k] : 0.0)) / d : 0.0;
+            if (jac) COLS(k) jac[k] = d > 0 ? (xx * JA(0, k) - y * JB_(0, k)) / d : 0.0;
             break;
         }
         case OP_PROJ_AXIS: case OP_PROJ_PLANE: { /* a vector, b unit axis or normal */
@@ -386,13 +354,12 @@ static void eval_nodes(Kernel *K, double *buf, const double *dq) {
             const int plane = op == OP_PROJ_PLANE;
             for (int r = 0; r < 3; r++) val[r] = plane ? va[r] - s * vb[r] : s * vb[r];
             if (jac) {
-                for (int k = 0; k < N; k++) {
+                COLS(k) {
                     double ds = 0.0;
-                    for (int r = 0; r < 3; r++)
-                        ds += (ja ? vb[r] * ja[r * N + k] : 0.0) + (jb ? va[r] * jb[r * N + k] : 0.0);
+                    for (int r = 0; r < 3; r++) ds += vb[r] * JA(r, k) + va[r] * JB_(r, k);
                     for (int r = 0; r < 3; r++) {
-                        const double d = ds * vb[r] + s * (jb ? jb[r * N + k] : 0.0);
-                        jac[r * N + k] = plane ? (ja ? ja[r * N + k] : 0.0) - d : d;
+                        const double d = ds * vb[r] + s * JB_(r, k);
+                        jac[r * N + k] = plane ? JA(r, k) - d : d;
                     }
                 }
             }
@@ -402,8 +369,9 @@ static void eval_nodes(Kernel *K, double *buf, const double *dq) {
             for (int r = 0; r < dim; r++) {
                 double s = 0.0;
                 if (ja) {
-                    for (int k = 0; k < nq; k++) s += ja[r * N + k] * dq[k];
-                    for (int k = 0; k < nv; k++) s += ja[r * N + nq + k] * vv[k];
+                    const int l0 = A[8], h0 = A[9], l1 = A[10], h1 = A[11];
+                    for (int k = l0; k < h0; k++) s += ja[r * N + k] * dq[k];
+                    for (int k = l1; k < h1; k++) s += ja[r * N + k] * vv[k - nq];
                 }
                 val[r] = s;
             }
@@ -421,8 +389,10 @@ static void eval_nodes(Kernel *K, double *buf, const double *dq) {
         case OP_MODE_TIME: val[0] = buf[L[L_T]] - buf[L[L_MODE_T0]]; break;
         case OP_COUNTER: val[0] = buf[L[L_COUNTERS] + a]; break;
         }
-        (void)c;
+#undef JA
+#undef JB_
     }
+    (void)nv;
 }
 
 static int fired_switch(Kernel *K, double *buf) {
@@ -576,13 +546,13 @@ static void finish(Kernel *K, double *buf, const double *dq) {
         memset(o, 0, sizeof(double) * OUTW);
         if (cm[3] == 0) continue;
         const int *nd = K->nodes + K->laws[cm[2] * LW + 2] * NW;
-        const int dim = nd[1];
+        const int dim = nd[1], r0 = nd[8], r1 = nd[9], v0 = nd[10], v1 = nd[11];
         const double *z = V + nd[5], *Jz = nd[6] >= 0 ? JB + nd[6] : NULL;
         for (int r = 0; r < dim; r++) {
             double s = 0.0;
             if (Jz) {
-                for (int k = 0; k < nq; k++) s += Jz[r * N + k] * dq[k];
-                for (int k = 0; k < nv; k++) s += Jz[r * N + nq + k] * v[k];
+                for (int k = r0; k < r1; k++) s += Jz[r * N + k] * dq[k];
+                for (int k = v0; k < v1; k++) s += Jz[r * N + k] * v[k - nq];
             }
             zd[r] = s;
         }
@@ -616,22 +586,22 @@ static void finish(Kernel *K, double *buf, const double *dq) {
         o[4] = energy;
         if (dim == 3) { o[5] = Ft[0]; o[6] = Ft[1]; o[7] = Ft[2]; }
         /* generalised forces: -Jz^T F */
-        for (int k = 0; k < nq; k++) {
+        for (int k = r0; k < r1; k++) {
             double s = 0.0;
             for (int r = 0; r < dim; r++) s += Jz[r * N + k] * Ft[r];
             tau[k] -= s;
         }
-        if (nv == 0) continue;
-        for (int k = 0; k < nv; k++) {
+        if (v1 <= v0) continue;
+        for (int k = v0; k < v1; k++) {
             double s = 0.0;
-            for (int r = 0; r < dim; r++) s += Jz[r * N + nq + k] * Ft[r];
-            rhs[k] -= s;
+            for (int r = 0; r < dim; r++) s += Jz[r * N + k] * Ft[r];
+            rhs[k - nq] -= s;
         }
         /* implicit terms on the virtual block: A += h Jv^T Dz Jv + h^2 Jv^T Kz Jv, over the few
            virtual DoFs this coordinate depends on */
         const double h = K->h;
         int act[64], na = 0;
-        for (int i = 0; i < nv && na < 64; i++) {
+        for (int i = v0 - nq; i < v1 - nq && na < 64; i++) {
             int any = 0;
             for (int r = 0; r < dim; r++) any |= Jz[r * N + nq + i] != 0.0;
             if (any) act[na++] = i;

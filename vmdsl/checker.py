@@ -30,8 +30,26 @@ BUILTIN_FUNCTIONS = (
 BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
 AXES = {"x": 0, "y": 1, "z": 2}
 PLANES = {"yz": 0, "zy": 0, "xz": 1, "zx": 1, "xy": 2, "yx": 2}
+# How an argument's dimension follows the coordinate's (the roles of vmdsl.components.ROLE_DIMS).
+ROLE_RULES = {
+    "stiffness": "[J] divided by the coordinate's unit squared (N*m per rad for an angle)",
+    "damping": "[J*s] divided by the coordinate's unit squared (N*m*s per rad for an angle)",
+    "force": "[J] divided by the coordinate's unit (a torque [N*m] for an angle)",
+    "coordinate": "in the coordinate's own unit",
+}
 TEMPLATE_TYPES = ("point", "frame", "axis", "plane", "scalar", "vector", "bool")
 IN_TEMPLATE = (n.PointDecl, n.MassDecl, n.ComponentDecl, n.LetDecl, n.UseDecl, n.FrameDecl)
+
+
+
+
+def unit_suffix(dim) -> str:
+    """`` N/m`` after a value in SI units, nothing for a dimensionless one."""
+    return "" if not isinstance(dim, Dim) or dim == NONE else f" {format_dim(dim)}"
+
+
+def quantity(value: float, dim) -> str:
+    return f"{value:g}{unit_suffix(dim)}"
 
 
 # ---------------------------------------------------------------- symbols and scopes
@@ -192,10 +210,14 @@ class Checker:
     def collect_import(self, item: n.Import, scope: Scope, source: Source, chain) -> None:
         path, display = Loader.resolve_import(source, item.path)
         names_in_chain = [c[0] for c in chain]
-        if display in names_in_chain or (source.path and path.resolve() == source.path.resolve()):
+        top = source.path.resolve() if source.path is not None else None
+        cycle = self.import_cycle(path, display, item.path_span, [(top, source.name, None)])
+        if cycle is not None:
             notes = [Note(f"'{c[0]}' is imported here", c[1]) for c in chain if c[1] is not None]
-            self.error("E601", f"cyclic import: {' -> '.join(names_in_chain + [display])}", item.path_span,
-                       notes=tuple(notes))
+            notes += [Note(f"which imports '{shown}'", span)
+                      for _, shown, span in cycle[2:]]
+            self.error("E601", f"cyclic import: {' -> '.join(names_in_chain[:-1] + [c[1] for c in cycle])}",
+                       item.path_span, notes=tuple(notes))
             return
         if not path.exists():
             self.error("E600", f"cannot import '{item.path}': no such file ({display})", item.path_span)
@@ -205,13 +227,6 @@ class Checker:
             return
         exports: dict[str, n.Stmt] = {}
         for sub in module.items:
-            if isinstance(sub, n.Import):
-                sub_path, sub_display = Loader.resolve_import(module.source, sub.path)
-                if sub_display in names_in_chain + [display] or sub_path.resolve() == path.resolve():
-                    notes = [Note(f"'{c[0]}' is imported here", c[1]) for c in chain if c[1] is not None]
-                    self.error("E601", f"cyclic import: {' -> '.join(names_in_chain + [display, sub_display])}",
-                               item.path_span, notes=tuple(notes) + (Note("which imports it back here", sub.path_span),))
-                    return
             if isinstance(sub, (n.TemplateDecl, n.ParamDecl, n.LetDecl)):
                 exports[sub.name] = sub
         # imports of the imported file: only what its templates need is reachable (closed)
@@ -235,6 +250,32 @@ class Checker:
             else:
                 self.declare(scope, name, Sym("param", name, sub, scope), span)
 
+    @staticmethod
+    def import_cycle(path: Path, display: str, span: Span, stack: list) -> list | None:
+        """The chain of imports from ``stack`` (``(resolved path, display, span)`` entries, the
+        importing file last) through ``path`` that comes back to a file on the chain, or None.
+        Files further down are parsed quietly: only their import statements are read here."""
+        probe = Loader(Reporter())
+        finished: set[Path] = set()
+
+        def visit(path: Path, display: str, span: Span, stack: list) -> list | None:
+            key = path.resolve()
+            if any(entry[0] == key for entry in stack):
+                return stack + [(key, display, span)]
+            if key in finished or not path.is_file():
+                return None
+            module = probe.load(path, display)
+            for sub in module.items if module is not None else ():
+                if isinstance(sub, n.Import):
+                    sub_path, sub_display = Loader.resolve_import(module.source, sub.path)
+                    found = visit(sub_path, sub_display, sub.path_span, stack + [(key, display, span)])
+                    if found is not None:
+                        return found
+            finished.add(key)
+            return None
+
+        return visit(path, display, span, stack)
+
     # ------------------------------------------------------------ lookup
 
     def lookup(self, name: str, scope: Scope) -> Sym | None:
@@ -244,7 +285,10 @@ class Checker:
         return list(scope.symbols) + list(BUILTIN_NAMES)
 
     def undefined(self, name: str, span: Span, scope: Scope, what: str = "name") -> None:
-        hint = did_you_mean(name, self.visible(scope))
+        if name in BUILTIN_NAMES:  # world, pi, time, mode_time where a declared name is needed
+            self.error("E202", f"'{name}' is a builtin name, not a {what}", span)
+            return
+        hint = did_you_mean(name, [v for v in self.visible(scope) if v != name])
         if hint is None and name in UNITS:
             hint = "a unit goes right after a number without spaces: '30 N/m', not '30 N / m'"
         if hint is None and name in available_profiles() and self.robot is None:
@@ -309,16 +353,22 @@ class Checker:
         typ = Type(value.type.kind, dim)
         default = value.value if isinstance(value, ir.Const) else 0.0
         lower = upper = None
-        if node.lower is not None:
+        if node.lower is not None and typ.kind != SCALAR:
+            self.error("E701", f"only scalar params have bounds; '{node.name}' is a {typ.kind}",
+                       node.lower.span.to(node.upper.span))
+        elif node.lower is not None:
             lower = self.bound(node, node.lower, typ)
             upper = self.bound(node, node.upper, typ)
             if lower is not None and upper is not None:
                 if lower > upper:
                     self.error("E701", f"bounds of '{node.name}' are reversed: {lower:g} > {upper:g} (SI units)",
                                node.lower.span.to(node.upper.span))
-                elif typ.kind == SCALAR and not lower <= default <= upper:
-                    self.error("E700", f"'{node.name}' = {default:g} {format_dim(dim)} is outside its bounds "
-                               f"[{lower:g}, {upper:g}]", node.value.span)
+                    lower = upper = None
+                elif not lower <= default <= upper:
+                    self.error("E700", f"'{node.name}' = {quantity(default, dim)} is outside its bounds "
+                               f"[{lower:g}, {upper:g}]{unit_suffix(dim)}", node.value.span)
+            if lower is None or upper is None:  # a bad bound was reported: check no bounds at all
+                lower = upper = None
         param = ir.Param(node.name, typ, default, lower, upper, node.span, origin=node.span.source.name)
         self.record(sym.scope or self.globals, self.mech.params, node.name, param)
         return param
@@ -328,7 +378,7 @@ class Checker:
         if e.type.kind == ERROR:
             return None
         if not isinstance(e, ir.Const) or e.type.kind != SCALAR or typ.kind != SCALAR:
-            self.error("E701", "bounds must be constant numbers (and only scalar params have bounds)", expr.span)
+            self.error("E701", "bounds must be constant numbers", expr.span)
             return None
         if e.type.dim not in (ANY, typ.dim):
             self.error("E301", f"bound of '{node.name}' is {describe(e.type.dim)}, the param is "
@@ -345,7 +395,11 @@ class Checker:
     def decl_paramset(self, sym: Sym):
         node: n.ParamSet = sym.node
         values: dict[str, object] = {}
+        seen: set[str] = set()
         for a in node.items:
+            if a.name in seen:
+                self.error("E201", f"paramset '{node.name}' sets '{a.name}' twice", a.name_span)
+            seen.add(a.name)
             target = self.lookup(a.name, self.globals)
             if target is None or target.kind != "param":
                 if target is not None and target.kind == "let":
@@ -361,8 +415,6 @@ class Checker:
             value = self.expr(a.value, self.globals)
             if not isinstance(param, ir.Param) or value.type.kind == ERROR:
                 continue
-            if a.name in values:
-                self.error("E201", f"paramset '{node.name}' sets '{a.name}' twice", a.name_span)
             checked = self.param_value(param, value, a.value.span, f"paramset '{node.name}'")
             if checked is not None:
                 values[a.name] = checked
@@ -383,8 +435,8 @@ class Checker:
             return None
         v = value.value
         if param.type.kind == SCALAR and param.lower is not None and not param.lower <= v <= param.upper:
-            self.error("E700", f"{where}: '{param.name}' = {v:g} {format_dim(param.type.dim)} is outside its "
-                       f"bounds [{param.lower:g}, {param.upper:g}]", span)
+            self.error("E700", f"{where}: '{param.name}' = {quantity(v, param.type.dim)} is outside its "
+                       f"bounds [{param.lower:g}, {param.upper:g}]{unit_suffix(param.type.dim)}", span)
             return None
         return v
 
@@ -601,6 +653,9 @@ class Checker:
             return None
         spec.check(args, coord, lambda msg, arg: self.error(
             "E301", f"{node.category} '{node.name}': {msg}", self.arg_span(node, spec, arg)))
+        if ends is not None and ends[0] == ends[1]:
+            self.error("W101", f"{node.category} '{node.name}' connects '{ends[0]}' to itself: its coordinate is "
+                       f"always zero, so it has no effect", span)
         comp = ir.ComponentDef(sym.name, node.category, node.kind, spec, args, coord, ends, node.span)
         self.record(scope, self.mech.components, sym.name, comp)
         return comp
@@ -666,9 +721,14 @@ class Checker:
                 continue
             if e.type.dim not in (ANY, want):
                 role = a.role
+                if coord_dim != LENGTH and role in ROLE_RULES:
+                    hint = (f"{a.name} is the {role}; on a coordinate in [{format_dim(coord_dim)}] it is "
+                            f"{ROLE_RULES[role]}")
+                else:
+                    hint = f"{a.name} is the {role}: {a.doc}" if a.doc else None
                 self.error("E301", f"'{a.name}' of {node.category} '{node.name}' must be {describe(want)} "
                            f"for a coordinate in [{format_dim(coord_dim)}], got {describe(e.type.dim)}",
-                           arg.value.span, hint=f"{a.name} is the {role}: {a.doc}" if a.doc else None)
+                           arg.value.span, hint=hint)
                 ok = False
                 continue
             if e.var == Var.STATE:
@@ -681,8 +741,12 @@ class Checker:
                 bad = any(v <= 0 for v in values) if a.minimum == "positive" else any(v < 0 for v in values)
                 if bad:
                     word = "positive" if a.minimum == "positive" else "zero or positive"
+                    if a.role in ("stiffness", "damping"):
+                        hint = "negative stiffness or damping would inject energy (the mechanism must be passive)"
+                    else:
+                        hint = f"{a.name} is the {a.role}: {a.doc}" if a.doc else None
                     self.error("E308", f"'{a.name}' of {node.category} '{node.name}' must be {word}", arg.value.span,
-                               hint="negative stiffness or damping would inject energy (the mechanism must be passive)")
+                               hint=hint)
                     ok = False
                     continue
             out[a.name] = e
@@ -778,9 +842,16 @@ class Checker:
                        "types: point, frame, axis, plane, scalar, vector, bool, or a unit like [N/m]")
             return None, None
         if default is not None and default.type.kind != ERROR and not self.fits(default.type, typ):
-            self.error("E605", f"default of '{p.name}' is {self.tdesc(default)}, the parameter is {typ}",
-                       p.default.span)
+            self.error("E605", f"default of '{p.name}' is {self.tdesc(default)}, the parameter is "
+                       f"{self.type_words(typ)}", p.default.span)
+            return None, None
         return typ, default
+
+    @staticmethod
+    def type_words(t: Type) -> str:
+        """A declared type with its article: 'a point', 'an axis', 'a scalar [N/m]'."""
+        text = str(t)
+        return ("an " if text[0] in "aeiou" else "a ") + text
 
     @staticmethod
     def fits(have: Type, want: Type) -> bool:
@@ -826,8 +897,8 @@ class Checker:
             if p.name not in given:
                 if default is None:
                     if typ is not None:
-                        self.error("E205", f"'use {node.name}' needs argument '{p.name}' ({typ}): {sig}",
-                                   node.template_span)
+                        self.error("E205", f"'use {node.name}' needs argument '{p.name}' ({self.type_words(typ)}): "
+                                   f"{sig}", node.template_span)
                     ok = False
                     continue
                 bound[p.name] = default
@@ -838,7 +909,8 @@ class Checker:
                 continue
             if not self.fits(e.type, typ):
                 code = "E301" if e.type.kind == typ.kind else "E302"
-                self.error(code, f"argument '{p.name}' of '{tmpl.name}' must be {typ}, got {self.tdesc(e)}",
+                self.error(code, f"argument '{p.name}' of '{tmpl.name}' must be {self.type_words(typ)}, "
+                           f"got {self.tdesc(e)}",
                            arg.value.span, notes=(Note(f"parameter '{p.name}' is declared here", p.name_span),))
                 ok = False
                 continue
@@ -850,7 +922,9 @@ class Checker:
         scope = Scope(prefix=f"<{tmpl.name}>.", dry=True, template=tmpl)
         for p in tmpl.params:
             typ, default = self.template_param_type(p, Scope(template=tmpl))
-            if typ is None:
+            if typ is None:  # reported: the body sees an error value, not an undefined name
+                scope.symbols[p.name] = Sym("tparam", p.name, None, scope, bound=self.err(p.name_span),
+                                            span=p.name_span)
                 continue
             e = default if default is not None else self.placeholder(typ, p.name_span)
             scope.symbols[p.name] = Sym("tparam", p.name, None, scope, bound=e, span=p.name_span)
@@ -1021,6 +1095,11 @@ class Checker:
     def action(self, act: n.Stmt, sw: n.SwitchDecl) -> ir.Action | None:
         if isinstance(act, n.Shift):
             sym = self.lookup(act.frame, self.globals)
+            if sym is None and act.frame == "world":
+                self.error("E506", "the world frame cannot be shifted", act.frame_span,
+                           hint="declare a frame fixed in the world and shift it: "
+                           "'frame task = world * move(x0, 0, 0)', 'shift task by (thickness, 0, 0)'")
+                return None
             if sym is None:
                 self.undefined(act.frame, act.frame_span, self.globals, "frame")
                 return None
@@ -1182,7 +1261,8 @@ class Checker:
         try:
             value = evaluate_const(e)
         except (EvalError, ZeroDivisionError, OverflowError, ValueError) as exc:
-            self.error("E308", f"cannot compute this value: {exc}", e.span)
+            why = "it is too large" if isinstance(exc, OverflowError) else exc
+            self.error("E308", f"cannot compute this value: {why}", e.span)
             return ir.Const(T_ERROR, Var.CONST, e.span, 0.0)
         if e.type.kind == VECTOR:
             value = tuple(float(v) for v in value)
@@ -1276,6 +1356,11 @@ class Checker:
             sym = self.lookup(node.value.id, scope)
             if sym is not None and sym.kind == "robot":
                 return self.robot_frame(node, sym)
+            profile = self.profile_with_frame(node.value.id, node.name, scope) if sym is None else None
+            if profile is not None:
+                self.error("E402", f"'{node.value.id}.{node.name}' is a robot frame, but this file has no robot",
+                           node.value.span, hint=f"declare the robot first: 'robot {node.value.id} = {profile}'")
+                return self.err(node.span)
         inst = self.instance_of(node.value, scope)
         if inst is not None:
             member = inst.scope.symbols.get(node.name)
@@ -1309,6 +1394,23 @@ class Checker:
             return self.err(node.span)
         self.error("E206", f"{self.tdesc(value)} has no field '{name}'", node.name_span)
         return self.err(node.span)
+
+    def profile_with_frame(self, base: str, frame: str, scope: Scope) -> str | None:
+        """The first robot profile with a frame ``frame``, when ``base.frame`` can only mean a robot
+        frame in a file without a robot (``base`` undefined and not a misspelt name)."""
+        if self.robot is not None or base in BUILTIN_NAMES or base in BUILTIN_FUNCTIONS:
+            return None
+        if did_you_mean(base, self.visible(scope)) is not None:
+            return None
+        for name in available_profiles():
+            if name == base:
+                return None  # 'fr3.flange' without 'robot fr3': undefined() says so
+            try:
+                if frame in frame_table(name).frame_names():
+                    return name
+            except ProfileError:
+                continue
+        return None
 
     def instance_of(self, node: n.Expr, scope: Scope) -> Instance | None:
         """The template instance a name (``p3``) or member chain (``a.b``) refers to, if any."""

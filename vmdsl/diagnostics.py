@@ -77,7 +77,7 @@ CODES: dict[str, tuple[str, str]] = {
     "E705": ("unknown-paramset", "a parameter set that is not declared"),
     # warnings
     "W100": ("unused", "a declared parameter, point or mass that nothing uses"),
-    "W101": ("no-effect", "a component whose both ends are fixed"),
+    "W101": ("no-effect", "a component whose two ends are the same point, so it never acts"),
 }
 
 

@@ -55,6 +55,7 @@ class Node:
     val: int = 0
     jac: int = -1
     needs_jac: bool = False
+    cols: tuple[int, int, int, int] = (0, 0, 0, 0)  # nonzero Jacobian columns: robot [r0, r1), virtual [v0, v1)
 
 
 @dataclass
@@ -376,8 +377,44 @@ class _Lowering:
             initial_mode=self.mode_names.index(mech.initial_mode), points=dict(self.point_nodes),
             probes=probes, initials=initials, nears=nears, env=self.env,
         )
+        self.column_ranges(program)
         program.layout = self.layout(program)
         return program
+
+    def column_ranges(self, prog: Program) -> None:
+        """The Jacobian columns each node can depend on (the kernel skips the others)."""
+        nq = prog.nq
+        empty = (0, 0, nq, nq)
+
+        def union(a, b):
+            r = (min(a[0], b[0]), max(a[1], b[1])) if a[1] > a[0] and b[1] > b[0] else (a[:2] if a[1] > a[0] else b[:2])
+            v = (min(a[2], b[2]), max(a[3], b[3])) if a[3] > a[2] and b[3] > b[2] else (a[2:] if a[3] > a[2] else b[2:])
+            if r[1] <= r[0]:
+                r = (0, 0)
+            if v[1] <= v[0]:
+                v = (nq, nq)
+            return r + v
+
+        for i, nd in enumerate(prog.nodes):
+            if nd.op in ("robot_point", "robot_axis"):
+                cols = [k for k in range(nq) if prog.support[nd.a, k]]
+                nd.cols = (min(cols), max(cols) + 1, nq, nq) if cols else empty
+            elif nd.op == "vpoint":
+                dof, ndof = prog.masses[nd.a][0], prog.masses[nd.a][1]
+                nd.cols = (0, 0, nq + dof, nq + dof + ndof)
+            elif nd.op == "select":
+                c = empty
+                for cand in prog.select[nd.a:nd.a + len(prog.mode_names)]:
+                    c = union(c, prog.nodes[cand].cols)
+                nd.cols = c
+            elif nd.op in ("const", "time", "mode_time", "counter", "rate") or nd.op in (
+                    "lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not"):
+                nd.cols = empty
+            else:
+                c = prog.nodes[nd.a].cols
+                if nd.op in BINARY:
+                    c = union(c, prog.nodes[nd.b].cols)
+                nd.cols = c
 
     def memo_initials(self):
         seen = set()

@@ -36,6 +36,8 @@ def parse(source: Source, start: str = "start"):
         tree = parser.parse(source.text, start=start)
     except UnexpectedInput as exc:
         diag = _misspelt_unit(source, exc) or _syntax_diagnostic(source, exc, parser)
+        if diag.code in ("E100", "E102") and diag.hint is None:
+            diag = _explain_stray_unit(source, parser, start, diag)
         raise DiagnosticError([diag]) from None
     try:
         return _Build(source).transform(tree)
@@ -84,6 +86,39 @@ def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
             "; combine them with * / ^ and no spaces, e.g. N*s/m"
         return Diagnostic("E103", f"unknown unit '{word}'", source.span(start, start + len(word)), hint=hint)
     return None
+
+
+_VALUE_END = {"RPAR", "NUMBER", "UNIT", "NAME"}
+
+
+def _explain_stray_unit(source: Source, parser: Lark, start: str, diag: Diagnostic) -> Diagnostic:
+    """A unit name after a value that cannot take one (``(1) m``, ``p.z m``, ``30 N/m m``) is
+    read as the category of a new component statement, so the parser only fails a few tokens
+    later; add a hint naming the stray unit."""
+    ip = parser.parse_interactive(source.text, start=start)
+    prev = suspect = None
+    try:
+        for tok in ip.iter_parse():  # each token before it is fed
+            if "ROBOT" in ip.choices():  # a new statement may start at this token
+                suspect = None
+                if (tok.type == "NAME" and str(tok) in UNITS and prev is not None and prev.type in _VALUE_END
+                        and prev.line == tok.line):
+                    suspect = (tok, prev)
+            prev = tok
+        ip.feed_eof(prev)
+    except UnexpectedInput:
+        pass
+    if suspect is None:
+        return diag
+    tok, prev = suspect
+    unit = str(tok)
+    if prev.type == "UNIT":
+        hint = f"units are written without spaces: '{prev}*{unit}'"
+    else:
+        hint = (f"a unit only follows a number, a vector (x, y, z) or a point in a frame; "
+                f"to give another value a unit, multiply: (...) * 1 {unit}")
+    where = f"the unit '{unit}' at {tok.line}:{tok.column} is read as the start of a new statement"
+    return Diagnostic(diag.code, diag.message, diag.span, notes=diag.notes, hint=f"{where}; {hint}")
 
 
 def _is_unit(word: str) -> bool:
@@ -143,8 +178,10 @@ def _describe_expected(expected: set[str], parser: Lark) -> str:
         others = [t for t in names if t not in keywords]
         parts = [_terminal_text(t, parser) for t in others if t != "SEMICOLON"]
         statement = "a statement (robot, frame, param, point, mass, a component, mode, switch, ...)"
-        parts = [p for p in parts if p != "a name"] + [statement]
-        return "expected " + ", ".join(parts)
+        parts = [p for p in parts if p != "a name"]
+        if len(parts) > 8:
+            parts = parts[:8] + ["..."]
+        return "expected " + ", ".join(parts + [statement])
     texts = [_terminal_text(t, parser) for t in names]
     if len(texts) > 8:
         texts = texts[:8] + ["..."]
@@ -156,11 +193,14 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
         pos = exc.pos_in_stream
         ch = source.text[pos] if pos < len(source.text) else ""
         shown = repr(ch) if ch and not ch.isprintable() else f"'{ch}'"
-        hint = "strings use double quotes" if ch == "'" else None
+        hint = {"'": "strings use double quotes", "\u00b5": "write micro as 'u': 5 um, 20 us",
+                "\u03bc": "write micro as 'u': 5 um, 20 us", "\u00b7": "units multiply with '*': N*m",
+                "\u00d7": "multiply with '*'", "\u2212": "write minus as '-'"}.get(ch)
         return Diagnostic("E101", f"unexpected character {shown}", source.span(pos, pos + 1), hint=hint)
     if isinstance(exc, UnexpectedEOF) or (isinstance(exc, UnexpectedToken) and exc.token.type == "$END"):
         expected = set(getattr(exc, "expected", []) or [])
-        end = len(source.text.rstrip())
+        last = getattr(exc, "token", None)  # lark's $END token borrows the last token's position
+        end = last.end_pos if last is not None and last.end_pos else len(source.text.rstrip())
         message = "unexpected end of file" + ("; " + _describe_expected(expected, parser) if expected else "")
         return Diagnostic("E102", message, source.span(max(end - 1, 0), end))
     assert isinstance(exc, UnexpectedToken)
@@ -170,7 +210,7 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
     shown = f"'{tok}'" if tok.type not in ("NAME", "NUMBER", "STRING") else f"{_READABLE[tok.type][2:]} '{tok}'"
     expected = set(exc.expected or [])
     before = source.text[:start].rstrip(" \t")
-    if tok.type == "NAME" and "UNIT" in expected and before[-1:].isdigit() | (before[-1:] == ")"):
+    if tok.type == "NAME" and "UNIT" in expected and (before[-1:].isdigit() or before[-1:] in (")", "[")):
         joined = _split_units(str(tok))
         close = f"did you mean '{joined}'? " if joined else ((did_you_mean(str(tok), UNITS) or "") + " ")
         return Diagnostic("E103", f"unknown unit '{tok}'", span,
@@ -183,6 +223,10 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
         hint = "components attach with 'from A to B' or 'on <coordinate>'"
     elif tok.type == "NAME" and str(tok) in ("and", "or") and "EQUAL" not in expected:
         hint = None
+    elif str(tok) in ("<", "<=", ">", ">=", "==", "!=") and re.search(r"[<>]|==|!=", before[before.rfind("\n") + 1:]):
+        hint = "comparisons do not chain: write 'a < b and b < c'"
+    elif str(tok) == "=" and "__ANON_3" in expected:
+        hint = "compare with '==' (a single '=' defines a name)"
     return Diagnostic("E100", message, span, hint=hint)
 
 

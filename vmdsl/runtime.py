@@ -129,7 +129,7 @@ class Mechanism:
     def _tables(self):
         p = self.program
         lay = np.array([self.lay[k] for k in LAYOUT], dtype=np.int32)
-        nodes = np.array([[OP_CODE[n.op], n.dim, n.a, n.b, n.c, n.val, n.jac, 0] for n in p.nodes],
+        nodes = np.array([[OP_CODE[n.op], n.dim, n.a, n.b, n.c, n.val, n.jac, 0, *n.cols] for n in p.nodes],
                          dtype=np.int32).reshape(-1)
         laws = np.array(p.laws, dtype=np.int32).reshape(-1)
         masses = np.array(p.masses, dtype=np.int32).reshape(-1)

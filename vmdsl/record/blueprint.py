@@ -12,28 +12,46 @@ from __future__ import annotations
 from vmdsl.record.layout import MechanismLayout, entity_path
 
 
+CAMERA_OFFSET = (0.85, -0.85, 0.40)
+"""Default eye position relative to the look target [m] (world axes, z up)."""
+
+
 def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
-                      has_crossings: bool = True):
-    """A ``rerun.blueprint.Blueprint`` for a recording written by ``write_recording``."""
+                      has_crossings: bool = True,
+                      look_at: tuple[float, float, float] | None = None):
+    """A ``rerun.blueprint.Blueprint`` for a recording written by ``write_recording``.
+
+    look_at: point the 3D camera looks at [m] (e.g. the mechanism's centroid); the eye sits
+    at ``look_at + CAMERA_OFFSET``. None leaves the viewer's automatic camera.
+    """
     import rerun.blueprint as rrb
 
+    eye = None
+    if look_at is not None:
+        target = [float(v) for v in look_at]
+        eye = rrb.EyeControls3D(
+            position=[t + o for t, o in zip(target, CAMERA_OFFSET)],
+            look_target=target,
+            eye_up=[0.0, 0.0, 1.0],
+        )
     view3d = rrb.Spatial3DView(
         name="Robot and mechanism",
         origin="/",
         contents=["+ /robot/**", "+ /scene/**", "+ /mechanism/**"],
+        eye_controls=eye,
     )
     events = rrb.TextLogView(name="Switches and faults", origin="/events")
 
     force_tabs = []
-    categories: dict[str, list[str]] = {}
+    categories: list[str] = []
     for e in layout.elements:
-        categories.setdefault(e.category, []).append(e.name)
-    for category, names in categories.items():
+        if e.category not in categories:
+            categories.append(e.category)
+    for category in categories:
         force_tabs.append(
             rrb.TimeSeriesView(
                 name=f"{category} forces [N]",
-                origin="/series/elements/force",
-                contents=[entity_path("/series/elements/force", n) for n in names],
+                origin=entity_path("/series/elements/force", category),
             )
         )
     if not force_tabs:
@@ -80,8 +98,8 @@ def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
         rrb.Vertical(*right_parts, name="cycles"),
     ]
     return rrb.Blueprint(
-        rrb.Horizontal(*columns, column_shares=[5, 4, 3]),
-        rrb.TimePanel(timeline="sim_time"),
+        rrb.Horizontal(*columns, column_shares=[6, 4, 3]),
+        rrb.TimePanel(timeline="sim_time", play_state="paused"),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         collapse_panels=False,

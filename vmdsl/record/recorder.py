@@ -185,8 +185,18 @@ def static_columns(archetype: str, **fields) -> list[_Column]:
     return cols
 
 
+_OFFSETS: dict[tuple[int, int], pa.Array] = {}
+
+
 def _offsets(n_rows: int, per_row: int = 1) -> pa.Array:
-    return pa.array(np.arange(n_rows + 1, dtype=np.int32) * per_row, pa.int32())
+    """List offsets for ``n_rows`` rows of ``per_row`` items (cached: batches repeat sizes)."""
+    key = (n_rows, per_row)
+    arr = _OFFSETS.get(key)
+    if arr is None:
+        arr = pa.array(np.arange(n_rows + 1, dtype=np.int32) * per_row, pa.int32())
+        if len(_OFFSETS) < 256:
+            _OFFSETS[key] = arr
+    return arr
 
 
 def fixed_column(archetype: str, component: str, values: np.ndarray) -> _Column:
@@ -996,6 +1006,7 @@ def write_recording(
         layout,
         has_cycles=bool(cycles),
         has_crossings=cross is not None and len(cross) > 0,
+        look_at=mechanism_centroid(log, layout),
     )
     rec = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4().hex)
     try:
@@ -1089,13 +1100,14 @@ class _Writer:
         for vis in model.visuals:
             base = "/robot/" + rr.escape_entity_path_part(vis.link)
             for j, part in enumerate(vis.parts):
-                self.static_cols(
-                    f"{base}/mesh_{j}",
-                    static_columns("Mesh3D", vertex_positions=part.positions,
-                                   triangle_indices=part.triangles, vertex_normals=part.normals,
-                                   albedo_factor=pack_rgba(np.array([part.rgba]))),
-                    self.frame(vis.link),
-                )
+                if self.statics:
+                    self.static_cols(
+                        f"{base}/mesh_{j}",
+                        static_columns("Mesh3D", vertex_positions=part.positions,
+                                       triangle_indices=part.triangles, vertex_normals=part.normals,
+                                       albedo_factor=pack_rgba(np.array([part.rgba]))),
+                        self.frame(vis.link),
+                    )
             for shape in vis.shapes:
                 _log_shape(self, f"{base}/{shape.name}", shape, vis.link)
             if vis.missing:
@@ -1118,7 +1130,7 @@ class _Writer:
                     text_column("Transform3D", "parent_frame", [joint.parent] * n),
                     text_column("Transform3D", "child_frame", [joint.child] * n),
                 ])
-            else:
+            elif self.statics:
                 value = self.profile.locked_joints.get(joint.name)
                 if value is None and joint.name in names:
                     value = float(self.profile.q_start[names.index(joint.name)])
@@ -1162,10 +1174,11 @@ class _Writer:
             xyz = xyz[i3]
             pos[p.name] = xyz
             entity = entity_path("/mechanism/points", p.name)
-            self.static_cols(entity, static_columns(
-                "Points3D", colors=pack_rgba(np.array([POINT_COLORS[p.kind]])),
-                radii=[POINT_RADII[p.kind]], labels=[p.name], show_labels=[False]),
-                self.frame())
+            if self.statics:
+                self.static_cols(entity, static_columns(
+                    "Points3D", colors=pack_rgba(np.array([POINT_COLORS[p.kind]])),
+                    radii=[POINT_RADII[p.kind]], labels=[p.name], show_labels=[False]),
+                    self.frame())
             self.send(entity, [self.times3], [fixed_column("Points3D", "positions", xyz)])
 
         ended = [e for e in self.layout.elements if e.ends is not None]
@@ -1184,9 +1197,10 @@ class _Writer:
                 continue
             entity = entity_path("/mechanism/elements", e.name)
             radius = ELEMENT_RADII.get(e.category, ELEMENT_RADII["spring"])
-            self.static_cols(entity, static_columns(
-                "LineStrips3D", radii=[radius], labels=[e.name], show_labels=[False]),
-                self.frame())
+            if self.statics:
+                self.static_cols(entity, static_columns(
+                    "LineStrips3D", radii=[radius], labels=[e.name], show_labels=[False]),
+                    self.frame())
             mag = forces[e.name]
             mag = np.zeros(len(i3)) if mag is None else mag
             self.send(entity, [self.times3], [
@@ -1221,9 +1235,10 @@ class _Writer:
             return
         entity = entity_path("/mechanism/forces", e.name)
         k = len(origins)
-        self.static_cols(entity, static_columns(
-            "Arrows3D", colors=pack_rgba(np.array([(255, 230, 80, 255)] * k)), radii=[0.003] * k),
-            self.frame())
+        if self.statics:
+            self.static_cols(entity, static_columns(
+                "Arrows3D", colors=pack_rgba(np.array([(255, 230, 80, 255)] * k)), radii=[0.003] * k),
+                self.frame())
         o = np.stack(origins, axis=1)
         v = np.stack(vectors, axis=1)
         self.send(entity, [self.times3], [
@@ -1234,23 +1249,38 @@ class _Writer:
     # -- time series ----------------------------------------------------------------------
 
     def _series(self, entity: str, values: np.ndarray, names: Sequence[str]) -> None:
-        self.static_cols(entity, static_columns("SeriesLines", names=list(names)))
-        self.send(entity, [self.times_scalar],
-                  [scalar_column("Scalars", "scalars", values[self.iscalar])])
+        """One Scalars entity, one instance per name; ``values`` already at the series rate."""
+        if self.statics:
+            self.static_cols(entity, static_columns("SeriesLines", names=list(names)))
+        self.send(entity, [self.times_scalar], [scalar_column("Scalars", "scalars", values)])
+
+    def _columns_at(self, rows: np.ndarray, names: Sequence[str]) -> np.ndarray:
+        """(len(rows), k) values of the width-1 groups ``names`` at log rows ``rows``."""
+        cols = [self.log.slices[n].start for n in names]
+        return np.asarray(self.log.data[: len(self.log)][np.ix_(rows, cols)], dtype=float)
 
     def series(self) -> None:
-        rr = self.rr
+        """Per (quantity, category) one entity whose instances are the elements, in layout
+        order: ``/series/elements/force/spring`` holds k1, k2, ... (names in SeriesLines)."""
+        rows = self.iscalar
+        categories: dict[str, list[ElementSpec]] = {}
         for e in self.layout.elements:
-            for quantity in self.opts.quantities:
-                name = f"element/{e.name}/{quantity}"
-                if name in self.log:
-                    self._series(entity_path(f"/series/elements/{quantity}", e.name),
-                                 np.asarray(self.log[name], dtype=float), [e.name])
-        for name in self.log.names("energy/"):
-            term = name.split("/", 1)[1]
-            self._series(entity_path("/series/energy", term), np.asarray(self.log[name]), [term])
+            categories.setdefault(e.category, []).append(e)
+        for quantity in self.opts.quantities:
+            for category, elements in categories.items():
+                present = [e for e in elements if f"element/{e.name}/{quantity}" in self.log]
+                if not present:
+                    continue
+                values = self._columns_at(rows, [f"element/{e.name}/{quantity}" for e in present])
+                entity = "/series/elements/" + "/".join(
+                    self.rr.escape_entity_path_part(p) for p in (quantity, category))
+                self._series(entity, values, [e.name for e in present])
+        terms = self.log.names("energy/")
+        if terms:
+            self._series("/series/energy", self._columns_at(rows, terms),
+                         [t.split("/", 1)[1] for t in terms])
         if "wrench" in self.log:
-            w = self.block("wrench")
+            w = self.block("wrench")[rows]
             self._series("/series/wrench/force", w[:, :3], ["fx", "fy", "fz"])
             self._series("/series/wrench/force_norm", np.linalg.norm(w[:, :3], axis=1), ["|F|"])
             if w.shape[1] >= 6:
@@ -1260,7 +1290,7 @@ class _Writer:
         joints = list(self.profile.joint_names)
         for group in ("q", "dq", "tau") if self.opts.joint_series else ():
             if group in self.log:
-                v = self.block(group)
+                v = self.block(group)[rows]
                 labels = joints if len(joints) == v.shape[1] else [f"{group}{i + 1}" for i in range(v.shape[1])]
                 self._series(f"/series/joints/{group}", v, labels)
         if "mode" in self.log:
@@ -1271,8 +1301,9 @@ class _Writer:
     def _mode(self, mode: np.ndarray) -> None:
         """Mode index as a step plot and mode names as a state lane, one row per change."""
         rr = self.rr
-        self.static_cols("/series/mode", static_columns(
-            "SeriesLines", names=["mode"], interpolation_mode=[2]))  # 2 = StepAfter
+        if self.statics:
+            self.static_cols("/series/mode", static_columns(
+                "SeriesLines", names=["mode"], interpolation_mode=[2]))  # 2 = StepAfter
         ok = np.flatnonzero(np.isfinite(mode))
         if ok.size == 0:
             return
@@ -1325,8 +1356,9 @@ class _Writer:
         for k in keys:
             values = np.array([float(c[k]) if _is_number(c.get(k)) else np.nan for c in cycles])
             entity = "/cycles/" + rr.escape_entity_path_part(k)
-            self.static_cols(entity, static_columns("SeriesPoints", names=[k], markers=[1],
-                                                    marker_sizes=[3.0]))  # 1 = Circle
+            if self.statics:
+                self.static_cols(entity, static_columns("SeriesPoints", names=[k], markers=[1],
+                                                        marker_sizes=[3.0]))  # 1 = Circle
             self.send(entity, times, [scalar_column("Scalars", "scalars", values)])
 
     def poincare(self, cross: Crossings | None) -> None:
@@ -1368,8 +1400,9 @@ class _Writer:
             step = np.linalg.norm(np.diff(x, axis=0), axis=1)
             later = [cycle_numbers(np.arange(1, k)), sim_times(cross.t[1:])]
             for name, values in (("return_step", step), ("period", np.diff(cross.t))):
-                self.static_cols(f"/poincare/{name}", static_columns(
-                    "SeriesPoints", names=[name], markers=[2], marker_sizes=[3.0]))  # Diamond
+                if self.statics:
+                    self.static_cols(f"/poincare/{name}", static_columns(
+                        "SeriesPoints", names=[name], markers=[2], marker_sizes=[3.0]))  # Diamond
                 self.send(f"/poincare/{name}", later, [scalar_column("Scalars", "scalars", values)])
 
     def summary(self, cycles: Sequence[Mapping[str, Any]], cross: Crossings | None) -> None:
@@ -1413,6 +1446,19 @@ def _nanmax(arrays: Sequence[np.ndarray | None]) -> float:
             if finite.size:
                 best = max(best, float(finite.max()))
     return best
+
+
+def mechanism_centroid(log: RunLog, layout: MechanismLayout) -> tuple[float, float, float] | None:
+    """Mean position of the mechanism's points at the first tick [m], None if unknown."""
+    if len(log) == 0:
+        return None
+    rows = [np.asarray(log[f"point/{p.name}"][0], dtype=float) for p in layout.points
+            if f"point/{p.name}" in log]
+    rows = [r for r in rows if np.all(np.isfinite(r))]
+    if not rows:
+        return None
+    c = np.mean(rows, axis=0)
+    return (float(c[0]), float(c[1]), float(c[2]))
 
 
 def _rate(rate: float | None) -> str:

@@ -16,7 +16,14 @@ from vmdsl.sim.metrics import (
     poincare_crossings,
     section_crossings,
 )
-from vmdsl.sim.plant import BladeContact, Plant, PlantFault, PlantState, build_spec
+from vmdsl.sim.plant import (
+    BladeContact,
+    Plant,
+    PlantFault,
+    PlantState,
+    build_spec,
+    pinocchio_model,
+)
 from vmdsl.sim.scene import Scene, available_scenes, load_scene, scene_keys
 from vmdsl.sim.startpose import knife_frame_model, solve_ik, start_pose, start_target
 
@@ -36,6 +43,7 @@ __all__ = [
     "cutting_metrics",
     "format_summary",
     "knife_frame_model",
+    "pinocchio_model",
     "load_knife",
     "load_scene",
     "poincare_crossings",

@@ -333,6 +333,7 @@ class Plant:
         self._qpos = self.data.qpos
         self._qvel = self.data.qvel
         self._xfrc_set = False
+        self._vel6 = np.zeros(6)
 
         sensor = scene.sensor
         self._sample_every = int(round(1.0 / (sensor.rate * self.dt)))
@@ -632,6 +633,17 @@ class Plant:
         """World linear velocity of the wrist point [m/s]."""
         return self.site_velocity("wrist")
 
+    def wrist_state(self) -> np.ndarray:
+        """Wrist position [m] and linear velocity [m/s] in one (6,) array, world axes; the
+        cheapest way to log both every tick."""
+        self._update_kinematics()
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE,
+                                 self._site_wrist, self._vel6, 0)
+        out = np.empty(6)
+        out[:3] = self.data.site_xpos[self._site_wrist]
+        out[3:] = self._vel6[3:]
+        return out
+
     def knife_tip_position(self) -> np.ndarray:
         return self.site_position("knife_tip")
 
@@ -694,3 +706,58 @@ def _readonly(array: np.ndarray) -> np.ndarray:
     view = array.view()
     view.flags.writeable = False
     return view
+
+
+# --------------------------------------------------------------------------------------------
+# The same plant in pinocchio
+
+
+def pinocchio_model(scene: Scene):
+    """(pinocchio model, knife frame id) with the plant's dynamics: the profile's URDF without
+    the links below the knife link (hand, fingers), plus the F/T sensor and the knife fixed to
+    it, the profile's armature, and the knife frame K added as ``vmdsl_knife_frame``. Its
+    gravity torque equals :meth:`Plant.gravity_torque` and its mass matrix MuJoCo's (the
+    profile's ``pin_model()`` still carries the Franka hand instead)."""
+    import xml.etree.ElementTree as ET
+
+    import pinocchio as pin
+
+    profile = scene.profile
+    root = ET.parse(profile.urdf_path).getroot()
+    joints_from: dict[str, list] = {}
+    for joint in root.findall("joint"):
+        parent = joint.find("parent")
+        if parent is not None:
+            joints_from.setdefault(parent.get("link"), []).append(joint)
+    dropped: set[str] = set()
+    stack = [scene.knife_link]
+    while stack:
+        for joint in joints_from.get(stack.pop(), []):
+            child = joint.find("child").get("link")
+            dropped.add(child)
+            stack.append(child)
+            root.remove(joint)
+    for link in root.findall("link"):
+        if link.get("name") in dropped:
+            root.remove(link)
+    for element in list(root):  # transmissions etc. naming dropped joints
+        if element.tag not in ("link", "joint"):
+            root.remove(element)
+    model = pin.buildModelFromXML(ET.tostring(root, encoding="unicode"))
+    names = [model.names[j] for j in range(1, model.njoints)]
+    if tuple(names) != profile.joint_names:
+        raise SceneError(f"pinocchio joints {names} do not match the profile's "
+                         f"{list(profile.joint_names)}")
+    fid = model.getFrameId(scene.knife_link)
+    frame = model.frames[fid]
+    rot, pos = scene.spine_frame()
+    k = scene.knife
+    for mp in (k.sensor_mass_properties(), k.tool_mass()):
+        body = pin.Inertia(mp.mass, pos + rot @ mp.com, rot @ mp.inertia @ rot.T)
+        model.inertias[int(frame.parentJoint)] += frame.placement.act(body)
+    model.armature[:] = np.asarray(profile.armature, dtype=float)
+    krot, kpos = scene.knife_frame()
+    kid = model.addFrame(pin.Frame("vmdsl_knife_frame", int(frame.parentJoint), int(fid),
+                                   frame.placement * pin.SE3(krot, kpos),
+                                   pin.FrameType.OP_FRAME))
+    return model, int(kid)

@@ -23,12 +23,12 @@ from vmdsl.sim.knife import (
     Field,
     Knife,
     SceneError,
+    find_file,
     flatten,
     load_knife,
     nonnegative,
     positive,
     read_toml,
-    find_file,
     resolve,
     unknown_key_message,
 )
@@ -239,6 +239,7 @@ class Scene:
         return out
 
     def knife_shapes(self) -> list[Shape]:
+        """The knife parts of :meth:`shapes` (sensor, mount, blade, handle, edge disk)."""
         k = self.knife
         link = self.knife_link
         rot, pos = self.spine_frame()
