@@ -3,6 +3,7 @@ simulation it records (20,000 ticks at 35 us/tick = 0.7 s), and the live stream'
 tick.
 
     PYTHONPATH=. python benchmarks/record.py [--repeat 5] [--json out.json]
+    PYTHONPATH=. python benchmarks/record.py --write-example rock_chop.rrd   # just write it
 
 The run is the synthetic rock chop of tests/test_record.py (14 points, 15 elements, 7 joints,
 ~45 events, ~21 cycles). Robot meshes are timed twice: cold (empty mesh cache: the URDF's
@@ -44,7 +45,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", help="also write the numbers to this file")
+    parser.add_argument("--write-example", metavar="RRD",
+                        help="only write the synthetic 20 s recording to RRD and exit")
     args = parser.parse_args(argv)
+    if args.write_example:
+        from test_record import rock_chop_cycles, rock_chop_layout, rock_chop_log, rock_chop_shapes
+
+        from vmdsl.record import write_recording
+
+        log = rock_chop_log(SIM_SECONDS)
+        print(write_recording(args.write_example, log, rock_chop_layout(), "fr3",
+                              rock_chop_shapes(log), cycles=rock_chop_cycles(log)))
+        return 0
 
     tmp = Path(tempfile.mkdtemp(prefix="vmdsl-bench-"))
     os.environ["VMDSL_CACHE_DIR"] = str(tmp / "cache")

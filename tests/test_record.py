@@ -7,7 +7,6 @@ checked with the ``rerun`` binary. ``-m slow`` adds the headless screenshot test
 
 from __future__ import annotations
 
-import json
 import shutil
 import socket
 import subprocess
@@ -221,7 +220,8 @@ def rock_chop_cycles(log: RunLog) -> list[dict]:
         sel = (t >= a) & (t < b)
         cut = sel & (log["mode"] < 0.5)
         idx = np.flatnonzero(sel)
-        work = float(np.sum(np.einsum("ij,ij->i", log["wrench"][idx[:-1], :3], np.diff(x[idx], axis=0))))
+        dx = np.diff(x[idx], axis=0)
+        work = float(np.sum(np.einsum("ij,ij->i", log["wrench"][idx[:-1], :3], dx)))
         cycles.append({"index": i, "t_start": a, "t_end": b, "period": b - a,
                        "F_avg": float(f[cut].mean()), "F_peak": float(f[cut].max()),
                        "v_avg": float(v[cut].mean()), "v_peak": float(v[cut].max()),
@@ -247,8 +247,9 @@ def rock_chop_shapes(log: RunLog | None = None) -> list[Shape]:
               np.array([0.14, 0.22, 0.012]), (0.72, 0.52, 0.32, 1.0)),
         Shape("knife/blade", "box", spec.link, blade, knife,
               np.array([0.001, 0.11, 0.028]), (0.82, 0.82, 0.86, 1.0)),
-        Shape("knife/handle", "capsule", spec.link, np.array(spec.xyz) + knife @ np.array([0, -0.13, 0.0]),
-              handle_axis, np.array([0.012, 0.04, 0.0]), (0.1, 0.1, 0.1, 1.0)),
+        Shape("knife/handle", "capsule", spec.link,
+              np.array(spec.xyz) + knife @ np.array([0, -0.13, 0.0]), handle_axis,
+              np.array([0.012, 0.04, 0.0]), (0.1, 0.1, 0.1, 1.0)),
         Shape("food", "box", None, np.array([x0, y0 - 0.03, top + 0.025]), eye,
               np.array([0.025, 0.07, 0.025]), (0.9, 0.5, 0.1, 0.3)),
     ]
@@ -276,7 +277,8 @@ def store_rows(store) -> dict[str, dict]:
         entity, rest = line.split(" rows=", 1)
         rest = "rows=" + rest
         fields = dict(_summary_fields(rest))
-        info = out.setdefault(entity, {"rows": 0, "static": False, "timelines": set(), "cols": set()})
+        info = out.setdefault(entity, {"rows": 0, "static": False, "timelines": set(),
+                                       "cols": set()})
         if fields.get("static") == "True":
             info["static"] = True
         else:
@@ -330,7 +332,8 @@ def text_rows(path: Path, entity: str) -> list[tuple[int, str, str]]:
         text = next(n for n in names if n.endswith("TextLog:text"))
         level = next(n for n in names if n.endswith("TextLog:level"))
         times = batch.column(tcol).cast("int64").to_pylist()
-        for ts, tx, lv in zip(times, batch.column(text).to_pylist(), batch.column(level).to_pylist()):
+        texts, levels = batch.column(text).to_pylist(), batch.column(level).to_pylist()
+        for ts, tx, lv in zip(times, texts, levels):
             rows.append((ts, tx[0], lv[0]))
     return sorted(rows)
 
@@ -689,3 +692,25 @@ def test_screenshot_is_not_blank(recording, tmp_path):
     img = np.asarray(Image.open(out).convert("L"), dtype=float)
     assert img.shape[0] >= 800
     assert img.std() > 10.0, f"pixel std {img.std():.1f}: blank screenshot?"
+
+
+def test_other_robot_and_collision_meshes(tmp_path):
+    """A profile whose URDF names meshes by package:// URI (the Panda, if installed), and the
+    FR3's collision meshes."""
+    from vmdsl.robots import ProfileError
+
+    try:
+        panda = load_profile("panda")
+    except ProfileError as exc:
+        pytest.skip(str(exc))
+    log = RunLog({"t": 1, "q": panda.nq}, capacity=20)
+    for i in range(20):
+        log.append(t=i * 1e-3, q=panda.q_start)
+    layout = MechanismLayout((), (), (), "panda")
+    rows = store_rows(read_store(write_recording(tmp_path / "panda.rrd", log, layout, panda)))
+    assert any(k.startswith("/robot/panda_link3/mesh_") for k in rows)
+    assert rows["/robot/joints/panda_joint4"]["rows"] == 2
+    fr3 = RunLog({"t": 1}, capacity=1)
+    rows = store_rows(read_store(write_recording(tmp_path / "coll.rrd", fr3, layout, "fr3",
+                                                 robot_meshes="collision")))
+    assert any(k.startswith("/robot/fr3_link4/mesh_") for k in rows)

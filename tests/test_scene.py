@@ -368,8 +368,10 @@ def test_faults(scene, setup, reason, joint):
         tau[2] = math.nan
     elif setup == "inf_command":
         tau[2] = -math.inf
-    elif setup == "nan_state":
+    elif setup == "nan_state":  # checked before MuJoCo steps on it (and logs a warning)
         plant.data.qvel[1] = math.nan
+        with pytest.raises(PlantFault):
+            plant.check()
     elif setup == "position":
         q0 = np.array(scene.profile.q_start)
         q0[3] = scene.profile.q_upper[3] - 1e-4  # elbow almost straight ...

@@ -15,7 +15,7 @@ from . import ir
 from . import nodes as n
 from .components import CATEGORIES, REGISTRY, kinds_of
 from .diagnostics import Diagnostic, Note, Reporter, did_you_mean
-from .evaluate import EvalError, evaluate_const
+from .evaluate import ConstEnv, EvalError, compile_expr, evaluate_const
 from .ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_BOOL, T_ERROR, T_FRAME,
                  T_PLANE, T_POINT, T_TRANSFORM, TRANSFORM, VECTOR, Type, Var)
 from .loader import Loader
@@ -203,7 +203,8 @@ class Checker:
         except ProfileError as exc:
             known = available_profiles()
             hint = did_you_mean(target, known) or (f"available profiles: {', '.join(known)}" if known else None)
-            self.error("E400", f"cannot load robot '{target}': {exc}", item.target_span, hint=hint)
+            shown = self.robot_override or item.target
+            self.error("E400", f"cannot load robot '{shown}': {exc}", item.target_span, hint=hint)
         self.robot = ir.RobotBinding(item.binding, target, profile, item.span)
         self.declare(scope, item.binding, Sym("robot", item.binding, item, scope), item.binding_span)
 
@@ -485,8 +486,10 @@ class Checker:
         scope = sym.scope
         mass = self.expr(node.mass, scope)
         ok = self.expect_quantity(mass, MASS, node.mass.span, f"mass of '{node.name}'", max_var=Var.PARAM)
-        if ok and isinstance(mass, ir.Const) and mass.value <= 0:
-            self.error("E308", f"the mass of '{node.name}' must be positive, got {mass.value:g} kg", node.mass.span)
+        mass_value = self.default_value(mass) if ok else None
+        if mass_value is not None and mass_value <= 0:
+            self.error("E308", f"the mass of '{node.name}' must be positive, got {mass_value:g} kg"
+                       + ("" if isinstance(mass, ir.Const) else " (with the params' defaults)"), node.mass.span)
         motion = node.motion
         target = self.expr(motion.target, scope)
         frame_name, free = None, ()
@@ -736,8 +739,9 @@ class Checker:
                            f"robot state", arg.value.span)
                 ok = False
                 continue
-            if isinstance(e, ir.Const) and a.minimum != "any":
-                values = e.value if isinstance(e.value, tuple) else (e.value,)
+            value = self.default_value(e) if a.minimum != "any" else None
+            if value is not None:
+                values = value if isinstance(value, tuple) else (value,)
                 bad = any(v <= 0 for v in values) if a.minimum == "positive" else any(v < 0 for v in values)
                 if bad:
                     word = "positive" if a.minimum == "positive" else "zero or positive"
@@ -745,6 +749,10 @@ class Checker:
                         hint = "negative stiffness or damping would inject energy (the mechanism must be passive)"
                     else:
                         hint = f"{a.name} is the {a.role}: {a.doc}" if a.doc else None
+                    if not isinstance(e, ir.Const):
+                        shown = ", ".join(f"{v:g}" for v in values)
+                        shown = (f"({shown})" if len(values) > 1 else shown) + unit_suffix(e.type.dim)
+                        hint = f"with the params' defaults it is {shown}; " + (hint or "")
                     self.error("E308", f"'{a.name}' of {node.category} '{node.name}' must be {word}", arg.value.span,
                                hint=hint)
                     ok = False
@@ -1254,6 +1262,27 @@ class Checker:
         k = ir.Const(Type(SCALAR, dim), Var.CONST, e.span, factor)
         op = "mul" if e.type.kind == SCALAR else "scale"
         return ir.Op(Type(e.type.kind, new_dim), e.var, e.span, op, (k, e))
+
+    def default_value(self, e: ir.E):
+        """The value of a constant, or of a parameter-level expression with every param at its
+        default; None when it cannot be known when checking (frames, points, robot state)."""
+        if isinstance(e, ir.Const):
+            return e.value
+        if e.var != Var.PARAM or e.type.kind not in (SCALAR, VECTOR):
+            return None
+        params = self.mech.params
+
+        class Defaults(ConstEnv):
+            def param(self, name):
+                if name not in params:
+                    return super().param(name)
+                return lambda: params[name].default
+
+        try:
+            value = compile_expr(e, Defaults())()
+        except (EvalError, ArithmeticError, ValueError, TypeError, KeyError):
+            return None
+        return tuple(float(v) for v in value) if e.type.kind == VECTOR else float(value)
 
     def fold(self, e: ir.Op) -> ir.E:
         if e.var != Var.CONST or e.type.kind not in (SCALAR, VECTOR, BOOL):

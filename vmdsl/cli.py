@@ -81,6 +81,83 @@ def cmd_graph(args) -> int:
     return EXIT_OK
 
 
+def parse_duration(text: str) -> float:
+    """'20s', '500 ms', '2 min' or a plain number of seconds -> [s]."""
+    from .units import TIME, UnitError, parse_unit
+
+    t = text.strip()
+    num = t.rstrip("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ ")
+    unit = t[len(num):].strip()
+    try:
+        value = float(num)
+        factor, dim = parse_unit(unit) if unit else (1.0, TIME)
+    except (ValueError, UnitError):
+        raise argparse.ArgumentTypeError(f"not a duration: {text!r} (e.g. 20s, 500ms)") from None
+    if dim != TIME or value * factor <= 0:
+        raise argparse.ArgumentTypeError(f"not a positive duration: {text!r}")
+    return value * factor
+
+
+def cmd_simulate(args) -> int:
+    from .diagnostics import render_all  # noqa: F401
+    from .simulate import simulate, summary_table
+
+    scene = None
+    checked = _check_only(args)
+    if checked is None:
+        return EXIT_INPUT
+    robot = args.robot
+    if checked.robot is not None:
+        from .sim.scene import SceneError, load_scene
+
+        try:
+            scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set))
+        except SceneError as exc:
+            print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        robot = robot or scene.profile.name
+        # the scene knows where the food is: its first slice goes to a param called x0
+        if "x0" in checked.params and not any(s.split("=")[0].strip() == "x0" for s in args.set):
+            args.set = [f"x0={scene.slice_x0!r} m"] + list(args.set)
+    args.robot = robot
+    mech = compile_or_report(args)
+    if mech is None:
+        return EXIT_INPUT
+    out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
+    meta = {"mechanism": args.file, "params": args.params, "set": args.set, "argv": sys.argv[1:]}
+    result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
+                      live=args.live, cut_mode=args.cut_mode, progress=sys.stderr, meta=meta)
+    print(summary_table(result, mech))
+    return EXIT_OK if result.ok else EXIT_INPUT
+
+
+def _check_only(args):
+    from .checker import check
+    from .diagnostics import render_all
+
+    result = check(args.file, robot=args.robot)
+    if not result.ok:
+        print(render_all([d for d in result.diagnostics if d.severity == "error"], color=_color(sys.stderr)),
+              file=sys.stderr)
+        return None
+    return result.mechanism
+
+
+def _scene_overrides(items: list[str]) -> dict:
+    import ast
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--scene-set needs KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            out[key.strip()] = value.strip()
+    return out
+
+
 def _add_mechanism_args(p) -> None:
     p.add_argument("file", metavar="FILE", help="a .vm mechanism")
     p.add_argument("--robot", help="another robot profile than the file's (e.g. panda)")
@@ -108,6 +185,19 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mechanism_args(p)
     p.add_argument("--format", choices=("text", "dot"), default="text")
     p.set_defaults(func=cmd_graph)
+
+    p = sub.add_parser("simulate", help="simulate a mechanism in MuJoCo and compute the cutting metrics")
+    _add_mechanism_args(p)
+    p.add_argument("--scene", default="rock_chop", help="scene name in robots/scenes/ or a .toml path")
+    p.add_argument("--scene-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene value, e.g. --scene-set board.height_offset=0.04 or knife=knife2")
+    p.add_argument("--duration", type=parse_duration, default=20.0, help="simulated time, e.g. 20s (default 20 s)")
+    p.add_argument("--out", help="output folder (default runs/<mechanism name>)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("--live", action="store_true", help="stream to a rerun viewer while running")
+    p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
+    p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
+    p.set_defaults(func=cmd_simulate)
     return parser
 
 

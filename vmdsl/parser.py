@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import difflib
 import functools
 import re
 from pathlib import Path
@@ -80,8 +81,7 @@ def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
         start = line_start + m.start(1)
         if start >= pos:  # the unexpected token itself: the parser's message is the right one
             continue
-        joined = _split_units(word)
-        close = f"did you mean '{joined}'?" if joined else did_you_mean(word, UNITS)
+        close = _suggest_unit(word)
         hint = (close + " " if close else "") + "units: " + " ".join(UNITS) + \
             "; combine them with * / ^ and no spaces, e.g. N*s/m"
         return Diagnostic("E103", f"unknown unit '{word}'", source.span(start, start + len(word)), hint=hint)
@@ -129,6 +129,27 @@ def _is_unit(word: str) -> bool:
         return True
     except UnitError:
         return False
+
+
+def _suggest_unit(word: str) -> str | None:
+    """``"did you mean 'N*s/m'?"`` for ``Ns/m``: each unknown factor of a unit expression run
+    together (``Nm`` -> ``N*m``) or misspelt (``Deg`` -> ``deg``); None when nothing fits."""
+    parts = re.split(r"([*/])", word)
+    fixed = []
+    for part in parts:
+        atom, _, power = part.partition("^")
+        if part in ("*", "/") or atom in UNITS:
+            fixed.append(part)
+            continue
+        close = _split_units(atom) or next(iter(difflib.get_close_matches(atom, list(UNITS), n=1, cutoff=0.6)), None)
+        if close is None:
+            lowered = {u.lower(): u for u in UNITS}
+            close = lowered.get(atom.lower())
+        if close is None:
+            return None
+        fixed.append(close + (f"^{power}" if power else ""))
+    joined = "".join(fixed)
+    return f"did you mean '{joined}'?" if joined != word and _is_unit(joined) else None
 
 
 def _split_units(word: str) -> str | None:
@@ -210,11 +231,13 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
     shown = f"'{tok}'" if tok.type not in ("NAME", "NUMBER", "STRING") else f"{_READABLE[tok.type][2:]} '{tok}'"
     expected = set(exc.expected or [])
     before = source.text[:start].rstrip(" \t")
-    if tok.type == "NAME" and "UNIT" in expected and (before[-1:].isdigit() or before[-1:] in (")", "[")):
-        joined = _split_units(str(tok))
-        close = f"did you mean '{joined}'? " if joined else ((did_you_mean(str(tok), UNITS) or "") + " ")
-        return Diagnostic("E103", f"unknown unit '{tok}'", span,
-                          hint=close.lstrip() + "units: " + " ".join(UNITS) + "; combine them with * / ^ and no spaces")
+    if tok.type == "NAME" and (("UNIT" in expected and before[-1:] in (")", "[")) or before[-1:].isdigit()) \
+            and str(tok) not in _WORDS and str(tok) not in STATEMENT_KEYWORDS:
+        word = re.match(r"[A-Za-z][A-Za-z0-9_]*(?:[*/^][A-Za-z0-9_-]+)*", source.text[start:]).group(0)
+        close = _suggest_unit(word)
+        return Diagnostic("E103", f"unknown unit '{word}'", source.span(start, start + len(word)),
+                          hint=(close + " " if close else "") + "units: " + " ".join(UNITS) +
+                          "; combine them with * / ^ and no spaces")
     message = f"unexpected {shown}; {_describe_expected(expected, parser)}"
     hint = None
     if tok.type == "NAME" and str(tok) in UNITS and "UNIT" not in expected:
@@ -223,11 +246,26 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
         hint = "components attach with 'from A to B' or 'on <coordinate>'"
     elif tok.type == "NAME" and str(tok) in ("and", "or") and "EQUAL" not in expected:
         hint = None
+    elif _dangling_line(source, start) is not None:
+        line, op = _dangling_line(source, start)
+        hint = f"line {line} ends with '{op}' and its value is missing, so this line is read as that value"
     elif str(tok) in ("<", "<=", ">", ">=", "==", "!=") and re.search(r"[<>]|==|!=", before[before.rfind("\n") + 1:]):
         hint = "comparisons do not chain: write 'a < b and b < c'"
     elif str(tok) == "=" and "__ANON_3" in expected:
         hint = "compare with '==' (a single '=' defines a name)"
     return Diagnostic("E100", message, span, hint=hint)
+
+
+def _dangling_line(source: Source, pos: int) -> tuple[int, str] | None:
+    """(line, operator) when the last line with code before the one holding ``pos`` ends with
+    '=' or an arithmetic operator: a statement left without its value."""
+    line = source.line_col(pos)[0]
+    for prev in range(line - 1, 0, -1):
+        code = re.sub(r"#[^\n]*", "", source.line_text(prev)).rstrip()
+        if code:
+            m = re.search(r"(=|\+|-|\*|/|\^)$", code)
+            return (prev, m.group(1)) if m and not code.endswith(("==", "<=", ">=", "!=", "->")) else None
+    return None
 
 
 # ---------------------------------------------------------------- tree -> nodes

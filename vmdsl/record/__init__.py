@@ -31,7 +31,22 @@ from vmdsl.record.recorder import (
     poincare_crossings,
     write_recording,
 )
-from vmdsl.record.replay import Replay, ReplayError, ViewerProcess, replay, rerun_binary, screenshot
+_REPLAY_NAMES = ("Replay", "ReplayError", "ViewerProcess", "replay", "rerun_binary", "screenshot")
+
+
+def __getattr__(name: str):
+    # The replay names are imported on first use, so that `python -m vmdsl.record.replay`
+    # does not find its module already imported by this package. As with an eager
+    # `from .replay import replay`, the name `replay` then means the function, not the module.
+    if name in _REPLAY_NAMES:
+        import importlib
+
+        module = importlib.import_module("vmdsl.record.replay")
+        for n in _REPLAY_NAMES:
+            globals()[n] = getattr(module, n)
+        return globals()[name]
+    raise AttributeError(f"module 'vmdsl.record' has no attribute {name!r}")
+
 
 __all__ = [
     "ELEMENT_QUANTITIES",

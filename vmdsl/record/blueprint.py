@@ -12,7 +12,7 @@ from __future__ import annotations
 from vmdsl.record.layout import MechanismLayout, entity_path
 
 
-CAMERA_OFFSET = (0.85, -0.85, 0.40)
+CAMERA_OFFSET = (0.45, -0.45, 0.22)
 """Default eye position relative to the look target [m] (world axes, z up)."""
 
 
@@ -99,7 +99,7 @@ def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
     ]
     return rrb.Blueprint(
         rrb.Horizontal(*columns, column_shares=[6, 4, 3]),
-        rrb.TimePanel(timeline="sim_time", play_state="paused"),
+        rrb.TimePanel(timeline="sim_time", play_state="paused", state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         collapse_panels=False,

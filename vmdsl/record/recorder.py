@@ -20,7 +20,6 @@ import json
 import math
 import os
 import uuid
-import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,7 +64,6 @@ FORCE_RAMP = np.array(
 ARROW_LENGTH = 0.15
 """Length of the longest force arrow of the run [m]."""
 
-MODE_LEVEL = "INFO"
 EVENT_LEVELS = {"switch": "INFO", "fault": "ERROR"}
 """TextLog level per event kind; other kinds are logged as DEBUG."""
 
@@ -215,7 +213,8 @@ def scalar_column(archetype: str, component: str, values: np.ndarray) -> _Column
     values = np.asarray(values)
     n = values.shape[0]
     per = 1 if values.ndim == 1 else values.shape[1]
-    flat = pa.array(np.ascontiguousarray(values).reshape(-1).astype(typ.value_type.to_pandas_dtype()))
+    dtype = typ.value_type.to_pandas_dtype()
+    flat = pa.array(np.ascontiguousarray(values).reshape(-1).astype(dtype))
     return _Column(desc, pa.ListArray.from_arrays(_offsets(n, per), flat, type=typ))
 
 
@@ -258,7 +257,7 @@ def force_colors(magnitude: np.ndarray, scale: float) -> np.ndarray:
 # Robot model: URDF visuals as compact meshes, joints as named-frame transforms
 # ---------------------------------------------------------------------------------------------
 
-MESH_CACHE_VERSION = 1
+MESH_CACHE_VERSION = 2
 
 
 @dataclass
@@ -600,9 +599,19 @@ def _read_stl(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _weld(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Triangle soup (3k, 3) -> shared vertices and (k, 3) indices."""
-    uniq, inv = np.unique(np.round(corners, 7), axis=0, return_inverse=True)
-    return uniq, inv.reshape(-1, 3)
+    """Triangle soup (3k, 3) -> shared vertices and (k, 3) indices (corners equal to 1e-7 m
+    are merged)."""
+    if len(corners) == 0:
+        return corners.reshape(0, 3), np.zeros((0, 3), dtype=np.int64)
+    keys = np.round(corners * 1e7).astype(np.int64)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) < 9e18:
+        flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+        _, first, inv = np.unique(flat, return_index=True, return_inverse=True)
+        return corners[first], inv.reshape(-1, 3)
+    uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+    return uniq / 1e7, inv.reshape(-1, 3)
 
 
 def _read_obj(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -666,7 +675,7 @@ def _read_dae(path: Path) -> list[tuple[np.ndarray, np.ndarray, tuple]]:
             if arr is None or not arr.text:
                 continue
             stride = int(acc.get("stride", 3)) if acc is not None else 3
-            sources[src.get("id")] = np.array(arr.text.split(), dtype=float).reshape(-1, stride)
+            sources[src.get("id")] = _numbers(arr.text, float).reshape(-1, stride)
         vert_src = {}
         for v in mesh.findall(ns + "vertices"):
             for inp in v.findall(ns + "input"):
@@ -685,7 +694,7 @@ def _read_dae(path: Path) -> list[tuple[np.ndarray, np.ndarray, tuple]]:
             pos = sources[vert_src.get(vin.get("source", "#")[1:], vin.get("source", "#")[1:])]
             voff = int(vin.get("offset", 0))
             ps = prim.findall(ns + "p")
-            idx_all = [np.array(p.text.split(), dtype=np.int64) for p in ps if p.text]
+            idx_all = [_numbers(p.text, np.int64) for p in ps if p.text]
             if not idx_all:
                 continue
             if tag == "triangles":
@@ -738,6 +747,11 @@ def _read_dae(path: Path) -> list[tuple[np.ndarray, np.ndarray, tuple]]:
     return result
 
 
+def _numbers(text: str, dtype) -> np.ndarray:
+    """Whitespace-separated numbers of an XML text node."""
+    return np.fromstring(text, dtype=dtype, sep=" ")
+
+
 def _node_matrix(node, ns: str) -> np.ndarray:
     m = np.eye(4)
     for el in node:
@@ -769,7 +783,10 @@ def simplify_mesh(pos: np.ndarray, tri: np.ndarray, cell: float) -> tuple[np.nda
     if len(tri) == 0:
         return pos[:0], tri
     keys = np.floor(pos / cell).astype(np.int64)
-    _, cluster, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # one int per cell
+    _, cluster, counts = np.unique(flat, return_inverse=True, return_counts=True)
     cluster = cluster.ravel()
     sums = np.zeros((len(counts), 3))
     np.add.at(sums, cluster, pos)
@@ -777,7 +794,12 @@ def simplify_mesh(pos: np.ndarray, tri: np.ndarray, cell: float) -> tuple[np.nda
     t = cluster[tri]
     ok = (t[:, 0] != t[:, 1]) & (t[:, 1] != t[:, 2]) & (t[:, 0] != t[:, 2])
     t = t[ok]
-    _, first = np.unique(np.sort(t, axis=1), axis=0, return_index=True)
+    st = np.sort(t, axis=1)
+    m = int(len(counts))
+    if float(m) ** 3 < 9e18:
+        _, first = np.unique((st[:, 0] * m + st[:, 1]) * m + st[:, 2], return_index=True)
+    else:
+        _, first = np.unique(st, axis=0, return_index=True)
     t = t[np.sort(first)]
     used, inv = np.unique(t.ravel(), return_inverse=True)
     return new_pos[used], inv.reshape(-1, 3)
@@ -929,7 +951,9 @@ class RecordOptions:
     poincare_joint / poincare_angle: the section (joint index, angle [rad]; None = middle of
     the joint's range) used when crossings are not given;
     poincare_projection: joint index whose (q, dq) places each crossing in the 2D section
-    view (None: joint 2, or joint 1 if the section is on joint 2).
+    view (None: joint 2, or joint 1 if the section is on joint 2);
+    quantities: element quantities plotted (from :data:`ELEMENT_QUANTITIES`);
+    joint_series: plot ``q``, ``dq``, ``tau``; arrows: draw force arrows at robot points.
     """
 
     decimate_3d: float | None = 100.0
@@ -979,7 +1003,8 @@ def write_recording(
                          poincare_angle, poincare_projection, tuple(quantities))
     unknown = [q for q in opts.quantities if q not in ELEMENT_QUANTITIES]
     if unknown:
-        raise RecordError(f"unknown element quantities {unknown}; choose from {list(ELEMENT_QUANTITIES)}")
+        raise RecordError(
+            f"unknown element quantities {unknown}; choose from {list(ELEMENT_QUANTITIES)}")
     path = Path(path)
     if path.suffix != ".rrd":
         raise RecordError(f"a rerun recording must end in .rrd, got {path}")
@@ -1044,7 +1069,7 @@ class _Writer:
         self.times3 = sim_times(self.t[self.i3])
         self.times_scalar = sim_times(self.t[self.iscalar])
         self.model = _robot_model(profile, opts.robot_meshes)
-        self.world = self.model.root or "world"
+        self.world = self.model.root or None  # None: no robot, entity-path frames only
         self.missing: list[str] = []
         self.arrow_scale = 0.0
         self.force_scale = 0.0
@@ -1072,7 +1097,9 @@ class _Writer:
         self.rr.send_columns(entity, indexes=[], columns=cols, recording=self.rec, strict=True)
 
     def frame(self, name: str | None = None) -> list[_Column]:
-        return static_columns("CoordinateFrame", frame=[name or self.world])
+        """Static ``CoordinateFrame`` naming ``name`` (default: the world = URDF root link)."""
+        name = name or self.world
+        return static_columns("CoordinateFrame", frame=[name]) if name else []
 
     def block(self, name: str) -> np.ndarray:
         """Column group ``name`` as an (n, width) float array (also for an empty log)."""
@@ -1146,7 +1173,8 @@ class _Writer:
         """A capsule from the link origin to each child joint: the primitive drawn for a
         link whose mesh is missing."""
         rr = self.rr
-        ends = [j.xyz for j in self.model.joints if j.parent == link and np.linalg.norm(j.xyz) > 1e-6]
+        ends = [j.xyz for j in self.model.joints
+                if j.parent == link and np.linalg.norm(j.xyz) > 1e-6]
         if not ends:
             self.static(f"{base}/missing_mesh", rr.Ellipsoids3D(half_sizes=[[0.03] * 3],
                                                                 colors=[(150, 150, 150, 255)]),
@@ -1237,7 +1265,8 @@ class _Writer:
         k = len(origins)
         if self.statics:
             self.static_cols(entity, static_columns(
-                "Arrows3D", colors=pack_rgba(np.array([(255, 230, 80, 255)] * k)), radii=[0.003] * k),
+                "Arrows3D", colors=pack_rgba(np.array([(255, 230, 80, 255)] * k)),
+                radii=[0.003] * k),
                 self.frame())
         o = np.stack(origins, axis=1)
         v = np.stack(vectors, axis=1)
@@ -1291,7 +1320,8 @@ class _Writer:
         for group in ("q", "dq", "tau") if self.opts.joint_series else ():
             if group in self.log:
                 v = self.block(group)[rows]
-                labels = joints if len(joints) == v.shape[1] else [f"{group}{i + 1}" for i in range(v.shape[1])]
+                labels = (joints if len(joints) == v.shape[1]
+                          else [f"{group}{i + 1}" for i in range(v.shape[1])])
                 self._series(f"/series/joints/{group}", v, labels)
         if "mode" in self.log:
             self._mode(np.asarray(self.log["mode"], dtype=float))
@@ -1312,7 +1342,8 @@ class _Writer:
         idx = ok[change]
         rows_t = np.append(self.t[idx], self.t[ok[-1]])
         rows_v = np.append(mode[idx], mode[ok[-1]])
-        self.send("/series/mode", [sim_times(rows_t)], [scalar_column("Scalars", "scalars", rows_v)])
+        self.send("/series/mode", [sim_times(rows_t)],
+                  [scalar_column("Scalars", "scalars", rows_v)])
         names = [self.mode_name(v) for v in mode[idx]]
         self.send("/mode", [sim_times(self.t[idx])], [text_column("StateChange", "state", names)])
 
@@ -1327,9 +1358,12 @@ class _Writer:
         by_kind: dict[str, list[tuple[float, str]]] = {}
         for ev in self.log.events:
             kind = str(ev.get("kind", "event"))
-            t = ev.get("t")
             text = event_text(ev)
-            if t is None or not np.isfinite(float(t)):
+            try:
+                t = float(ev.get("t"))
+            except (TypeError, ValueError):
+                t = math.nan
+            if not math.isfinite(t):
                 t, text = t0, "[time unknown] " + text
             by_kind.setdefault(kind, []).append((float(t), text))
         for kind, rows in by_kind.items():
@@ -1382,17 +1416,20 @@ class _Writer:
         positions = _Column(desc, pa.ListArray.from_arrays(offsets, inner, type=typ))
         shade = np.concatenate([_crossing_colors(c) for c in counts])
         cdesc, ctyp = _spec("Points2D", "colors")
-        colors = _Column(cdesc, pa.ListArray.from_arrays(offsets, pa.array(shade, pa.uint32()), type=ctyp))
+        colors = _Column(cdesc, pa.ListArray.from_arrays(
+            offsets, pa.array(shade, pa.uint32()), type=ctyp))
         radii_flat = np.concatenate([np.where(np.arange(c) == c - 1, -6.0, -3.5) for c in counts])
         rdesc, rtyp = _spec("Points2D", "radii")
-        radii = _Column(rdesc, pa.ListArray.from_arrays(offsets, pa.array(radii_flat.astype(np.float32)), type=rtyp))
+        radii = _Column(rdesc, pa.ListArray.from_arrays(
+            offsets, pa.array(radii_flat.astype(np.float32)), type=rtyp))
         times = [cycle_numbers(np.arange(k)), sim_times(cross.t)]
         self.send("/poincare/section", times, [positions, colors, radii])
         joint_label = f"joint {j + 1}"
         self.static("/poincare", rr.TextDocument(
             f"Poincaré section: joint {cross.joint + 1} passing {cross.angle:.4g} rad upwards. "
             f"Points: (q, dq) of {joint_label} [rad, rad/s] at each crossing (2D view: +y is "
-            f"drawn downwards). return_step: |x_k - x_(k-1)| of the state without q{cross.joint + 1}.",
+            f"drawn downwards). return_step: |x_k - x_(k-1)| of the state without "
+            f"q{cross.joint + 1}.",
             media_type="text/markdown"))
         if k >= 2:
             keep = [i for i in range(q.shape[1]) if i != cross.joint]
@@ -1412,12 +1449,14 @@ class _Writer:
         switches = [e for e in self.log.events if e.get("kind") == "switch"]
         faults = [e for e in self.log.events if e.get("kind") == "fault"]
         modes = self.layout.modes
-        f_cut = cut_frequency(self.log.events, duration, *(modes[:2] if len(modes) >= 2 else ("cut", "raise")))
+        cut, raise_ = modes[:2] if len(modes) >= 2 else ("cut", "raise")
+        f_cut = cut_frequency(self.log.events, duration, cut, raise_)
         lines = [
             "# Run summary",
             "",
             f"- robot: `{self.profile.name}`, {n} ticks, {duration:.3f} s",
-            f"- 3D rate: {_rate(self.opts.decimate_3d)}, series rate: {_rate(self.opts.scalar_rate)}",
+            f"- 3D rate: {_rate(self.opts.decimate_3d)}, "
+            f"series rate: {_rate(self.opts.scalar_rate)}",
             f"- switches: {len(switches)}, faults: {len(faults)}, f_cut: {_fmt(f_cut)} Hz",
             f"- cycles: {len(cycles)}, Poincaré crossings: {0 if cross is None else len(cross)}",
             f"- force arrows: {_fmt(self.arrow_scale)} m/N (longest = {ARROW_LENGTH} m); "
@@ -1428,7 +1467,8 @@ class _Writer:
             for key in ("F_avg", "F_peak", "v_avg", "v_peak", "period", "work"):
                 vals = np.array([float(c[key]) for c in cycles if _is_number(c.get(key))])
                 if vals.size:
-                    lines.append(f"| {key} | {_fmt(vals.mean())} | {_fmt(vals.min())} | {_fmt(vals.max())} |")
+                    lines.append(f"| {key} | {_fmt(vals.mean())} | {_fmt(vals.min())} "
+                                 f"| {_fmt(vals.max())} |")
         if self.missing:
             lines += ["", "Not in the log (not drawn): " + ", ".join(sorted(set(self.missing)))]
         if self.log.meta:
@@ -1497,7 +1537,7 @@ def _quat_from_z(direction: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def _log_shape(writer: _Writer, entity: str, shape: Shape, frame: str) -> None:
+def _log_shape(writer: _Writer, entity: str, shape: Shape, frame: str | None) -> None:
     """One :class:`Shape` as a rerun primitive in ``frame``; a colour with alpha < 0.5 is
     drawn as a wireframe (regions such as the food volume)."""
     rr = writer.rr
@@ -1535,7 +1575,10 @@ def _log_shape(writer: _Writer, entity: str, shape: Shape, frame: str) -> None:
             f"shape {shape.name!r} has kind {shape.kind!r}; expected box, cylinder, sphere, "
             "capsule, ellipsoid or mesh"
         )
-    writer.static(entity, prim, rr.CoordinateFrame(frame=frame))
+    if frame:
+        writer.static(entity, prim, rr.CoordinateFrame(frame=frame))
+    else:
+        writer.static(entity, prim)
 
 
 _MODELS: dict[tuple, RobotModel] = {}
@@ -1543,7 +1586,7 @@ _MODELS: dict[tuple, RobotModel] = {}
 
 def _robot_model(profile: RobotProfile, meshes: str) -> RobotModel:
     if not str(profile.urdf_path):
-        return RobotModel("none", "world", [], [])
+        return RobotModel("none", "", [], [])
     key = (str(profile.urdf_path), meshes)
     if key not in _MODELS:
         _MODELS[key] = load_robot_model(profile, meshes)

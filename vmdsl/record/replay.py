@@ -38,7 +38,8 @@ def rerun_binary() -> str:
         if found:
             return found
         raise ReplayError("the rerun viewer is not installed: `pip install rerun-sdk`") from None
-    exe = Path(rerun_cli.__file__).parent / ("rerun.exe" if sys.platform.startswith("win") else "rerun")
+    name = "rerun.exe" if sys.platform.startswith("win") else "rerun"
+    exe = Path(rerun_cli.__file__).parent / name
     if not exe.is_file():
         raise ReplayError(f"the rerun viewer binary is missing at {exe}; reinstall rerun-sdk")
     return str(exe)
@@ -180,17 +181,20 @@ def screenshot(
     size: tuple[int, int] = (1400, 800),
     timeout: float = 240.0,
 ) -> Path:
-    """Render ``path`` headless to the PNG ``out``: ``xvfb-run -a rerun --renderer vulkan
-    --screenshot-to OUT --window-size WxH FILE`` (needs the Debian packages ``xvfb`` and
-    ``mesa-vulkan-drivers``; software Vulkan takes 15-60 s on two cores)."""
+    """Render ``path`` headless to the PNG ``out``: ``xvfb-run -a -s "-screen 0 ..." rerun
+    --renderer vulkan --screenshot-to OUT --window-size WxH FILE`` (needs the Debian packages
+    ``xvfb`` and ``mesa-vulkan-drivers``; software Vulkan takes 15-60 s on two cores)."""
     rrd = check_recording(path)
     xvfb = shutil.which("xvfb-run")
     if xvfb is None:
         raise ReplayError("xvfb-run is not installed: apt-get install -y xvfb mesa-vulkan-drivers")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [xvfb, "-a", rerun_binary(), "--renderer", "vulkan", "--screenshot-to", str(out),
-           "--window-size", f"{size[0]}x{size[1]}", str(rrd)]
+    # A virtual screen larger than twice the window keeps the pointer (at the screen's
+    # centre) off the window, so no hover tooltip lands in the picture.
+    screen = f"-screen 0 {2 * size[0] + 200}x{2 * size[1] + 200}x24"
+    cmd = [xvfb, "-a", "-s", screen, rerun_binary(), "--renderer", "vulkan",
+           "--screenshot-to", str(out), "--window-size", f"{size[0]}x{size[1]}", str(rrd)]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
                              stdin=subprocess.DEVNULL)

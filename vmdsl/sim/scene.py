@@ -69,6 +69,7 @@ SCENE_SCHEMA: dict[str, Field] = {
     "slice.x0": Field(0.40, "float", "first slicing plane, world x [m]"),
     "start.tilt": Field(0.05, "float", "start pose: tip below heel, about knife x [rad]"),
     "start.clearance": Field(0.02, "float", "start pose: edge above food top [m]", positive),
+    "start.yaw": Field(0.0, "float", "start pose: knife heading about world z; 0 tip to +y, pi tip to -y [rad]"),
     "sensor.rate": Field(100.0, "float", "wrist F/T sample rate [Hz]", positive),
     "sensor.force_noise": Field(0.1, "float", "force noise std per axis [N]", nonnegative),
     "sensor.torque_noise": Field(0.005, "float", "torque noise std per axis [N*m]",
@@ -166,10 +167,12 @@ class ContactSpec:
 @dataclass(frozen=True)
 class StartSpec:
     """Start pose request: tilt [rad] (tip below heel), clearance [m] of the lowest edge point
-    above the food region's top."""
+    above the food region's top, yaw [rad] heading of the knife about world z (0: tip towards
+    +y, pi: tip towards -y)."""
 
     tilt: float
     clearance: float
+    yaw: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -372,7 +375,7 @@ def _build(path: Path, v: dict, profile: RobotProfile, knife: Knife) -> Scene:
         board=board,
         food=food,
         slice_x0=v["slice.x0"],
-        start=StartSpec(v["start.tilt"], v["start.clearance"]),
+        start=StartSpec(v["start.tilt"], v["start.clearance"], v["start.yaw"]),
         sensor=sensor,
         physics=physics,
         contact=ContactSpec(v["contact.friction"], v["contact.solref"], v["contact.solimp"],

@@ -1,8 +1,9 @@
 """Automatic start pose: inverse kinematics (pinocchio, damped least squares) putting the knife
 frame above the first slice, the blade over the food region, clear of food and board.
 
-The target (:func:`start_target`): knife frame K world-aligned but for a tilt of
-``start.tilt`` [rad] about its x axis (tip down); K's origin in the slicing plane
+The target (:func:`start_target`): knife frame K world-aligned but for a heading of
+``start.yaw`` [rad] about world z and a tilt of ``start.tilt`` [rad] about its x axis (tip
+down); K's origin in the slicing plane
 x = ``slice.x0``; the edge's lowest point above the food region's centre line (y) and
 ``start.clearance`` [m] above the food region's top (z), the whole edge over the board.
 """
@@ -60,9 +61,14 @@ def tilt_rotation(tilt: float) -> np.ndarray:
     return np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
 
 
+def yaw_rotation(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def start_target(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """(rot, pos) of the knife frame K in the world at the start pose."""
-    rot = tilt_rotation(scene.start.tilt)
+    rot = yaw_rotation(scene.start.yaw) @ tilt_rotation(scene.start.tilt)
     edge = scene.knife.edge_points(200) + np.array([0.0, 0.0, scene.spine_offset()])
     edge_w = edge @ rot.T  # edge points relative to K's origin, world axes
     low = int(np.argmin(edge_w[:, 2]))

@@ -1,0 +1,274 @@
+"""`vmdsl simulate`: a compiled mechanism on the MuJoCo plant of a scene, with the paper's
+metrics, a columnar time series and a rerun recording.
+
+A mechanism without a robot (``switching_1dof.vm``) is simulated alone: its virtual masses are
+the whole system.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from .runlog import RunLog
+
+# exit codes of `vmdsl simulate`
+EXIT_OK, EXIT_FAILED = 0, 1
+
+
+@dataclass
+class SimResult:
+    """The outcome of :func:`simulate`. status: completed | fault | no_cycles;
+    reason: a short key (``joint_velocity_limit``, ``non_finite``, ...), message: one line."""
+
+    status: str
+    reason: str
+    message: str
+    log: RunLog
+    duration: float  # simulated [s]
+    wall: float  # [s]
+    metrics: object | None = None  # vmdsl.sim.metrics.CuttingMetrics
+    out_dir: Path | None = None
+    files: dict[str, Path] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)  # [s] controller / physics / logging
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "completed"
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.duration / self.wall if self.wall > 0 else float("inf")
+
+
+class Progress:
+    """A one-line progress bar on a terminal (or nothing, on a pipe)."""
+
+    def __init__(self, total: float, stream: TextIO | None):
+        self.total, self.stream = total, stream
+        self.enabled = stream is not None and hasattr(stream, "isatty") and stream.isatty()
+        self.start = time.perf_counter()
+        self.last = 0.0
+
+    def update(self, t: float, extra: str = "") -> None:
+        now = time.perf_counter()
+        if not self.enabled or now - self.last < 0.2:
+            return
+        self.last = now
+        frac = min(t / self.total, 1.0) if self.total > 0 else 1.0
+        bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
+        rtf = t / (now - self.start) if now > self.start else 0.0
+        self.stream.write(f"\rsimulating [{bar}] {t:6.2f}/{self.total:.2f} s  {rtf:5.1f}x real time {extra}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\r" + " " * 90 + "\r")
+            self.stream.flush()
+
+
+def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir: Path | None = None,
+             record: bool = True, live: bool = False, cut_mode: str | None = None,
+             progress: TextIO | None = None, meta: dict | None = None) -> SimResult:
+    """Run ``mech`` (a compiled :class:`vmdsl.runtime.Mechanism`) for ``duration`` [s] on
+    ``scene`` (a :class:`vmdsl.sim.scene.Scene`; ignored without a robot). ``cut_mode``
+    names the cutting phase for the metrics (default: a mode called ``cut``, if any).
+    Writes outputs to ``out_dir`` when given. Never raises for a physical fault: the result
+    says what happened and keeps everything logged up to it."""
+    if mech.profile is None:
+        result = _simulate_virtual(mech, duration, progress)
+    else:
+        result = _simulate_plant(mech, scene, duration, seed, progress, live)
+    cut = cut_mode or ("cut" if "cut" in mech.mode_names else None)
+    result.log.meta.update(meta or {})
+    result.log.meta.update({"duration": duration, "seed": seed, "status": result.status, "reason": result.reason,
+                            "modes": mech.mode_names, "cut_mode": cut})
+    if cut is not None and mech.profile is not None:
+        from .sim.metrics import cutting_metrics
+
+        raise_mode = next((i for i, m in enumerate(mech.mode_names) if m != cut), None)
+        result.metrics = cutting_metrics(result.log, mech.mode_names.index(cut), raise_mode=raise_mode)
+        if result.ok and result.metrics.n_cycles == 0:
+            result.status, result.reason = "no_cycles", "no_cycles"
+            result.message = (f"no complete cycle in {duration:g} s ({result.metrics.n_switch} "
+                              f"'{cut}' -> raise switch{'es' * (result.metrics.n_switch != 1)})")
+    if out_dir is not None:
+        from .outputs import write_outputs
+
+        shapes = scene.shapes() if (scene is not None and mech.profile is not None) else []
+        result.out_dir = Path(out_dir)
+        result.files = write_outputs(out_dir, result.log, mech, shapes=shapes, metrics=result.metrics,
+                                     record=record, result=result)
+    return result
+
+
+def log_groups(mech, with_plant: bool) -> dict[str, int]:
+    groups = {"t": 1}
+    if with_plant:
+        n = mech.profile.nq
+        groups.update({"q": n, "dq": n, "tau": n, "tau_cmd": n, "wrench": 6, "wrench_fresh": 1,
+                       "wrist_pos": 3, "wrist_vel": 3, "knife_tip": 3, "knife_heel": 3})
+    else:
+        groups.update({"x_virtual": mech.program.nv, "v_virtual": mech.program.nv})
+    groups.update(mech.log_groups())
+    return groups
+
+
+def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
+    import mujoco
+
+    from .sim.plant import Plant, PlantFault
+    from .sim.startpose import start_pose
+
+    if scene is None:
+        from .sim.scene import load_scene
+
+        scene = load_scene("rock_chop")
+    plant = Plant(scene, seed=seed)
+    q0 = start_pose(plant.profile, scene)
+    plant.reset(q0)
+    ctx = mech.new_context(q0)
+    dt = plant.dt
+    n = int(round(duration / dt))
+    groups = log_groups(mech, True)
+    log = RunLog(groups, capacity=n + 1, meta={"scene": scene.name, "scene_values": dict(scene.values),
+                                               "q0": q0.tolist(), "control_period": dt})
+    sl = log.slices
+    s_t, s_q, s_dq, s_tau, s_cmd = sl["t"].start, sl["q"], sl["dq"], sl["tau"], sl["tau_cmd"]
+    s_w, s_fresh, s_wrist = sl["wrench"], sl["wrench_fresh"].start, slice(sl["wrist_pos"].start, sl["wrist_vel"].stop)
+    s_tip, s_heel = sl["knife_tip"], sl["knife_heel"]
+    write_log, step, pstep = mech.write_log, mech.step, plant.step
+    q, dq, applied, wrench = plant.q, plant.dq, plant.applied_torque, plant.wrench
+    data, model = plant.data, plant.model
+    site_xpos = data.site_xpos
+    tip_id, heel_id = plant._site["knife_tip"], plant._site["knife_heel"]
+    wrist_state = plant.wrist_state
+    streamer = _live_stream(mech, log, scene) if live else None
+    bar = Progress(duration, stream)
+    status, reason, message = "completed", "completed", f"simulated {duration:g} s"
+    t_ctrl = t_phys = t_log = 0.0
+    clock = time.perf_counter
+    wall0 = clock()
+    k = 0
+    try:
+        for k in range(n + 1):
+            t = k * dt
+            a = clock()
+            tau = step(ctx, t, q, dq)
+            b = clock()
+            row = log.new_row()
+            row[s_t] = t
+            row[s_q] = q
+            row[s_dq] = dq
+            row[s_cmd] = tau
+            write_log(ctx, row, sl)
+            row[s_w] = wrench
+            row[s_fresh] = plant.wrench_fresh
+            row[s_wrist] = wrist_state()
+            row[s_tip] = site_xpos[tip_id]
+            row[s_heel] = site_xpos[heel_id]
+            c = clock()
+            if k == n:
+                row[s_tau] = applied
+                break
+            pstep(tau)
+            row[s_tau] = applied
+            d = clock()
+            t_ctrl += b - a
+            t_log += c - b
+            t_phys += d - c
+            if streamer is not None:
+                streamer.push(t, row)
+            if k % 200 == 0:
+                bar.update(t, f"mode {ctx.mode}")
+    except PlantFault as fault:
+        status, reason = "fault", fault.reason
+        message = f"stopped at t = {fault.time:.3f} s: {fault}"
+    except Exception as exc:  # a parameter making the controller fail: keep the log, say why
+        from .runtime import ParameterError
+
+        if not isinstance(exc, (ParameterError, FloatingPointError, ValueError)):
+            raise
+        status, reason, message = "fault", "controller_error", f"stopped at t = {k * dt:.3f} s: {exc}"
+    finally:
+        bar.close()
+        if streamer is not None:
+            streamer.close()
+    wall = clock() - wall0
+    log.events.extend(ev.to_dict() for ev in ctx.events)
+    if status != "completed":
+        log.events.append({"t": k * dt, "kind": "fault", "reason": reason, "message": message})
+    del mujoco, model
+    return SimResult(status, reason, message, log, k * dt, wall,
+                     timing={"controller": t_ctrl, "physics": t_phys, "logging": t_log})
+
+
+def _simulate_virtual(mech, duration, stream) -> SimResult:
+    """A mechanism without a robot: the virtual masses alone, at the control rate."""
+    dt = mech.control_period
+    n = int(round(duration / dt))
+    ctx = mech.new_context()
+    log = RunLog(log_groups(mech, False), capacity=n + 1, meta={"scene": None, "control_period": dt})
+    sl = log.slices
+    s_t, s_x, s_v = sl["t"].start, sl["x_virtual"], sl["v_virtual"]
+    bar = Progress(duration, stream)
+    status, reason, message = "completed", "completed", f"simulated {duration:g} s"
+    wall0 = time.perf_counter()
+    k = 0
+    for k in range(n + 1):
+        t = k * dt
+        row = log.new_row()
+        row[s_t] = t
+        row[s_x] = ctx.x_virtual
+        row[s_v] = ctx.v_virtual
+        if k < n:
+            mech.step(ctx, t, None, None)
+        else:
+            mech.kernel.evaluate(ctx.buf, mech._no_dq)
+        mech.write_log(ctx, row, sl)
+        if not np.all(np.isfinite(ctx.x_virtual)):
+            status, reason, message = "fault", "non_finite", f"the virtual state is not finite at t = {t:.3f} s"
+            break
+        if k % 500 == 0:
+            bar.update(t, f"mode {ctx.mode}")
+    bar.close()
+    log.events.extend(ev.to_dict() for ev in ctx.events)
+    return SimResult(status, reason, message, log, k * dt, time.perf_counter() - wall0)
+
+
+def _live_stream(mech, log, scene):
+    from .outputs import layout_of
+    from .record.live import LiveStream
+
+    return LiveStream(layout_of(mech), log.groups, profile=mech.profile, shapes=scene.shapes())
+
+
+def summary_table(result: SimResult, mech) -> str:
+    """The terminal summary: status, switches, and the metrics table."""
+    lines = [f"{result.status}: {result.message}"]
+    events = [e for e in result.log.events if e.get("kind") == "switch"]
+    rules: dict[str, int] = {}
+    for e in events:
+        rules[e["rule"]] = rules.get(e["rule"], 0) + 1
+    if rules:
+        lines.append("switches: " + ", ".join(f"{r} x{c}" for r, c in rules.items()))
+    if result.metrics is not None:
+        from .sim.metrics import format_summary
+
+        lines.append(format_summary(result.metrics))
+    elif mech.profile is None and events:
+        ts = np.array([e["t"] for e in events if e["rule"] == events[-1]["rule"]])
+        if len(ts) > 2:
+            periods = np.diff(ts)
+            lines.append(f"period of '{events[-1]['rule']}': last {periods[-1]:.3f} s, "
+                         f"mean of the last half {periods[len(periods) // 2:].mean():.3f} s")
+    if result.wall > 0:
+        lines.append(f"simulated {result.duration:.2f} s in {result.wall:.2f} s ({result.realtime_factor:.1f}x real time)")
+    if result.files:
+        lines.append("wrote: " + ", ".join(str(p) for p in result.files.values()))
+    return "\n".join(lines)
