@@ -88,6 +88,22 @@ def main(argv: list[str] | None = None) -> int:
         wall, cpu = timed(record(**kw), args.repeat)
         results[name] = {"wall": wall, "cpu": cpu, "size_MB": out.stat().st_size / 1e6}
 
+    # The first recording in a fresh process (mesh cache on disk), and `import rerun` itself.
+    probe = (
+        "import sys, time; sys.path[:0] = [%r, %r]; t0 = time.perf_counter(); import rerun, "
+        "rerun.blueprint; t1 = time.perf_counter(); from test_record import *; "
+        "log = rock_chop_log(%r); sh = rock_chop_shapes(log); c = rock_chop_cycles(log); "
+        "t2 = time.perf_counter(); write_recording(%r, log, rock_chop_layout(), 'fr3', sh, "
+        "cycles=c); print(t1 - t0, time.perf_counter() - t2)"
+    ) % (str(ROOT), str(ROOT / "tests"), SIM_SECONDS, str(out))
+    import subprocess
+
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         env=dict(os.environ), check=True)
+    t_import, t_first = (float(v) for v in res.stdout.split()[-2:])
+    results["first recording in a new process"] = {"wall": t_first, "cpu": float("nan")}
+    results["import rerun (once per process)"] = {"wall": t_import, "cpu": float("nan")}
+
     rows = log.data[: len(log)]
     times = rows[:, 0].copy()
     for mode in ("process", "thread"):

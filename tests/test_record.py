@@ -454,6 +454,7 @@ def test_event_text_format():
     ev = {"t": 1.234, "kind": "switch", "rule": "cut -> raise", "from": "cut", "to": "raise",
           "guards": {"abs(p1.z - p2.z)": 0.0093, "delta1": 0.01}}
     assert event_text(ev) == "switch cut -> raise | abs(p1.z - p2.z)=0.0093, delta1=0.01"
+    assert event_text({**ev, "energy_jump": 2.5}).endswith("delta1=0.01 ; energy_jump=2.5")
     assert event_text({"t": 0, "kind": "fault", "reason": "x"}) == "fault: x"
     assert event_text({"t": 0, "kind": "note", "a": 1}) == 'note: {"a": 1}'
 
@@ -481,6 +482,15 @@ def test_empty_log_and_missing_columns(tmp_path):
     assert not any(k.startswith("/events") for k in rows)
     assert subprocess.run([rerun_binary(), "rrd", "verify", str(path)],
                           capture_output=True).returncode == 0
+
+
+def test_mechanism_without_robot(tmp_path, run):
+    log, layout, cycles, shapes = run
+    path = write_recording(tmp_path / "norobot.rrd", log, layout, None, cycles=cycles)
+    rows = store_rows(read_store(path))
+    assert not any(k.startswith("/robot") for k in rows)
+    assert rows["/mechanism/points/p1"]["rows"] == 400
+    assert static_strings(path, "/series/joints/q", "SeriesLines:names")[0] == "q1"
 
 
 def test_bad_arguments_give_clear_errors(tmp_path, run):

@@ -792,6 +792,93 @@ static PyTypeObject KernelType = {
     .tp_methods = Kernel_methods,
 };
 
+/* ------------------------------------------------------------------ Gather: one log row per call */
+
+/* Gather(sources, plan): sources is a sequence of float64 buffers that stay allocated (MuJoCo and
+ * pinocchio views, a context buffer); plan is int32 rows (source, source offset, row offset, count),
+ * source -1 meaning the time argument. run(row, t) copies every piece into the row. */
+typedef struct {
+    PyObject_HEAD
+    int nsrc, nplan;
+    double **src;
+    Py_ssize_t *len;
+    int *plan;
+    PyObject *keep;
+} Gather;
+
+static void Gather_dealloc(Gather *self) {
+    PyMem_Free(self->src); PyMem_Free(self->len); PyMem_Free(self->plan);
+    Py_XDECREF(self->keep);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int Gather_init(Gather *self, PyObject *args, PyObject *kwds) {
+    PyObject *sources, *plan;
+    if (!PyArg_ParseTuple(args, "OO", &sources, &plan)) return -1;
+    if (!PySequence_Check(sources)) { PyErr_SetString(PyExc_TypeError, "sources must be a sequence"); return -1; }
+    self->nsrc = (int)PySequence_Length(sources);
+    self->src = PyMem_Malloc(sizeof(double *) * (self->nsrc + 1));
+    self->len = PyMem_Malloc(sizeof(Py_ssize_t) * (self->nsrc + 1));
+    for (int i = 0; i < self->nsrc; i++) {
+        PyObject *o = PySequence_GetItem(sources, i);
+        Py_buffer view;
+        if (!o || PyObject_GetBuffer(o, &view, PyBUF_C_CONTIGUOUS) < 0) { Py_XDECREF(o); return -1; }
+        self->src[i] = (double *)view.buf;
+        self->len[i] = view.len / (Py_ssize_t)sizeof(double);
+        PyBuffer_Release(&view);
+        Py_DECREF(o);
+    }
+    Py_ssize_t count;
+    if (!(self->plan = copy_ints(plan, &count))) return -1;
+    if (count % 4) { PyErr_SetString(PyExc_ValueError, "plan rows have 4 values"); return -1; }
+    self->nplan = (int)(count / 4);
+    for (int k = 0; k < self->nplan; k++) {
+        const int *p = self->plan + 4 * k;
+        if (p[0] < -1 || p[0] >= self->nsrc || p[2] < 0 || p[3] < 0 ||
+            (p[0] >= 0 && (p[1] < 0 || p[1] + p[3] > self->len[p[0]]))) {
+            PyErr_Format(PyExc_ValueError, "plan row %d is out of range", k);
+            return -1;
+        }
+    }
+    self->keep = Py_BuildValue("(O)", sources);
+    return self->keep ? 0 : -1;
+}
+
+static PyObject *Gather_run(Gather *self, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) { PyErr_SetString(PyExc_TypeError, "run(row, t)"); return NULL; }
+    const double t = PyFloat_AsDouble(args[1]);
+    if (t == -1.0 && PyErr_Occurred()) return NULL;
+    Py_buffer view;
+    if (PyObject_GetBuffer(args[0], &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return NULL;
+    double *row = (double *)view.buf;
+    const Py_ssize_t n = view.len / (Py_ssize_t)sizeof(double);
+    for (int k = 0; k < self->nplan; k++) {
+        const int *p = self->plan + 4 * k;
+        if (p[2] + p[3] > n) { PyBuffer_Release(&view); PyErr_SetString(PyExc_ValueError, "row too short"); return NULL; }
+        if (p[0] < 0) row[p[2]] = t;
+        else memcpy(row + p[2], self->src[p[0]] + p[1], sizeof(double) * p[3]);
+    }
+    PyBuffer_Release(&view);
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef Gather_methods[] = {
+    {"run", (PyCFunction)(void (*)(void))Gather_run, METH_FASTCALL, "run(row, t): fill one row"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject GatherType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "vmdsl._kernel.Gather",
+    .tp_basicsize = sizeof(Gather),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "Copies pieces of fixed buffers into a log row, in one call.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)Gather_init,
+    .tp_dealloc = (destructor)Gather_dealloc,
+    .tp_methods = Gather_methods,
+};
+
 static PyMethodDef module_methods[] = {
     {"law", kernel_law, METH_VARARGS, "law(type, kdim, z, zdot, params) -> (F, dF/dz, dF/dzdot, energy)"},
     {NULL, NULL, 0, NULL},
@@ -802,12 +889,18 @@ static struct PyModuleDef kernel_module = {
 };
 
 PyMODINIT_FUNC PyInit__kernel(void) {
-    if (PyType_Ready(&KernelType) < 0) return NULL;
+    if (PyType_Ready(&KernelType) < 0 || PyType_Ready(&GatherType) < 0) return NULL;
     PyObject *m = PyModule_Create(&kernel_module);
     if (!m) return NULL;
     Py_INCREF(&KernelType);
     if (PyModule_AddObject(m, "Kernel", (PyObject *)&KernelType) < 0) {
         Py_DECREF(&KernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_INCREF(&GatherType);
+    if (PyModule_AddObject(m, "Gather", (PyObject *)&GatherType) < 0) {
+        Py_DECREF(&GatherType);
         Py_DECREF(m);
         return NULL;
     }

@@ -101,6 +101,8 @@ class Checker:
         self.instances: dict[str, Instance] = {}
         self.use_stack: list[str] = []
         self.by_name: dict[str, tuple[str, object]] = {}  # qualified name -> (kind, checked decl)
+        self.pending_warnings: list[tuple[str, str, Span]] = []  # reported when there is no error
+        self.unresolved: set[str] = set()  # names of failed imports: their uses are not reported again
 
     # ------------------------------------------------------------ reporting
 
@@ -219,12 +221,15 @@ class Checker:
                       for _, shown, span in cycle[2:]]
             self.error("E601", f"cyclic import: {' -> '.join(names_in_chain[:-1] + [c[1] for c in cycle])}",
                        item.path_span, notes=tuple(notes))
+            self.unresolved.update(name for name, _ in item.names)
             return
         if not path.exists():
             self.error("E600", f"cannot import '{item.path}': no such file ({display})", item.path_span)
+            self.unresolved.update(name for name, _ in item.names)
             return
         module = self.loader.load(path, display, at=item.path_span)
         if module is None:
+            self.unresolved.update(name for name, _ in item.names)
             return
         exports: dict[str, n.Stmt] = {}
         for sub in module.items:
@@ -237,10 +242,12 @@ class Checker:
                 hint = did_you_mean(name, exports) or (f"'{display}' defines: {', '.join(sorted(exports))}"
                                                       if exports else f"'{display}' defines no templates or params")
                 self.error("E602", f"'{display}' has no template or param '{name}'", span, hint=hint)
+                self.unresolved.add(name)
                 continue
             if isinstance(sub, n.LetDecl):
                 self.error("E602", f"'{name}' is a let; only templates and params can be imported", span,
                            hint="import the params it is computed from and repeat the let")
+                self.unresolved.add(name)
                 continue
             if isinstance(sub, n.TemplateDecl):
                 if name in self.templates:
@@ -288,6 +295,8 @@ class Checker:
     def undefined(self, name: str, span: Span, scope: Scope, what: str = "name") -> None:
         if name in BUILTIN_NAMES:  # world, pi, time, mode_time where a declared name is needed
             self.error("E202", f"'{name}' is a builtin name, not a {what}", span)
+            return
+        if name in self.unresolved and scope.template is None:  # the import failed, and said so
             return
         hint = did_you_mean(name, [v for v in self.visible(scope) if v != name])
         if hint is None and name in UNITS:
@@ -498,7 +507,8 @@ class Checker:
                  "within": "'slides in <frame>.<plane>' (task.yz)"}
         if target.type.kind != ERROR:
             if target.type.kind != want:
-                self.error("E302", f"{words[motion.kind]} needs a {want}, got {self.tdesc(target)}",
+                self.error("E302", f"{words[motion.kind]} needs {'an' if want == AXIS else 'a'} {want}, "
+                           f"got {self.tdesc(target)}",
                            motion.target.span)
             else:
                 frame_expr = target if want == FRAME else target.args[0]
@@ -657,8 +667,8 @@ class Checker:
         spec.check(args, coord, lambda msg, arg: self.error(
             "E301", f"{node.category} '{node.name}': {msg}", self.arg_span(node, spec, arg)))
         if ends is not None and ends[0] == ends[1]:
-            self.error("W101", f"{node.category} '{node.name}' connects '{ends[0]}' to itself: its coordinate is "
-                       f"always zero, so it has no effect", span)
+            self.pending_warnings.append(("W101", f"{node.category} '{node.name}' connects '{ends[0]}' to itself: "
+                                          f"its coordinate is always zero, so it has no effect", span))
         comp = ir.ComponentDef(sym.name, node.category, node.kind, spec, args, coord, ends, node.span)
         self.record(scope, self.mech.components, sym.name, comp)
         return comp
@@ -764,6 +774,8 @@ class Checker:
         node: n.UseDecl = sym.node
         scope = sym.scope
         tsym = self.lookup(node.template, scope) if scope is self.globals else self.lookup(node.template, self.globals)
+        if tsym is None and node.template in self.unresolved:  # the import failed, and said so
+            return None
         if tsym is None or tsym.kind != "template":
             if tsym is not None:
                 self.error("E202", f"'{node.template}' is a {tsym.kind}, not a template", node.template_span)
@@ -812,6 +824,10 @@ class Checker:
                 what = type(item).__name__.replace("Decl", "").replace("Stmt", "").lower()
                 self.error("E604", f"a {what} statement is not allowed inside a template", item.span,
                            hint="templates hold point, frame, mass, let, component and use statements")
+                if isinstance(item, n.NamedStmt) and item.name not in scope.symbols:
+                    # reported: uses of the name see an error value, not an undefined name
+                    scope.symbols[item.name] = Sym("tparam", item.name, None, scope, bound=self.err(item.name_span),
+                                                   span=item.name_span)
                 continue
             kind = {n.FrameDecl: "frame", n.LetDecl: "let", n.PointDecl: "point", n.MassDecl: "mass",
                     n.ComponentDecl: "component", n.UseDecl: "instance"}[type(item)]
@@ -1170,6 +1186,8 @@ class Checker:
         """Warnings, only for files without errors (errors leave things unused)."""
         if self.rep.has_errors:
             return
+        for code, message, span in self.pending_warnings:
+            self.error(code, message, span)
         for name, sym in self.globals.symbols.items():
             if sym.kind == "param" and name not in self.used and isinstance(sym.node, n.ParamDecl) \
                     and sym.node.span.source is self.source:

@@ -131,6 +131,37 @@ def cmd_simulate(args) -> int:
     return EXIT_OK if result.ok else EXIT_INPUT
 
 
+def cmd_run(args) -> int:
+    """Drive a Franka arm (or a franky-sim server) with a compiled mechanism."""
+    if not args.robot_ip and not args.sim:
+        raise UsageError("give --robot-ip ADDR (a robot or a running franky-sim), or --sim to start franky-sim here")
+    mech = compile_or_report(args)
+    if mech is None:
+        return EXIT_INPUT
+    if mech.profile is None:
+        print("vmdsl run: error: this mechanism has no robot ('robot arm = fr3')", file=sys.stderr)
+        return EXIT_INPUT
+    from .hardware.session import run_on_robot
+
+    q0 = None
+    if args.scene:
+        if not args.sim:
+            raise UsageError("--scene picks franky-sim's start pose; it needs --sim")
+        from .sim.scene import SceneError, load_scene
+        from .sim.startpose import start_pose
+
+        try:
+            q0 = start_pose(mech.profile, load_scene(args.scene))
+        except SceneError as exc:
+            print(f"vmdsl run: error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+    out = Path(args.out) if args.out else Path("runs") / f"{Path(args.file).stem}-robot"
+    meta = {"mechanism": args.file, "params": args.params, "set": args.set, "argv": sys.argv[1:]}
+    result = run_on_robot(mech, args.robot_ip, args.duration, out, sim=args.sim, realtime=args.realtime,
+                          energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0)
+    return result.exit_code
+
+
 def _check_only(args):
     from .checker import check
     from .diagnostics import render_all
@@ -198,6 +229,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
     p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
     p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("run", help="drive a Franka arm (libfranka protocol) with a mechanism at 1 kHz")
+    _add_mechanism_args(p)
+    p.add_argument("--robot-ip", help="address of the robot (or of a franky-sim server)")
+    p.add_argument("--sim", action="store_true", help="start a franky-sim server on loopback and run on it")
+    p.add_argument("--scene", help="with --sim: start franky-sim at this scene's automatic start pose")
+    p.add_argument("--duration", type=parse_duration, default=10.0, help="run time, e.g. 10s (default 10 s)")
+    p.add_argument("--out", help="output folder (default runs/<mechanism name>-robot)")
+    p.add_argument("--max-energy", type=float, default=50.0, metavar="J",
+                   help="refuse to start above this stored energy [J] (default 50)")
+    p.add_argument("--realtime", choices=("enforce", "ignore"), default="enforce",
+                   help="libfranka's real-time kernel check (ignore for franky-sim)")
+    p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
+    p.set_defaults(func=cmd_run)
     return parser
 
 

@@ -7,7 +7,6 @@ the whole system.
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -108,20 +107,42 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
 
 
 def log_groups(mech, with_plant: bool) -> dict[str, int]:
+    """The run log's columns: per tick, then (plant) the wrist and knife points filled in
+    after the run from the logged joint states."""
     groups = {"t": 1}
     if with_plant:
         n = mech.profile.nq
-        groups.update({"q": n, "dq": n, "tau": n, "tau_cmd": n, "wrench": 6, "wrench_fresh": 1,
-                       "wrist_pos": 3, "wrist_vel": 3, "knife_tip": 3, "knife_heel": 3})
+        groups.update({"q": n, "dq": n, "tau": n, "tau_cmd": n, "wrench": 6})
     else:
         groups.update({"x_virtual": mech.program.nv, "v_virtual": mech.program.nv})
     groups.update(mech.log_groups())
+    if with_plant:
+        groups.update({"wrench_fresh": 1, "wrist_pos": 3, "wrist_vel": 3, "knife_tip": 3, "knife_heel": 3})
     return groups
 
 
-def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
-    import mujoco
+def row_gather(sources: list, pieces: list[tuple[int, int, int, int]]):
+    """A compiled copy plan (vmdsl._kernel.Gather) filling one log row in a single call."""
+    from . import _kernel
 
+    return _kernel.Gather(sources, np.array(pieces, dtype=np.int32).reshape(-1))
+
+
+def mechanism_pieces(mech, source: int, slices: dict[str, slice]) -> list[tuple[int, int, int, int]]:
+    """Copy plan rows for the mechanism's log groups: runs of consecutive context indices."""
+    idx = mech.log_index()
+    start = slices["mode"].start
+    pieces, i = [], 0
+    while i < len(idx):
+        j = i
+        while j + 1 < len(idx) and idx[j + 1] == idx[j] + 1:
+            j += 1
+        pieces.append((source, int(idx[i]), start + i, j - i + 1))
+        i = j + 1
+    return pieces
+
+
+def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
     from .sim.plant import Plant, PlantFault
     from .sim.startpose import start_pose
 
@@ -135,19 +156,23 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
     ctx = mech.new_context(q0)
     dt = plant.dt
     n = int(round(duration / dt))
+    nq = mech.profile.nq
     groups = log_groups(mech, True)
     log = RunLog(groups, capacity=n + 1, meta={"scene": scene.name, "scene_values": dict(scene.values),
                                                "q0": q0.tolist(), "control_period": dt})
     sl = log.slices
-    s_t, s_q, s_dq, s_tau, s_cmd = sl["t"].start, sl["q"], sl["dq"], sl["tau"], sl["tau_cmd"]
-    s_w, s_fresh, s_wrist = sl["wrench"], sl["wrench_fresh"].start, slice(sl["wrist_pos"].start, sl["wrist_vel"].stop)
-    s_tip, s_heel = sl["knife_tip"], sl["knife_heel"]
-    write_log, step, pstep = mech.write_log, mech.step, plant.step
-    q, dq, applied, wrench = plant.q, plant.dq, plant.applied_torque, plant.wrench
-    data, model = plant.data, plant.model
-    site_xpos = data.site_xpos
-    tip_id, heel_id = plant._site["knife_tip"], plant._site["knife_heel"]
-    wrist_state = plant.wrist_state
+    data = plant.data
+    tau_off = mech.lay["tau"]
+    # one C call per tick copies the time, the joint state, the command, the sensor and the
+    # mechanism's points, elements and energies into the row
+    gather = row_gather(
+        [data.qpos, data.qvel, ctx.buf, plant.wrench],
+        [(-1, 0, sl["t"].start, 1), (0, 0, sl["q"].start, nq), (1, 0, sl["dq"].start, nq),
+         (2, tau_off, sl["tau_cmd"].start, nq), (3, 0, sl["wrench"].start, 6)]
+        + mechanism_pieces(mech, 2, sl))
+    s_tau = sl["tau"]
+    step, pstep, fill, new_row = mech.step, plant.step, gather.run, log.new_row
+    q, dq, applied = plant.q, plant.dq, plant.applied_torque
     streamer = _live_stream(mech, log, scene) if live else None
     bar = Progress(duration, stream)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
@@ -161,17 +186,8 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
             a = clock()
             tau = step(ctx, t, q, dq)
             b = clock()
-            row = log.new_row()
-            row[s_t] = t
-            row[s_q] = q
-            row[s_dq] = dq
-            row[s_cmd] = tau
-            write_log(ctx, row, sl)
-            row[s_w] = wrench
-            row[s_fresh] = plant.wrench_fresh
-            row[s_wrist] = wrist_state()
-            row[s_tip] = site_xpos[tip_id]
-            row[s_heel] = site_xpos[heel_id]
+            row = new_row()
+            fill(row, t)
             c = clock()
             if k == n:
                 row[s_tau] = applied
@@ -200,12 +216,41 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
         if streamer is not None:
             streamer.close()
     wall = clock() - wall0
+    a = clock()
+    wrist_and_knife(plant, log)
+    post = clock() - a
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
         log.events.append({"t": k * dt, "kind": "fault", "reason": reason, "message": message})
-    del mujoco, model
     return SimResult(status, reason, message, log, k * dt, wall,
-                     timing={"controller": t_ctrl, "physics": t_phys, "logging": t_log})
+                     timing={"controller": t_ctrl, "physics": t_phys, "logging": t_log, "post": post})
+
+
+def wrist_and_knife(plant, log: RunLog) -> None:
+    """Fill the wrist position and velocity, the knife tip and heel, and the sensor-sample
+    flag of every logged row from its joint state (MuJoCo kinematics on a copy of the
+    plant's data; cheaper after the run than inside the 1 kHz loop)."""
+    import mujoco
+
+    model = plant.model
+    data = mujoco.MjData(model)
+    sites = plant._site
+    wrist, tip, heel = sites["wrist"], sites["knife_tip"], sites["knife_heel"]
+    q, dq = log["q"], log["dq"]
+    sl = log.slices
+    out = log.data
+    jac = np.zeros((3, model.nv))
+    for i in range(len(log)):
+        data.qpos[:] = q[i]
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_jacSite(model, data, jac, None, wrist)
+        out[i, sl["wrist_pos"]] = data.site_xpos[wrist]
+        out[i, sl["wrist_vel"]] = jac @ dq[i]
+        out[i, sl["knife_tip"]] = data.site_xpos[tip]
+        out[i, sl["knife_heel"]] = data.site_xpos[heel]
+    every = int(round(1.0 / (plant.scene.sensor.rate * plant.dt)))
+    out[: len(log), sl["wrench_fresh"].start] = (np.arange(len(log)) % every == 0)
 
 
 def _simulate_virtual(mech, duration, stream) -> SimResult:

@@ -18,9 +18,10 @@ DEFAULT_ENERGY_BOUND = 50.0  # [J] refuse to start above this stored energy
 
 def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, sim: bool = False,
                  realtime: str = "enforce", energy_bound: float = DEFAULT_ENERGY_BOUND,
-                 record: bool = True, out: TextIO | None = sys.stderr, meta: dict | None = None) -> RunResult:
+                 record: bool = True, out: TextIO | None = sys.stderr, meta: dict | None = None,
+                 q0=None) -> RunResult:
     """Run ``mech`` for ``duration`` [s] on the robot at ``robot_ip`` (or, with ``sim``, on a
-    franky-sim server started here at the profile's start pose); write the time series, the
+    franky-sim server started here at ``q0``, default the profile's start pose); write the time series, the
     switch log and (``record``) a rerun recording into ``out_dir``."""
     from vmdsl.hardware.simserver import SimServer
 
@@ -28,7 +29,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
     out_dir.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         if sim:
-            server = stack.enter_context(SimServer(robot_ip, q0=mech.profile.q_start))
+            server = stack.enter_context(SimServer(robot_ip, q0=mech.profile.q_start if q0 is None else q0))
             robot_ip = server.hostname
             realtime = "ignore"
         config = FrankaConfig(realtime=realtime, state_timeout=0.04 if sim else FrankaConfig.state_timeout)

@@ -19,7 +19,7 @@ from vmdsl.record.layout import (
     PointSpec,
     entity_path,
 )
-from vmdsl.record.live import LiveStream
+from vmdsl.record.live import LiveStream, LiveStreamError
 from vmdsl.record.recorder import (
     RecordError,
     RecordOptions,
@@ -55,6 +55,7 @@ __all__ = [
     "ElementSpec",
     "LayoutError",
     "LiveStream",
+    "LiveStreamError",
     "MechanismLayout",
     "PointSpec",
     "RecordError",

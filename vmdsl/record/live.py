@@ -297,7 +297,7 @@ class _Sender:
 
     def _writer(self, log: RunLog, statics: bool):
         R = self.R
-        profile = self.profile or _NO_ROBOT
+        profile = self.profile or self.R.NO_ROBOT
         w = R._Writer(self.rec, log, self.config.layout, profile, self.opts)
         w.statics = statics
         if not statics:
@@ -350,16 +350,3 @@ def _batch_force_max(log: RunLog, layout: MechanismLayout) -> float:
         if finite.size:
             best = max(best, float(finite.max()))
     return best
-
-
-class _NoRobot:
-    """Stand-in profile when no robot is drawn."""
-
-    name = "none"
-    joint_names: tuple[str, ...] = ()
-    locked_joints: dict[str, float] = {}
-    q_start = np.zeros(0)
-    urdf_path = ""
-
-
-_NO_ROBOT = _NoRobot()

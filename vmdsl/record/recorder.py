@@ -371,8 +371,8 @@ def _floats(text: str | None, default: tuple[float, ...]) -> np.ndarray:
 
 def load_robot_model(profile: RobotProfile, meshes: str = "visual") -> RobotModel:
     """Read the URDF of ``profile``: joints, and per link the ``visual`` or ``collision``
-    geometry (``meshes="none"`` keeps only the joints). Meshes are simplified and cached
-    (see :func:`load_mesh`)."""
+    geometry (``meshes="none"`` keeps only the joints). Meshes are simplified and cached,
+    per file (:func:`load_mesh`) and per robot (one bundle file read at once)."""
     if meshes not in ("visual", "collision", "none"):
         raise RecordError(f"robot_meshes must be 'visual', 'collision' or 'none', got {meshes!r}")
     urdf = Path(profile.urdf_path)
@@ -409,8 +409,18 @@ def load_robot_model(profile: RobotProfile, meshes: str = "visual") -> RobotMode
     roots = [ln.get("name") for ln in links if ln.get("name") not in children]
     visuals: list[LinkVisual] = []
     if meshes != "none":
+        files = []
         for ln in links:
-            visuals.append(_link_visual(ln, meshes, profile, urdf, materials))
+            for vis in ln.findall(meshes):
+                g = vis.find("geometry/mesh")
+                if g is not None:
+                    f = _resolve_mesh(g.get("filename", ""), profile, urdf)
+                    if f is not None and f not in files:
+                        files.append(f)
+        bundle = _MeshBundle(files)
+        for ln in links:
+            visuals.append(_link_visual(ln, meshes, profile, urdf, materials, bundle))
+        bundle.save()
     return RobotModel(root.get("name", urdf.stem), roots[0] if roots else "", joints, visuals)
 
 
@@ -421,7 +431,7 @@ def _rgba255(rgba: np.ndarray) -> tuple[int, int, int, int]:
     return tuple(int(round(v * 255)) for v in rgba[:4])
 
 
-def _link_visual(link, which: str, profile, urdf: Path, materials) -> LinkVisual:
+def _link_visual(link, which: str, profile, urdf: Path, materials, bundle) -> LinkVisual:
     out = LinkVisual(link.get("name"))
     for i, vis in enumerate(link.findall(which)):
         origin = vis.find("origin")
@@ -446,7 +456,7 @@ def _link_visual(link, which: str, profile, urdf: Path, materials) -> LinkVisual
             scale = _floats(g.get("scale"), (1, 1, 1))
             if scale.size == 1:
                 scale = np.repeat(scale, 3)
-            parts = load_mesh(file) if file is not None else None
+            parts = bundle.get(file) if file is not None else None
             if parts is None:
                 out.missing.append(g.get("filename", ""))
                 continue
@@ -541,6 +551,82 @@ def load_mesh(path: Path, cell: float = MESH_CELL) -> list[MeshPart] | None:
         _write_cached(cache, parts)
     _MESH_MEMO[key] = parts
     return parts
+
+
+class _MeshBundle:
+    """All mesh files of one robot in one cache file (one read instead of one per mesh):
+    ``robot-<digest>.npz`` keyed by every file's path, size and mtime, the cell size and
+    :data:`MESH_CACHE_VERSION`; missing or stale bundles are rebuilt through
+    :func:`load_mesh`."""
+
+    def __init__(self, files: Sequence[Path], cell: float = MESH_CELL) -> None:
+        self.files = [Path(f) for f in files]
+        self.cell = cell
+        stats = []
+        for f in self.files:
+            try:
+                st = f.stat()
+                stats.append((str(f.resolve()), st.st_size, st.st_mtime_ns))
+            except OSError:
+                stats.append((str(f), -1, -1))
+        key = repr((stats, float(cell), MESH_CACHE_VERSION))
+        self.path = mesh_cache_dir() / f"robot-{hashlib.sha1(key.encode()).hexdigest()[:20]}.npz"
+        self.parts: dict[str, list[MeshPart] | None] = {}
+        self.loaded = self._load()
+
+    def get(self, file: Path) -> list[MeshPart] | None:
+        name = str(Path(file))
+        if name not in self.parts:
+            self.parts[name] = load_mesh(file, self.cell)
+        return self.parts[name]
+
+    def _load(self) -> bool:
+        if not self.path.is_file():
+            return False
+        try:
+            with np.load(self.path) as z:
+                table = z["table"]  # per part: file index, vertices, triangles, rgba
+                pos, tri, nrm = z["pos"], z["tri"], z["nrm"]
+                names = json.loads(bytes(z["names"]).decode())
+        except (OSError, ValueError, KeyError):
+            return False
+        for name in names:
+            self.parts[name] = []
+        v0 = t0 = 0
+        for fi, nv, nt, rgba in table:
+            rgba = int(rgba)
+            color = ((rgba >> 24) & 255, (rgba >> 16) & 255, (rgba >> 8) & 255, rgba & 255)
+            self.parts[names[fi]].append(MeshPart(pos[v0: v0 + nv], tri[t0: t0 + nt],
+                                                  nrm[v0: v0 + nv], color))
+            v0, t0 = v0 + nv, t0 + nt
+        return True
+
+    def save(self) -> None:
+        if self.loaded or not self.parts or any(v is None for v in self.parts.values()):
+            return  # a missing mesh is looked for again next time
+        names = list(self.parts)
+        rows, pos, tri, nrm = [], [], [], []
+        for fi, name in enumerate(names):
+            for part in self.parts[name]:
+                rgba = pack_rgba(np.array([part.rgba]))[0]
+                rows.append((fi, len(part.positions), len(part.triangles), int(rgba)))
+                pos.append(part.positions)
+                tri.append(part.triangles)
+                nrm.append(part.normals)
+        arrays = {
+            "table": np.array(rows, dtype=np.int64).reshape(-1, 4),
+            "pos": np.concatenate(pos) if pos else np.zeros((0, 3), np.float32),
+            "tri": np.concatenate(tri) if tri else np.zeros((0, 3), np.uint32),
+            "nrm": np.concatenate(nrm) if nrm else np.zeros((0, 3), np.float32),
+            "names": np.frombuffer(json.dumps(names).encode(), dtype=np.uint8),
+        }
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez(tmp, **arrays)
+            os.replace(tmp, self.path)
+        except OSError:
+            pass
 
 
 def _read_cached(cache: Path) -> list[MeshPart] | None:
@@ -910,7 +996,8 @@ def _fmt(value: Any) -> str:
 
 def event_text(event: Mapping[str, Any]) -> str:
     """The text logged for an event: ``switch cut -> raise | abs(p1.z - p2.z)=0.0093,
-    delta1=0.01``, ``fault: <reason>``, or ``<kind>: {json of the other keys}``."""
+    delta1=0.01`` (then ``; key=value`` for any other keys, e.g. ``energy_jump``),
+    ``fault: <reason>``, or ``<kind>: {json of the other keys}``."""
     kind = str(event.get("kind", "event"))
     if kind == "switch":
         text = f"switch {event.get('from', '?')} -> {event.get('to', '?')}"
@@ -920,6 +1007,10 @@ def event_text(event: Mapping[str, Any]) -> str:
         guards = event.get("guards") or {}
         if guards:
             text += " | " + ", ".join(f"{k}={_fmt(v)}" for k, v in guards.items())
+        extra = {k: v for k, v in event.items()
+                 if k not in ("t", "kind", "rule", "from", "to", "guards")}
+        if extra:
+            text += " ; " + ", ".join(f"{k}={_fmt(v)}" for k, v in extra.items())
         return text
     if kind == "fault":
         return f"fault: {event.get('reason', 'unknown')}"
@@ -971,7 +1062,7 @@ def write_recording(
     path: str | os.PathLike,
     log: RunLog,
     layout: MechanismLayout,
-    profile: RobotProfile | str,
+    profile: RobotProfile | str | None,
     shapes: Iterable[Shape] = (),
     cycles: Sequence[Mapping[str, Any]] | None = None,
     crossings: Crossings | Mapping[str, Any] | Sequence | None = None,
@@ -989,7 +1080,8 @@ def write_recording(
     """Write ``log`` as a rerun recording at ``path`` (``.rrd``) and return the path.
 
     log: the run (``t`` [s] required; every other column optional);
-    layout: points, elements and modes of the mechanism; profile: robot profile or its name;
+    layout: points, elements and modes of the mechanism; profile: robot profile or its name
+    (None or "" for a mechanism without a robot: nothing robot-related is drawn);
     shapes: scene shapes (board, knife parts, food); cycles: per-cycle metrics dicts
     (``index``, ``t_start``, ``t_end`` [s] and numeric metrics such as ``F_avg`` [N]);
     crossings: Poincaré crossings (:class:`Crossings`, a dict with ``t`` and ``q``/``dq`` or
@@ -1012,7 +1104,9 @@ def write_recording(
         raise RecordError(f"expected a RunLog, got {type(log).__name__}")
     if "t" not in log:
         raise RecordError("the run log has no 't' column; columns: " + ", ".join(log.groups))
-    if not isinstance(profile, RobotProfile):
+    if profile is None or profile == "":
+        profile = NO_ROBOT
+    elif not isinstance(profile, RobotProfile):
         from vmdsl.robots import ProfileError
 
         try:
@@ -1580,6 +1674,18 @@ def _log_shape(writer: _Writer, entity: str, shape: Shape, frame: str | None) ->
     else:
         writer.static(entity, prim)
 
+
+class _NoRobot:
+    """Stand-in profile for a mechanism without a robot."""
+
+    name = "none"
+    joint_names: tuple[str, ...] = ()
+    locked_joints: dict[str, float] = {}
+    q_start = np.zeros(0)
+    urdf_path = ""
+
+
+NO_ROBOT = _NoRobot()
 
 _MODELS: dict[tuple, RobotModel] = {}
 

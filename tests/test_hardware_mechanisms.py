@@ -1,0 +1,86 @@
+"""The bundled mechanisms on a Franka arm through the real protocol: `vmdsl run` against a
+franky-sim server (started by the command or by the test on a free loopback address)."""
+
+from __future__ import annotations
+
+import importlib.util
+import threading
+
+import numpy as np
+import pytest
+
+import vmdsl
+from conftest import FIXTURES, MECHANISMS, run_cli
+from vmdsl.runlog import RunLog
+
+pytestmark = [
+    pytest.mark.hardware,
+    pytest.mark.skipif(not (importlib.util.find_spec("franky") and importlib.util.find_spec("franky_sim")),
+                       reason="needs franky-control and franky-sim (pip install -e '.[hardware]')"),
+]
+
+REACH_TOLERANCE = 0.01  # [m] after 4 s; franky-sim's joint friction leaves a few mm
+
+
+def test_reach_converges_to_its_target(tmp_path):
+    r = run_cli("run", str(MECHANISMS / "reach.vm"), "--sim", "--duration", "4s", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert "loop timing" in r.stderr and "deadline misses" in r.stderr
+    log = RunLog.load(tmp_path / "timeseries.parquet")
+    dist = np.linalg.norm(log["point/tool"] - log["point/target"], axis=1)
+    assert dist[0] > 0.05  # it had somewhere to go
+    assert dist[-1] < REACH_TOLERANCE, f"tool is {dist[-1]:.4f} m from its target"
+    assert (tmp_path / "recording.rrd").exists() and (tmp_path / "metrics.json").exists()
+
+
+def test_rock_chop_runs_without_faults(tmp_path):
+    r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "3s",
+                "--out", str(tmp_path), "--no-record")
+    assert r.returncode == 0, r.stderr
+    log = RunLog.load(tmp_path / "timeseries.parquet")
+    assert len(log) > 2500 and np.all(np.isfinite(log["tau"][:-1]))
+    assert set(np.unique(log["mode"][np.isfinite(log["mode"])])) <= {0.0, 1.0}
+
+
+def test_lost_connection_stops_safely_and_keeps_the_recording(tmp_path):
+    from vmdsl.hardware.session import run_on_robot
+    from vmdsl.hardware.simserver import SimServer
+
+    mech = vmdsl.compile(MECHANISMS / "reach.vm")
+    with SimServer(q0=mech.profile.q_start) as server:
+        killer = threading.Timer(1.5, server.kill)
+        killer.start()
+        try:
+            result = run_on_robot(mech, server.hostname, 10.0, tmp_path, realtime="ignore", out=None)
+        finally:
+            killer.cancel()
+    assert result.reason == "connection_lost" and result.exit_code != 0
+    log = RunLog.load(tmp_path / "timeseries.parquet")
+    assert 300 < len(log) < 2500  # the ticks up to the failure (1.5 s after the server started), not more
+    assert (tmp_path / "recording.rrd").stat().st_size > 0
+    assert any(e.get("kind") == "stop" and e.get("reason") == "connection_lost" for e in log.events)
+
+
+def test_nan_from_a_parameter_override_stops_safely(tmp_path):
+    r = run_cli("run", str(FIXTURES / "hardware" / "nan_floor.vm"), "--sim", "--duration", "5s",
+                "--set", "floor=0.36m", "--out", str(tmp_path))
+    assert r.returncode == 11, r.stderr  # nonfinite_torque
+    assert "Traceback" not in r.stderr
+    log = RunLog.load(tmp_path / "timeseries.parquet")
+    assert 100 < len(log) < 5000
+    assert (tmp_path / "recording.rrd").exists()
+
+
+def test_rock_chop_from_its_profile_pose_is_refused(tmp_path):
+    """At the profile's start pose the knife is far from the cut reference: the first torque
+    on the wrist exceeds its 12 N*m limit, so the run must not start."""
+    r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--duration", "2s", "--out", str(tmp_path),
+                "--no-record")
+    assert r.returncode == 6 and "initial_torque" in r.stderr
+
+
+def test_run_usage_errors():
+    r = run_cli("run", str(MECHANISMS / "reach.vm"))
+    assert r.returncode == 2 and "--robot-ip" in r.stderr
+    r = run_cli("run", str(MECHANISMS / "switching_1dof.vm"), "--sim")
+    assert r.returncode == 1 and "no robot" in r.stderr
