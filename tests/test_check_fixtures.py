@@ -111,6 +111,46 @@ def test_positions_move_with_the_text(path):
     assert located(shifted_right, path, warnings) == {(c, line, col + 1) for c, line, col in expected}
 
 
+# What some fixtures must say, word for word (Jinja style): the suggestions and lists the
+# language promises. fixture -> texts that appear in its rendered diagnostics.
+SAYS = {
+    "unit_nm": ["unknown unit 'Nm'", "did you mean 'N*m'?"],
+    "unit_ns_per_m": ["unknown unit 'Ns/m'", "did you mean 'N*s/m'?"],
+    "unit_capitalised": ["did you mean 'deg'?"],
+    "unit_in_template_type": ["did you mean 'N*m'?"],
+    "unit_after_parenthesis": ["the unit 'm' at 6:22 is read as the start of a new statement"],
+    "undefined_name_did_you_mean": ["undefined name 'stifness'", "did you mean 'stiffness'?"],
+    "undefined_unit_with_spaces": ["not '30 N / m'"],
+    "undefined_global_in_template": ["templates only see their own parameters"],
+    "unknown_component_category": ["did you mean 'spring'?"],
+    "unknown_component_kind": ["spring kinds: linear(k, rest=0, deadband=0), tanh(k, sigma)"],
+    "unknown_function": ["did you mean 'sqrt'?"],
+    "unknown_member_instance": ["did you mean 'anchor'?"],
+    "unknown_robot_profile": ["did you mean 'fr3'?"],
+    "unknown_robot_frame": ["did you mean 'flange'?", "available frames: base, flange, elbow, knife_mount, fr3_link0"],
+    "no_robot_frame": ["declare the robot first: 'robot arm = fr3'"],
+    "undefined_mode": ["did you mean 'down'?"],
+    "import_unknown_name": ["did you mean 'keeper'?"],
+    "import_cycle_two_files": ["import_cycle_two_files.vm -> ", "imports/cycle_partner.vm -> ",
+                               "which imports "],
+    "import_cycle_three_files": ["imports/ring_a.vm -> ", "imports/ring_b.vm -> "],
+    "duplicate_param": ["first defined here"],
+    "robot_twice": ["first declared here"],
+    "several_errors": ["must be a stiffness [N/m]", "did you mean 'home'?", "undefined mode 'dwn'"],
+    "syntax_missing_value": ["line 6 ends with '='"],
+    "syntax_chained_comparison": ["comparisons do not chain"],
+    "wrong_dimension_angle_coordinate": ["for a coordinate in [1]"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(SAYS))
+def test_messages(name):
+    path = CHECK / f"{name}.vm"
+    text = "\n\n".join(d.render() for d in check(path).diagnostics)
+    for expected in SAYS[name]:
+        assert expected in text, f"{name}: {expected!r} not in\n{text}"
+
+
 def test_every_code_is_exercised():
     from_fixtures = {code for path in CASES for code, _, _ in expectations(path)}
     assert set(NOT_FROM_FIXTURES) <= set(CODES)
@@ -162,6 +202,11 @@ def test_unusable_files(tmp_path):
             assert (diag.span.line, diag.span.col) == (1, 1)
         else:
             assert diag.span is None
+
+
+def test_every_exception_is_tested_here(tmp_path):
+    written = {code for _, code in _unusable_inputs(tmp_path).values()}
+    assert set(NOT_FROM_FIXTURES) <= written | {"E703", "E705"}
 
 
 def test_bom_is_ignored(tmp_path):

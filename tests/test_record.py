@@ -418,7 +418,10 @@ def test_timelines_and_row_counts(run, recording):
     assert rows["/series/wrench/force_norm"]["rows"] == ns
     assert rows["/cycles/F_avg"]["rows"] == len(cycles)
     assert {"sim_time", "cycle"} <= rows["/cycles/F_avg"]["timelines"]
-    assert rows["/mechanism/forces/k1"]["rows"] == n3
+    for p in ROBOT_POINTS:  # resultant virtual force at every robot point
+        assert rows[f"/mechanism/forces/{p}"]["rows"] == n3
+    assert {k for k in rows if k.startswith("/mechanism/forces/")} == {
+        f"/mechanism/forces/{p}" for p in ROBOT_POINTS}
     assert rows["/mechanism/points/p1"]["static"]  # colour, radius, frame
 
 

@@ -162,6 +162,29 @@ def cmd_run(args) -> int:
     return result.exit_code
 
 
+def cmd_replay(args) -> int:
+    from .record.replay import ReplayError, replay, screenshot
+
+    try:
+        if args.screenshot:
+            w, h = (int(v) for v in args.window_size.lower().split("x"))
+            print(screenshot(args.recording, args.screenshot, (w, h)))
+            return EXIT_OK
+        url, viewer = replay(args.recording, web=args.web, port=args.port, bind=args.bind)
+    except ReplayError as exc:
+        print(f"vmdsl replay: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except ValueError:
+        raise UsageError(f"--window-size needs WxH, got {args.window_size!r}") from None
+    if url:
+        print("serving until Ctrl-C", flush=True)
+    try:
+        return viewer.wait()
+    except KeyboardInterrupt:
+        viewer.stop()
+        return EXIT_OK
+
+
 def _check_only(args):
     from .checker import check
     from .diagnostics import render_all
@@ -225,7 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=parse_duration, default=20.0, help="simulated time, e.g. 20s (default 20 s)")
     p.add_argument("--out", help="output folder (default runs/<mechanism name>)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
-    p.add_argument("--live", action="store_true", help="stream to a rerun viewer while running")
+    p.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
+                   help="stream to a rerun viewer while running: spawn one, or connect to URL")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
     p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
     p.set_defaults(func=cmd_simulate)
@@ -243,6 +267,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="libfranka's real-time kernel check (ignore for franky-sim)")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("replay", help="open a recording (.rrd) in the rerun viewer")
+    p.add_argument("recording", metavar="FILE", help="a .rrd written by vmdsl simulate or vmdsl run")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on localhost and print its address")
+    p.add_argument("--port", type=int, default=9090, help="web viewer port (default 9090)")
+    p.add_argument("--bind", default="127.0.0.1", help="web viewer address (default 127.0.0.1)")
+    p.add_argument("--screenshot", metavar="PNG", help="render the recording headless into PNG and exit")
+    p.add_argument("--window-size", default="1400x800", help="screenshot size WxH")
+    p.set_defaults(func=cmd_replay)
     return parser
 
 

@@ -67,7 +67,7 @@ def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record
             from .record import write_recording
 
             files["recording"] = write_recording(
-                out / "recording.rrd", log, layout_of(mech), mech.profile.name if mech.profile else "",
+                out / "recording.rrd", log, layout_of(mech), mech.profile,
                 shapes=shapes, cycles=cycles_for_recording(metrics))
         except Exception as exc:  # the recording is a convenience; the data is already saved
             (announce or sys.stderr).write(f"warning: no recording written: {type(exc).__name__}: {exc}\n")

@@ -12,7 +12,7 @@ from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
 from . import nodes as n
-from .diagnostics import Diagnostic, DiagnosticError, did_you_mean
+from .diagnostics import Diagnostic, DiagnosticError
 from .source import Source, Span
 from .units import UNIT_PATTERN, UNITS
 
@@ -141,7 +141,8 @@ def _suggest_unit(word: str) -> str | None:
         if part in ("*", "/") or atom in UNITS:
             fixed.append(part)
             continue
-        close = _split_units(atom) or next(iter(difflib.get_close_matches(atom, list(UNITS), n=1, cutoff=0.6)), None)
+        close = _split_units(atom) or next(iter(difflib.get_close_matches(atom, list(UNITS), n=1, cutoff=0.6)),
+                                           None)
         if close is None:
             lowered = {u.lower(): u for u in UNITS}
             close = lowered.get(atom.lower())
@@ -427,11 +428,16 @@ class _Build(Transformer):
     def bind(self, meta, ch):
         return n.Bind(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
 
+    def dotted(self, meta, ch):
+        return (".".join(str(t) for t in ch), self.src.span(ch[0].start_pos, ch[-1].end_pos))
+
     def enable(self, meta, ch):
-        return n.Toggle(self._span(meta), True, str(ch[0]), self._t(ch[0]))
+        name, span = ch[0]
+        return n.Toggle(self._span(meta), True, name, span)
 
     def disable(self, meta, ch):
-        return n.Toggle(self._span(meta), False, str(ch[0]), self._t(ch[0]))
+        name, span = ch[0]
+        return n.Toggle(self._span(meta), False, name, span)
 
     def switch_stmt(self, meta, ch):
         source, target, guard, rest = ch[0], ch[1], ch[2], ch[3:]

@@ -72,13 +72,14 @@ class Progress:
 
 
 def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir: Path | None = None,
-             record: bool = True, live: bool = False, cut_mode: str | None = None,
+             record: bool = True, live: bool | str = False, cut_mode: str | None = None,
              progress: TextIO | None = None, meta: dict | None = None) -> SimResult:
     """Run ``mech`` (a compiled :class:`vmdsl.runtime.Mechanism`) for ``duration`` [s] on
     ``scene`` (a :class:`vmdsl.sim.scene.Scene`; ignored without a robot). ``cut_mode``
     names the cutting phase for the metrics (default: a mode called ``cut``, if any).
     Writes outputs to ``out_dir`` when given. Never raises for a physical fault: the result
-    says what happened and keeps everything logged up to it."""
+    says what happened and keeps everything logged up to it. ``live``: stream to a rerun
+    viewer while running (True spawns one; a string is the URL of a running viewer)."""
     if mech.profile is None:
         result = _simulate_virtual(mech, duration, progress)
     else:
@@ -173,7 +174,8 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
     s_tau = sl["tau"]
     step, pstep, fill, new_row = mech.step, plant.step, gather.run, log.new_row
     q, dq, applied = plant.q, plant.dq, plant.applied_torque
-    streamer = _live_stream(mech, log, scene) if live else None
+    streamer = _live_stream(mech, log, scene, live) if live else None
+    sent = 0
     bar = Progress(duration, stream)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
     t_ctrl = t_phys = t_log = 0.0
@@ -200,6 +202,9 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
             t_phys += d - c
             if streamer is not None:
                 streamer.push(t, row)
+                while sent < len(ctx.events):
+                    streamer.event(ctx.events[sent].to_dict())
+                    sent += 1
             if k % 200 == 0:
                 bar.update(t, f"mode {ctx.mode}")
     except PlantFault as fault:
@@ -286,11 +291,13 @@ def _simulate_virtual(mech, duration, stream) -> SimResult:
     return SimResult(status, reason, message, log, k * dt, time.perf_counter() - wall0)
 
 
-def _live_stream(mech, log, scene):
+def _live_stream(mech, log, scene, live):
+    """A live feed to a rerun viewer: spawned (``live`` True or "spawn") or at a URL."""
     from .outputs import layout_of
     from .record.live import LiveStream
 
-    return LiveStream(layout_of(mech), log.groups, profile=mech.profile, shapes=scene.shapes())
+    where = {"spawn": True} if live in (True, "spawn") else {"connect": live}
+    return LiveStream(layout_of(mech), log.groups, profile=mech.profile, shapes=scene.shapes(), **where)
 
 
 def summary_table(result: SimResult, mech) -> str:

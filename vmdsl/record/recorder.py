@@ -1308,8 +1308,8 @@ class _Writer:
                 if f"element/{e.name}/force_vec" in self.log}
         forces = {e.name: self._force_magnitude(e, vecs) for e in ended}
         self.force_scale = _nanmax([f for f in forces.values() if f is not None])
-        self.arrow_scale = 0.0
-        vmax = _nanmax([forces[name] for name in vecs])
+        resultants = self._resultants(vecs)
+        vmax = _nanmax([np.sqrt(np.einsum("ij,ij->i", v, v)) for v in resultants.values()])
         self.arrow_scale = ARROW_LENGTH / vmax if vmax > 0 else 0.0
         if self.scales is not None:
             self.force_scale, self.arrow_scale = self.scales
@@ -1329,8 +1329,10 @@ class _Writer:
                 segment_column(a, b),
                 scalar_column("LineStrips3D", "colors", force_colors(mag, self.force_scale)),
             ])
-            if e.name in vecs and self.arrow_scale > 0 and self.opts.arrows:
-                self._arrows(e, vecs[e.name], a, b)
+        if self.arrow_scale > 0 and self.opts.arrows:
+            for name, vec in resultants.items():
+                if name in pos:
+                    self._arrow(name, pos[name], vec)
 
     def _force_magnitude(self, e: ElementSpec, vecs: dict) -> np.ndarray | None:
         """|force| of ``e`` at the 3D samples [N]."""
@@ -1341,32 +1343,32 @@ class _Writer:
             return np.abs(np.asarray(self.log[f"element/{e.name}/force"])[self.i3])
         return None
 
-    def _arrows(self, e: ElementSpec, vec: np.ndarray, a: np.ndarray, b: np.ndarray) -> None:
-        """Arrows at the robot ends of ``e``: the force on the first end, its reaction on the
-        second, scaled so the longest arrow of the run is :data:`ARROW_LENGTH`."""
-        rr = self.rr
+    def _resultants(self, vecs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Robot point -> total virtual force on it at the 3D samples [N]: ``force_vec`` of
+        every element whose first end it is, minus that of every element whose second end
+        it is (the reaction)."""
         kinds = {p.name: p.kind for p in self.layout.points}
-        origins, vectors = [], []
-        if kinds.get(e.ends[0]) == "robot":
-            origins.append(a)
-            vectors.append(vec * self.arrow_scale)
-        if kinds.get(e.ends[1]) == "robot":
-            origins.append(b)
-            vectors.append(-vec * self.arrow_scale)
-        if not origins:
-            return
-        entity = entity_path("/mechanism/forces", e.name)
-        k = len(origins)
+        out: dict[str, np.ndarray] = {}
+        for e in self.layout.elements:
+            if e.ends is None or e.name not in vecs:
+                continue
+            for end, sign in ((e.ends[0], 1.0), (e.ends[1], -1.0)):
+                if kinds.get(end) == "robot":
+                    v = np.nan_to_num(vecs[e.name]) * sign
+                    out[end] = out[end] + v if end in out else v
+        return out
+
+    def _arrow(self, point: str, origin: np.ndarray, vec: np.ndarray) -> None:
+        """The resultant force at a robot point as an arrow, scaled so the longest arrow of
+        the run is :data:`ARROW_LENGTH`."""
+        entity = entity_path("/mechanism/forces", point)
         if self.statics:
             self.static_cols(entity, static_columns(
-                "Arrows3D", colors=pack_rgba(np.array([(255, 230, 80, 255)] * k)),
-                radii=[0.003] * k),
+                "Arrows3D", colors=pack_rgba(np.array([(255, 230, 80, 255)])), radii=[0.003]),
                 self.frame())
-        o = np.stack(origins, axis=1)
-        v = np.stack(vectors, axis=1)
         self.send(entity, [self.times3], [
-            _fixed_multi("Arrows3D", "origins", o),
-            _fixed_multi("Arrows3D", "vectors", v),
+            fixed_column("Arrows3D", "origins", origin),
+            fixed_column("Arrows3D", "vectors", vec * self.arrow_scale),
         ])
 
     # -- time series ----------------------------------------------------------------------
@@ -1608,16 +1610,6 @@ def _crossing_colors(count: int) -> np.ndarray:
     c = np.tile(np.array([[120, 140, 190, 200]]), (count, 1))
     c[-1] = (255, 150, 30, 255)
     return pack_rgba(c)
-
-
-def _fixed_multi(archetype: str, component: str, values: np.ndarray) -> _Column:
-    """``values`` (n, k, d): k fixed-size vectors per row."""
-    desc, typ = _spec(archetype, component)
-    fsl = typ.value_type
-    n, k = values.shape[:2]
-    inner = pa.FixedSizeListArray.from_arrays(
-        pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1)), type=fsl)
-    return _Column(desc, pa.ListArray.from_arrays(_offsets(n, k), inner, type=typ))
 
 
 def _quat_from_z(direction: np.ndarray) -> np.ndarray:
