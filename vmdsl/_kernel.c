@@ -879,8 +879,67 @@ static PyTypeObject GatherType = {
     .tp_methods = Gather_methods,
 };
 
+/* limit_torque(cmd, applied, tau_max, step_max) -> -1, or the index of a non-finite command.
+ * applied <- applied + clip(clip(cmd, +-tau_max) - applied, +-step_max), in place: what a robot's
+ * torque interface does to a command (magnitude limit, then rate limit per tick). */
+static PyObject *kernel_limit_torque(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 4) { PyErr_SetString(PyExc_TypeError, "limit_torque(cmd, applied, tau_max, step_max)"); return NULL; }
+    Py_buffer b[4];
+    int got = 0;
+    for (; got < 4; got++)
+        if (PyObject_GetBuffer(args[got], &b[got], got == 1 ? PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE : PyBUF_C_CONTIGUOUS) < 0)
+            break;
+    PyObject *result = NULL;
+    if (got == 4) {
+        const Py_ssize_t n = b[1].len / (Py_ssize_t)sizeof(double);
+        if (b[0].len / 8 < n || b[2].len / 8 < n || b[3].len / 8 < n) {
+            PyErr_SetString(PyExc_ValueError, "limit_torque: arrays of different lengths");
+        } else {
+            const double *cmd = b[0].buf, *tmax = b[2].buf, *smax = b[3].buf;
+            double *out = b[1].buf;
+            long bad = -1;
+            for (Py_ssize_t i = 0; i < n && bad < 0; i++)
+                if (!isfinite(cmd[i])) bad = (long)i;
+            for (Py_ssize_t i = 0; i < n && bad < 0; i++) {  /* all or nothing */
+                double c = cmd[i];
+                if (c > tmax[i]) c = tmax[i]; else if (c < -tmax[i]) c = -tmax[i];
+                double d = c - out[i];
+                if (d > smax[i]) d = smax[i]; else if (d < -smax[i]) d = -smax[i];
+                out[i] += d;
+            }
+            result = PyLong_FromLong(bad);
+        }
+    }
+    for (int i = 0; i < got; i++) PyBuffer_Release(&b[i]);
+    return result;
+}
+
+/* out_of_range(q, dq, q_lower, q_upper, dq_max) -> -1, or the first joint outside (NaN counts) */
+static PyObject *kernel_out_of_range(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 5) { PyErr_SetString(PyExc_TypeError, "out_of_range(q, dq, q_lower, q_upper, dq_max)"); return NULL; }
+    Py_buffer b[5];
+    int got = 0;
+    for (; got < 5; got++)
+        if (PyObject_GetBuffer(args[got], &b[got], PyBUF_C_CONTIGUOUS) < 0) break;
+    PyObject *result = NULL;
+    if (got == 5) {
+        const Py_ssize_t n = b[0].len / (Py_ssize_t)sizeof(double);
+        const double *q = b[0].buf, *dq = b[1].buf, *lo = b[2].buf, *hi = b[3].buf, *vm = b[4].buf;
+        long bad = -1;
+        for (Py_ssize_t i = 0; i < n && bad < 0; i++)
+            if (!(lo[i] <= q[i] && q[i] <= hi[i] && -vm[i] <= dq[i] && dq[i] <= vm[i])) bad = (long)i;
+        result = PyLong_FromLong(bad);
+    }
+    for (int i = 0; i < got; i++) PyBuffer_Release(&b[i]);
+    return result;
+}
+
 static PyMethodDef module_methods[] = {
     {"law", kernel_law, METH_VARARGS, "law(type, kdim, z, zdot, params) -> (F, dF/dz, dF/dzdot, energy)"},
+    {"limit_torque", (PyCFunction)(void (*)(void))kernel_limit_torque, METH_FASTCALL,
+     "limit_torque(cmd, applied, tau_max, step_max) -> -1 or the index of a non-finite command"},
+    {"out_of_range", (PyCFunction)(void (*)(void))kernel_out_of_range, METH_FASTCALL,
+     "out_of_range(q, dq, q_lower, q_upper, dq_max) -> -1 or the first joint out of range"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -56,8 +56,26 @@ def rpy_matrix(roll: float, pitch: float, yaw: float):
     )
 
 
-@dataclass(frozen=True)
-class RobotProfile:
+class _NamedFrames:
+    """Frame lookup shared by profiles and frame tables (``frames`` aliases + URDF ``links``)."""
+
+    frames: dict
+    links: tuple
+
+    def frame_names(self) -> list[str]:
+        """Names usable as ``<robot>.<name>`` in a .vm file: aliases, then URDF links."""
+        return list(self.frames) + [ln for ln in self.links if ln not in self.frames]
+
+    def frame_spec(self, name: str) -> FrameSpec | None:
+        if name in self.frames:
+            return self.frames[name]
+        if name in self.links:
+            return FrameSpec(name, name)
+        return None
+
+
+@dataclass(frozen=True, eq=False)
+class RobotProfile(_NamedFrames):
     """Everything vmdsl knows about one robot. Arrays are per controlled joint, in order."""
 
     name: str
@@ -85,17 +103,6 @@ class RobotProfile:
     @property
     def nq(self) -> int:
         return len(self.joint_names)
-
-    def frame_names(self) -> list[str]:
-        """Names usable as ``<robot>.<name>`` in a .vm file: aliases, then URDF links."""
-        return list(self.frames) + [ln for ln in self.links if ln not in self.frames]
-
-    def frame_spec(self, name: str) -> FrameSpec | None:
-        if name in self.frames:
-            return self.frames[name]
-        if name in self.links:
-            return FrameSpec(name, name)
-        return None
 
     def pin_model(self):
         """The reduced pinocchio model (locked joints removed), built once per profile."""
@@ -187,20 +194,12 @@ def frame_table(name_or_path: str | os.PathLike) -> "FrameTable":
 
 
 @dataclass(frozen=True)
-class FrameTable:
+class FrameTable(_NamedFrames):
+    """The frames of a robot, without its dynamics: what the checker needs."""
+
     name: str
     frames: dict
     links: tuple
-
-    def frame_names(self) -> list[str]:
-        return list(self.frames) + [ln for ln in self.links if ln not in self.frames]
-
-    def frame_spec(self, name: str) -> FrameSpec | None:
-        if name in self.frames:
-            return self.frames[name]
-        if name in self.links:
-            return FrameSpec(name, name)
-        return None
 
 
 @functools.lru_cache(maxsize=None)
