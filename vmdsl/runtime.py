@@ -122,6 +122,7 @@ class Mechanism:
         self.component_names = [c.name for c in program.components]
         self.mode_names = list(program.mode_names)
         self._checks = self._argument_checks()
+        self._actions = self._compile_actions()
         self._log_plans: dict[int, tuple] = {}
 
     # ------------------------------------------------------------ construction
@@ -138,6 +139,13 @@ class Mechanism:
         select = np.array(p.select, dtype=np.int32)
         support = np.ascontiguousarray(p.support, dtype=np.int32).reshape(-1)
         return lay, nodes, laws, masses, sw, comps, select, support
+
+    def _compile_actions(self):
+        """Per switch rule: its actions as (kind, target, value closure or None)."""
+        from .evaluate import compile_expr
+
+        return [[(a.kind, a.target, compile_expr(a.value, self.program.env) if a.value is not None else None)
+                 for a in sw.actions] for sw in self.program.switches]
 
     def _argument_checks(self):
         """Closures validating component arguments and masses whenever parameters change."""
@@ -286,25 +294,23 @@ class Mechanism:
         self._enter_mode(ctx, target)
         changed = False
         p.env.cur = ctx
-        from .evaluate import compile_expr
-
-        for action in sw.actions:
-            if action.kind == "shift":
-                d = compile_expr(action.value, p.env)()
-                s = ctx.shifts[action.target]
-                ctx.shifts[action.target] = (s[0] + d[0], s[1] + d[1], s[2] + d[2])
+        for kind, target, value in self._actions[k]:
+            if kind == "shift":
+                d = value()
+                s = ctx.shifts[target]
+                ctx.shifts[target] = (s[0] + d[0], s[1] + d[1], s[2] + d[2])
                 changed = True
-            elif action.kind == "set":
-                value = compile_expr(action.value, p.env)()
-                param = self.mech.params[action.target]
+            elif kind == "set":
+                v = value()
+                param = self.mech.params[target]
                 if param.lower is not None:
-                    value = min(max(value, param.lower), param.upper)
-                ctx.params[action.target] = value
+                    v = min(max(v, param.lower), param.upper)
+                ctx.params[target] = v
                 changed = True
-            elif action.kind in ("enable", "disable"):
-                buf[lay["enabled"] + self.component_names.index(action.target)] = 1.0 if action.kind == "enable" else 0.0
-            elif action.kind == "count":
-                buf[lay["counters"] + self.mech.counters.index(action.target)] += 1
+            elif kind in ("enable", "disable"):
+                buf[lay["enabled"] + self.component_names.index(target)] = 1.0 if kind == "enable" else 0.0
+            elif kind == "count":
+                buf[lay["counters"] + self.mech.counters.index(target)] += 1
         p.env.cur = None
         if changed:
             self.refresh(ctx)
@@ -360,9 +366,6 @@ class Mechanism:
     def stored_energy(self, ctx: Context) -> float:
         """Potential energy stored in the enabled springs now [J]."""
         return float(self.kernel.stored_energy(ctx.buf))
-
-    def events(self, ctx: Context) -> list[SwitchEvent]:
-        return list(ctx.events)
 
     # ------------------------------------------------------------ logging (RunLog columns)
 
