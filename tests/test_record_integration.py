@@ -78,12 +78,16 @@ def test_replay_web_serves_the_recording(simulated):
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=10) as resp:
             assert resp.status == 200
     finally:
-        proc.terminate()
+        proc.terminate()  # vmdsl replay stops its viewer on SIGTERM
         try:
-            proc.wait(timeout=10)
+            proc.wait(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
-    subprocess.run(["pkill", "-f", f"--web-viewer-port {port}"], check=False)
+    time.sleep(0.5)
+    left = subprocess.run(["pgrep", "-f", "--", f"--web-viewer-port {port}"], capture_output=True, text=True)
+    if left.stdout.strip():
+        subprocess.run(["pkill", "-f", "--", f"--web-viewer-port {port}"], check=False)
+    assert not left.stdout.strip(), "the rerun viewer outlived `vmdsl replay`"
 
 
 def test_replay_of_a_missing_file_is_an_error(tmp_path):

@@ -178,11 +178,18 @@ def cmd_replay(args) -> int:
         raise UsageError(f"--window-size needs WxH, got {args.window_size!r}") from None
     if url:
         print("serving until Ctrl-C", flush=True)
+    import signal
+
+    def stop(signum, frame):  # SIGTERM too: never leave the viewer running without us
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, stop)
     try:
         return viewer.wait()
     except KeyboardInterrupt:
-        viewer.stop()
         return EXIT_OK
+    finally:
+        viewer.stop()
 
 
 def _check_only(args):
