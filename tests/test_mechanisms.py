@@ -88,3 +88,12 @@ def _knife_pose(mech):
     spec = mech.profile.frames["knife_mount"]
     M = data.oMf[model.getFrameId(spec.link)]
     return M.rotation @ spec.rotation(), M.rotation @ np.array(spec.xyz) + M.translation
+
+
+def test_a_library_template_may_use_templates_its_file_imports():
+    """main.vm imports `pair` from mid.vm, whose body uses `pull`, which mid.vm imports from
+    base.vm (main.vm never names it)."""
+    from conftest import FIXTURES
+
+    mech = vmdsl.compile(FIXTURES / "compile" / "nested" / "main.vm")
+    assert mech.component_names == ["x.p.s", "x.d"]

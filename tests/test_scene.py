@@ -485,19 +485,45 @@ def test_sensor_measures_board_contact(tare):
     assert np.allclose(plant.wrench[3:], np.cross(r, f), atol=0.1)
 
 
-def test_external_knife_wrench_is_felt(scene):
+@pytest.mark.parametrize("sensor_filter, steps, felt", [
+    ("mean", 10, 1.0),    # applied over the whole 10 ms window: read in full
+    ("mean", 1, 0.1),     # one 1 ms step of ten: the window mean reads a tenth of it
+    ("sample", 1, 1.0),   # instantaneous output: the last step's wrench
+])
+def test_external_knife_wrench_is_felt(sensor_filter, steps, felt):
     plant = Plant(load_scene("rock_chop", {"sensor.tare": "gravity", "sensor.force_noise": 0.0,
-                                           "sensor.torque_noise": 0.0}))
-    for _ in range(9):
+                                           "sensor.torque_noise": 0.0,
+                                           "sensor.filter": sensor_filter}))
+    for _ in range(10 - steps):
         plant.step(np.zeros(7))
     tip = plant.knife_tip_position()
-    plant.apply_knife_wrench([3.0, 0.0, 0.0], point=tip)
-    plant.step(np.zeros(7))
+    for _ in range(steps):
+        plant.apply_knife_wrench([3.0, 0.0, 0.0], point=tip)
+        plant.step(np.zeros(7))
     assert plant.wrench_fresh
-    assert plant.wrench[:3] == pytest.approx([3.0, 0.0, 0.0], abs=0.1)
-    expect = np.cross(tip - plant.wrist_position(), [3.0, 0.0, 0.0])
+    assert plant.wrench[:3] == pytest.approx([3.0 * felt, 0.0, 0.0], abs=0.1 * felt)
+    expect = np.cross(tip - plant.wrist_position(), [3.0 * felt, 0.0, 0.0])
     assert plant.wrench[3:] == pytest.approx(expect, abs=0.01)
     assert not plant.data.xfrc_applied.any()  # one step only
+
+
+def test_sensor_mean_filter_averages_the_window(scene):
+    """With the default ``mean`` filter each 100 Hz sample is the mean of the ten 1 ms
+    wrenches of its window (MuJoCo's sensor of every physics step), so an impact shorter than
+    the window is spread over it, as on a real F/T sensor."""
+    plant = Plant(load_scene("rock_chop", {"sensor.force_noise": 0.0, "sensor.torque_noise": 0.0,
+                                           "sensor.tare": "none"}))
+    assert plant.scene.sensor.filter == "mean"
+    raw = []  # MuJoCo's wrist force of each physics step, sensor axes (link on knife)
+    for _ in range(10):
+        plant.apply_knife_wrench([0.0, 0.0, 2.0 + len(raw)])
+        plant.step(np.zeros(7))
+        raw.append(plant.data.sensordata[:3].copy())
+    assert plant.wrench_fresh
+    rot = plant.data.site_xmat[plant._site["wrist"]].reshape(3, 3)
+    assert np.allclose(plant.wrench[:3], -rot @ np.mean(raw, axis=0), atol=1e-12)
+    weight = plant.model.body_mass[plant.knife_body] * 9.81
+    assert plant.wrench[2] == pytest.approx(6.5 - weight, abs=0.3)  # mean of 2..11 N, up
 
 
 # ------------------------------------------------------------------------------------------

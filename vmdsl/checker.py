@@ -101,6 +101,8 @@ class Checker:
         self.instances: dict[str, Instance] = {}
         self.use_stack: list[str] = []
         self.by_name: dict[str, tuple[str, object]] = {}  # qualified name -> (kind, checked decl)
+        # id(template) -> the templates its own file defines or imports (for uses inside it)
+        self.template_env: dict[int, dict[str, n.TemplateDecl]] = {}
         self.pending_warnings: list[tuple[str, str, Span]] = []  # reported when there is no error
         self.unresolved: set[str] = set()  # names of failed imports: their uses are not reported again
 
@@ -235,6 +237,7 @@ class Checker:
         for sub in module.items:
             if isinstance(sub, (n.TemplateDecl, n.ParamDecl, n.LetDecl)):
                 exports[sub.name] = sub
+        self.file_templates(module, set())
         # imports of the imported file: only what its templates need is reachable (closed)
         for name, span in item.names:
             sub = exports.get(name)
@@ -257,6 +260,31 @@ class Checker:
                 self.declare(scope, name, Sym("template", name, sub, scope), span)
             else:
                 self.declare(scope, name, Sym("param", name, sub, scope), span)
+
+    def file_templates(self, module: n.Module, seen: set) -> dict[str, n.TemplateDecl]:
+        """The templates a file can use: its own and those it imports (recursively); each of its
+        templates remembers them, so a library's template may use the templates it imports.
+        Errors in those files are reported when they are checked on their own."""
+        key = module.source.path.resolve() if module.source.path else id(module)
+        if key in seen:
+            return {}
+        seen.add(key)
+        visible = {sub.name: sub for sub in module.items if isinstance(sub, n.TemplateDecl)}
+        quiet = Loader(Reporter())
+        for sub in module.items:
+            if not isinstance(sub, n.Import):
+                continue
+            path, display = Loader.resolve_import(module.source, sub.path)
+            other = quiet.load(path, display) if path.is_file() else None
+            if other is None:
+                continue
+            theirs = self.file_templates(other, seen)
+            for name, _span in sub.names:
+                if name in theirs:
+                    visible.setdefault(name, theirs[name])
+        for tmpl in visible.values():
+            self.template_env.setdefault(id(tmpl), visible)
+        return visible
 
     @staticmethod
     def import_cycle(path: Path, display: str, span: Span, stack: list) -> list | None:
@@ -666,7 +694,7 @@ class Checker:
             return None
         spec.check(args, coord, lambda msg, arg: self.error(
             "E301", f"{node.category} '{node.name}': {msg}", self.arg_span(node, spec, arg)))
-        if ends is not None and ends[0] == ends[1]:
+        if ends is not None and ends[0] == ends[1] and not scope.dry:  # placeholders all look alike
             self.pending_warnings.append(("W101", f"{node.category} '{node.name}' connects '{ends[0]}' to itself: "
                                           f"its coordinate is always zero, so it has no effect", span))
         comp = ir.ComponentDef(sym.name, node.category, node.kind, spec, args, coord, ends, node.span)
@@ -773,7 +801,13 @@ class Checker:
     def decl_instance(self, sym: Sym):
         node: n.UseDecl = sym.node
         scope = sym.scope
-        tsym = self.lookup(node.template, scope) if scope is self.globals else self.lookup(node.template, self.globals)
+        tsym = None
+        if scope.template is not None:  # inside a template: what its own file can see first
+            inner = self.template_env.get(id(scope.template), {}).get(node.template)
+            if inner is not None:
+                tsym = Sym("template", node.template, inner, self.globals)
+        if tsym is None:
+            tsym = self.lookup(node.template, self.globals)
         if tsym is None and node.template in self.unresolved:  # the import failed, and said so
             return None
         if tsym is None or tsym.kind != "template":

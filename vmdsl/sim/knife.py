@@ -42,7 +42,8 @@ class Field:
     """One key of a TOML schema.
 
     default: value used when the file omits the key (None: the key is required);
-    kind: ``float`` | ``int`` | ``str`` | ``bool`` | ``vec2`` | ``vec3``;
+    kind: ``float`` | ``int`` | ``str`` | ``bool`` | ``vec2`` | ``vec3`` | ``floats`` (a list of
+    any length);
     doc: one line with the unit, shown in error messages;
     check: optional ``value -> error message or None``.
     """
@@ -102,14 +103,14 @@ def coerce(where: str, key: str, field: Field, value: object) -> object:
         if not isinstance(value, bool):
             raise bad("must be true or false")
         out = value
-    elif kind in ("vec2", "vec3"):
-        n = int(kind[-1])
+    elif kind in ("vec2", "vec3", "floats"):
+        n = None if kind == "floats" else int(kind[-1])
         if (
             not isinstance(value, (list, tuple, np.ndarray))
-            or len(value) != n
+            or (n is not None and len(value) != n)
             or any(isinstance(x, bool) or not isinstance(x, (int, float, np.number)) for x in value)
         ):
-            raise bad(f"must be a list of {n} numbers")
+            raise bad(f"must be a list of {n} numbers" if n else "must be a list of numbers")
         out = tuple(float(x) for x in value)
         if not all(math.isfinite(x) for x in out):
             raise bad("must be finite")

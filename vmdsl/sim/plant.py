@@ -10,7 +10,10 @@ Semantics, matching the real arm's torque interface:
   body): exact for the modelled masses, applied at the joints (so the wrist sensor still feels
   the knife's weight), outside the user torque limits, and free of per-tick Python work. The
   real arm does the same with its model plus the configured end-effector load.
-- The wrist sensor samples every ``1 / sensor.rate`` s and holds the sample in between.
+- The wrist sensor outputs a sample every ``1 / sensor.rate`` s and holds it in between. With
+  ``sensor.filter = "mean"`` (default) a sample is the mean of the wrench over the physics
+  steps of its window, as the anti-aliasing decimation of a real F/T sensor delivers it;
+  ``"sample"`` takes the last physics step only.
 
     plant = Plant(load_scene("rock_chop"), seed=0)
     plant.reset()                      # automatic start pose
@@ -83,7 +86,7 @@ class BladeContact:
 @dataclass
 class PlantState:
     """Everything needed to restart a plant exactly (MuJoCo integration state, torque rate
-    limiter, sensor hold, sensor noise generator)."""
+    limiter, sensor hold and window sum, sensor noise generator)."""
 
     mj_state: np.ndarray
     tick: int
@@ -93,6 +96,8 @@ class PlantState:
     rng_state: dict
     noise: np.ndarray
     noise_next: int
+    window_sum: np.ndarray | None = None
+    window_steps: int = 0
 
 
 # --------------------------------------------------------------------------------------------
@@ -191,6 +196,12 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
 
     _add_knife(spec, scene, link_body)
     _add_world(spec, scene)
+    # The wrist F/T sensor: MuJoCo evaluates these every physics step (the knife body's
+    # interaction with the knife link, at the wrist site, site axes).
+    for name, kind in (("wrist_force", mujoco.mjtSensor.mjSENS_FORCE),
+                       ("wrist_torque", mujoco.mjtSensor.mjSENS_TORQUE)):
+        spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                        objname="wrist")
     for body in spec.bodies:
         if body.name != "world":
             body.gravcomp = 1.0
@@ -317,7 +328,6 @@ class Plant:
         self.knife_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "knife")
         self._edge_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "knife_edge")
         self._board_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "board_contact")
-        self._root = int(m.body_rootid[self.knife_body])
         self._tool_mass = float(m.body_mass[self.knife_body])
 
         p = self.profile
@@ -337,6 +347,11 @@ class Plant:
 
         sensor = scene.sensor
         self._sample_every = int(round(1.0 / (sensor.rate * self.dt)))
+        adr = int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "wrist_force")])
+        self._ft = self.data.sensordata[adr:adr + 6]  # view: force, torque (site axes)
+        self._mean = sensor.filter == "mean"
+        self._window_sum = np.zeros(6)
+        self._window_steps = 0
         self._force_noise = sensor.force_noise
         self._torque_noise = sensor.torque_noise
         self._tare = sensor.tare
@@ -392,7 +407,9 @@ class Plant:
         self._kin_tick = 0
         self._bias[:] = self._weight_wrench_sensor() if self._tare == "reset" else 0.0
         self._bias_list = self._bias.tolist()
-        self._sample()
+        self._window_sum[:] = 0.0
+        self._window_steps = 0
+        self._sample()  # the state at reset (mj_forward evaluated the sensor)
         self.check()
 
     def get_state(self) -> PlantState:
@@ -402,7 +419,8 @@ class Plant:
         mujoco.mj_getState(self.model, self.data, buf, mujoco.mjtState.mjSTATE_INTEGRATION)
         return PlantState(buf, self._tick, self.data.ctrl.copy(), self._wrench.copy(),
                           self.wrench_fresh, self._rng.bit_generator.state,
-                          self._noise.copy(), self._noise_next)
+                          self._noise.copy(), self._noise_next, self._window_sum.copy(),
+                          self._window_steps)
 
     def set_state(self, state: PlantState) -> None:
         """Restore a state from :meth:`get_state` (of a plant of the same scene)."""
@@ -415,6 +433,12 @@ class Plant:
         self._rng.bit_generator.state = state.rng_state
         self._noise = state.noise.copy()
         self._noise_next = state.noise_next
+        if state.window_sum is None:
+            self._window_sum[:] = 0.0
+            self._window_steps = 0
+        else:
+            self._window_sum[:] = state.window_sum
+            self._window_steps = state.window_steps
         self._fault = None
         mujoco.mj_forward(self.model, self.data)
         self._kin_tick = self._tick
@@ -451,9 +475,14 @@ class Plant:
         model, data = self.model, self.data
         if self._substeps == 1:
             mujoco.mj_step(model, data)
+            if self._mean:
+                self._window_sum += self._ft
         else:
             for _ in range(self._substeps):
                 mujoco.mj_step(model, data)
+                if self._mean:
+                    self._window_sum += self._ft
+        self._window_steps += self._substeps
         self._tick += 1
         if self._tick % self._sample_every == 0:
             self._sample()  # before clearing xfrc_applied: the sensor feels it
@@ -533,30 +562,38 @@ class Plant:
         return np.concatenate([rot.T @ w[:3], rot.T @ w[3:]])
 
     def _sample(self) -> None:
-        """Take a sensor sample from the last physics step: the wrench the knife exerts on the
-        wrist (= minus the wrench the wrist applies to the knife), at the wrist point, minus
-        the tare, plus noise; world axes. (Isotropic noise has the same law in sensor and
-        world axes; the tare is a constant in sensor axes, rotated here.) Plain floats: this
-        runs at 100 Hz inside the 1 kHz loop."""
+        """Output a sensor sample: the wrench the knife exerts on the wrist (= minus the
+        wrench the wrist applies to the knife), at the wrist point, minus the tare, plus
+        noise; world axes. The wrench is the mean over the physics steps since the last
+        sample (``filter = "mean"``) or that of the last step (``"sample"``, and at reset),
+        taken in sensor axes (as the sensor measures it) and rotated to the world with the
+        current pose. (Isotropic noise has the same law in sensor and world axes; the tare is
+        a constant in sensor axes, rotated here.) Plain floats: this runs at 100 Hz inside
+        the 1 kHz loop."""
         d = self.data
-        mujoco.mj_rnePostConstraint(self.model, d)
-        # link -> knife wrench (torque, force) about the c-frame origin, world axes
-        t0, t1, t2, f0, f1, f2 = d.cfrc_int[self.knife_body].tolist()
-        c = d.subtree_com[self._root].tolist()
-        p = d.site_xpos[self._site_wrist].tolist()
-        r0, r1, r2 = c[0] - p[0], c[1] - p[1], c[2] - p[2]
-        f0, f1, f2 = -f0, -f1, -f2  # knife -> wrist
-        w = [f0, f1, f2, r1 * f2 - r2 * f1 - t0, r2 * f0 - r0 * f2 - t1, r0 * f1 - r1 * f0 - t2]
+        if self._mean and self._window_steps:
+            s = (self._window_sum / self._window_steps).tolist()
+        else:
+            s = self._ft.tolist()
+        self._window_sum[:] = 0.0
+        self._window_steps = 0
+        # MuJoCo's force/torque sensors give the link -> knife wrench in site axes; the
+        # output convention is knife -> wrist, world axes. The reset tare is a constant in
+        # sensor axes.
+        if self._tare == "reset":
+            b = self._bias_list
+            s = [-a - c for a, c in zip(s, b)]
+        else:
+            s = [-a for a in s]
+        rot = d.site_xmat[self._site_wrist].tolist()  # row-major 3x3, site to world
+        w = [0.0] * 6
+        for i in range(3):
+            r0, r1, r2 = rot[3 * i:3 * i + 3]
+            w[i] = r0 * s[0] + r1 * s[1] + r2 * s[2]
+            w[3 + i] = r0 * s[3] + r1 * s[4] + r2 * s[5]
         if self._tare == "gravity":
             g = self._weight_wrench_world().tolist()
-            w = [a - b for a, b in zip(w, g)]
-        elif self._tare == "reset":
-            m = d.site_xmat[self._site_wrist].tolist()  # row-major 3x3
-            b = self._bias_list
-            for i in range(3):
-                row = m[3 * i:3 * i + 3]
-                w[i] -= row[0] * b[0] + row[1] * b[1] + row[2] * b[2]
-                w[3 + i] -= row[0] * b[3] + row[1] * b[4] + row[2] * b[5]
+            w = [a - c for a, c in zip(w, g)]
         k = self._noise_next
         if k == len(self._noise):
             self._refill_noise()

@@ -36,6 +36,7 @@ from vmdsl.sim.knife import (
 REPO_SCENES = Path(__file__).resolve().parent.parent.parent / "robots" / "scenes"
 
 TARE_MODES = ("reset", "gravity", "none")
+SENSOR_FILTERS = ("mean", "sample")
 INTEGRATORS = ("euler", "implicitfast", "implicit")
 
 
@@ -70,12 +71,17 @@ SCENE_SCHEMA: dict[str, Field] = {
     "start.tilt": Field(0.05, "float", "start pose: tip below heel, about knife x [rad]"),
     "start.clearance": Field(0.02, "float", "start pose: edge above food top [m]", positive),
     "start.yaw": Field(0.0, "float", "start pose: knife heading about world z; 0 tip to +y, pi tip to -y [rad]"),
+    "start.seed": Field((), "floats", "start pose: IK seed posture, one angle per joint [rad]; "
+                        "empty: the profile's q_start turned towards the target"),
     "sensor.rate": Field(100.0, "float", "wrist F/T sample rate [Hz]", positive),
     "sensor.force_noise": Field(0.1, "float", "force noise std per axis [N]", nonnegative),
     "sensor.torque_noise": Field(0.005, "float", "torque noise std per axis [N*m]",
                                  nonnegative),
     "sensor.tare": Field("reset", "str", "bias removal: reset | gravity | none",
                          _one_of(TARE_MODES)),
+    "sensor.filter": Field("mean", "str", "each output sample: mean over its sample window "
+                           "(a real F/T sensor's decimation) | sample (instantaneous)",
+                           _one_of(SENSOR_FILTERS)),
     "physics.timestep": Field(0.001, "float", "MuJoCo timestep [s]", _at_most_1ms),
     "physics.control_period": Field(0.001, "float", "each command is held this long [s]",
                                     positive),
@@ -132,12 +138,15 @@ class FoodRegion:
 
 @dataclass(frozen=True)
 class SensorSpec:
-    """Wrist F/T sensor: rate [Hz], noise std per axis [N] and [N*m], tare mode."""
+    """Wrist F/T sensor: rate [Hz], noise std per axis [N] and [N*m], tare mode, and the
+    output filter: ``mean`` (each sample is the mean over the physics steps of its window,
+    like the anti-aliasing decimation of a real sensor) or ``sample`` (instantaneous)."""
 
     rate: float
     force_noise: float
     torque_noise: float
     tare: str
+    filter: str = "mean"
 
 
 @dataclass(frozen=True)
@@ -168,11 +177,13 @@ class ContactSpec:
 class StartSpec:
     """Start pose request: tilt [rad] (tip below heel), clearance [m] of the lowest edge point
     above the food region's top, yaw [rad] heading of the knife about world z (0: tip towards
-    +y, pi: tip towards -y)."""
+    +y, pi: tip towards -y), seed: joint angles [rad] the inverse kinematics starts from and
+    is pulled towards (it picks the arm's redundant posture; empty: the profile's q_start)."""
 
     tilt: float
     clearance: float
     yaw: float = 0.0
+    seed: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -341,7 +352,7 @@ def _build(path: Path, v: dict, profile: RobotProfile, knife: Knife) -> Scene:
             f"multiple of physics.timestep = {physics.timestep} s"
         )
     sensor = SensorSpec(v["sensor.rate"], v["sensor.force_noise"], v["sensor.torque_noise"],
-                        v["sensor.tare"])
+                        v["sensor.tare"], v["sensor.filter"])
     period_ticks = 1.0 / (sensor.rate * physics.control_period)
     if abs(period_ticks - round(period_ticks)) > 1e-6 or round(period_ticks) < 1:
         raise SceneError(
@@ -375,7 +386,7 @@ def _build(path: Path, v: dict, profile: RobotProfile, knife: Knife) -> Scene:
         board=board,
         food=food,
         slice_x0=v["slice.x0"],
-        start=StartSpec(v["start.tilt"], v["start.clearance"], v["start.yaw"]),
+        start=StartSpec(v["start.tilt"], v["start.clearance"], v["start.yaw"], v["start.seed"]),
         sensor=sensor,
         physics=physics,
         contact=ContactSpec(v["contact.friction"], v["contact.solref"], v["contact.solimp"],

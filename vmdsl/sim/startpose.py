@@ -89,13 +89,19 @@ def start_target(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
 def start_pose(profile: RobotProfile, scene: Scene, *, tol: float = 1e-10,
                max_iter: int = 300) -> np.ndarray:
     """Joint positions [rad] reaching :func:`start_target`, found by damped least squares
-    from ``profile.q_start`` (base and last joint turned towards the target), with a
-    null-space pull towards that seed and joint ranges enforced (``LIMIT_MARGIN`` inside).
+    from ``start.seed`` if the scene gives one, else from ``profile.q_start`` (base and last
+    joint turned towards the target), with a null-space pull towards that seed and joint
+    ranges enforced (``LIMIT_MARGIN`` inside).
 
     tol: twist error norm to reach [m, rad]. Raises :class:`SceneError` if it cannot.
     """
     rot, pos = start_target(scene)
-    return solve_ik(profile, rot, pos, tol=tol, max_iter=max_iter)
+    seed = scene.start.seed
+    if seed and len(seed) != profile.nq:
+        raise SceneError(f"start.seed has {len(seed)} angles; robot {profile.name!r} has "
+                         f"{profile.nq} joints")
+    return solve_ik(profile, rot, pos, q_seed=np.array(seed) if seed else None, tol=tol,
+                    max_iter=max_iter)
 
 
 def solve_ik(profile: RobotProfile, rot: np.ndarray, pos: np.ndarray, *, q_seed=None,
