@@ -7,6 +7,8 @@ runs it) and the check alone in a warm process. Medians of repeated runs.
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -44,13 +46,24 @@ def main() -> None:
         path = Path(tmp) / "big.vm"
         path.write_text(text)
         cmd = [sys.executable, "-m", "vmdsl", "check", str(path)]
-        first = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        # the first run after installing: vmdsl's own modules compiled from source (a copy of
+        # the package without __pycache__, bytecode writing off); installed packages as usual
+        fresh = Path(tmp) / "fresh"
+        shutil.copytree(ROOT / "vmdsl", fresh / "vmdsl", ignore=shutil.ignore_patterns("__pycache__"))
+        shutil.copytree(ROOT / "robots", fresh / "robots")
+        cold_env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1",
+                        PYTHONPATH=os.pathsep.join([str(fresh), os.environ.get("PYTHONPATH", "")]))
+        warm_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        first = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=warm_env)
         assert first.returncode == 0, first.stdout + first.stderr
-        whole = []
+        whole, cold = [], []
         for _ in range(args.runs):
             a = time.perf_counter()
-            subprocess.run(cmd, capture_output=True, cwd=ROOT, check=True)
+            subprocess.run(cmd, capture_output=True, cwd=ROOT, check=True, env=warm_env)
             whole.append(time.perf_counter() - a)
+            a = time.perf_counter()
+            subprocess.run(cmd, capture_output=True, cwd=fresh, check=True, env=cold_env)
+            cold.append(time.perf_counter() - a)
         from vmdsl.checker import check
 
         check(path)
@@ -70,6 +83,8 @@ def main() -> None:
           f"{len(result.mechanism.masses)} virtual masses)")
     print(f"  whole command (new process): median {statistics.median(whole) * 1e3:.0f} ms "
           f"(python start-up alone {statistics.median(base) * 1e3:.0f} ms)")
+    print(f"  first run after install:     median {statistics.median(cold) * 1e3:.0f} ms "
+          f"(vmdsl's modules compiled from source, no .pyc yet)")
     print(f"  check only (warm process):   median {statistics.median(warm) * 1e3:.0f} ms")
 
 

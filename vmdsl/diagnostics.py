@@ -7,7 +7,6 @@ has a bad and a good example for each (a test keeps the two in step).
 
 from __future__ import annotations
 
-import difflib
 import json
 from dataclasses import dataclass, field
 from typing import Iterable
@@ -202,6 +201,8 @@ class Reporter:
 
 def did_you_mean(name: str, candidates: Iterable[str]) -> str | None:
     """``"did you mean 'x'?"`` for the closest candidate, or None."""
+    import difflib  # only when needed: it is slow to import
+
     matches = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)
     if not matches:
         lowered = {c.lower(): c for c in candidates}

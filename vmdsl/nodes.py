@@ -150,6 +150,10 @@ class Assign:
     name_span: Span
     value: Expr
 
+    @property
+    def span(self) -> Span:
+        return self.name_span.to(self.value.span)
+
 
 @dataclass(eq=False)
 class ParamSet(NamedStmt):
@@ -211,6 +215,11 @@ class TemplateParam:
     name_span: Span
     type: TypeSpec | None
     default: Expr | None
+
+    @property
+    def span(self) -> Span:
+        end = self.default or self.type
+        return self.name_span.to(end.span) if end is not None else self.name_span
 
 
 @dataclass(eq=False)

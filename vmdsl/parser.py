@@ -3,12 +3,11 @@
 
 from __future__ import annotations
 
-import difflib
 import functools
 import re
 from pathlib import Path
 
-from lark import Lark, Token, Transformer, v_args
+from lark import Lark, Token, Transformer
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
 
 from . import nodes as n
@@ -27,7 +26,9 @@ STATEMENT_KEYWORDS = (
 @functools.lru_cache(maxsize=1)
 def _parser() -> Lark:
     grammar = _GRAMMAR.read_text().replace("__UNIT__", UNIT_PATTERN.replace("/", "\\/"))
-    return Lark(grammar, parser="lalr", lexer="contextual", propagate_positions=True,
+    # keep_all_tokens instead of propagate_positions: the builder takes every node's extent
+    # from its first and last token, which is cheaper than lark's position propagation
+    return Lark(grammar, parser="lalr", lexer="contextual", keep_all_tokens=True,
                 maybe_placeholders=False, cache=True, start=["start", "value"])
 
 
@@ -134,6 +135,8 @@ def _is_unit(word: str) -> bool:
 def _suggest_unit(word: str) -> str | None:
     """``"did you mean 'N*s/m'?"`` for ``Ns/m``: each unknown factor of a unit expression run
     together (``Nm`` -> ``N*m``) or misspelt (``Deg`` -> ``deg``); None when nothing fits."""
+    import difflib  # only when needed: it is slow to import
+
     parts = re.split(r"([*/])", word)
     fixed = []
     for part in parts:
@@ -276,16 +279,66 @@ def _tok_span(source: Source, tok: Token) -> Span:
     return source.span(tok.start_pos, tok.end_pos)
 
 
-@v_args(meta=True)
+class _Initial:
+    """The ``initial`` marker of a mode statement, with its extent."""
+
+    def __init__(self, span):
+        self.span = span
+
+
+# terminals that carry content; every other token (keywords, punctuation) only marks extent
+_CONTENT = frozenset({"NAME", "NUMBER", "STRING", "UNIT", "BLANK"})
+
+
+class _Extent:
+    """Where a rule's tokens start and end (what lark's ``meta`` would give)."""
+
+    __slots__ = ("start_pos", "end_pos", "empty")
+
+    def __init__(self, start, end):
+        self.start_pos, self.end_pos, self.empty = start, end, start is None
+
+
+def _bounds(c, outer=None):
+    if isinstance(c, Token):
+        return (c.start_pos, c.end_pos) if c.start_pos is not None else None
+    if outer and id(c) in outer:  # a parenthesised expression: its extent includes ( )
+        return outer[id(c)]
+    span = getattr(c, "span", None)
+    if isinstance(span, Span):
+        return span.start, span.end
+    if isinstance(c, (list, tuple)):
+        first = last = None
+        for x in c:
+            b = _bounds(x, outer)
+            if b is not None:
+                first = b if first is None else first
+                last = b
+        return (first[0], last[1]) if first is not None else None
+    return None
+
+
 class _Build(Transformer):
     def __init__(self, source: Source):
         super().__init__()
         self.src = source
+        self.outer: dict[int, tuple[int, int]] = {}  # id(expression) -> extent with its parentheses
+
+    def _call_userfunc(self, tree, new_children=None):
+        children = tree.children if new_children is None else new_children
+        extent = _bounds(children, self.outer)
+        meta = _Extent(*extent) if extent else _Extent(None, None)
+        kept = [c for c in children if not isinstance(c, Token) or c.type in _CONTENT]
+        return getattr(self, tree.data)(meta, kept)
 
     def _span(self, meta) -> Span:
-        if getattr(meta, "empty", True):
+        if meta.empty:
             return self.src.span(0, 0)
         return self.src.span(meta.start_pos, meta.end_pos)
+
+    def atom(self, meta, ch):  # ( expr ): the expression keeps its span; its parent's includes ( )
+        self.outer[id(ch[0])] = (meta.start_pos, meta.end_pos)
+        return ch[0]
 
     def _t(self, tok: Token) -> Span:
         return _tok_span(self.src, tok)
@@ -413,10 +466,10 @@ class _Build(Transformer):
         return n.UseDecl(self._span(meta), str(ch[0]), self._t(ch[0]), str(ch[1]), self._t(ch[1]), tuple(args))
 
     def initial(self, meta, ch):
-        return True
+        return _Initial(self._span(meta))
 
     def mode_stmt(self, meta, ch):
-        initial = bool(ch) and ch[0] is True
+        initial = bool(ch) and isinstance(ch[0], _Initial)
         rest = ch[1:] if initial else ch
         name = rest[0]
         body = tuple(rest[1]) if len(rest) > 1 else ()

@@ -10,7 +10,6 @@ from __future__ import annotations
 import functools
 import importlib.util
 import os
-import sysconfig
 import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -332,6 +331,8 @@ def _locate_urdf(tab: dict, base: Path) -> tuple[Path, Path, tuple[Path, ...]]:
 
 
 def _cmeel_share() -> Path | None:
+    import sysconfig  # only when needed: it is slow to import
+
     for key in ("purelib", "platlib"):
         share = Path(sysconfig.get_paths()[key]) / "cmeel.prefix" / "share"
         if share.is_dir():

@@ -45,10 +45,12 @@ class RollingPhase:
     """The contact during one complete cutting phase (rows in the cutting mode, up to the
     cut -> raise switch). Lengths along the blade [m] (spine-frame y), times [s].
 
-    s_first / s_last: contact position at the first and last touching row; travel =
-    s_first - s_last (> 0: towards the heel); heelward: fraction of the contact's path
-    (sum of |ds| between consecutive touching rows) that went towards the heel; touching:
-    fraction of the phase's rows after the first touch that touch; t_touch: first touch."""
+    s_first / s_tip / s_last: contact position at the first touching row, furthest towards
+    the tip (a blade still rocking forward when the cut starts reaches it a little after the
+    first touch), and at the last touching row; travel = s_tip - s_last, the roll towards
+    the heel; heelward: fraction of the contact's path from s_tip on (sum of |ds| between
+    consecutive touching rows) that went towards the heel; touching: fraction of the rows
+    from the first touch on that touch; t_touch: first touch."""
 
     index: int
     t_start: float
@@ -56,6 +58,7 @@ class RollingPhase:
     t_touch: float
     n_touching: int
     s_first: float
+    s_tip: float
     s_last: float
     travel: float
     heelward: float
@@ -114,18 +117,19 @@ def rolling_phases(log, scene, cut_mode: int, tol: float = CONTACT_TOL) -> list[
         rows = np.flatnonzero(touch)
         if not len(rows):
             out.append(RollingPhase(i, float(t[a]), float(t[b - 1]), math.nan, 0, math.nan,
-                                    math.nan, math.nan, math.nan, 0.0))
+                                    math.nan, math.nan, math.nan, math.nan, 0.0))
             continue
         s = track.s[a:b]
         first, last = rows[0], rows[-1]
-        both = touch[1:] & touch[:-1]
-        ds = np.diff(s)[both]
+        tip = rows[int(np.argmax(s[rows]))]
+        both = (touch[1:] & touch[:-1])[tip:]
+        ds = np.diff(s[tip:])[both]
         path = float(np.abs(ds).sum())
         heelward = float(-ds[ds < 0].sum() / path) if path > 0 else math.nan
         out.append(RollingPhase(
             index=i, t_start=float(t[a]), t_end=float(t[b - 1]), t_touch=float(t[a + first]),
-            n_touching=int(len(rows)), s_first=float(s[first]), s_last=float(s[last]),
-            travel=float(s[first] - s[last]), heelward=heelward,
+            n_touching=int(len(rows)), s_first=float(s[first]), s_tip=float(s[tip]),
+            s_last=float(s[last]), travel=float(s[tip] - s[last]), heelward=heelward,
             touching=float(touch[first:].mean()),
         ))
     return out
