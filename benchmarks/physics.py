@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from vmdsl.sim import Plant, load_scene, start_pose
-from vmdsl.sim.startpose import solve_ik, start_target, tilt_rotation
+from vmdsl.sim.startpose import solve_ik, start_target, tilt_rotation, yaw_rotation
 
 
 def batches(fn, n: int, repeats: int) -> list[float]:
@@ -39,7 +39,7 @@ def pressed(plant: Plant, depth: float = 0.0005) -> np.ndarray:
     rot, pos = start_target(scene)
     pos = pos.copy()
     pos[2] -= scene.food.top - scene.board.top + scene.start.clearance + depth
-    plant.reset(solve_ik(scene.profile, rot, pos))
+    plant.reset(solve_ik(scene.profile, rot, pos, q_seed=start_pose(scene.profile, scene)))
     jac = plant.site_jacobian("knife_frame")
     tau = jac[:3].T @ np.array([0.0, 0.0, -20.0])
     for _ in range(300):
@@ -54,14 +54,16 @@ def rolling_step_times(plant: Plant, seconds: float) -> list[float]:
     plant.reset()
     yc, zc = k.belly_center
     center_k = np.array([0.0, yc, zc + scene.spine_offset()])
+    heading = yaw_rotation(scene.start.yaw)  # the knife's y axis (to the tip) in the world
+    along = heading[:, 1]
     y0 = plant.knife_frame()[1][1]
-    c0 = np.array([scene.slice_x0, y0 + yc, scene.board.top + k.belly_radius])
+    c0 = np.array([scene.slice_x0, y0 + yc * along[1], scene.board.top + k.belly_radius])
     times = []
     for _ in range(int(seconds / plant.dt)):
         t = plant.time
         theta = 0.17 + 0.25 * math.sin(math.pi * t)
-        rot_ref = tilt_rotation(theta)
-        center = c0 + [0.0, k.belly_radius * theta, -0.015 * min(1.0, t / 0.5)]
+        rot_ref = heading @ tilt_rotation(theta)
+        center = c0 + k.belly_radius * theta * along + [0.0, 0.0, -0.015 * min(1.0, t / 0.5)]
         pos_ref = center - rot_ref @ center_k
         rot, pos = plant.knife_frame()
         jac = plant.site_jacobian("knife_frame")

@@ -22,6 +22,11 @@ import pinocchio as pin
 # plus the choices of that file (elbow spring) [SI units].
 PARAMS = dict(k1=30.0, sigma1=10.0, c1=1.0, k2=130.0, sigma2=25.0, c2=2.0, k_ori=800.0, sigma_ori=50.0,
               c_ori=10.0, k_elbow=50.0, c_elbow=5.0)
+# rock_chop.vm's knife frame (the paper's "end effector" p1..p6 are given in): the profile's
+# knife_mount moved along its own axes by KNIFE_FRAME_XYZ [m] and turned about its x axis by
+# KNIFE_FRAME_ROT_X [rad] (`arm.knife_mount * move(0, 0, -70 mm) * rot_x(0.06)`).
+KNIFE_FRAME_XYZ = (0.0, 0.0, -0.07)
+KNIFE_FRAME_ROT_X = 0.06
 KNIFE_POINTS = {  # in the knife frame [m] (Table 5 caption)
     "p1": (0.0, 0.2, 0.05), "p2": (0.0, -0.2, 0.05),
     "p3": (0.0, 0.5, 0.0), "p4": (0.0, -0.5, 0.0), "p5": (0.0, 0.0, 0.5), "p6": (0.0, 0.0, -0.5),
@@ -42,6 +47,7 @@ class RockChopReference:
         link = self.model.getFrameId(knife_link)
         parent = self.model.frames[link]
         mount = parent.placement * pin.SE3(pin.rpy.rpyToMatrix(*knife_rpy), np.array(knife_xyz, dtype=float))
+        mount = mount * pin.SE3(pin.rpy.rpyToMatrix(KNIFE_FRAME_ROT_X, 0.0, 0.0), np.array(KNIFE_FRAME_XYZ))
         self.frames = {}
         for name, local in KNIFE_POINTS.items():
             M = mount * pin.SE3(np.eye(3), np.array(local))
@@ -87,7 +93,7 @@ class RockChopController(RockChopReference):
     semi-implicit Euler, the two switch rules, the slice advance."""
 
     def __init__(self, *args, x0=0.45, thickness=0.003, r21=(0.43, -0.1), r22=(0.63, 0.4), pa_z=-0.1,
-                 delta1=0.01, delta2=0.2, tau=0.1, kb=2000.0, m=0.1, dt=0.001, **kw):
+                 delta1=0.01, delta2=0.2, tau=0.1, kb=5000.0, m=0.1, dt=0.001, **kw):
         super().__init__(*args, **kw)
         self.x0, self.thickness, self.r21, self.r22 = x0, thickness, np.array(r21), np.array(r22)
         self.pa_z, self.delta1, self.delta2, self.dt, self.m = pa_z, delta1, delta2, dt, m

@@ -34,8 +34,11 @@ def test_reach_converges_to_its_target(tmp_path):
 
 
 def test_rock_chop_runs_without_faults(tmp_path):
-    r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "3s",
-                "--out", str(tmp_path), "--no-record")
+    """franky-sim has neither board nor knife, so each cut pulls the arm down through where the
+    board would be. With the paper's slow set (pb follows r2 with tau = 0.5 s) that stays within
+    the limits for seconds."""
+    r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--params", "slow",
+                "--duration", "3s", "--out", str(tmp_path), "--no-record")
     assert r.returncode == 0, r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert len(log) > 2500 and np.all(np.isfinite(log["tau"][:-1]))
@@ -69,6 +72,17 @@ def test_nan_from_a_parameter_override_stops_safely(tmp_path):
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert 100 < len(log) < 5000
     assert (tmp_path / "recording.rrd").exists()
+
+
+def test_rock_chop_without_a_board_stops_at_the_velocity_limit(tmp_path):
+    """The default set (tau = 0.1 s) with nothing to cut into: the arm speeds up towards the
+    cut reference under the missing board until a joint passes 90% of its speed limit; the
+    loop stops it, keeps the log, and says so."""
+    r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "4s",
+                "--out", str(tmp_path))
+    assert r.returncode == 13 and "joint_velocity_limit" in r.stderr, r.stderr
+    log = RunLog.load(tmp_path / "timeseries.parquet")
+    assert 500 < len(log) < 4000 and (tmp_path / "recording.rrd").exists()
 
 
 def test_rock_chop_from_its_profile_pose_is_refused(tmp_path):

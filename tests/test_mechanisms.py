@@ -66,7 +66,8 @@ def test_parameter_sets_match_the_paper(name):
 
 
 def test_points_match_the_paper():
-    """p1..p6 of Table 5 in the knife frame [m]."""
+    """p1..p6 of Table 5 in the knife frame [m] (the knife mount moved and turned as the file
+    says, tests/reference_rock_chop.KNIFE_FRAME_XYZ and KNIFE_FRAME_ROT_X)."""
     import numpy as np
 
     mech = vmdsl.compile(MECHANISMS / "rock_chop.vm")
@@ -86,8 +87,12 @@ def _knife_pose(mech):
     data = model.createData()
     pin.framesForwardKinematics(model, data, mech.profile.q_start)
     spec = mech.profile.frames["knife_mount"]
+    from reference_rock_chop import KNIFE_FRAME_ROT_X, KNIFE_FRAME_XYZ
+
     M = data.oMf[model.getFrameId(spec.link)]
-    return M.rotation @ spec.rotation(), M.rotation @ np.array(spec.xyz) + M.translation
+    mount = M.rotation @ spec.rotation()
+    R = mount @ pin.rpy.rpyToMatrix(KNIFE_FRAME_ROT_X, 0.0, 0.0)
+    return R, M.rotation @ np.array(spec.xyz) + M.translation + mount @ np.array(KNIFE_FRAME_XYZ)
 
 
 def test_a_library_template_may_use_templates_its_file_imports():

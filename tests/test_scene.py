@@ -26,7 +26,7 @@ from vmdsl.sim import (
     start_target,
 )
 from vmdsl.sim.knife import belly_radius_range, box_mass, plate_mass
-from vmdsl.sim.startpose import LIMIT_MARGIN, tilt_rotation
+from vmdsl.sim.startpose import LIMIT_MARGIN, tilt_rotation, yaw_rotation
 
 KNIVES = ["knife1", "knife2"]
 
@@ -51,7 +51,7 @@ def test_bundled_scenes_load():
     assert a.knife.name == "knife1" and b.knife.name == "knife2"
     assert a.profile.name == "fr3"
     assert 0.02 <= a.board.top <= 0.03
-    assert 0.4 <= a.slice_x0 <= 0.5
+    assert 0.3 <= a.slice_x0 <= 0.5
     assert a.physics.timestep <= 0.001 and a.physics.control_period == pytest.approx(0.001)
     assert a.sensor.rate == 100.0 and a.sensor.force_noise == pytest.approx(0.1)
 
@@ -68,7 +68,7 @@ def test_scene_by_path(scene):
         ({"knife": "knife2"}, lambda s: s.knife.name == "knife2"),
         ({"knife.blade.belly_radius": 0.25}, lambda s: s.knife.belly_radius == 0.25),
         ({"sensor.tare": "gravity"}, lambda s: s.sensor.tare == "gravity"),
-        ({"food.center": [0.46, 0.6]}, lambda s: s.food.center == (0.46, 0.6)),
+        ({"food.center": [0.46, 0.35]}, lambda s: s.food.center == (0.46, 0.35)),
         ({"board.height_offset": 0.02}, lambda s: s.food.bottom == pytest.approx(0.045)),
     ],
 )
@@ -92,7 +92,7 @@ def test_overrides(overrides, check):
         ({"sensor.tare": "zero"}, ["must be one of 'reset', 'gravity', 'none'"]),
         ({"board.size": [0.3, 0.5]}, ["list of 3 numbers"]),
         ({"food.center": [0.9, 0.55]}, ["must lie on the board"]),
-        ({"slice.x0": 0.8}, ["off the board", "valid: 0.300 .. 0.600"]),
+        ({"slice.x0": 0.8}, ["off the board", "valid: 0.350 .. 0.650"]),
         ({"knife": "knife9"}, ["no knife 'knife9'", "available: knife1, knife2"]),
         ({"robot": "nao"}, ["no robot profile 'nao'"]),
         ({"knife.blade.belly_radius": 0.9}, ["valid: 0.1081 <= belly_radius < 0.4618"]),
@@ -539,8 +539,10 @@ def _rock(scene, theta_lo, theta_hi, period=2.0, duration=6.0, press=0.015):
     k = scene.knife
     yc, zc = k.belly_center
     center_k = np.array([0.0, yc, zc + scene.spine_offset()])
+    heading = yaw_rotation(scene.start.yaw)  # the knife's y axis (to the tip) in the world
+    along = heading[:, 1]
     _, p0 = plant.knife_frame()
-    c0 = np.array([scene.slice_x0, p0[1] + yc, scene.board.top + k.belly_radius])
+    c0 = np.array([scene.slice_x0, p0[1] + yc * along[1], scene.board.top + k.belly_radius])
     kl, kr = 2000.0, 60.0
     dl, dr = 2 * math.sqrt(2.0 * kl), 2 * math.sqrt(0.05 * kr)
     rows = []
@@ -548,8 +550,9 @@ def _rock(scene, theta_lo, theta_hi, period=2.0, duration=6.0, press=0.015):
         t = plant.time
         theta = 0.5 * (theta_lo + theta_hi) + 0.5 * (theta_hi - theta_lo) * math.sin(
             2 * math.pi * t / period)
-        rot_ref = tilt_rotation(theta)
-        center = c0 + np.array([0.0, k.belly_radius * theta, -press * min(1.0, t / 0.5)])
+        rot_ref = heading @ tilt_rotation(theta)
+        center = c0 + k.belly_radius * theta * along + np.array([0.0, 0.0,
+                                                                 -press * min(1.0, t / 0.5)])
         pos_ref = center - rot_ref @ center_k
         rot, pos = plant.knife_frame()
         jac = plant.site_jacobian("knife_frame")
@@ -562,7 +565,7 @@ def _rock(scene, theta_lo, theta_hi, period=2.0, duration=6.0, press=0.015):
         plant.step(jac[:3].T @ f + jac[3:].T @ m - 0.5 * plant.dq)
         y_axis = rot[:, 1]
         c = plant.blade_contact()
-        rows.append((t, math.atan2(-y_axis[2], y_axis[1]), c.in_contact, c.point_knife[1],
+        rows.append((t, math.atan2(-y_axis[2], y_axis @ along), c.in_contact, c.point_knife[1],
                      c.point[1], c.normal_force))
     return np.array(rows)
 
@@ -639,7 +642,7 @@ def _lowest_edge_z(plant):
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(x=st.floats(0.37, 0.47), y=st.floats(0.40, 0.66), offset=st.floats(0.0, 0.04),
+@given(x=st.floats(0.41, 0.52), y=st.floats(0.10, 0.40), offset=st.floats(0.0, 0.04),
        knife=st.sampled_from(KNIVES))
 def test_start_pose_follows_the_food(x, y, offset, knife):
     scene = load_scene("rock_chop", {"food.center": [x, y], "slice.x0": x - 0.045,

@@ -132,7 +132,8 @@ class SimServer:
         cmd = [sys.executable, "-u", "-m", "vmdsl.hardware.simserver", "--hostname", host]
         cmd += ["--parent-pid", str(os.getpid())]
         if self.q0 is not None:
-            cmd += ["--q0", ",".join(repr(v) for v in self.q0)]
+            # one argument: a first angle like -0.3 would otherwise read as an option
+            cmd += ["--q0=" + ",".join(repr(float(v)) for v in self.q0)]
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(
             [str(_REPO_ROOT)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]

@@ -24,29 +24,35 @@ from vmdsl.sim.plant import (
     build_spec,
     pinocchio_model,
 )
+from vmdsl.sim.rolling import ContactTrack, RollingPhase, edge_contact, edge_contact_track, rolling_phases
 from vmdsl.sim.scene import Scene, available_scenes, load_scene, scene_keys
 from vmdsl.sim.startpose import knife_frame_model, solve_ik, start_pose, start_target
 
 __all__ = [
     "BladeContact",
+    "ContactTrack",
     "CuttingMetrics",
     "Knife",
     "MetricsError",
     "Plant",
     "PlantFault",
     "PlantState",
+    "RollingPhase",
     "Scene",
     "SceneError",
     "available_knives",
     "available_scenes",
     "build_spec",
     "cutting_metrics",
+    "edge_contact",
+    "edge_contact_track",
     "format_summary",
     "knife_frame_model",
     "pinocchio_model",
     "load_knife",
     "load_scene",
     "poincare_crossings",
+    "rolling_phases",
     "scene_keys",
     "section_crossings",
     "solve_ik",

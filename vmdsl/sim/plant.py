@@ -211,7 +211,7 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     opt.integrator = _INTEGRATOR[scene.physics.integrator]
     opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # report NaN, do not hide it
     if scene.physics.integrator == "euler":
-        # Joint damping explicitly: h * b / (M + armature) < 2e-3 here, so the implicit
+        # Joint damping explicitly: h * b / (M + armature) < 3e-3 here, so the implicit
         # damping factorisation (1.5 us a step) buys nothing.
         opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return spec
@@ -476,12 +476,12 @@ class Plant:
         if self._substeps == 1:
             mujoco.mj_step(model, data)
             if self._mean:
-                self._window_sum += self._ft
+                np.add(self._window_sum, self._ft, out=self._window_sum)
         else:
             for _ in range(self._substeps):
                 mujoco.mj_step(model, data)
                 if self._mean:
-                    self._window_sum += self._ft
+                    np.add(self._window_sum, self._ft, out=self._window_sum)
         self._window_steps += self._substeps
         self._tick += 1
         if self._tick % self._sample_every == 0:
