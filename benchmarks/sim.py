@@ -20,6 +20,52 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 
+def replay_controller(mech, scene, log) -> float:
+    """Wall time [s] of mech.step over the logged joint states (same switches)."""
+    ctx = mech.new_context(log["q"][0].copy())
+    q, dq, t = log["q"].copy(), log["dq"].copy(), log["t"].copy()
+    a = time.perf_counter()
+    for k in range(len(t)):
+        mech.step(ctx, t[k], q[k], dq[k])
+    return time.perf_counter() - a
+
+
+def replay_physics(mech, scene, log) -> float:
+    """Wall time [s] of plant.step with the logged commands from the same start."""
+    from vmdsl.sim.plant import Plant
+
+    plant = Plant(scene, seed=0)
+    plant.reset(log["q"][0].copy())
+    cmds = log["tau_cmd"].copy()
+    a = time.perf_counter()
+    for k in range(len(cmds) - 1):
+        plant.step(cmds[k])
+    return time.perf_counter() - a
+
+
+def replay_logging(mech, scene, log) -> float:
+    """Wall time [s] of filling the rows (the C gathers) for the whole run."""
+    from vmdsl.simulate import log_groups, mechanism_pieces, row_gather
+    from vmdsl.runlog import RunLog
+    from vmdsl.sim.plant import Plant
+
+    plant = Plant(scene, seed=0)
+    ctx = mech.new_context(log["q"][0].copy())
+    out = RunLog(log_groups(mech, True), capacity=len(log))
+    sl, nq, data = out.slices, mech.profile.nq, plant.data
+    fill = row_gather([data.qpos, data.qvel, ctx.buf, plant.wrench],
+                      [(-1, 0, sl["t"].start, 1), (0, 0, sl["q"].start, nq), (1, 0, sl["dq"].start, nq),
+                       (2, mech.lay["tau"], sl["tau_cmd"].start, nq), (3, 0, sl["wrench"].start, 6)]
+                      + mechanism_pieces(mech, 2, sl)).run
+    applied = row_gather([data.ctrl], [(0, 0, sl["tau"].start, nq)]).run
+    table = out.data
+    a = time.perf_counter()
+    for k in range(len(log)):
+        fill(table, k, 0.0)
+        applied(table, k, 0.0)
+    return time.perf_counter() - a
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=20.0)
@@ -36,26 +82,25 @@ def main() -> None:
     mech = vmdsl.compile(ROOT / "mechanisms" / "rock_chop.vm", overrides=[f"x0={scene.slice_x0!r} m"])
     runs = []
     for _ in range(args.repeat):
-        result = simulate(mech, scene, args.duration, seed=0)
-        runs.append(result)
+        runs.append(simulate(mech, scene, args.duration, seed=0))
     ticks = len(runs[0].log)
-
-    def med(key):
-        return statistics.median(r.timing[key] for r in runs) / ticks * 1e6  # [us/tick]
-
     rtf = statistics.median(r.realtime_factor for r in runs)
     wall = statistics.median(r.wall for r in runs)
-    loop = {k: med(k) for k in ("controller", "physics", "logging")}
-    total = sum(loop.values())
     print(f"rock chop, scene {scene.name}, {args.duration:g} s simulated, {ticks} ticks, "
           f"{runs[0].metrics.n_cycles if runs[0].metrics else 0} cycles, status {runs[0].status}")
     print(f"real-time factor (controller + physics, time series in memory): {rtf:.1f}x "
-          f"(median of {args.repeat}, loop wall {wall:.2f} s)")
-    print(f"{'per tick [us]':<28} {'median':>8} {'share':>7}")
-    for key, value in loop.items():
+          f"(median of {args.repeat}, loop wall {wall:.2f} s = {wall / ticks * 1e6:.1f} us/tick)")
+
+    # the shares: replay the first run's inputs through each part alone
+    split = {name: statistics.median(f(mech, scene, runs[0].log) for _ in range(args.repeat)) / ticks * 1e6
+             for name, f in (("controller", replay_controller), ("physics", replay_physics),
+                             ("logging", replay_logging))}
+    total = sum(split.values())
+    print(f"{'each part alone [us/tick]':<28} {'median':>8} {'share':>7}")
+    for key, value in split.items():
         print(f"  {key:<26} {value:8.2f} {value / total:7.1%}")
-    print(f"  {'loop total':<26} {total:8.2f}")
-    print(f"after the loop: wrist/knife kinematics {med('post'):.2f} us/tick")
+    print(f"after the loop: wrist/knife kinematics {statistics.median(r.timing['post'] for r in runs) / ticks * 1e6:.2f}"
+          f" us/tick (not in the real-time factor)")
 
     try:
         from vmdsl.record import write_recording

@@ -529,6 +529,53 @@ static int chol_solve(double *A, double *b, int n) {
     return 1;
 }
 
+/* Apply the summed law force F (and its stiffness Kz, damping Dz) on one coordinate: tau and the
+ * virtual generalised force get -Jz^T F, the virtual block of the implicit matrix
+ * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side). */
+static void apply_coordinate(const Kernel *K, const int *nd, const double *Jz, const double *F, const double *Kz,
+                             const double *Dz, double *tau, double *rhs, double *A, const double *v) {
+    const int *L = K->layout;
+    const int nq = L[L_NQ], nv = L[L_NV], N = nq + nv;
+    const int dim = nd[1], r0 = nd[8], r1 = nd[9], v0 = nd[10], v1 = nd[11];
+    for (int k = r0; k < r1; k++) {
+        double s = 0.0;
+        for (int r = 0; r < dim; r++) s += Jz[r * N + k] * F[r];
+        tau[k] -= s;
+    }
+    if (v1 <= v0) return;
+    const double h = K->h;
+    for (int k = v0; k < v1; k++) {
+        double s = 0.0;
+        for (int r = 0; r < dim; r++) s += Jz[r * N + k] * F[r];
+        rhs[k - nq] -= s;
+    }
+    for (int ci = v0; ci < v1; ci++) {
+        double ti[3] = {0, 0, 0}, si[3] = {0, 0, 0};
+        int any = 0;
+        for (int r = 0; r < dim; r++) {
+            const double ji = Jz[r * N + ci];
+            if (ji == 0.0) continue;
+            any = 1;
+            for (int s = 0; s < dim; s++) {
+                ti[s] += ji * Kz[r * dim + s];
+                si[s] += ji * Dz[r * dim + s];
+            }
+        }
+        if (!any) continue;
+        const int i = ci - nq;
+        for (int cj = v0; cj < v1; cj++) {
+            double kij = 0.0, dij = 0.0;
+            for (int s = 0; s < dim; s++) {
+                kij += ti[s] * Jz[s * N + cj];
+                dij += si[s] * Jz[s * N + cj];
+            }
+            if (kij == 0.0 && dij == 0.0) continue;
+            A[i * nv + cj - nq] += h * dij + h * h * kij;
+            rhs[i] -= h * kij * v[cj - nq];  /* the -h K v term */
+        }
+    }
+}
+
 static void finish(Kernel *K, double *buf, const double *dq) {
     const int *L = K->layout;
     const int nq = L[L_NQ], nv = L[L_NV], N = nq + nv;
@@ -540,21 +587,33 @@ static void finish(Kernel *K, double *buf, const double *dq) {
     memset(A, 0, sizeof(double) * nv * nv);
     memset(rhs, 0, sizeof(double) * nv);  /* generalised force on the virtual DoFs */
     double F[3], dFz[9], dFv[9], Ft[3], zd[3], Kz[9], Dz[9];
+    /* components on the same coordinate (a spring and its damper) are adjacent: their rate is
+       computed once and their summed force is applied through one Jacobian product */
+    const int *group = NULL;
+    const double *gJ = NULL;
+    double Gt[3], GK[9], GD[9];
+    int gactive = 0;
     for (int c = 0; c < L[L_NCOMP]; c++) {
         const int *cm = K->comps + c * CW;
         double *o = out + cm[1];
         memset(o, 0, sizeof(double) * OUTW);
         if (cm[3] == 0) continue;
         const int *nd = K->nodes + K->laws[cm[2] * LW + 2] * NW;
-        const int dim = nd[1], r0 = nd[8], r1 = nd[9], v0 = nd[10], v1 = nd[11];
+        const int dim = nd[1];
         const double *z = V + nd[5], *Jz = nd[6] >= 0 ? JB + nd[6] : NULL;
-        for (int r = 0; r < dim; r++) {
-            double s = 0.0;
-            if (Jz) {
-                for (int k = r0; k < r1; k++) s += Jz[r * N + k] * dq[k];
-                for (int k = v0; k < v1; k++) s += Jz[r * N + k] * v[k - nq];
+        if (nd != group) {
+            if (gactive) apply_coordinate(K, group, gJ, Gt, GK, GD, tau, rhs, A, v);
+            group = nd, gJ = Jz, gactive = 0;
+            memset(Gt, 0, sizeof(Gt)); memset(GK, 0, sizeof(GK)); memset(GD, 0, sizeof(GD));
+            const int r0 = nd[8], r1 = nd[9], v0 = nd[10], v1 = nd[11];
+            for (int r = 0; r < dim; r++) {
+                double s = 0.0;
+                if (Jz) {
+                    for (int k = r0; k < r1; k++) s += Jz[r * N + k] * dq[k];
+                    for (int k = v0; k < v1; k++) s += Jz[r * N + k] * v[k - nq];
+                }
+                zd[r] = s;
             }
-            zd[r] = s;
         }
         if (dim == 1) { o[0] = z[0]; o[1] = zd[0]; }
         else {
@@ -585,49 +644,11 @@ static void finish(Kernel *K, double *buf, const double *dq) {
         o[3] = power;
         o[4] = energy;
         if (dim == 3) { o[5] = Ft[0]; o[6] = Ft[1]; o[7] = Ft[2]; }
-        /* generalised forces: -Jz^T F */
-        for (int k = r0; k < r1; k++) {
-            double s = 0.0;
-            for (int r = 0; r < dim; r++) s += Jz[r * N + k] * Ft[r];
-            tau[k] -= s;
-        }
-        if (v1 <= v0) continue;
-        for (int k = v0; k < v1; k++) {
-            double s = 0.0;
-            for (int r = 0; r < dim; r++) s += Jz[r * N + k] * Ft[r];
-            rhs[k - nq] -= s;
-        }
-        /* implicit terms on the virtual block: A += h Jv^T Dz Jv + h^2 Jv^T Kz Jv, over the few
-           virtual DoFs this coordinate depends on */
-        const double h = K->h;
-        int act[64], na = 0;
-        for (int i = v0 - nq; i < v1 - nq && na < 64; i++) {
-            int any = 0;
-            for (int r = 0; r < dim; r++) any |= Jz[r * N + nq + i] != 0.0;
-            if (any) act[na++] = i;
-        }
-        for (int ii = 0; ii < na; ii++) {
-            const int i = act[ii];
-            double ti[3] = {0, 0, 0}, si[3] = {0, 0, 0};
-            for (int r = 0; r < dim; r++) {
-                const double ji = Jz[r * N + nq + i];
-                for (int s = 0; s < dim; s++) {
-                    ti[s] += ji * Kz[r * dim + s];
-                    si[s] += ji * Dz[r * dim + s];
-                }
-            }
-            for (int jj = 0; jj < na; jj++) {
-                const int j = act[jj];
-                double kij = 0.0, dij = 0.0;
-                for (int s = 0; s < dim; s++) {
-                    kij += ti[s] * Jz[s * N + nq + j];
-                    dij += si[s] * Jz[s * N + nq + j];
-                }
-                A[i * nv + j] += h * dij + h * h * kij;
-                rhs[i] -= h * kij * v[j];  /* the -h K v term */
-            }
-        }
+        for (int r = 0; r < dim; r++) Gt[r] += Ft[r];
+        for (int k = 0; k < dim * dim; k++) { GK[k] += Kz[k]; GD[k] += Dz[k]; }
+        gactive = 1;
     }
+    if (gactive) apply_coordinate(K, group, gJ, Gt, GK, GD, tau, rhs, A, v);
     /* kinetic energy of the virtual masses at this tick (before they advance) */
     double vkin = 0.0;
     for (int m = 0; m < L[L_NMASS]; m++) {
@@ -844,14 +865,27 @@ static int Gather_init(Gather *self, PyObject *args, PyObject *kwds) {
     return self->keep ? 0 : -1;
 }
 
+/* run(table, index, t): fill row `index` of a C-contiguous float64 table (rows x width), or,
+ * with index -1, the buffer itself as one row */
 static PyObject *Gather_run(Gather *self, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 2) { PyErr_SetString(PyExc_TypeError, "run(row, t)"); return NULL; }
-    const double t = PyFloat_AsDouble(args[1]);
+    if (nargs != 3) { PyErr_SetString(PyExc_TypeError, "run(table, index, t)"); return NULL; }
+    const long index = PyLong_AsLong(args[1]);
+    if (index == -1 && PyErr_Occurred()) return NULL;
+    const double t = PyFloat_AsDouble(args[2]);
     if (t == -1.0 && PyErr_Occurred()) return NULL;
     Py_buffer view;
-    if (PyObject_GetBuffer(args[0], &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return NULL;
+    if (PyObject_GetBuffer(args[0], &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_ND) < 0) return NULL;
     double *row = (double *)view.buf;
-    const Py_ssize_t n = view.len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t n = view.len / (Py_ssize_t)sizeof(double);
+    if (index >= 0) {
+        if (view.ndim != 2 || index >= view.shape[0]) {
+            PyBuffer_Release(&view);
+            PyErr_SetString(PyExc_IndexError, "Gather.run: row index outside the table");
+            return NULL;
+        }
+        n = view.shape[1];
+        row += (Py_ssize_t)index * n;
+    }
     for (int k = 0; k < self->nplan; k++) {
         const int *p = self->plan + 4 * k;
         if (p[2] + p[3] > n) { PyBuffer_Release(&view); PyErr_SetString(PyExc_ValueError, "row too short"); return NULL; }
@@ -863,7 +897,7 @@ static PyObject *Gather_run(Gather *self, PyObject *const *args, Py_ssize_t narg
 }
 
 static PyMethodDef Gather_methods[] = {
-    {"run", (PyCFunction)(void (*)(void))Gather_run, METH_FASTCALL, "run(row, t): fill one row"},
+    {"run", (PyCFunction)(void (*)(void))Gather_run, METH_FASTCALL, "run(table, index, t): fill one row"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -934,7 +968,26 @@ static PyObject *kernel_out_of_range(PyObject *mod, PyObject *const *args, Py_ss
     return result;
 }
 
+/* accumulate(total, x): total += x elementwise (float64), cheaper than a numpy ufunc call */
+static PyObject *kernel_accumulate(PyObject *mod, PyObject *const *args, Py_ssize_t nargs) {
+    if (nargs != 2) { PyErr_SetString(PyExc_TypeError, "accumulate(total, x)"); return NULL; }
+    Py_buffer a, b;
+    if (PyObject_GetBuffer(args[0], &a, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return NULL;
+    if (PyObject_GetBuffer(args[1], &b, PyBUF_C_CONTIGUOUS) < 0) { PyBuffer_Release(&a); return NULL; }
+    if (b.len < a.len) {
+        PyBuffer_Release(&a); PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "accumulate: x is shorter than total");
+        return NULL;
+    }
+    double *t = a.buf;
+    const double *x = b.buf;
+    for (Py_ssize_t i = 0; i < a.len / (Py_ssize_t)sizeof(double); i++) t[i] += x[i];
+    PyBuffer_Release(&a); PyBuffer_Release(&b);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef module_methods[] = {
+    {"accumulate", (PyCFunction)(void (*)(void))kernel_accumulate, METH_FASTCALL, "accumulate(total, x): total += x"},
     {"law", kernel_law, METH_VARARGS, "law(type, kdim, z, zdot, params) -> (F, dF/dz, dF/dzdot, energy)"},
     {"limit_torque", (PyCFunction)(void (*)(void))kernel_limit_torque, METH_FASTCALL,
      "limit_torque(cmd, applied, tau_max, step_max) -> -1 or the index of a non-finite command"},

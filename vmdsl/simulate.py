@@ -34,7 +34,7 @@ class SimResult:
     metrics: object | None = None  # vmdsl.sim.metrics.CuttingMetrics
     out_dir: Path | None = None
     files: dict[str, Path] = field(default_factory=dict)
-    timing: dict[str, float] = field(default_factory=dict)  # [s] controller / physics / logging
+    timing: dict[str, float] = field(default_factory=dict)  # [s] e.g. "post": the kinematics after the loop
 
     @property
     def ok(self) -> bool:
@@ -171,37 +171,30 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
         [(-1, 0, sl["t"].start, 1), (0, 0, sl["q"].start, nq), (1, 0, sl["dq"].start, nq),
          (2, tau_off, sl["tau_cmd"].start, nq), (3, 0, sl["wrench"].start, 6)]
         + mechanism_pieces(mech, 2, sl))
-    s_tau = sl["tau"]
-    step, pstep, fill, new_row = mech.step, plant.step, gather.run, log.new_row
-    q, dq, applied = plant.q, plant.dq, plant.applied_torque
+    # after the physics step: the command actually applied (clipped, rate-limited)
+    applied_fill = row_gather([data.ctrl], [(0, 0, sl["tau"].start, nq)]).run
+    step, pstep, fill, table = mech.step, plant.step, gather.run, log.data
+    q, dq = plant.q, plant.dq
     streamer = _live_stream(mech, log, scene, live) if live else None
     sent = 0
     bar = Progress(duration, stream)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
-    t_ctrl = t_phys = t_log = 0.0
     clock = time.perf_counter
     wall0 = clock()
     k = 0
     try:
         for k in range(n + 1):
             t = k * dt
-            a = clock()
             tau = step(ctx, t, q, dq)
-            b = clock()
-            row = new_row()
-            fill(row, t)
-            c = clock()
+            fill(table, k, t)
+            log.n = k + 1
             if k == n:
-                row[s_tau] = applied
+                applied_fill(table, k, t)
                 break
             pstep(tau)
-            row[s_tau] = applied
-            d = clock()
-            t_ctrl += b - a
-            t_log += c - b
-            t_phys += d - c
+            applied_fill(table, k, t)
             if streamer is not None:
-                streamer.push(t, row)
+                streamer.push(t, table[k])
                 while sent < len(ctx.events):
                     streamer.event(ctx.events[sent].to_dict())
                     sent += 1
@@ -227,8 +220,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
         log.events.append({"t": k * dt, "kind": "fault", "reason": reason, "message": message})
-    return SimResult(status, reason, message, log, k * dt, wall,
-                     timing={"controller": t_ctrl, "physics": t_phys, "logging": t_log, "post": post})
+    return SimResult(status, reason, message, log, k * dt, wall, timing={"post": post})
 
 
 def wrist_and_knife(plant, log: RunLog) -> None:

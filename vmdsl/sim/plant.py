@@ -30,6 +30,10 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from vmdsl._kernel import accumulate as _accumulate
+from vmdsl._kernel import limit_torque as _limit_torque
+from vmdsl._kernel import out_of_range as _out_of_range
+
 from vmdsl.geometry import Shape
 from vmdsl.sim.knife import SceneError
 from vmdsl.sim.scene import Scene
@@ -331,14 +335,12 @@ class Plant:
         self._tool_mass = float(m.body_mass[self.knife_body])
 
         p = self.profile
-        self._tau_max_list = [float(v) for v in p.tau_max]
-        self._rate_list = [float(v) * self.dt for v in p.dtau_max]
-        self._q_lower_list = [float(v) for v in p.q_lower]
-        self._q_upper_list = [float(v) for v in p.q_upper]
-        self._dq_max_list = [float(v) for v in p.dq_max]
-        self._dq_min_list = [-v for v in self._dq_max_list]
-        self._dq_max = np.asarray(p.dq_max, dtype=float).copy()
-        self._applied_list = [0.0] * self.nq
+        # limits as contiguous float64, for the kernel's per-tick helpers
+        self._tau_max = np.ascontiguousarray(p.tau_max, dtype=float)
+        self._step_max = np.ascontiguousarray(p.dtau_max, dtype=float) * self.dt  # [N*m] per tick
+        self._q_lower = np.ascontiguousarray(p.q_lower, dtype=float)
+        self._q_upper = np.ascontiguousarray(p.q_upper, dtype=float)
+        self._dq_max = np.ascontiguousarray(p.dq_max, dtype=float)
         self._ctrl = self.data.ctrl
         self._qpos = self.data.qpos
         self._qvel = self.data.qvel
@@ -398,7 +400,7 @@ class Plant:
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[:] = q0
         self.data.qvel[:] = dq0
-        self._applied_list = [0.0] * self.nq
+        self.data.ctrl[:] = 0.0
         self._tick = 0
         self._fault = None
         self._rng = np.random.default_rng(self.seed)
@@ -427,7 +429,7 @@ class Plant:
         mujoco.mj_setState(self.model, self.data, state.mj_state,
                            mujoco.mjtState.mjSTATE_INTEGRATION)
         self._tick = state.tick
-        self._applied_list = [float(v) for v in state.applied]
+        self.data.ctrl[:] = state.applied
         self._wrench[:] = state.wrench
         self.wrench_fresh = state.wrench_fresh
         self._rng.bit_generator.state = state.rng_state
@@ -451,37 +453,23 @@ class Plant:
         :class:`PlantFault` (when ``check_faults``) if the step left the safe envelope."""
         if self._fault is not None:
             raise self._fault
-        # Plain Python on 7 floats: cheaper than numpy's per-call overhead here.
-        cmd = tau_user.tolist() if hasattr(tau_user, "tolist") else list(tau_user)
-        if len(cmd) != self.nq:
-            raise ValueError(f"step needs {self.nq} joint torques, got {len(cmd)}")
-        new = []
-        for a, c, tmax, rate in zip(self._applied_list, cmd, self._tau_max_list,
-                                    self._rate_list):
-            if c - c:  # NaN or +-inf
-                self._bad_command(cmd)
-            if c > tmax:
-                c = tmax
-            elif c < -tmax:
-                c = -tmax
-            d = c - a
-            if d > rate:
-                d = rate
-            elif d < -rate:
-                d = -rate
-            new.append(a + d)
-        self._applied_list = new
-        self._ctrl[:] = new  # data.ctrl is the held command: applied_torque views it
+        cmd = tau_user if isinstance(tau_user, np.ndarray) and tau_user.dtype == np.float64 \
+            else np.ascontiguousarray(tau_user, dtype=float)
+        if cmd.shape != (self.nq,):
+            raise ValueError(f"step needs {self.nq} joint torques, got shape {cmd.shape}")
+        # data.ctrl is the held command (applied_torque views it): clip, then rate-limit, in C
+        if _limit_torque(cmd, self._ctrl, self._tau_max, self._step_max) >= 0:
+            self._bad_command(cmd.tolist())
         model, data = self.model, self.data
         if self._substeps == 1:
             mujoco.mj_step(model, data)
             if self._mean:
-                np.add(self._window_sum, self._ft, out=self._window_sum)
+                _accumulate(self._window_sum, self._ft)
         else:
             for _ in range(self._substeps):
                 mujoco.mj_step(model, data)
                 if self._mean:
-                    np.add(self._window_sum, self._ft, out=self._window_sum)
+                    _accumulate(self._window_sum, self._ft)
         self._window_steps += self._substeps
         self._tick += 1
         if self._tick % self._sample_every == 0:
@@ -505,12 +493,9 @@ class Plant:
         position range or velocity limit (the profile's limits, no margin)."""
         if self._fault is not None:
             raise self._fault
-        for x, v, lo, hi, vlo, vhi in zip(self._qpos.tolist(), self._qvel.tolist(),
-                                          self._q_lower_list, self._q_upper_list,
-                                          self._dq_min_list, self._dq_max_list):
-            if not (lo <= x <= hi and vlo <= v <= vhi):  # also false for NaN
-                self._fault = self._diagnose()
-                raise self._fault
+        if _out_of_range(self._qpos, self._qvel, self._q_lower, self._q_upper, self._dq_max) >= 0:  # NaN too
+            self._fault = self._diagnose()
+            raise self._fault
 
     def _diagnose(self) -> PlantFault:
         fault = self._classify()
