@@ -35,7 +35,7 @@ def cycles_for_recording(metrics) -> list[dict] | None:
 
 
 def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record: bool = True, result=None,
-                  announce: TextIO | None = None) -> dict[str, Path]:
+                  announce: TextIO | None = None, hidden_links=()) -> dict[str, Path]:
     """Write the run's files into ``out_dir``; returns name -> path. A failure to record is
     reported (``announce``) and skipped: the time series and metrics are written first."""
     out = Path(out_dir)
@@ -68,10 +68,24 @@ def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record
 
             files["recording"] = write_recording(
                 out / "recording.rrd", log, layout_of(mech), mech.profile,
-                shapes=shapes, cycles=cycles_for_recording(metrics))
+                shapes=shapes, cycles=cycles_for_recording(metrics), hidden_links=hidden_links,
+                poincare_angle=section_angle(log))
         except Exception as exc:  # the recording is a convenience; the data is already saved
             (announce or sys.stderr).write(f"warning: no recording written: {type(exc).__name__}: {exc}\n")
     return files
+
+
+def section_angle(log: RunLog) -> float | None:
+    """The Poincare section for the recording: joint 1 at its mean angle over the second half
+    of the run (a periodic motion crosses it upwards once a cycle), as in the paper's
+    Sigma = {q1 = qbar, dq1 > 0}."""
+    if "q" not in log or len(log) < 4:
+        return None
+    import numpy as np
+
+    q1 = log["q"][len(log) // 2:, 0]
+    q1 = q1[np.isfinite(q1)]
+    return float(q1.mean()) if q1.size else None
 
 
 def _json_default(value):

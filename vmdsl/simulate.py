@@ -83,6 +83,10 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     if mech.profile is None:
         result = _simulate_virtual(mech, duration, progress)
     else:
+        if scene is None:
+            from .sim.scene import load_scene
+
+            scene = load_scene("rock_chop")
         result = _simulate_plant(mech, scene, duration, seed, progress, live)
     cut = cut_mode or ("cut" if "cut" in mech.mode_names else None)
     result.log.meta.update(meta or {})
@@ -100,10 +104,11 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     if out_dir is not None:
         from .outputs import write_outputs
 
-        shapes = scene.shapes() if (scene is not None and mech.profile is not None) else []
+        with_scene = scene is not None and mech.profile is not None
         result.out_dir = Path(out_dir)
-        result.files = write_outputs(out_dir, result.log, mech, shapes=shapes, metrics=result.metrics,
-                                     record=record, result=result)
+        result.files = write_outputs(out_dir, result.log, mech, shapes=scene.shapes() if with_scene else [],
+                                     metrics=result.metrics, record=record, result=result,
+                                     hidden_links=scene.replaced_links() if with_scene else ())
     return result
 
 
@@ -147,10 +152,6 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
     from .sim.plant import Plant, PlantFault
     from .sim.startpose import start_pose
 
-    if scene is None:
-        from .sim.scene import load_scene
-
-        scene = load_scene("rock_chop")
     plant = Plant(scene, seed=seed)
     q0 = start_pose(plant.profile, scene)
     plant.reset(q0)

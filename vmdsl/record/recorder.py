@@ -1056,6 +1056,7 @@ class RecordOptions:
     quantities: tuple[str, ...] = ("extension", "force", "power", "energy")
     joint_series: bool = True
     arrows: bool = True
+    hidden_links: tuple[str, ...] = ()
 
 
 def write_recording(
@@ -1076,6 +1077,7 @@ def write_recording(
     poincare_angle: float | None = None,
     poincare_projection: int | None = None,
     quantities: Sequence[str] = ("extension", "force", "power", "energy"),
+    hidden_links: Sequence[str] = (),
 ) -> Path:
     """Write ``log`` as a rerun recording at ``path`` (``.rrd``) and return the path.
 
@@ -1087,12 +1089,14 @@ def write_recording(
     crossings: Poincaré crossings (:class:`Crossings`, a dict with ``t`` and ``q``/``dq`` or
     ``x`` = [q, dq], or (t, x) pairs), computed from ``q`` when None;
     decimate_3d / scalar_rate / robot_meshes / poincare_*: see :class:`RecordOptions`;
-    recording_id: rerun recording id (default: a new UUID).
+    recording_id: rerun recording id (default: a new UUID); hidden_links: URDF links not drawn
+    (those a mounted tool replaces, such as the Franka hand under a knife).
 
     No viewer is started. The file is flushed and closed even when writing fails.
     """
     opts = RecordOptions(decimate_3d, scalar_rate, robot_meshes, poincare_joint,
-                         poincare_angle, poincare_projection, tuple(quantities))
+                         poincare_angle, poincare_projection, tuple(quantities),
+                         hidden_links=tuple(hidden_links))
     unknown = [q for q in opts.quantities if q not in ELEMENT_QUANTITIES]
     if unknown:
         raise RecordError(
@@ -1219,6 +1223,8 @@ class _Writer:
         rr = self.rr
         model = self.model
         for vis in model.visuals:
+            if vis.link in self.opts.hidden_links:
+                continue
             base = "/robot/" + rr.escape_entity_path_part(vis.link)
             for j, part in enumerate(vis.parts):
                 if self.statics:

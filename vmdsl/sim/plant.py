@@ -746,18 +746,10 @@ def pinocchio_model(scene: Scene):
 
     profile = scene.profile
     root = ET.parse(profile.urdf_path).getroot()
-    joints_from: dict[str, list] = {}
+    dropped = set(scene.replaced_links())
     for joint in root.findall("joint"):
-        parent = joint.find("parent")
-        if parent is not None:
-            joints_from.setdefault(parent.get("link"), []).append(joint)
-    dropped: set[str] = set()
-    stack = [scene.knife_link]
-    while stack:
-        for joint in joints_from.get(stack.pop(), []):
-            child = joint.find("child").get("link")
-            dropped.add(child)
-            stack.append(child)
+        child = joint.find("child")
+        if child is not None and child.get("link") in dropped:
             root.remove(joint)
     for link in root.findall("link"):
         if link.get("name") in dropped:

@@ -211,6 +211,24 @@ class Scene:
         """URDF link the knife is fixed to (the knife_mount frame's link)."""
         return self.profile.frames["knife_mount"].link
 
+    def replaced_links(self) -> list[str]:
+        """URDF links below the knife link (the Franka hand and fingers): the knife replaces
+        them, so the plant, its pinocchio model and recordings leave them out."""
+        import xml.etree.ElementTree as ET
+
+        root = ET.parse(self.profile.urdf_path).getroot()
+        children: dict[str, list[str]] = {}
+        for joint in root.findall("joint"):
+            parent, child = joint.find("parent"), joint.find("child")
+            if parent is not None and child is not None:
+                children.setdefault(parent.get("link"), []).append(child.get("link"))
+        out, stack = [], [self.knife_link]
+        while stack:
+            for child in children.get(stack.pop(), []):
+                out.append(child)
+                stack.append(child)
+        return out
+
     def knife_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """(rot, pos) of the knife frame K in the knife link's frame."""
         spec = self.profile.frames["knife_mount"]
