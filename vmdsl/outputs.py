@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import TextIO
 
-from .runlog import RunLog
+from .runlog import RunLog, to_json
 
 POINT_KIND = {"robot": "robot", "virtual": "virtual", "reference": "reference", "fixed": "reference"}
 
@@ -43,7 +43,7 @@ def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record
     files: dict[str, Path] = {}
     files["timeseries"] = log.save(out / "timeseries.parquet")
     events = out / "events.json"
-    events.write_text(json.dumps(log.events, indent=1, default=float))
+    events.write_text(json.dumps(log.events, indent=1, default=_json_default))
     files["events"] = events
     summary = {
         "mechanism": str(mech.mech.path),
@@ -89,12 +89,7 @@ def section_angle(log: RunLog) -> float | None:
 
 
 def _json_default(value):
-    import numpy as np
-
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, Path):
+    try:
+        return to_json(value)
+    except TypeError:
         return str(value)
-    return str(value)

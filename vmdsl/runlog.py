@@ -90,8 +90,8 @@ class RunLog:
         table = pa.Table.from_arrays(arrays, names=names)
         table = table.replace_schema_metadata(
             {
-                "vmdsl.meta": json.dumps(self.meta, default=_jsonable),
-                "vmdsl.events": json.dumps(self.events, default=_jsonable),
+                "vmdsl.meta": json.dumps(self.meta, default=to_json),
+                "vmdsl.events": json.dumps(self.events, default=to_json),
             }
         )
         pq.write_table(table, path)
@@ -127,7 +127,8 @@ class RunLog:
         return log
 
 
-def _jsonable(value):
+def to_json(value):
+    """``json.dumps(default=...)`` for run data: numpy arrays and scalars, paths."""
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):

@@ -9,6 +9,7 @@ evaluates (see :mod:`vmdsl.components.laws`). Adding a kind is that module plus 
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 from .. import ir
@@ -52,7 +53,7 @@ class Law:
     params: dict[str, ir.E] = field(default_factory=dict)
 
 
-class ComponentKind:
+class ComponentKind(ABC):
     category: str = ""
     kind: str = ""
     doc: str = ""
@@ -63,8 +64,10 @@ class ComponentKind:
     def check(self, args: dict[str, ir.E], coord: ir.E, report) -> None:
         """Extra checks beyond argument dimensions; ``report(message, arg_name)``."""
 
+    @abstractmethod
     def lower(self, args: dict[str, ir.E], coord: ir.E, mass: ir.E | None) -> list[Law]:
-        raise NotImplementedError  # every registered kind overrides it
+        """The primitive laws this kind applies on its coordinate; ``mass`` is the first end's
+        virtual mass for kinds with ``first_end_mass``."""
 
     @property
     def signature(self) -> str:
