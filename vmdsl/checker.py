@@ -478,33 +478,36 @@ class Checker:
             return None
         return v
 
-    def decl_frame(self, sym: Sym):
-        node: n.FrameDecl = sym.node
+    def typed_value(self, sym: Sym, want: str, hint) -> ir.E | None:
+        """The checked value of a ``frame`` or ``point`` declaration, or None after an error;
+        ``hint`` is a string, or a function of the wrong value's type kind."""
+        node = sym.node
         value = self.expr(node.value, sym.scope)
         if value.type.kind == ERROR:
             return None
-        if value.type.kind != FRAME:
-            self.error("E302", f"frame '{node.name}' needs a frame, got {self.tdesc(value)}", node.value.span,
-                       hint="frames are built from world, a robot frame or another frame: "
-                       "'world * move(0.4 m, 0, 0)', 'arm.flange * rot_z(-45 deg)'")
+        if value.type.kind != want:
+            self.error("E302", f"{want} '{node.name}' needs a {want}, got {self.tdesc(value)}", node.value.span,
+                       hint=hint(value.type.kind) if callable(hint) else hint)
             return None
-        self.guard_only(value, f"frame '{node.name}'")
+        self.guard_only(value, f"{want} '{node.name}'")
+        return value
+
+    def decl_frame(self, sym: Sym):
+        node: n.FrameDecl = sym.node
+        value = self.typed_value(sym, FRAME, "frames are built from world, a robot frame or another frame: "
+                                 "'world * move(0.4 m, 0, 0)', 'arm.flange * rot_z(-45 deg)'")
+        if value is None:
+            return None
         frame = ir.FrameDef(sym.name, value, value.var == Var.STATE, node.span)
         self.record(sym.scope, self.mech.frames, sym.name, frame)
         return frame
 
     def decl_point(self, sym: Sym):
         node: n.PointDecl = sym.node
-        value = self.expr(node.value, sym.scope)
-        if value.type.kind == ERROR:
+        value = self.typed_value(sym, POINT, lambda kind: "a vector becomes a point in a frame: world(0, 0.4, 0) m "
+                                 "or task(...)" if kind == VECTOR else None)
+        if value is None:
             return None
-        if value.type.kind != POINT:
-            hint = ("a vector becomes a point in a frame: world(0, 0.4, 0) m or task(...)"
-                    if value.type.kind == VECTOR else None)
-            self.error("E302", f"point '{node.name}' needs a point, got {self.tdesc(value)}", node.value.span,
-                       hint=hint)
-            return None
-        self.guard_only(value, f"point '{node.name}'")
         point = ir.PointDef(sym.name, value, node.span)
         self.record(sym.scope, self.mech.points, sym.name, point)
         return point
@@ -681,14 +684,12 @@ class Checker:
         if spec.coordinate == "scalar" and coord.type.kind != SCALAR:
             self.error("E302", f"a {node.category} of kind '{node.kind}' acts on a scalar coordinate", span)
             return None
-        mass = None
-        if spec.first_end_mass:
-            kind, m = self.by_name.get(ends[0], (None, None)) if ends else (None, None)
+        if spec.first_end_mass:  # the lowering reads the mass from the mechanism's masses
+            kind, _ = self.by_name.get(ends[0], (None, None)) if ends else (None, None)
             if kind != "mass":
                 self.error("E302", f"a {node.category} moves a virtual mass: its first end must be a mass",
                            node.attach.exprs[0].span)
                 return None
-            mass = m.mass if isinstance(m, ir.MassDef) else ir.ParamRef(Type(SCALAR, MASS), Var.PARAM, None, "?")
         args = self.component_args(node, spec, coord, scope)
         if args is None:
             return None

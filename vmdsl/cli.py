@@ -99,7 +99,6 @@ def parse_duration(text: str) -> float:
 
 
 def cmd_simulate(args) -> int:
-    from .diagnostics import render_all  # noqa: F401
     from .simulate import simulate, summary_table
 
     scene = None

@@ -23,7 +23,6 @@ def _describe(program: Program, i: int) -> str:
     if nd.op == "robot_axis":
         return f"robot axis on joint {program.hosts[nd.a].name}"
     if nd.op == "vpoint":
-        name = program.mass_names[nd.a]
         dof, ndof, *axes = program.masses[nd.a][:5]
         free = "".join("xyz"[a] for a in axes[:ndof])
         return f"virtual mass, free {free} (DoF {program.nq + dof}..{program.nq + dof + ndof - 1})"

@@ -14,6 +14,10 @@ import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # numpy only for annotations here: `vmdsl check` does not import it
+    import numpy as np
 
 REPO_ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 

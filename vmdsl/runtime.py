@@ -416,8 +416,7 @@ class Mechanism:
     def describe(self) -> dict:
         """Names and kinds of points and elements, for recorders and viewers."""
         return {
-            "points": [(n, self.mech.point_kind(n) if n in self.mech.points or n in self.mech.masses
-                        or n in self.mech.refs else "fixed") for n in self.point_names],
+            "points": [(n, self.mech.point_kind(n)) for n in self.point_names],
             "elements": [(c.name, c.category, c.ends) for c in self.program.components],
             "modes": list(self.mode_names),
             "robot": self.profile.name if self.profile else None,

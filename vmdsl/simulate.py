@@ -188,7 +188,6 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
             t = k * dt
             tau = step(ctx, t, q, dq)
             fill(table, k, t)
-            log.n = k + 1
             if k == n:
                 applied_fill(table, k, t)
                 break
@@ -211,6 +210,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
             raise
         status, reason, message = "fault", "controller_error", f"stopped at t = {k * dt:.3f} s: {exc}"
     finally:
+        log.n = k + 1  # rows 0..k are filled, also when the plant stopped at tick k
         bar.close()
         if streamer is not None:
             streamer.close()

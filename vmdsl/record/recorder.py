@@ -1292,7 +1292,6 @@ class _Writer:
                     rr.CoordinateFrame(frame=link))
 
     def mechanism(self) -> None:
-        rr = self.rr
         i3 = self.i3
         pos: dict[str, np.ndarray] = {}
         for p in self.layout.points:
@@ -1432,7 +1431,6 @@ class _Writer:
 
     def _mode(self, mode: np.ndarray) -> None:
         """Mode index as a step plot and mode names as a state lane, one row per change."""
-        rr = self.rr
         if self.statics:
             self.static_cols("/series/mode", static_columns(
                 "SeriesLines", names=["mode"], interpolation_mode=[2]))  # 2 = StepAfter

@@ -89,7 +89,7 @@ def coerce(where: str, key: str, field: Field, value: object) -> object:
     kind = field.kind
     if kind in ("float", "int"):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad(f"must be a number")
+            raise bad("must be a number")
         if kind == "int" and float(value) != int(value):
             raise bad("must be an integer")
         out: object = int(value) if kind == "int" else float(value)
