@@ -472,8 +472,9 @@ def _cartesian_press(plant, force_z, ticks):
 def test_sensor_measures_board_contact(tare):
     """Pressed on the board, the sensor reads the contact force (board on knife) at the
     wrist, the force sign as 'applied to the wrist': up."""
+    # the press lands the blade from the start pose (~200 N for a few ms): no reflex here
     plant = Plant(load_scene("rock_chop", {"sensor.tare": tare, "sensor.force_noise": 0.0,
-                                           "sensor.torque_noise": 0.0}))
+                                           "sensor.torque_noise": 0.0, "reflex.enabled": False}))
     plant.reset()
     _cartesian_press(plant, -30.0, 1500)
     contact = plant.blade_contact()

@@ -102,6 +102,11 @@ class RobotProfile(_NamedFrames):
     frames: dict[str, FrameSpec]
     q_start: np.ndarray  # [rad]
     links: tuple[str, ...] = field(default=())
+    # the arm's collision reflex (libfranka set_collision_behavior), used by `vmdsl run` and
+    # by the simulated plant alike: external joint torque [N*m] and external force at the end
+    # effector [N] above which the arm stops; None: no reflex
+    reflex_torque: float | None = None
+    reflex_force: float | None = None
 
     @property
     def nq(self) -> int:
@@ -290,9 +295,21 @@ def _load_profile_file(path: Path) -> RobotProfile:
             frames=frames,
             q_start=q_start,
             links=tuple(links),
+            reflex_torque=_optional_positive(data.get("reflex", {}), "torque_threshold", path),
+            reflex_force=_optional_positive(data.get("reflex", {}), "force_threshold", path),
         )
     except KeyError as exc:
         raise ProfileError(f"{path}: missing key {exc}") from None
+
+
+def _optional_positive(table: dict, key: str, path) -> float | None:
+    """A positive number from ``table`` (None when absent)."""
+    if key not in table:
+        return None
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ProfileError(f"{path}: [reflex] {key} = {value!r} must be a positive number")
+    return float(value)
 
 
 def _table_name(table: dict, data: dict) -> str:

@@ -124,7 +124,34 @@ def log_groups(mech, with_plant: bool) -> dict[str, int]:
     groups.update(mech.log_groups())
     if with_plant:
         groups.update({"wrench_fresh": 1, "wrist_pos": 3, "wrist_vel": 3, "knife_tip": 3, "knife_heel": 3})
+        groups.update(CONTACT_GROUPS)
     return groups
+
+
+#: Blade-board contact columns (docs/simulation.md, "Contact as data"): per tick, from MuJoCo's
+#: contact sensor of the physics step ending at the row's time (``found``: contacts, ``force``:
+#: net force of the board on the blade, world [N], ``point`` world [m]); filled in after the
+#: run: ``normal_force`` [N], ``s`` the point's position along the blade (spine-frame y [m],
+#: NaN without contact), ``gap`` the edge's lowest point above the board [m], and what the
+#: arm's reflex compares: the largest |external joint torque| [N*m] and |external end-effector
+#: force or moment component| [N, N*m].
+CONTACT_GROUPS = {"contact/found": 1, "contact/force": 3, "contact/point": 3, "contact/normal_force": 1,
+                  "contact/s": 1, "contact/gap": 1, "reflex/tau_ext": 1, "reflex/f_ext": 1}
+
+
+def plant_pieces(mech, plant, ctx, sl) -> list[tuple[int, int, int, int]]:
+    """The copy plan of one plant log row: sources ``[qpos, qvel, ctx.buf, wrench, contact]``."""
+    nq = mech.profile.nq
+    return ([(-1, 0, sl["t"].start, 1), (0, 0, sl["q"].start, nq), (1, 0, sl["dq"].start, nq),
+             (2, mech.lay["tau"], sl["tau_cmd"].start, nq), (3, 0, sl["wrench"].start, 6),
+             (4, 0, sl["contact/found"].start, 1), (4, 1, sl["contact/force"].start, 3),
+             (4, 4, sl["contact/point"].start, 3)]
+            + mechanism_pieces(mech, 2, sl))
+
+
+def plant_sources(plant, ctx) -> list:
+    data = plant.data
+    return [data.qpos, data.qvel, ctx.buf, plant.wrench, plant._contact]
 
 
 def row_gather(sources: list, pieces: list[tuple[int, int, int, int]]):
@@ -164,14 +191,9 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
                                                "q0": q0.tolist(), "control_period": dt})
     sl = log.slices
     data = plant.data
-    tau_off = mech.lay["tau"]
     # one C call per tick copies the time, the joint state, the command, the sensor and the
     # mechanism's points, elements and energies into the row
-    gather = row_gather(
-        [data.qpos, data.qvel, ctx.buf, plant.wrench],
-        [(-1, 0, sl["t"].start, 1), (0, 0, sl["q"].start, nq), (1, 0, sl["dq"].start, nq),
-         (2, tau_off, sl["tau_cmd"].start, nq), (3, 0, sl["wrench"].start, 6)]
-        + mechanism_pieces(mech, 2, sl))
+    gather = row_gather(plant_sources(plant, ctx), plant_pieces(mech, plant, ctx, sl))
     # after the physics step: the command actually applied (clipped, rate-limited)
     applied_fill = row_gather([data.ctrl], [(0, 0, sl["tau"].start, nq)]).run
     step, pstep, fill, table = mech.step, plant.step, gather.run, log.data
@@ -203,6 +225,9 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
     except PlantFault as fault:
         status, reason = "fault", fault.reason
         message = f"stopped at t = {fault.time:.3f} s: {fault}"
+        if fault.reason == "reflex":  # the row of the tick that tripped it
+            fill(table, k + 1, (k + 1) * dt)
+            k += 1
     except Exception as exc:  # a parameter making the controller fail: keep the log, say why
         from .runtime import ParameterError
 
@@ -237,18 +262,46 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     q, dq = log["q"], log["dq"]
     sl = log.slices
     out = log.data
-    jac = np.zeros((3, model.nv))
-    for i in range(len(log)):
+    n = len(log)
+    force = out[:n, sl["contact/force"]]
+    force *= -1.0  # the sensor gives the force on the board: the blade feels minus it
+    found = out[:n, sl["contact/found"].start] > 0
+    point = out[:n, sl["contact/point"]]
+    jv = np.zeros((n, 3, model.nv))  # the wrist site's Jacobian per row, linear and angular
+    jw = np.zeros((n, 3, model.nv))
+    k_pos = np.zeros((n, 3))
+    k_y = np.zeros((n, 3))
+    kframe = sites["knife_frame"]
+    for i in range(n):
         data.qpos[:] = q[i]
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
-        mujoco.mj_jacSite(model, data, jac, None, wrist)
+        mujoco.mj_jacSite(model, data, jv[i], jw[i], wrist)
         out[i, sl["wrist_pos"]] = data.site_xpos[wrist]
-        out[i, sl["wrist_vel"]] = jac @ dq[i]
         out[i, sl["knife_tip"]] = data.site_xpos[tip]
         out[i, sl["knife_heel"]] = data.site_xpos[heel]
+        k_pos[i] = data.site_xpos[kframe]
+        k_y[i] = data.site_xmat[kframe].reshape(3, 3)[:, 1]
+    out[:n, sl["wrist_vel"]] = np.einsum("nij,nj->ni", jv, dq[:n])
+    # the contact point's position along the blade (K's y axis = the spine frame's y)
+    rel = point - k_pos
+    s_along = np.where(found, np.einsum("ni,ni->n", rel, k_y), np.nan)
+    # what the arm's estimator sees: J_c^T f with J_c = J_wrist - [c - wrist]x J_w, and the
+    # force and its moment about K
+    arm = point - out[:n, sl["wrist_pos"]]
+    tau = np.einsum("nij,ni->nj", jv, force) + np.einsum("nij,ni->nj", jw, np.cross(arm, force))
+    tau_ext = np.where(found, np.abs(tau).max(axis=1), 0.0)
+    f_ext = np.where(found, np.maximum(np.abs(force).max(axis=1), np.abs(np.cross(rel, force)).max(axis=1)), 0.0)
+    out[:n, sl["contact/normal_force"].start] = force[:, 2]
+    out[:n, sl["contact/s"].start] = s_along
+    out[:n, sl["reflex/tau_ext"].start] = tau_ext
+    out[:n, sl["reflex/f_ext"].start] = f_ext
+    from .sim.rolling import edge_contact
+
+    out[:n, sl["contact/gap"].start] = edge_contact(out[:n, sl["knife_tip"]], out[:n, sl["knife_heel"]],
+                                                    plant.scene.knife, plant.scene.board.top).gap
     every = int(round(1.0 / (plant.scene.sensor.rate * plant.dt)))
-    out[: len(log), sl["wrench_fresh"].start] = (np.arange(len(log)) % every == 0)
+    out[:n, sl["wrench_fresh"].start] = (np.arange(n) % every == 0)
 
 
 def _simulate_virtual(mech, duration, stream) -> SimResult:

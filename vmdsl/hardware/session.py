@@ -32,7 +32,11 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
             server = stack.enter_context(SimServer(robot_ip, q0=mech.profile.q_start if q0 is None else q0))
             robot_ip = server.hostname
             realtime = "ignore"
-        config = FrankaConfig(realtime=realtime, state_timeout=0.04 if sim else FrankaConfig.state_timeout)
+        profile = mech.profile  # the collision reflex thresholds: the profile's, as in simulation
+        reflex = {k: v for k, v in (("torque_threshold", profile.reflex_torque),
+                                    ("force_threshold", profile.reflex_force)) if v is not None}
+        config = FrankaConfig(realtime=realtime, state_timeout=0.04 if sim else FrankaConfig.state_timeout,
+                              **reflex)
         backend = FrankaBackend(robot_ip, config)
         contexts = []
 

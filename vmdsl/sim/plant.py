@@ -59,15 +59,21 @@ class PlantFault(Exception):
     """The simulation left the robot's safe envelope, like a reflex on the real arm.
 
     reason: ``non_finite`` | ``bad_command`` | ``joint_position_limit`` |
-    ``joint_velocity_limit``; time: simulated time [s]; joint: joint name or None.
+    ``joint_velocity_limit`` | ``reflex`` (the arm's collision reflex: an external joint
+    torque or end-effector force component beyond the profile's ``[reflex]`` threshold);
+    time: simulated time [s]; joint: joint name (or, for a force reflex, the axis such as
+    ``"force z"``) or None; value, threshold: what tripped a reflex and its limit [N*m or N].
     """
 
-    def __init__(self, reason: str, message: str, time: float, joint: str | None = None):
+    def __init__(self, reason: str, message: str, time: float, joint: str | None = None,
+                 value: float | None = None, threshold: float | None = None):
         super().__init__(message)
         self.reason = reason
         self.message = message
         self.time = time
         self.joint = joint
+        self.value = value
+        self.threshold = threshold
 
 
 @dataclass(frozen=True)
@@ -206,6 +212,7 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
                        ("wrist_torque", mujoco.mjtSensor.mjSENS_TORQUE)):
         spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE,
                         objname="wrist")
+    _add_contact_sensor(spec)
     for body in spec.bodies:
         if body.name != "world":
             body.gravcomp = 1.0
@@ -219,6 +226,26 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
         # damping factorisation (1.5 us a step) buys nothing.
         opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return spec
+
+
+#: The blade-board contact sensor's fields, in sensordata order: contacts found, their net
+#: force on the board (world axes [N]; the blade feels minus it) and its point (world [m]).
+CONTACT_FIELDS = ("found", "force", "pos")
+CONTACT_DIM = 7
+
+
+def _add_contact_sensor(spec: mujoco.MjSpec) -> None:
+    """MuJoCo's contact sensor between the blade's edge disk and the board: every physics step
+    it reduces all their contacts to one net force and point (``netforce``), in C."""
+    bits = 0
+    for name in CONTACT_FIELDS:
+        bits |= 1 << int(getattr(mujoco.mjtConDataField, f"mjCONDATA_{name.upper()}"))
+    sensor = spec.add_sensor(name="blade_board", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                             objtype=mujoco.mjtObj.mjOBJ_GEOM, objname="knife_edge",
+                             reftype=mujoco.mjtObj.mjOBJ_GEOM, refname="board_contact")
+    sensor.intprm[0] = bits
+    sensor.intprm[1] = 3  # reduce: net force over all contacts of the pair
+    sensor.intprm[2] = 1
 
 
 def _add_knife(spec: mujoco.MjSpec, scene: Scene, link_body) -> None:
@@ -351,6 +378,15 @@ class Plant:
         self._sample_every = int(round(1.0 / (sensor.rate * self.dt)))
         adr = int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "wrist_force")])
         self._ft = self.data.sensordata[adr:adr + 6]  # view: force, torque (site axes)
+        adr = int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "blade_board")])
+        #: view of the blade-board contact sensor (CONTACT_FIELDS) of the last physics step
+        self.contact_sensor = _readonly(self.data.sensordata[adr:adr + CONTACT_DIM])
+        self._contact = self.data.sensordata[adr:adr + CONTACT_DIM]
+        self._reflex_torque = p.reflex_torque if scene.reflex else None
+        self._reflex_force = p.reflex_force if scene.reflex else None
+        self._reflex_on = self._reflex_torque is not None or self._reflex_force is not None
+        self._jac_c = np.zeros((3, m.nv))
+        self._k_site = self._site["knife_frame"]
         self._mean = sensor.filter == "mean"
         self._window_sum = np.zeros(6)
         self._window_steps = 0
@@ -481,6 +517,51 @@ class Plant:
             self._xfrc_set = False
         if self.check_faults:
             self.check()
+            if self._reflex_on and self._contact[0] > 0:
+                self._check_reflex()
+
+    def external_wrench(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the arm's own estimator would see of the board's push on the blade in the last
+        physics step: (tau_ext [N*m] per joint, f_ext [N] world force, m_ext [N*m] world
+        moment about the knife frame K's origin). The real FR3 estimates these from its joint
+        torque sensors (``tau_ext_hat_filtered``, ``O_F_ext_hat_K``); here they are J^T f
+        and (p - o_K) x f of MuJoCo's net contact force f at its point p. Zeros without
+        contact."""
+        c = self._contact
+        if c[0] <= 0:
+            z = np.zeros(3)
+            return np.zeros(self.nq), z, z.copy()
+        f = -np.asarray(c[1:4])  # board on blade
+        point = np.asarray(c[4:7])
+        self._update_kinematics()
+        mujoco.mj_jac(self.model, self.data, self._jac_c, None, point, self.knife_body)
+        tau = self._jac_c.T @ f
+        moment = _cross(point - self.data.site_xpos[self._k_site], f)
+        return tau, f, moment
+
+    def _check_reflex(self) -> None:
+        tau, f, moment = self.external_wrench()
+        t = self.time
+        if self._reflex_torque is not None:
+            i = int(np.argmax(np.abs(tau)))
+            if abs(tau[i]) > self._reflex_torque:
+                name = self.profile.joint_names[i]
+                self._fault = PlantFault(
+                    "reflex", f"reflex: external torque on {name} {tau[i]:+.1f} N*m beyond the "
+                    f"threshold {self._reflex_torque:g} N*m at t = {t:.3f} s (blade on the board)",
+                    t, name, float(tau[i]), self._reflex_torque)
+                raise self._fault
+        if self._reflex_force is not None:
+            wrench = np.concatenate([f, moment])
+            i = int(np.argmax(np.abs(wrench)))
+            if abs(wrench[i]) > self._reflex_force:
+                axis = ("force x", "force y", "force z", "torque x", "torque y", "torque z")[i]
+                unit = "N" if i < 3 else "N*m"
+                self._fault = PlantFault(
+                    "reflex", f"reflex: external {axis} at the end effector {wrench[i]:+.1f} "
+                    f"{unit} beyond the threshold {self._reflex_force:g} at t = {t:.3f} s "
+                    f"(blade on the board)", t, axis, float(wrench[i]), self._reflex_force)
+                raise self._fault
 
     def _bad_command(self, cmd) -> None:
         bad = [n for n, v in zip(self.profile.joint_names, cmd) if not math.isfinite(v)]
@@ -683,34 +764,30 @@ class Plant:
         return self.data.qfrc_gravcomp.copy()
 
     def blade_contact(self) -> BladeContact:
-        """The blade-board contact found in the last physics step (position and force from
-        that step; ``point_knife`` uses the current knife pose, so it is off by at most one
-        step of motion, ~0.1 mm at 0.1 m/s)."""
-        m, d = self.model, self.data
-        best = None
-        for i in range(d.ncon):
-            con = d.contact[i]
-            if {int(con.geom[0]), int(con.geom[1])} == {self._edge_geom, self._board_geom}:
-                if best is None or con.dist < d.contact[best].dist:
-                    best = i
-        if best is None:
+        """The blade-board contact of the last physics step: MuJoCo's contact sensor (the net
+        force of all the pair's contacts, a cylinder on a plane makes one to three, and its
+        point), with the normal along the board's up axis; ``point_knife`` uses the current
+        knife pose (off by at most one step of motion, ~0.1 mm at 0.1 m/s); ``penetration``
+        is the deepest contact's."""
+        c = self._contact
+        if c[0] <= 0:
             z = np.zeros(3)
             return BladeContact(False, z, z.copy(), 0.0, z.copy(), 0.0)
-        con = d.contact[best]
-        res = np.zeros(6)
-        mujoco.mj_contactForce(m, d, best, res)
-        frame = con.frame.reshape(3, 3)  # rows: normal, tangent1, tangent2 (world)
-        sign = 1.0 if int(con.geom[1]) == self._edge_geom else -1.0  # force on geom[1]
-        f_world = frame.T @ res[:3] * sign
-        normal = frame[0] * sign
-        fn = float(f_world @ normal)
-        ft = f_world - fn * normal
-        point = con.pos.copy()
+        d = self.data
+        f_world = -np.array(c[1:4])  # the sensor gives the force on the board
+        fn = float(f_world[2])
+        ft = f_world - np.array([0.0, 0.0, fn])
+        point = np.array(c[4:7])
+        depth = 0.0
+        pair = {self._edge_geom, self._board_geom}
+        for i in range(d.ncon):
+            con = d.contact[i]
+            if {int(con.geom[0]), int(con.geom[1])} == pair:
+                depth = max(depth, -float(con.dist))
         self._update_kinematics()  # knife pose now; the contact is from the last step
-        rot = d.site_xmat[self._site["knife_frame"]].reshape(3, 3)
-        origin = d.site_xpos[self._site["knife_frame"]]
-        return BladeContact(True, point, rot.T @ (point - origin), abs(fn), ft,
-                            max(0.0, -float(con.dist)))
+        rot = d.site_xmat[self._k_site].reshape(3, 3)
+        origin = d.site_xpos[self._k_site]
+        return BladeContact(True, point, rot.T @ (point - origin), abs(fn), ft, depth)
 
     # --- geometry -------------------------------------------------------------------------
     def shapes(self) -> list[Shape]:

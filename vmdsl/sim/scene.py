@@ -93,6 +93,8 @@ SCENE_SCHEMA: dict[str, Field] = {
                             _unit_interval),
     "contact.board_collision": Field("plane", "str", "board collides as: plane | box",
                                      _one_of(("plane", "box"))),
+    "reflex.enabled": Field(True, "bool", "stop like the real arm's collision reflex at the "
+                            "robot profile's [reflex] thresholds"),
 }
 
 
@@ -204,6 +206,7 @@ class Scene:
     physics: PhysicsSpec
     contact: ContactSpec
     values: dict
+    reflex: bool = True  # the profile's collision reflex stops the simulated arm
 
     # --- frames ---------------------------------------------------------------------------
     @property
@@ -410,6 +413,7 @@ def _build(path: Path, v: dict, profile: RobotProfile, knife: Knife) -> Scene:
         contact=ContactSpec(v["contact.friction"], v["contact.solref"], v["contact.solimp"],
                             v["contact.board_collision"]),
         values=values,
+        reflex=v["reflex.enabled"],
     )
 
 
