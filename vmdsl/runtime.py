@@ -367,6 +367,22 @@ class Mechanism:
         """Potential energy stored in the enabled springs now [J]."""
         return float(self.kernel.stored_energy(ctx.buf))
 
+    def robot_energy(self, ctx: Context) -> float:
+        """The stored energy that can do work on the robot [J]: every enabled spring's but the
+        followers' (a follower moves a virtual mass towards a reference; its spring only
+        books the reference transition, ~0.7 kJ per switch in rock_chop.vm, and its damper
+        dissipates it before the robot feels any). Evaluated at the last tick."""
+        followers = self._follower_slots
+        total = self.stored_energy(ctx)
+        for i in followers:
+            if ctx.buf[self.lay["enabled"] + i]:
+                total -= float(ctx.buf[self.lay["out"] + OUTW * i + OUT_FIELDS.index("energy")])
+        return total
+
+    @property
+    def _follower_slots(self) -> list[int]:
+        return [i for i, c in enumerate(self.program.components) if c.category == "follower"]
+
     # ------------------------------------------------------------ logging (RunLog columns)
 
     def log_groups(self) -> dict[str, int]:

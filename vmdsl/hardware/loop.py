@@ -534,7 +534,7 @@ class _Runner:
             raise _Stop("initial_state", f"at the start, {problem}")
         try:
             self.ctx = c.new_context(q0)
-            energy = float(c.stored_energy(self.ctx))
+            energy = float(_energy_bound_of(c)(self.ctx))
         except Exception as exc:
             raise self._controller_fault(exc, "while creating its context") from None
         self.initial_energy = energy
@@ -575,7 +575,7 @@ class _Runner:
     def _loop(self, signals: _StopSignals) -> None:
         b, c, log, lim = self.backend, self.controller, self.log, self.limits
         read, write = b.read_state, b.write_torque
-        step, write_log, energy_of = c.step, c.write_log, c.stored_energy
+        step, write_log, energy_of = c.step, c.write_log, _energy_bound_of(c)
         new_row = log.new_row
         perf = time.perf_counter
         isfinite = math.isfinite
@@ -859,3 +859,10 @@ __all__ = [
     "TIMESERIES_NAME",
     "run",
 ]
+
+
+def _energy_bound_of(controller):
+    """What ``energy_bound`` limits: the energy that can do work on the robot
+    (``robot_energy``: the springs but the followers, whose reference transitions book
+    hundreds of joules the arm never feels), or ``stored_energy`` for a controller without it."""
+    return getattr(controller, "robot_energy", None) or controller.stored_energy

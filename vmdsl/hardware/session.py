@@ -52,6 +52,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
 
             step = staticmethod(mech.step)
             stored_energy = staticmethod(mech.stored_energy)
+            robot_energy = staticmethod(mech.robot_energy)
             log_groups = staticmethod(mech.log_groups)
             write_log = staticmethod(mech.write_log)
 
