@@ -96,7 +96,10 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
         from .sim.metrics import cutting_metrics
 
         raise_mode = next((i for i, m in enumerate(mech.mode_names) if m != cut), None)
+        from .sim.energy import energy_ledger
+
         result.metrics = cutting_metrics(result.log, mech.mode_names.index(cut), raise_mode=raise_mode)
+        result.metrics.energy = [c.to_dict() for c in energy_ledger(result.log, mech, mech.mode_names.index(cut))]
         if result.ok and result.metrics.n_cycles == 0:
             result.status, result.reason = "no_cycles", "no_cycles"
             result.message = (f"no complete cycle in {duration:g} s ({result.metrics.n_switch} "

@@ -71,6 +71,35 @@ class CycleMetrics:
     f_peak: float
     v_avg: float
     v_peak: float
+    # blade on the board (logs with contact columns; NaN otherwise): fraction of the cycle's
+    # rows with a MuJoCo contact, fraction on the board (contact, or the edge within
+    # ON_BOARD_TOL of it), onsets (airborne -> on the board), airborne time [s], roll travel
+    # of the contact point along the blade [m] (max - min of its position)
+    contact: float = math.nan
+    on_board: float = math.nan
+    onsets: int = 0
+    airborne: float = math.nan
+    roll_travel: float = math.nan
+
+
+#: The blade counts as on the board within this gap [m] of it: MuJoCo's rigid arm on a stiff
+#: contact makes sliding micro-hops of 20-70 um at 50-100 Hz (friction-induced, measured), far
+#: below a cutting board's knife-scarred surface and what the blade's and adapter's compliance
+#: take up; a landing after a lift-off is millimetres to centimetres.
+ON_BOARD_TOL = 0.0005
+
+
+@dataclass
+class ContactSummary:
+    """The run's contact after the first touchdown (row ``first`` at ``t_first`` [s]):
+    fractions of the rows with a MuJoCo contact and on the board, onsets after it, the
+    largest gap [m]."""
+
+    t_first: float
+    contact: float
+    on_board: float
+    onsets: int
+    max_gap: float
 
 
 @dataclass
@@ -103,6 +132,8 @@ class CuttingMetrics:
     f_peak_mean: float = math.nan
     v_avg_mean: float = math.nan
     v_peak_mean: float = math.nan
+    contact: ContactSummary | None = None
+    energy: list = field(default_factory=list)  # per cycle: vmdsl.sim.energy.CycleEnergy dicts
 
     def to_dict(self) -> dict:
         """Plain data (NaN becomes None) for ``metrics.json``."""
@@ -195,6 +226,9 @@ def cutting_metrics(
             v_avg=cut.v_avg if cut else math.nan, v_peak=cut.v_peak if cut else math.nan,
         ))
 
+    contact = None
+    if "contact/found" in log and "contact/gap" in log:
+        contact = _add_contact(log, t, switches, cycles)
     used = cycles[skip:]
     complete = [p for p in phases if p.complete]
     return CuttingMetrics(
@@ -213,7 +247,38 @@ def cutting_metrics(
         f_peak_mean=_mean([p.f_peak for p in complete]),
         v_avg_mean=_mean([p.v_avg for p in complete]),
         v_peak_mean=_mean([p.v_peak for p in complete]),
+        contact=contact,
     )
+
+
+def on_board_rows(log) -> tuple[np.ndarray, np.ndarray]:
+    """(MuJoCo contact, on the board) per row: a contact found, or the edge's lowest point
+    within ON_BOARD_TOL of the board."""
+    found = np.asarray(log["contact/found"], dtype=float).ravel() > 0
+    gap = np.asarray(log["contact/gap"], dtype=float).ravel()
+    return found, found | (gap <= ON_BOARD_TOL)
+
+
+def _add_contact(log, t, switches, cycles) -> ContactSummary | None:
+    found, on = on_board_rows(log)
+    gap = np.asarray(log["contact/gap"], dtype=float).ravel()
+    s = np.asarray(log["contact/s"], dtype=float).ravel()
+    onset = np.zeros(len(on), dtype=bool)
+    onset[1:] = on[1:] & ~on[:-1]
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    for j, c in enumerate(cycles):
+        a, b = int(switches[j]), int(switches[j + 1])
+        c.contact = float(found[a:b].mean())
+        c.on_board = float(on[a:b].mean())
+        c.onsets = int(onset[a:b].sum())
+        c.airborne = float((~on[a:b]).sum() * dt)
+        touching = s[a:b][found[a:b]]
+        c.roll_travel = float(np.ptp(touching)) if len(touching) else math.nan
+    if not on.any():
+        return None
+    first = int(np.argmax(on))
+    return ContactSummary(float(t[first]), float(found[first:].mean()), float(on[first:].mean()),
+                          int(onset[first + 1:].sum()), float(gap[first:].max()))
 
 
 def _fresh_rows(log: RunLog, n: int, sample_every: int | None) -> np.ndarray:
@@ -296,6 +361,11 @@ def format_summary(m: CuttingMetrics, *, per_cycle: bool = False) -> str:
         f"F_avg {num(m.f_avg_mean, '.2f')} N, F_peak {num(m.f_peak_mean, '.2f')} N, "
         f"v_avg {num(m.v_avg_mean, '.3f')} m/s, v_peak {num(m.v_peak_mean, '.3f')} m/s",
     ]
+    if m.contact is not None:
+        c = m.contact
+        lines.append(f"  blade on the board after the first touchdown (t = {c.t_first:.3f} s): "
+                     f"{100 * c.on_board:.1f}% (MuJoCo contact {100 * c.contact:.1f}%), "
+                     f"{c.onsets} onsets, largest gap {1e3 * c.max_gap:.1f} mm")
     if per_cycle and m.cycles:
         lines += ["", f"  {'cycle':>5}{'start [s]':>11}{'period [s]':>12}{'F_avg [N]':>11}"
                       f"{'F_peak [N]':>12}{'v_peak [m/s]':>14}{'E_C [J]':>10}"]
