@@ -6,6 +6,12 @@ and one parameter set (the paper's robustness experiments, Table 5c).
 The criteria and why their bounds are what they are: docs/simulation.md, "Acceptance
 criteria". Runs are deterministic (the sensor noise is the only random input and the
 controller does not read the sensor), so every number here is reproducible.
+
+The plant now has the arm's collision reflex (robots/fr3.toml [reflex]); the rock chop as it
+is lands the blade on the board after the start and after every raise (200-500 N) and trips
+it at the first landing (test_default_run_trips_the_reflex_at_the_first_landing). The tests
+of the motion itself run with the reflex off (``reflex.enabled = false``); issue 10's
+acceptance (the blade stays on the board, no reflex) is the strict-xfail matrix at the end.
 """
 
 from __future__ import annotations
@@ -51,8 +57,9 @@ def _compile(scene, params=None, overrides=()):
 
 
 def _run(knife="knife1", height=0.0, duration=DURATION, seed=0, params=None, overrides=(),
-         scene=None):
-    scene = scene or load_scene("rock_chop", {"knife": knife, "board.height_offset": height})
+         scene=None, reflex=False):
+    scene = scene or load_scene("rock_chop", {"knife": knife, "board.height_offset": height,
+                                              "reflex.enabled": reflex})
     result = simulate(_compile(scene, params, overrides), scene, duration, seed=seed,
                       record=False)
     return result, scene
@@ -135,7 +142,7 @@ def test_edge_contact_from_the_log_matches_the_plant():
     """The rocking analysis (the edge's lowest point from the logged tip and heel) agrees with
     MuJoCo's contact, wherever MuJoCo reports one, to 1 mm along the blade, and counts it as
     touching (the soft contact penetrates up to ~1.5 mm at a landing)."""
-    scene = load_scene("rock_chop")
+    scene = load_scene("rock_chop", {"reflex.enabled": False})
     mech = _compile(scene)
     plant = Plant(scene, seed=0)
     q0 = start_pose(plant.profile, scene)
@@ -206,7 +213,7 @@ def test_simulation_paramset_on_a_friction_free_arm():
     Menagerie's first FR3 model (armature 0.1, damping 1, no dry friction) it rocks
     periodically on the nominal scene. (On our plant, with the identified dry friction, it
     stops on the board after the first cycles: docs/simulation.md.)"""
-    scene = load_scene("rock_chop")
+    scene = load_scene("rock_chop", {"reflex.enabled": False})
     p = scene.profile
     paper_era = dataclasses.replace(p, frictionloss=np.zeros(p.nq), damping=np.ones(p.nq),
                                     armature=np.full(p.nq, 0.1))
@@ -223,7 +230,7 @@ def test_rock_chop_survives_more_joint_friction(knife, scale, periodic):
     """The roll back onto the heel is what the arm's dry friction could stop. On the nominal
     board the rock chop stays periodic with 1.2 times the identified joint frictionloss and
     keeps cutting (at least MIN_CYCLES cycles, no chattering) with 1.4 times."""
-    scene = load_scene("rock_chop", {"knife": knife})
+    scene = load_scene("rock_chop", {"knife": knife, "reflex.enabled": False})
     profile = dataclasses.replace(scene.profile, frictionloss=scale * scene.profile.frictionloss)
     result, _ = _run(scene=dataclasses.replace(scene, profile=profile))
     label = f"{knife}, friction x{scale}"
@@ -233,3 +240,132 @@ def test_rock_chop_survives_more_joint_friction(knife, scale, periodic):
         assert result.status == "completed", f"{label}: {result.message}"
         assert result.metrics.n_cycles >= MIN_CYCLES, f"{label}: {result.metrics.n_cycles} cycles"
         assert not chattering(result.log)
+
+
+# ------------------------------------------------------------------------------------------
+# Contact as data, the reflex, the energy ledger (issue 10)
+
+
+def test_default_run_trips_the_reflex_at_the_first_landing():
+    """With the reflex on (the default), the first cut lands the blade from the start pose
+    and the external force exceeds the profile's threshold: a `reflex` fault naming the
+    value and the threshold, the log kept up to the tick that tripped it."""
+    result, scene = _run(duration=2.0, reflex=True)
+    threshold = scene.profile.reflex_force
+    assert result.status == "fault" and result.reason == "reflex", result.message
+    assert f"threshold {threshold:g}" in result.message
+    assert result.duration < 0.3
+    last = result.log["reflex/f_ext"][-1]
+    assert last > threshold
+    assert result.log["contact/found"][-1] > 0
+
+
+def test_reflex_values_are_the_contact_force_and_its_joint_torques():
+    """The reflex columns are what the arm's estimator would see: the largest |component|
+    of the contact force (and its moment about K) and of J^T f (checked against MuJoCo's
+    own Jacobian at the contact point on a few rows)."""
+    import mujoco
+
+    result, scene = _run(duration=1.5)
+    log = result.log
+    found = np.flatnonzero(log["contact/found"] > 0)
+    assert len(found) > 50
+    plant = Plant(scene)
+    m, d = plant.model, plant.data
+    jac = np.zeros((3, m.nv))
+    for i in found[:: max(1, len(found) // 10)]:
+        d.qpos[:] = log["q"][i]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        f = log["contact/force"][i]
+        mujoco.mj_jac(m, d, jac, None, log["contact/point"][i], plant.knife_body)
+        assert log["reflex/tau_ext"][i] == pytest.approx(np.abs(jac.T @ f).max(), rel=1e-9, abs=1e-9)
+        assert log["reflex/f_ext"][i] >= np.abs(f).max()
+        assert log["contact/normal_force"][i] == pytest.approx(f[2])
+
+
+def test_contact_columns_match_the_plant_and_the_geometry():
+    """Per tick: MuJoCo's contact (found, force, point) as the plant reports it; its position
+    along the blade agrees with the geometric lowest edge point (vmdsl.sim.rolling) to 1 mm
+    and the gap there is within the soft contact's penetration."""
+    result, scene = _run(duration=3.0)
+    log = result.log
+    found = log["contact/found"] > 0
+    s = log["contact/s"]
+    assert np.isnan(s[~found]).all() and np.isfinite(s[found]).all()
+    from vmdsl.sim.rolling import edge_contact_track
+
+    track = edge_contact_track(log, scene)
+    diff = np.abs(track.s[found] - s[found])
+    # the rows of a landing's first step (the contact from the step before the pose) aside
+    assert np.percentile(diff, 99) < 1e-3, np.percentile(diff, [50, 99, 100])
+    assert np.percentile(np.abs(log["contact/gap"][found]), 99) < 0.003
+    assert (log["contact/normal_force"][found] > -1e-6).all()  # found also at zero force
+    m = result.metrics
+    assert m.contact is not None and 0 < m.contact.on_board <= 1
+    for c in m.cycles:
+        assert 0 <= c.contact <= c.on_board <= 1
+        assert c.airborne == pytest.approx((1 - c.on_board) * c.period, abs=2e-3)
+
+
+def test_energy_ledger_balances_and_separates_the_follower():
+    """Per cycle: injected = dissipated + port work + change of stored and kinetic energy
+    to 0.5 % of the injected energy (the rest: the virtual masses' implicit integration, see
+    docs/simulation.md); the follower books > 98 % of the switch energy and dissipates it
+    again; what the arm gets (port work) is a few joules a cycle."""
+    from vmdsl.sim.energy import energy_ledger, paper_switch_energy
+
+    result, scene = _run(duration=6.0)
+    mech = _compile(scene)
+    ledger = energy_ledger(result.log, mech)
+    assert len(ledger) >= 3
+    for c in ledger:
+        assert abs(c.residual) <= 0.005 * c.injected, c
+        assert c.follower_injected >= 0.98 * c.injected
+        assert c.dissipated_follower >= 0.97 * c.follower_injected
+        assert 0 < c.port_work < 20
+        assert c.dissipated_robot > 0
+    paper = paper_switch_energy(result.log, 130.0, 25.0)
+    assert len(paper) >= 6 and (paper > 0).all() and (paper < 10).all()
+    assert result.metrics.energy and result.metrics.energy[0]["injected"] == ledger[0].injected
+
+
+def test_robot_energy_leaves_out_the_follower():
+    """Right after a switch the follower holds ~0.7 kJ; the energy that can do work on the
+    robot (what the hardware energy bound limits) does not include it."""
+    scene = load_scene("rock_chop", {"reflex.enabled": False})
+    mech = _compile(scene)
+    plant = Plant(scene, seed=0)
+    q0 = start_pose(plant.profile, scene)
+    plant.reset(q0)
+    ctx = mech.new_context(q0)
+    assert mech.robot_energy(ctx) == pytest.approx(mech.stored_energy(ctx))
+    k = 0
+    while not ctx.events:
+        plant.step(mech.step(ctx, k * plant.dt, plant.q, plant.dq))
+        k += 1
+    follower = mech.element(ctx, "drive")["energy"]
+    assert follower > 500
+    assert mech.robot_energy(ctx) == pytest.approx(mech.stored_energy(ctx) - follower)
+    assert mech.robot_energy(ctx) < 10
+
+
+# Issue 10's acceptance (benchmarks/rocking.py prints the same table). Not met yet: the blade
+# lands after the start and after every raise (docs/simulation.md, "Rocking on the board").
+ACCEPT = [(p, k, h) for p in (None, "sim") for k in ("knife1", "knife2") for h in (0.0, 0.02, 0.04)]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 10: the blade lands after the start and every raise")
+@pytest.mark.parametrize("params, knife, height", ACCEPT,
+                         ids=[f"{p or 'default'}-{k}+{round(h * 1000)}mm" for p, k, h in ACCEPT])
+def test_rocks_on_the_board(params, knife, height):
+    result, _ = _run(knife, height, params=params, reflex=True)
+    assert result.status == "completed", result.message
+    m = result.metrics
+    assert m.n_cycles >= MIN_CYCLES
+    periods = np.array([c.period for c in m.cycles])[2:]
+    assert periods.std() / periods.mean() <= 0.03
+    assert m.contact.on_board >= 0.95
+    assert max(c.onsets for c in m.cycles[1:]) <= 1
+    assert np.median([c.f_peak / c.f_avg for c in m.cycles]) <= 1.5
