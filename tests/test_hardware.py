@@ -203,7 +203,7 @@ class FakeRobot(Backend):
     def connected(self):
         return self._connected
 
-    def connect(self):
+    def connect(self, interrupted=None):
         self._connected = True
 
     def read_state(self):
@@ -329,6 +329,333 @@ def test_reason_table_is_consistent():
     assert REASONS["completed"].exit_code == 0 and REASONS["interrupted"].exit_code == 130
 
 
+# -- loop timing with a scripted clock ---------------------------------------------------
+
+
+class ScriptedClock:
+    """A wall clock [s] that only moves when told to."""
+
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+class ScriptedRobot(FakeRobot):
+    """A FakeRobot on a scripted clock: before torque-control tick ``i`` (from 0) the wall
+    clock advances ``wait[i]`` [s] and the robot clock ``robot_ms[i]`` [ms]. Past the script,
+    0.8 ms and 1 ms."""
+
+    def __init__(self, clock, wait, robot_ms):
+        super().__init__()
+        self.clock, self.wait, self.robot_ms = clock, list(wait), list(robot_ms)
+        self.running = False
+        self.tick = 0
+
+    def start_torque_control(self):
+        self.running = True
+
+    def read_state(self):
+        if self.running:
+            i = self.tick
+            self.clock.now += self.wait[i] if i < len(self.wait) else 0.0008
+            self.n += self.robot_ms[i] - 1 if i < len(self.robot_ms) else 0  # write_torque adds 1
+            self.tick += 1
+        return super().read_state()
+
+
+class ScriptedCompute(JointPD):
+    """A joint PD whose step takes ``compute[i]`` [s] of the scripted clock (0.2 ms past the
+    script)."""
+
+    def __init__(self, clock, compute):
+        super().__init__(PROFILE.q_start)
+        self.clock, self.compute = clock, list(compute)
+
+    def step(self, ctx, t, q, dq):
+        i = ctx.ticks
+        self.clock.now += self.compute[i] if i < len(self.compute) else 0.0002
+        return super().step(ctx, t, q, dq)
+
+
+# tick: 0     1     2     3     4     5     6     7     8
+WAIT = [0.0, 0.8, 0.8, 0.8, 2.8, 0.8, 0.8, -0.2, 4.8]  # [ms] wall clock before the state
+ROBOT_MS = [1, 1, 1, 1, 3, 1, 1, 1, 1]  # tick 4 skips two robot cycles
+COMPUTE = [0.2, 0.2, 0.2, 0.2, 0.2, 0.2, 1.2, 0.2, 0.2]  # [ms]; tick 6 overruns 1 ms
+
+
+def test_loop_records_its_timing_and_counts_misses(tmp_path):
+    """Period, compute and controller time come from the loop's clock; a tick misses its
+    deadline when it skipped robot cycles (tick 4) or computed too long (tick 6); a late state
+    that skipped no cycle (tick 8, 5 ms) is late, not a miss."""
+    clock = ScriptedClock()
+    robot = ScriptedRobot(clock, [w * 1e-3 for w in WAIT], ROBOT_MS)
+    controller = ScriptedCompute(clock, [c * 1e-3 for c in COMPUTE])
+    result = run(controller, robot, duration=0.010, out_dir=tmp_path, clock=clock)
+    assert result.ok and result.ticks == 9  # robot time 0 .. 10 ms
+    log = RunLog.load(result.log_path)
+    period = [c + w for c, w in zip(COMPUTE, WAIT[1:])]  # previous compute + this wait [ms]
+    assert np.isnan(log["loop/period"][0])
+    np.testing.assert_allclose(1e3 * log["loop/period"][1:], period, atol=1e-9)
+    np.testing.assert_allclose(1e3 * log["loop/compute"], COMPUTE, atol=1e-9)
+    np.testing.assert_allclose(log["loop/controller"], log["loop/compute"], atol=1e-12)
+    np.testing.assert_allclose(1e3 * log["loop/wall"], np.cumsum([0] + period), atol=1e-9)
+    s = result.stats
+    assert (s.deadline_misses, s.robot_cycles_skipped, s.late_states) == (2, 2, 1)
+    assert s.period_max == pytest.approx(5e-3) and s.compute_max == pytest.approx(1.2e-3)
+    assert s.period_median == pytest.approx(1e-3) and s.compute_median == pytest.approx(0.2e-3)
+
+
+@pytest.mark.parametrize(
+    "spacing_ms, stops",
+    [(100.0, True), (600.0, False)],  # 3 misses within 1 s stop (limit 2); 1.2 s apart do not
+)
+def test_deadline_miss_window_uses_the_loop_clock(tmp_path, spacing_ms, stops):
+    clock = ScriptedClock()
+    gap = int(spacing_ms)  # [ticks] between misses, 1 ms each
+    compute = [1.5 if i % gap == gap - 1 else 0.2 for i in range(3 * gap)]
+    robot = ScriptedRobot(clock, [], [])
+    result = run(ScriptedCompute(clock, [c * 1e-3 for c in compute]), robot, 3 * gap * 1e-3, tmp_path,
+                 clock=clock, max_deadline_misses=2, miss_window=1.0)
+    if stops:
+        assert (result.reason, result.exit_code) == ("deadline_misses", 15)
+        assert "3 deadline misses within 1 s" in result.message and "compute 1.50 ms" in result.message
+        assert result.ticks == 3 * gap
+    else:
+        assert result.ok and result.stats.deadline_misses == 3
+
+
+# -- signals while the outputs are written -----------------------------------------------
+
+
+class SignalledWhileSaving:
+    """An on_finish hook that sends itself ``signals`` (one per chunk) while it writes a file
+    in ``len(signals) + 1`` chunks."""
+
+    def __init__(self, path, signals):
+        self.path, self.signals = path, list(signals)
+
+    def __call__(self, log, result):
+        with open(self.path, "w") as f:
+            for sig in self.signals:
+                f.write(f"chunk before {sig.name}\n")
+                f.flush()
+                os.kill(os.getpid(), sig)
+                time.sleep(0.01)  # the handler runs here
+            f.write("end\n")
+
+
+@pytest.mark.parametrize("first", [None, signal.SIGINT, signal.SIGTERM])
+def test_signals_during_the_flush_do_not_abort_it(tmp_path, first):
+    """The stop path (safe stop, then save + on_finish) is shielded: a second (or first) Ctrl-C
+    or SIGTERM while the outputs are written is noted, not acted on."""
+
+    class MaybeSignals(JointPD):
+        def step(self, ctx, t, q, dq):
+            if first is not None and ctx.ticks == 20:
+                os.kill(os.getpid(), first)
+            return super().step(ctx, t, q, dq)
+
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    robot = FakeRobot()
+    out = tmp_path / "outputs.txt"
+    hook = SignalledWhileSaving(out, [signal.SIGINT, signal.SIGTERM, signal.SIGINT])
+    result = run(MaybeSignals(PROFILE.q_start), robot, 0.1, tmp_path, on_finish=hook)
+    assert out.read_text().splitlines()[-1] == "end"  # the hook ran to its end
+    assert len(RunLog.load(tmp_path / "timeseries.parquet")) == result.ticks
+    assert not any("on_finish failed" in n for n in result.notes)
+    assert any(n.startswith("3 stop signal(s) arrived during the stop and the flush") for n in result.notes)
+    if first is None:
+        assert (result.reason, result.exit_code) == ("completed", 0) and result.ticks == 101
+    else:
+        assert (result.reason, result.exit_code) == ("interrupted", 130) and result.ticks == 21
+    assert robot.stopped >= 1 and robot.closed >= 1
+    assert {sig: signal.getsignal(sig) for sig in before} == before
+
+
+# -- connection settings -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "hostname, sim",
+    [("127.0.0.5", True), ("127.3.2.1", True), ("::1", True), ("localhost", True), (" LocalHost ", True),
+     ("172.16.0.2", False), ("192.168.1.10", False), ("fe80::1", False), ("franka.lab", False)],
+)
+def test_defaults_per_target(hostname, sim):
+    from vmdsl.hardware.franka import ROBOT, SIMULATOR, FrankaBackend, FrankaConfig, is_loopback, target_defaults
+
+    assert is_loopback(hostname) is sim
+    assert target_defaults(hostname) is (SIMULATOR if sim else ROBOT)
+    backend = FrankaBackend(hostname, FrankaConfig(realtime="ignore"))
+    assert backend.state_timeout == target_defaults(hostname).state_timeout
+    assert backend.signal_timeout == target_defaults(hostname).signal_timeout
+    assert backend.describe()["config"]["state_timeout"] == backend.state_timeout
+    assert backend.describe()["target"] == ("simulator" if sim else "robot")
+    assert FrankaBackend(hostname, FrankaConfig(state_timeout=0.03)).state_timeout == 0.03
+    off = FrankaBackend(hostname, FrankaConfig(signal_timeout=float("inf")))
+    assert off.describe()["config"]["signal_timeout"] is None  # the watchdog disabled
+
+
+def test_target_defaults_leave_room():
+    """A robot: 20 missing 1 ms states, 50 cycles without a torque, 5 % missed deadlines. A
+    simulator: its stall limit stays below libfranka's own 1 s UDP timeout, so the loop's
+    message reports a dead server."""
+    from vmdsl.hardware.franka import CONNECT_TIMEOUT, ROBOT, SIMULATOR, FrankaConfig
+
+    assert ROBOT.state_timeout == 20 / PROFILE.control_rate
+    assert ROBOT.signal_timeout == 50 / PROFILE.control_rate < SIMULATOR.signal_timeout
+    assert ROBOT.max_deadline_misses == 0.05 * PROFILE.control_rate
+    assert ROBOT.state_timeout < SIMULATOR.state_timeout < 1.0 and SIMULATOR.max_deadline_misses is None
+    assert FrankaConfig().connect_timeout == CONNECT_TIMEOUT and FrankaConfig().state_timeout is None
+    FrankaConfig(signal_timeout=0.05, state_timeout=0.5)  # robot time vs wall time: no ordering
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [("state_timeout", 0.0), ("state_timeout", -0.02), ("state_timeout", float("nan")),
+     ("state_timeout", float("inf")), ("connect_timeout", 0.0), ("connect_timeout", float("inf")),
+     ("signal_timeout", 0.0), ("signal_timeout", float("nan"))],
+)
+def test_bad_timeouts_are_refused(field, value):
+    from vmdsl.hardware.franka import FrankaConfig
+
+    with pytest.raises(ValueError, match=f"{field} must be a positive number of seconds"):
+        FrankaConfig(**{field: value})
+
+
+@pytest.mark.parametrize(
+    "option, value, words",
+    [("--state-timeout", "1ms", "'1ms' is outside 0.002 s .. 10 s"), ("--state-timeout", "1min", "outside 0.002 s .. 10 s"),
+     ("--state-timeout", "0s", "not a positive duration"),
+     ("--connect-timeout", "1e9s", "outside 0.001 s .. 600 s"), ("--connect-timeout", "-1s", "not a positive"),
+     ("--state-timeout", "fast", "not a duration")],
+)
+def test_cli_timeout_options_are_checked(option, value, words):
+    from conftest import MECHANISMS, run_cli
+
+    r = run_cli("run", str(MECHANISMS / "reach.vm"), "--robot-ip", "127.0.0.5", f"{option}={value}")
+    assert r.returncode == 2 and words in r.stderr and option in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+# -- connect: a host that accepts TCP and never answers -----------------------------------
+
+
+class SilentHost:
+    """A TCP server on a free loopback address's robot port that accepts connections and never
+    answers (a wrong address that happens to accept, or a hung robot)."""
+
+    def __init__(self):
+        import socket
+
+        from vmdsl.hardware.simserver import ROBOT_PORT, free_loopback_address
+
+        self.hostname = free_loopback_address()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((self.hostname, ROBOT_PORT))
+        self.sock.listen(4)
+        self.accepted = threading.Event()
+        self.accepted_at = None
+        self.conns = []
+        threading.Thread(target=self._accept, daemon=True).start()
+
+    def _accept(self):
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            self.conns.append(conn)
+            if self.accepted_at is None:
+                self.accepted_at = time.monotonic()
+            self.accepted.set()
+
+    def close(self):
+        self.sock.close()
+        for conn in self.conns:
+            conn.close()
+
+
+@pytest.fixture
+def silent_host(no_hang):
+    host = SilentHost()
+    yield host
+    host.close()
+
+
+needs_franky = pytest.mark.skipif(not HAVE_FRANKY, reason="franky (pip install franky-control) is needed")
+
+
+@needs_franky
+def test_connect_times_out_on_a_silent_host(silent_host, tmp_path):
+    from vmdsl.hardware import FrankaBackend, FrankaConfig
+
+    backend = FrankaBackend(silent_host.hostname, FrankaConfig(realtime="ignore", connect_timeout=0.5))
+    hook = Finished()
+    started = time.monotonic()
+    result = run(JointPD(PROFILE.q_start), backend, 1.0, tmp_path, on_finish=hook)
+    elapsed = time.monotonic() - started
+    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_timeout", 7)
+    assert silent_host.accepted.is_set()  # it did reach the host
+    assert f"no answer from a Franka at {silent_host.hostname} within the connect timeout of 0.5 s" in result.message
+    assert 0.5 <= elapsed < 2.0  # gives up at the limit, not libfranka's never
+    assert not backend.connected and hook.calls and (tmp_path / "timeseries.parquet").is_file()
+
+
+def _start_cli_run(hostname, out, *options):
+    import subprocess
+    import sys
+
+    from conftest import MECHANISMS, ROOT, vmdsl_command
+
+    env = dict(os.environ, NO_COLOR="1")
+    env.setdefault("PYTHONPATH", str(ROOT))
+    cmd = vmdsl_command() + ["run", str(MECHANISMS / "reach.vm"), "--robot-ip", hostname, "--realtime", "ignore",
+                             "--duration", "2s", "--no-record", "--out", str(out), *options]
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+
+
+@needs_franky
+def test_cli_connect_timeout(silent_host, tmp_path):
+    proc = _start_cli_run(silent_host.hostname, tmp_path, "--connect-timeout", "1s")
+    try:
+        _, stderr = proc.communicate(timeout=90)
+    finally:
+        proc.kill()
+    gave_up = time.monotonic() - silent_host.accepted_at
+    assert proc.returncode == 7, stderr
+    assert f"connect_timeout: no answer from a Franka at {silent_host.hostname} within the connect timeout of 1 s" \
+        in stderr
+    assert "Traceback" not in stderr
+    assert 1.0 <= gave_up < 4.0  # from the TCP accept to the exit, writing the outputs included
+    assert (tmp_path / "timeseries.parquet").is_file()
+
+
+@needs_franky
+@pytest.mark.parametrize("sig, name", [(signal.SIGINT, "Ctrl-C (SIGINT)"), (signal.SIGTERM, "SIGTERM")])
+def test_signal_during_connect_ends_the_run(silent_host, tmp_path, sig, name):
+    """libfranka's connect blocks in C++; the signal still ends the command promptly, cleanly
+    and with the interrupted exit code (the default connect timeout is 10 s)."""
+    proc = _start_cli_run(silent_host.hostname, tmp_path)
+    try:
+        assert silent_host.accepted.wait(90), "vmdsl run never connected"
+        time.sleep(0.3)  # inside libfranka's handshake now
+        sent = time.monotonic()
+        proc.send_signal(sig)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    took = time.monotonic() - sent
+    assert proc.returncode == 130, stderr
+    assert f"interrupted: interrupted by {name} while connecting to {silent_host.hostname}" in stderr
+    assert "Traceback" not in stderr
+    assert took < 3.0  # not the 10 s connect timeout
+    assert (tmp_path / "timeseries.parquet").is_file()
+
+
 # -- against franky-sim -------------------------------------------------------------------
 
 
@@ -352,12 +679,19 @@ def sim(no_hang):
         server.stop()
 
 
-def franka(sim):
-    """A backend for franky-sim: no RT kernel here, and a state timeout with headroom for a
-    simulator that shares two cores with the test (the default 20 ms suits a real arm)."""
+def franka(sim, **config):
+    """A backend for franky-sim: no RT kernel here; the state timeout is the loopback
+    default (a simulator's), unless ``config`` says otherwise."""
     from vmdsl.hardware import FrankaBackend, FrankaConfig
 
-    return FrankaBackend(sim.hostname, FrankaConfig(realtime="ignore", state_timeout=0.04))
+    return FrankaBackend(sim.hostname, FrankaConfig(realtime="ignore", **config))
+
+
+def run_sim(controller, backend, duration, out_dir, **options):
+    """:func:`run` with the target's deadline-miss limit, as `vmdsl run` does (a simulator:
+    misses are counted, not a stop), unless ``options`` set one."""
+    options.setdefault("max_deadline_misses", backend.target.max_deadline_misses)
+    return run(controller, backend, duration, out_dir, **options)
 
 
 @pytest.mark.hardware
@@ -365,7 +699,7 @@ def franka(sim):
 def test_cartesian_spring_converges(sim, tmp_path):
     controller = FlangeSpring(offset=[0.05, 0.05, -0.05])
     hook = Finished()
-    result = run(controller, franka(sim), 4.0, tmp_path, energy_bound=20.0, on_finish=hook)
+    result = run_sim(controller, franka(sim), 4.0, tmp_path, energy_bound=20.0, on_finish=hook)
     assert (result.status, result.reason, result.exit_code) == ("completed", "completed", 0)
     assert result.initial_energy == pytest.approx(0.5 * 800 * 3 * 0.05**2, rel=0.05)
 
@@ -383,14 +717,13 @@ def test_cartesian_spring_converges(sim, tmp_path):
     assert (np.abs(log["tau"]) <= PROFILE.tau_max + 1e-9).all()
     assert np.all(np.abs(np.diff(log["tau"], axis=0)) <= PROFILE.dtau_max / 1000 + 1e-9)
 
-    # loop timing statistics are present and sane
+    # loop timing statistics are present and ordered (their values are benchmark figures:
+    # benchmarks/hardware_loop.py; the counting is tested with a scripted clock above)
     s = result.stats
     assert s is not None and s.ticks == result.ticks
-    assert 0.0009 < s.period_median < 0.0013  # franky-sim's clock runs a little slow
-    assert s.period_median <= s.period_p99 <= s.period_max
-    assert 0 < s.controller_median <= s.compute_median < 0.0005
-    assert s.compute_median <= s.compute_p99 <= s.compute_max
-    assert 0 <= s.deadline_misses < 0.05 * s.ticks
+    assert 0 < s.period_median <= s.period_p99 <= s.period_max
+    assert 0 < s.controller_median <= s.compute_median <= s.compute_p99 <= s.compute_max
+    assert 0 <= s.deadline_misses <= s.ticks
     assert "deadline misses" in result.summary() and "p99" in result.summary()
     assert hook.calls and hook.calls[0][1].reason == "completed"
     assert log.meta["result"]["stats"]["ticks"] == s.ticks
@@ -404,13 +737,14 @@ def test_server_killed_mid_run(sim, tmp_path):
     started = time.monotonic()
     killer.start()
     try:
-        result = run(JointPD(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
+        result = run_sim(JointPD(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
     finally:
         killer.cancel()
     elapsed = time.monotonic() - started
     assert (result.status, result.reason, result.exit_code) == ("stopped", "connection_lost", 17)
     assert "\n" not in result.message and "robot state" in result.message
-    assert elapsed < 2.0  # noticed within state_timeout; the stop does not wait for libfranka
+    assert "state timeout 900 ms" in result.message  # the loopback default, before libfranka's 1 s
+    assert elapsed < 3.5  # kill at 1 s + the 0.9 s state timeout; the stop does not wait for libfranka
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert len(log) == result.ticks > 300
     assert 0.3 < log["t"][-1] < 1.1
@@ -419,10 +753,45 @@ def test_server_killed_mid_run(sim, tmp_path):
     assert hook.calls and hook.calls[0][0] is not None
 
 
+def stall(server, after, duration):
+    """Freeze the server's processes (SIGSTOP) ``after`` [s] from now for ``duration`` [s]: a
+    simulator starved of CPU. Returns the timer."""
+
+    def freeze():
+        os.killpg(server.proc.pid, signal.SIGSTOP)
+        try:
+            time.sleep(duration)
+        finally:
+            os.killpg(server.proc.pid, signal.SIGCONT)
+
+    timer = threading.Timer(after, freeze)
+    timer.start()
+    return timer
+
+
+@pytest.mark.hardware
+@needs_sim
+@pytest.mark.parametrize("state_timeout", [None, 0.1])
+def test_a_stalled_simulator_is_late_not_lost(sim, tmp_path, state_timeout):
+    """franky-sim frozen for 0.3 s: within the loopback default (0.9 s) the run goes on and the
+    stall shows as one late state; with a 0.1 s limit it is a lost connection."""
+    timer = stall(sim, after=1.0, duration=0.3)
+    try:
+        result = run_sim(JointPD(PROFILE.q_start), franka(sim, state_timeout=state_timeout), 2.0, tmp_path)
+    finally:
+        timer.join()
+    if state_timeout is None:
+        assert (result.reason, result.exit_code) == ("completed", 0), result.message
+        assert result.stats.period_max >= 0.3 and result.stats.late_states >= 1
+    else:
+        assert (result.reason, result.exit_code) == ("connection_lost", 17)
+        assert "(state timeout 100 ms)" in result.message and sim.hostname in result.message
+
+
 @pytest.mark.hardware
 @needs_sim
 def test_nan_torque_stops_safely(sim, tmp_path):
-    result = run(NaNAfter(200), franka(sim), 5.0, tmp_path)
+    result = run_sim(NaNAfter(200), franka(sim), 5.0, tmp_path)
     assert (result.status, result.reason, result.exit_code) == ("stopped", "nonfinite_torque", 11)
     assert "non-finite torque" in result.message
     log = RunLog.load(tmp_path / "timeseries.parquet")
@@ -436,7 +805,7 @@ def test_nan_torque_stops_safely(sim, tmp_path):
 def test_refuses_excessive_initial_energy(sim, tmp_path):
     controller = FlangeSpring(offset=[0.5, 0.0, -0.3], k=2000.0)
     hook = Finished()
-    result = run(controller, franka(sim), 2.0, tmp_path, energy_bound=10.0, on_finish=hook)
+    result = run_sim(controller, franka(sim), 2.0, tmp_path, energy_bound=10.0, on_finish=hook)
     assert (result.status, result.reason, result.exit_code) == ("refused", "initial_energy", 5)
     assert result.initial_energy > 10.0 and "exceeds the bound 10 J" in result.message
     assert result.ticks == 0 and result.stats is None
@@ -447,7 +816,7 @@ def test_refuses_excessive_initial_energy(sim, tmp_path):
 @pytest.mark.hardware
 @needs_sim
 def test_refuses_excessive_first_torque(sim, tmp_path):
-    result = run(ConstantTorque([0, 100.0, 0, 0, 0, 0, 0]), franka(sim), 2.0, tmp_path)
+    result = run_sim(ConstantTorque([0, 100.0, 0, 0, 0, 0, 0]), franka(sim), 2.0, tmp_path)
     assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 6)
     assert "fr3_joint2" in result.message and "87" in result.message
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == 0
@@ -468,7 +837,7 @@ def test_joint_limits_stop(sim, tmp_path, kd7, reason, code, words):
     kp = np.array([20, 20, 20, 20, 5, 5, 3.0])
     kd = np.array([3, 3, 3, 3, 1, 1, kd7])
     limits = Limits.from_profile(PROFILE, dq_fraction=0.5)  # stop at 2.63 rad/s on joint 7
-    result = run(JointPD(target, kp=kp, kd=kd), franka(sim), 8.0, tmp_path, energy_bound=20.0,
+    result = run_sim(JointPD(target, kp=kp, kd=kd), franka(sim), 8.0, tmp_path, energy_bound=20.0,
                  limits=limits)
     assert (result.status, result.reason, result.exit_code) == ("stopped", reason, code)
     assert "fr3_joint7" in result.message and words in result.message
@@ -490,7 +859,7 @@ def test_sigint_stops_and_saves(sim, tmp_path):
     timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
     try:
-        result = run(JointPD(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
+        result = run_sim(JointPD(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
     finally:
         timer.cancel()
     assert (result.status, result.reason, result.exit_code) == ("interrupted", "interrupted", 130)
@@ -503,7 +872,7 @@ def test_sigint_stops_and_saves(sim, tmp_path):
 @pytest.mark.hardware
 @needs_sim
 def test_deadline_misses_stop(sim, tmp_path):
-    result = run(Sleepy(0.003), franka(sim), 5.0, tmp_path, max_deadline_misses=20)
+    result = run_sim(Sleepy(0.003), franka(sim), 5.0, tmp_path, max_deadline_misses=20)
     assert (result.status, result.reason, result.exit_code) == ("stopped", "deadline_misses", 15)
     assert result.stats.deadline_misses >= 20
     assert result.stats.compute_median > 0.003

@@ -98,6 +98,18 @@ def parse_duration(text: str) -> float:
     return value * factor
 
 
+def bounded_duration(low: float, high: float):
+    """An argparse type: a duration (as :func:`parse_duration`) in [low, high] [s]."""
+
+    def parse(text: str) -> float:
+        value = parse_duration(text)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{text!r} is outside {low:g} s .. {high:g} s")
+        return value
+
+    return parse
+
+
 def cmd_simulate(args) -> int:
     from .simulate import simulate, summary_table
 
@@ -157,7 +169,8 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"{Path(args.file).stem}-robot"
     meta = {"mechanism": args.file, "params": args.params, "set": args.set, "argv": sys.argv[1:]}
     result = run_on_robot(mech, args.robot_ip, args.duration, out, sim=args.sim, realtime=args.realtime,
-                          energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0)
+                          energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0,
+                          connect_timeout=args.connect_timeout, state_timeout=args.state_timeout)
     return result.exit_code
 
 
@@ -271,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="refuse to start above this stored energy [J] (default 50)")
     p.add_argument("--realtime", choices=("enforce", "ignore"), default="enforce",
                    help="libfranka's real-time kernel check (ignore for franky-sim)")
+    p.add_argument("--connect-timeout", type=bounded_duration(0.001, 600), default=None, metavar="DURATION",
+                   help="give up connecting after this long (default 10s)")
+    p.add_argument("--state-timeout", type=bounded_duration(0.002, 10), default=None, metavar="DURATION",
+                   help="stop when no robot state arrives for this long (default 20ms for a robot, "
+                        "900ms on a loopback address: franky-sim)")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
     p.set_defaults(func=cmd_run)
 

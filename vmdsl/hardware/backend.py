@@ -20,14 +20,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import numpy as np
 
 from vmdsl.robots import RobotProfile
 
 #: BackendError kinds, each mapped to a stop reason of the same name by the run loop.
-ERROR_KINDS = ("connect_failed", "connection_lost", "robot_error")
+ERROR_KINDS = ("connect_failed", "connect_timeout", "connection_lost", "robot_error")
 
 
 class BackendError(Exception):
@@ -107,7 +107,7 @@ class RobotState:
 class Backend(ABC):
     """A robot the run loop can drive with joint torques.
 
-    Lifecycle: ``connect()`` -> ``read_state()`` (any number of times) ->
+    Lifecycle: ``connect(interrupted)`` -> ``read_state()`` (any number of times) ->
     ``start_torque_control()`` -> per cycle ``read_state()`` + ``write_torque(tau)`` ->
     ``stop()`` -> ``close()``. ``stop()`` and ``close()`` are idempotent and never raise, so
     they can be called from any failure path; all other methods raise :class:`BackendError`.
@@ -131,8 +131,11 @@ class Backend(ABC):
         """True between a successful ``connect()`` and ``close()``."""
 
     @abstractmethod
-    def connect(self) -> None:
-        """Open the connection to the robot (kind ``connect_failed`` on failure)."""
+    def connect(self, interrupted: Callable[[], object] | None = None) -> None:
+        """Open the connection to the robot (kind ``connect_failed`` on failure,
+        ``connect_timeout`` when the robot does not answer in time). A connect that can block
+        polls ``interrupted()`` while it waits and returns early, unconnected, once it is true
+        (the run loop passes "a stop signal arrived")."""
 
     @abstractmethod
     def read_state(self) -> RobotState:

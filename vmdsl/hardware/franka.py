@@ -4,8 +4,9 @@ Torque control uses franky's :class:`franky.SimpleTorqueMotion`: libfranka's 1 k
 loop runs in franky's C++ thread and applies the last torque published with ``set_torque``
 from our (Python) thread. franky guards it with
 
-- a signal watchdog: if no torque arrives for ``signal_timeout`` [s] (50 ms by default) the
-  motion ends with ``TorqueSignalTimeoutException``;
+- a signal watchdog: if no torque arrives for ``signal_timeout`` [s] of robot time (50 ms on
+  a robot, 0.5 s on a simulator by default) the motion ends with
+  ``TorqueSignalTimeoutException``;
 - a per-cycle torque step limit ``max_delta_tau`` [N*m] (1 N*m per 1 ms = the FR3's
   1000 N*m/s), so steps are ramped in;
 - libfranka's own rate limiter (``limit_rate``) and low-pass filter (``cutoff_frequency``).
@@ -13,14 +14,24 @@ from our (Python) thread. franky guards it with
 franky keeps returning the last state it received when the network goes quiet (libfranka only
 raises after about a second), so :meth:`FrankaBackend.read_state` watches the robot clock
 (``RobotState.time``, 1 ms resolution) and reports ``connection_lost`` when it stops advancing
-for ``state_timeout`` [s].
+for ``state_timeout`` [s]. Its default depends on the target (:func:`target_defaults`):
+a real arm sends a state every 1 ms, franky-sim (a Python MuJoCo server on loopback) stalls
+for tens of ms when the machine is busy.
+
+libfranka's connect blocks without a bound on a host that accepts TCP but never answers, and
+holds no Python lock while it does: :meth:`FrankaBackend.connect` runs it in a daemon thread
+and gives up after ``connect_timeout`` [s] or when the caller is interrupted (Ctrl-C,
+SIGTERM), leaving the thread behind; a connection that completes after that is closed.
 """
 
 from __future__ import annotations
 
+import ipaddress
+import math
 import threading
 import time
 from dataclasses import asdict, dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -29,6 +40,44 @@ from vmdsl.hardware.backend import Backend, BackendError, RobotState
 REALTIME_CHOICES = ("enforce", "ignore")
 STOP_MODES = ("damped", "immediate")
 
+#: [s] connect (handshake, error check and automatic recovery) gives up after this long. The
+#: handshake takes tens of ms on a direct link and franky-sim answers within a second even on a
+#: busy machine; the robot's automatic error recovery answers within a few seconds. A host that
+#: accepts TCP but does not speak FCI (a wrong address, FCI not active) would block forever.
+CONNECT_TIMEOUT = 10.0
+
+
+@dataclass(frozen=True)
+class TargetDefaults:
+    """What the connection expects of a target (docs/hardware.md, "Timeouts").
+
+    kind: "robot" or "simulator"; state_timeout: no new state for this long [s] ->
+    ``connection_lost``; signal_timeout: franky's watchdog, no new torque for this long [s] of
+    robot time -> ``robot_error``; max_deadline_misses: the run loop's miss limit per second
+    (None: misses are counted and reported, never a stop).
+    """
+
+    kind: str
+    state_timeout: float
+    signal_timeout: float
+    max_deadline_misses: int | None
+
+
+#: A real arm sends a state every 1 ms over a direct link: 20 missing states mean the link or
+#: the robot is down (the robot stops itself when our commands stop: libfranka's
+#: communication-constraints reflex). A torque stream silent for 50 cycles means our loop hangs:
+#: franky ends the motion. 50 missed deadlines in 1 s (5 % of the cycles) mean the controller or
+#: the machine cannot keep the 1 kHz loop.
+ROBOT = TargetDefaults("robot", state_timeout=0.02, signal_timeout=0.05, max_deadline_misses=50)
+#: franky-sim, a Python MuJoCo server on a loopback address, stalls when the machine is busy:
+#: with two busy loops on 2 cores its states came up to 0.6 s apart while it stayed alive, and
+#: our loop skipped robot cycles 50 times a second. libfranka itself gives up after 1 s without
+#: a state; 0.9 s keeps the loop's clearer message for a dead server. Our own process, starved
+#: in turn, sent no torque for up to tens of ms of robot time: franky's watchdog waits 0.5 s.
+#: Nothing physical is at risk, so deadline misses are reported, not a stop.
+SIMULATOR = TargetDefaults("simulator", state_timeout=0.9, signal_timeout=0.5, max_deadline_misses=None)
+CONNECT_POLL = 0.02  # [s] how often a waiting connect checks for an interrupt
+
 
 @dataclass(frozen=True)
 class FrankaConfig:
@@ -36,8 +85,11 @@ class FrankaConfig:
 
     realtime: ``"enforce"`` (libfranka refuses to run without a PREEMPT_RT kernel, the safe
     default on a real arm) or ``"ignore"`` (runs on any kernel: franky-sim, development);
-    signal_timeout: franky's watchdog [s], None disables it (do not, on a real arm);
-    state_timeout: no new robot state for this long -> ``connection_lost`` [s];
+    signal_timeout: franky's watchdog [s] of robot time without a new torque; None: per target,
+    :func:`target_defaults`; ``math.inf`` disables it (do not, on a real arm);
+    state_timeout: no new robot state for this long [s] of wall time -> ``connection_lost``;
+    None: per target, :func:`target_defaults`;
+    connect_timeout: give up connecting after this long [s] -> ``connect_timeout``;
     max_delta_tau: franky's torque step limit per 1 ms cycle [N*m];
     compensate_coriolis: let franky add the Coriolis torque from the robot model;
     limit_rate: libfranka's torque-rate limiter; cutoff_frequency: libfranka's low-pass
@@ -55,8 +107,9 @@ class FrankaConfig:
     """
 
     realtime: str = "enforce"
-    signal_timeout: float | None = 0.05
-    state_timeout: float = 0.02
+    signal_timeout: float | None = None
+    state_timeout: float | None = None
+    connect_timeout: float = CONNECT_TIMEOUT
     max_delta_tau: float = 1.0
     compensate_coriolis: bool = False
     limit_rate: bool = True
@@ -76,14 +129,79 @@ class FrankaConfig:
             raise ValueError(f"realtime must be one of {REALTIME_CHOICES}, got {self.realtime!r}")
         if self.stop_mode not in STOP_MODES:
             raise ValueError(f"stop_mode must be one of {STOP_MODES}, got {self.stop_mode!r}")
-        if not self.state_timeout > 0:
-            raise ValueError("state_timeout must be positive [s]")
-        if self.signal_timeout is not None and self.signal_timeout <= self.state_timeout:
-            raise ValueError(
-                f"signal_timeout ({self.signal_timeout} s) must exceed state_timeout "
-                f"({self.state_timeout} s), or the watchdog fires before a lost connection "
-                "is noticed"
-            )
+        # signal_timeout counts robot time, state_timeout wall time: when states stop, the
+        # watchdog stops too, so neither bounds the other.
+        for name, may_be_inf in (("state_timeout", False), ("signal_timeout", True)):
+            value = getattr(self, name)
+            if value is not None and not (value > 0 and (math.isfinite(value) or may_be_inf)):
+                raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
+        if not (math.isfinite(self.connect_timeout) and self.connect_timeout > 0):
+            raise ValueError(f"connect_timeout must be a positive number of seconds, got {self.connect_timeout!r}")
+
+
+def is_loopback(hostname: str) -> bool:
+    """True for ``localhost`` and loopback IP literals (127.0.0.0/8, ::1): a simulator, since no
+    robot answers there. Names are not resolved (no DNS lookup before a connect)."""
+    if hostname.strip().lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(hostname.strip()).is_loopback
+    except ValueError:
+        return False
+
+
+def target_defaults(hostname: str) -> TargetDefaults:
+    """:data:`SIMULATOR` for a loopback address (:func:`is_loopback`), else :data:`ROBOT`."""
+    return SIMULATOR if is_loopback(hostname) else ROBOT
+
+
+class _Abandonable:
+    """``fn()`` in a daemon thread that the caller may stop waiting for.
+
+    :meth:`wait` returns "done", "timeout" or "interrupted"; after the last two the thread is
+    abandoned, and a value it returns later is dropped (for a robot: disconnected).
+    """
+
+    def __init__(self, fn: Callable[[], object], name: str):
+        self._lock = threading.Lock()
+        self._done = threading.Event()
+        self._abandoned = False
+        self._value: object = None
+        self._error: BaseException | None = None
+        threading.Thread(target=self._run, args=(fn,), name=name, daemon=True).start()
+
+    def _run(self, fn) -> None:
+        try:
+            value, error = fn(), None
+        except BaseException as exc:  # handed to the waiting thread
+            value, error = None, exc
+        with self._lock:
+            if not self._abandoned:
+                self._value, self._error = value, error
+            self._done.set()
+        del value  # if abandoned, this was the last reference
+
+    def wait(self, timeout: float, interrupted: Callable[[], object] | None) -> str:
+        """Wait up to ``timeout`` [s], polling ``interrupted()`` every :data:`CONNECT_POLL`."""
+        deadline = time.monotonic() + timeout
+        while not self._done.wait(max(0.0, min(CONNECT_POLL, deadline - time.monotonic()))):
+            if interrupted is not None and interrupted():
+                return self._abandon("interrupted")
+            if time.monotonic() >= deadline:
+                return self._abandon("timeout")
+        return "done"
+
+    def _abandon(self, why: str) -> str:
+        with self._lock:
+            if self._done.is_set():
+                return "done"
+            self._abandoned = True
+        return why
+
+    def result(self) -> object:
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def _first_line(exc: BaseException) -> str:
@@ -110,6 +228,8 @@ class FrankaBackend(Backend):
     """A Franka arm (or franky-sim) at ``hostname`` driven by joint torques at 1 kHz.
 
     hostname: the robot's FCI address (franky-sim: its loopback address, e.g. 127.0.0.5).
+    target: :func:`target_defaults` for ``hostname``; state_timeout, signal_timeout: the
+    limits in force [s] (the config's, or the target's).
     """
 
     rate = 1000.0
@@ -121,6 +241,11 @@ class FrankaBackend(Backend):
     def __init__(self, hostname: str, config: FrankaConfig | None = None):
         self.hostname = hostname
         self.config = config or FrankaConfig()
+        timeout = self.config.state_timeout
+        self.target = target_defaults(hostname)
+        self.state_timeout = self.target.state_timeout if timeout is None else timeout
+        watchdog = self.config.signal_timeout
+        self.signal_timeout = self.target.signal_timeout if watchdog is None else watchdog
         self.has_wrench = self.has_tau_ext = self.config.read_wrench
         self._franky = None
         self._robot = None
@@ -139,7 +264,10 @@ class FrankaBackend(Backend):
     def connected(self) -> bool:
         return self._robot is not None
 
-    def connect(self) -> None:
+    def connect(self, interrupted: Callable[[], object] | None = None) -> None:
+        """Connect within ``config.connect_timeout`` (kind ``connect_timeout`` when it passes,
+        ``connect_failed`` on an error); return early, unconnected, once ``interrupted()`` is
+        true."""
         if self._robot is not None:
             return
         try:
@@ -151,6 +279,23 @@ class FrankaBackend(Backend):
                 "`pip install franky-control` (or `pip install -e .[hardware]`)",
             ) from None
         self._franky = franky
+        limit = self.config.connect_timeout
+        attempt = _Abandonable(lambda: self._open(franky), name=f"franky-connect-{self.hostname}")
+        outcome = attempt.wait(limit, interrupted)
+        if outcome == "interrupted":
+            return
+        if outcome == "timeout":
+            raise BackendError(
+                "connect_timeout",
+                f"no answer from a Franka at {self.hostname} within the connect timeout of {limit:g} s "
+                "(wrong address, FCI not active in Desk, or not a robot); --connect-timeout raises the limit",
+            )
+        self._robot = attempt.result()
+        self._lost = False
+        self._last_seq = -1
+
+    def _open(self, franky):
+        """Connect and clear reported errors (blocking; runs in the connect thread)."""
         rt = franky.RealtimeConfig.Enforce if self.config.realtime == "enforce" else (
             franky.RealtimeConfig.Ignore
         )
@@ -180,9 +325,7 @@ class FrankaBackend(Backend):
                 "connect_failed",
                 f"the robot reports errors and recovery failed: {_first_line(exc)}",
             ) from None
-        self._robot = robot
-        self._lost = False
-        self._last_seq = -1
+        return robot
 
     def close(self) -> None:
         self.stop()
@@ -215,7 +358,7 @@ class FrankaBackend(Backend):
             if wait > 0:
                 sleep(wait)
         poll = self.config.poll_interval
-        timeout = self.config.state_timeout
+        timeout = self.state_timeout
         try:
             while True:
                 s = robot.state
@@ -228,7 +371,8 @@ class FrankaBackend(Backend):
                     raise BackendError(
                         "connection_lost",
                         f"no new robot state for {1e3 * (now - self._last_fresh):.0f} ms "
-                        f"(limit {1e3 * timeout:.0f} ms); network or robot down",
+                        f"from {self.hostname} (state timeout {1e3 * timeout:.0f} ms); network or "
+                        "robot down",
                     )
                 sleep(poll)
             st = self._state
@@ -259,7 +403,7 @@ class FrankaBackend(Backend):
         cfg = self.config
         kwargs = dict(
             initial_torque=np.zeros(self.nq),
-            signal_timeout=cfg.signal_timeout,
+            signal_timeout=None if math.isinf(self.signal_timeout) else self.signal_timeout,
             compensate_coriolis=cfg.compensate_coriolis,
             max_delta_tau=cfg.max_delta_tau,
         )
@@ -345,4 +489,7 @@ class FrankaBackend(Backend):
 
     def describe(self) -> dict:
         cfg = asdict(self.config)
-        return {"backend": "franka", "hostname": self.hostname, "rate": self.rate, "config": cfg}
+        cfg["state_timeout"] = self.state_timeout
+        cfg["signal_timeout"] = None if math.isinf(self.signal_timeout) else self.signal_timeout  # None: off
+        return {"backend": "franka", "hostname": self.hostname, "rate": self.rate, "config": cfg,
+                "target": self.target.kind}

@@ -12,9 +12,11 @@ Per control cycle (1 kHz on an FR3)::
 Before the first cycle the loop refuses to start when the start pose is outside the limits,
 the controller's stored energy exceeds ``energy_bound``, or its first torque exceeds
 ``tau_max``. Every way out (completion, a safety stop, a lost connection, a robot error, an
-exception in the controller, Ctrl-C or SIGTERM) stops the robot, saves
+exception in the controller, Ctrl-C or SIGTERM, also while connecting) stops the robot, saves
 ``out_dir/timeseries.parquet``, calls ``on_finish(log, result)`` and returns a
 :class:`RunResult` whose ``reason`` is one of :data:`REASONS`; nothing raises to the caller.
+From the first signal until the outputs are written, further SIGINT/SIGTERM are only noted:
+a second Ctrl-C cannot abort the safe stop or the flush.
 See ``docs/hardware.md``.
 """
 
@@ -62,6 +64,7 @@ REASONS: dict[str, StopReason] = {
         StopReason("initial_state", "refused", 4, "start state not finite, or outside the limits"),
         StopReason("initial_energy", "refused", 5, "initial stored energy above energy_bound"),
         StopReason("initial_torque", "refused", 6, "first torque not finite or above tau_max"),
+        StopReason("connect_timeout", "refused", 7, "the robot did not answer within connect_timeout"),
         StopReason("nonfinite_state", "stopped", 10, "NaN/inf in q or dq"),
         StopReason("nonfinite_torque", "stopped", 11, "controller returned NaN/inf torque"),
         StopReason("joint_position_limit", "stopped", 12, "q within q_margin of a joint limit"),
@@ -292,19 +295,23 @@ class _Stop(Exception):
 
 
 class _StopSignals:
-    """While active, SIGINT and SIGTERM only set ``flag[0]`` to the signal's name, so the
-    loop stops the robot itself (main thread only; elsewhere signals cannot arrive)."""
+    """While active, SIGINT and SIGTERM only set ``flag[0]`` to the first signal's name and
+    count them (``count``), so the loop stops the robot and writes its outputs itself (main
+    thread only; elsewhere signals cannot arrive)."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.flag: list[str | None] = [None]
+        self.count = 0
         self._previous: dict = {}
 
     def __enter__(self) -> "_StopSignals":
         if threading.current_thread() is threading.main_thread():
             def handler(signum, frame):
-                self.flag[0] = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else "SIGTERM"
+                self.count += 1
+                if self.flag[0] is None:
+                    self.flag[0] = "Ctrl-C (SIGINT)" if signum == signal.SIGINT else "SIGTERM"
 
             for sig in self.SIGNALS:
                 self._previous[sig] = signal.signal(sig, handler)
@@ -336,6 +343,7 @@ def run(
     out: TextIO | None = None,
     close_backend: bool = True,
     meta: dict | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> RunResult:
     """Run ``controller`` on ``backend`` for ``duration`` [s] of robot time.
 
@@ -350,7 +358,8 @@ def run(
     on_finish: called as ``on_finish(log, result)`` after the log is saved, in every case;
     out: if given, the result summary and loop statistics are printed there;
     close_backend: close the backend at the end (else only stop it); meta: merged into the
-    RunLog's metadata.
+    RunLog's metadata; clock: the wall clock [s] the loop times its ticks with (``loop/*``
+    columns, deadline misses); tests pass a scripted one.
 
     Connects the backend if needed. Never raises for robot, controller or user events: the
     returned :class:`RunResult` says what happened.
@@ -368,6 +377,7 @@ def run(
         compute_deadline=compute_deadline,
         monitor_energy=monitor_energy,
         meta=meta or {},
+        clock=clock,
     )
     result = runner.execute(on_finish, close_backend)
     if out is not None:
@@ -378,7 +388,7 @@ def run(
 class _Runner:
     def __init__(self, controller, backend, duration, out_dir, *, limits, energy_bound,
                  max_deadline_misses, miss_window, period_deadline, compute_deadline,
-                 monitor_energy, meta):
+                 monitor_energy, meta, clock):
         self.controller = controller
         self.backend = backend
         self.duration = duration
@@ -393,6 +403,7 @@ class _Runner:
         self.compute_deadline = 1.0 / rate if compute_deadline is None else float(compute_deadline)
         self.monitor_energy = monitor_energy
         self.meta = meta
+        self.clock = clock
         self.log: RunLog | None = None
         self.ctx = None
         self.started = False
@@ -429,7 +440,13 @@ class _Runner:
                 )
             finally:
                 self._stop_backend(close_backend)
-        return self._finish(stop, on_finish)
+            # Still inside: a signal now only sets the flag, so it cannot cut the flush short.
+            result = self._finish(stop, on_finish)
+            late = signals.count - (stop.code == "interrupted")
+            if late > 0:
+                result.notes.append(f"{late} stop signal(s) arrived during the stop and the flush; the outputs "
+                                    "were written first")
+        return result
 
     def _stop_backend(self, close_backend: bool) -> None:
         try:
@@ -512,8 +529,19 @@ class _Runner:
         )
 
     def _connect(self, signals: _StopSignals) -> None:
-        if not self.backend.connected:
-            self.backend.connect()
+        b = self.backend
+        if not b.connected:
+            started = time.monotonic()
+            b.connect(interrupted=lambda: signals.flag[0])
+            if signals.flag[0]:
+                where = b.describe().get("hostname")
+                raise _Stop(
+                    "interrupted",
+                    f"interrupted by {signals.flag[0]} while connecting"
+                    f"{f' to {where}' if where else ''} ({time.monotonic() - started:.1f} s)",
+                )
+            if not b.connected:
+                raise BackendError("connect_failed", f"{type(b).__name__}.connect() returned unconnected")
         if signals.flag[0]:
             raise _Stop("interrupted", f"interrupted by {signals.flag[0]} before the start")
 
@@ -577,7 +605,7 @@ class _Runner:
         read, write = b.read_state, b.write_torque
         step, write_log, energy_of = c.step, c.write_log, c.stored_energy
         new_row = log.new_row
-        perf = time.perf_counter
+        perf = self.clock
         isfinite = math.isfinite
         minimum, maximum, subtract, absolute, add = (
             np.minimum, np.maximum, np.subtract, np.abs, np.add

@@ -19,10 +19,13 @@ DEFAULT_ENERGY_BOUND = 50.0  # [J] refuse to start above this stored energy
 def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, sim: bool = False,
                  realtime: str = "enforce", energy_bound: float = DEFAULT_ENERGY_BOUND,
                  record: bool = True, out: TextIO | None = sys.stderr, meta: dict | None = None,
-                 q0=None) -> RunResult:
+                 q0=None, connect_timeout: float | None = None, state_timeout: float | None = None) -> RunResult:
     """Run ``mech`` for ``duration`` [s] on the robot at ``robot_ip`` (or, with ``sim``, on a
     franky-sim server started here at ``q0``, default the profile's start pose); write the time series, the
-    switch log and (``record``) a rerun recording into ``out_dir``."""
+    switch log and (``record``) a rerun recording into ``out_dir``. ``connect_timeout`` /
+    ``state_timeout`` [s]: None keeps :class:`FrankaConfig`'s defaults. The state timeout and
+    the deadline-miss limit follow the target (:func:`~vmdsl.hardware.franka.target_defaults`:
+    a loopback address is a simulator)."""
     from vmdsl.hardware.simserver import SimServer
 
     out_dir = Path(out_dir)
@@ -32,7 +35,8 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
             server = stack.enter_context(SimServer(robot_ip, q0=mech.profile.q_start if q0 is None else q0))
             robot_ip = server.hostname
             realtime = "ignore"
-        config = FrankaConfig(realtime=realtime, state_timeout=0.04 if sim else FrankaConfig.state_timeout)
+        timeouts = {"connect_timeout": connect_timeout} if connect_timeout is not None else {}
+        config = FrankaConfig(realtime=realtime, state_timeout=state_timeout, **timeouts)
         backend = FrankaBackend(robot_ip, config)
         contexts = []
 
@@ -63,5 +67,5 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
                 write_outputs(out_dir, log, mech, shapes=[], metrics=None, announce=out)
 
         result = run(Recorded(), backend, duration, out_dir, energy_bound=energy_bound, on_finish=on_finish,
-                     out=out, meta=meta)
+                     out=out, meta=meta, max_deadline_misses=backend.target.max_deadline_misses)
     return result
