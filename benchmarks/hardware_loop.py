@@ -4,14 +4,18 @@ an in-process null robot to isolate the loop's own overhead.
 
     PYTHONPATH=. python benchmarks/hardware_loop.py [--duration 5] [--points 6]
 
-Prints median / p99 / max of the tick period and compute time, the controller's share, and
-the deadline misses (period > 1.5 ms or compute > 1 ms). Starts and stops its own headless
-franky-sim server unless ``--hostname`` names a running one.
+Prints each run's loop statistics, then one table of the figures docs/hardware.md quotes:
+tick period median / p99, compute median / p99, controller median, deadline misses (a skipped
+robot cycle or compute > 1 ms) and late robot states, with the load average. The loop's
+timing is not asserted by any test (it depends on the machine): this is where it is measured.
+Starts and stops its own headless franky-sim server unless ``--hostname`` names a running one;
+the backend uses the target's defaults (a loopback address: the simulator's).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -21,7 +25,7 @@ from types import SimpleNamespace
 import numpy as np
 import pinocchio as pin
 
-from vmdsl.hardware import Backend, FrankaBackend, FrankaConfig, RobotState, run
+from vmdsl.hardware import Backend, FrankaBackend, FrankaConfig, LoopStats, RobotState, run
 from vmdsl.robots import RobotProfile, load_profile
 
 POINT_LINKS = ("fr3_link8", "fr3_link7", "fr3_link6", "fr3_link5", "fr3_link4", "fr3_link3",
@@ -101,7 +105,7 @@ class NullRobot(Backend):
     def connected(self):
         return self._connected
 
-    def connect(self):
+    def connect(self, interrupted=None):
         self._connected = True
 
     def read_state(self):
@@ -142,17 +146,36 @@ def main(argv: list[str] | None = None) -> int:
         server = SimServer(q0=profile.q_start).start()
         print(f"franky-sim up on {server.hostname} in {time.monotonic() - t0:.1f} s")
     try:
-        backend = FrankaBackend(
-            args.hostname or server.hostname, FrankaConfig(realtime="ignore", state_timeout=0.04)
-        )
-        result = run(controller, backend, args.duration, out / "sim", out=sys.stdout)
+        backend = FrankaBackend(args.hostname or server.hostname, FrankaConfig(realtime="ignore"))
+        result = run(controller, backend, args.duration, out / "sim", out=sys.stdout,
+                     max_deadline_misses=backend.target.max_deadline_misses)
     finally:
         if server is not None:
             server.stop()
 
     print(f"\n== loop overhead on a null robot (no I/O), {args.duration:g} s of ticks ==")
     null = run(controller, NullRobot(profile.q_start), args.duration, out / "null", out=sys.stdout)
+
+    print(f"\n== figures (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores) ==")
+    print(table({"franky-sim": result.stats, "null robot": null.stats}))
+    if result.stats and null.stats:
+        print(f"compute franky-sim / null robot (median): {result.stats.compute_median / null.stats.compute_median:.2f}")
     return 0 if result.ok and null.ok else 1
+
+
+def table(stats: dict[str, LoopStats | None]) -> str:
+    """One Markdown row per run: period and compute median / p99 [ms], controller median [ms],
+    deadline misses, late robot states."""
+    lines = ["| run | ticks | period median / p99 | compute median / p99 | controller median | deadline misses "
+             "| late states |", "|---|---|---|---|---|---|---|"]
+    for name, s in stats.items():
+        if s is None:
+            lines.append(f"| {name} | 0 | - | - | - | - | - |")
+            continue
+        lines.append(f"| {name} | {s.ticks} | {1e3 * s.period_median:.3f} / {1e3 * s.period_p99:.3f} ms "
+                     f"| {1e3 * s.compute_median:.3f} / {1e3 * s.compute_p99:.3f} ms | "
+                     f"{1e3 * s.controller_median:.3f} ms | {s.deadline_misses} | {s.late_states} |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

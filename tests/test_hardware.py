@@ -585,6 +585,45 @@ def silent_host(no_hang):
     host.close()
 
 
+def test_an_abandoned_connect_drops_a_late_connection():
+    """What an abandoned connect thread returns later (a robot) is released, not kept; what a
+    finished one returns or raises reaches the caller."""
+    import gc
+    import weakref
+
+    from vmdsl.hardware.franka import _Abandonable
+
+    class Connection:
+        pass
+
+    go = threading.Event()
+    made = []
+
+    def slow_connect():
+        go.wait(10)
+        made.append(weakref.ref(conn := Connection()))
+        return conn
+
+    attempt = _Abandonable(slow_connect, name="test-connect")
+    assert attempt.wait(0.05, interrupted=None) == "timeout"
+    go.set()
+    deadline = time.monotonic() + 10
+    while not made and time.monotonic() < deadline:
+        time.sleep(0.01)
+    gc.collect()
+    assert made and made[0]() is None and attempt.result() is None
+
+    assert _Abandonable(lambda: 42, name="test-connect").wait(5, interrupted=None) == "done"
+    flag = []
+    waiting = _Abandonable(lambda: time.sleep(2), name="test-connect")
+    threading.Timer(0.05, flag.append, (1,)).start()
+    assert waiting.wait(5, interrupted=lambda: flag) == "interrupted"
+    failing = _Abandonable(lambda: 1 / 0, name="test-connect")
+    assert failing.wait(5, interrupted=None) == "done"
+    with pytest.raises(ZeroDivisionError):
+        failing.result()
+
+
 needs_franky = pytest.mark.skipif(not HAVE_FRANKY, reason="franky (pip install franky-control) is needed")
 
 

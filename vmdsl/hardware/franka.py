@@ -16,7 +16,7 @@ raises after about a second), so :meth:`FrankaBackend.read_state` watches the ro
 (``RobotState.time``, 1 ms resolution) and reports ``connection_lost`` when it stops advancing
 for ``state_timeout`` [s]. Its default depends on the target (:func:`target_defaults`):
 a real arm sends a state every 1 ms, franky-sim (a Python MuJoCo server on loopback) stalls
-for tens of ms when the machine is busy.
+for up to hundreds of ms when the machine is busy.
 
 libfranka's connect blocks without a bound on a host that accepts TCP but never answers, and
 holds no Python lock while it does: :meth:`FrankaBackend.connect` runs it in a daemon thread
@@ -41,15 +41,16 @@ REALTIME_CHOICES = ("enforce", "ignore")
 STOP_MODES = ("damped", "immediate")
 
 #: [s] connect (handshake, error check and automatic recovery) gives up after this long. The
-#: handshake takes tens of ms on a direct link and franky-sim answers within a second even on a
-#: busy machine; the robot's automatic error recovery answers within a few seconds. A host that
-#: accepts TCP but does not speak FCI (a wrong address, FCI not active) would block forever.
+#: handshake takes tens of ms on a direct link, franky-sim with two busy loops answered within
+#: 14 ms (median) and 325 ms (max); the robot's automatic error recovery answers within a few
+#: seconds. A host that accepts TCP but does not speak FCI (a wrong address, FCI not active)
+#: would block forever.
 CONNECT_TIMEOUT = 10.0
 
 
 @dataclass(frozen=True)
 class TargetDefaults:
-    """What the connection expects of a target (docs/hardware.md, "Timeouts").
+    """What the connection expects of a target (docs/hardware.md, "Connecting and timeouts").
 
     kind: "robot" or "simulator"; state_timeout: no new state for this long [s] ->
     ``connection_lost``; signal_timeout: franky's watchdog, no new torque for this long [s] of
@@ -71,7 +72,7 @@ class TargetDefaults:
 ROBOT = TargetDefaults("robot", state_timeout=0.02, signal_timeout=0.05, max_deadline_misses=50)
 #: franky-sim, a Python MuJoCo server on a loopback address, stalls when the machine is busy:
 #: with two busy loops on 2 cores its states came up to 0.6 s apart while it stayed alive, and
-#: our loop skipped robot cycles 50 times a second. libfranka itself gives up after 1 s without
+#: our loop skipped robot cycles up to 164 times a second. libfranka itself gives up after 1 s without
 #: a state; 0.9 s keeps the loop's clearer message for a dead server. Our own process, starved
 #: in turn, sent no torque for up to tens of ms of robot time: franky's watchdog waits 0.5 s.
 #: Nothing physical is at risk, so deadline misses are reported, not a stop.
