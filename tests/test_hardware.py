@@ -771,22 +771,28 @@ def test_cartesian_spring_converges(sim, tmp_path):
 @pytest.mark.hardware
 @needs_sim
 def test_server_killed_mid_run(sim, tmp_path):
-    killer = threading.Timer(1.0, sim.kill)
+    """The server dies (SIGKILL) after 500 ticks: noticed within the state timeout, every tick
+    until then is saved. Killed by tick count, not at a wall time, so a slow server on a busy
+    machine changes nothing."""
+    killed = []
+
+    class KillsTheServer(JointPD):
+        def step(self, ctx, t, q, dq):
+            if ctx.ticks == 500:
+                killed.append(time.monotonic())
+                os.killpg(sim.proc.pid, signal.SIGKILL)  # at once, from inside the tick
+            return super().step(ctx, t, q, dq)
+
     hook = Finished()
-    started = time.monotonic()
-    killer.start()
-    try:
-        result = run_sim(JointPD(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
-    finally:
-        killer.cancel()
-    elapsed = time.monotonic() - started
+    result = run_sim(KillsTheServer(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
+    noticed = time.monotonic() - killed[0]
     assert (result.status, result.reason, result.exit_code) == ("stopped", "connection_lost", 17)
     assert "\n" not in result.message and "robot state" in result.message
     assert "state timeout 900 ms" in result.message  # the loopback default, before libfranka's 1 s
-    assert elapsed < 3.5  # kill at 1 s + the 0.9 s state timeout; the stop does not wait for libfranka
+    assert noticed < 2.5  # the 0.9 s state timeout; the stop does not wait for libfranka
     log = RunLog.load(tmp_path / "timeseries.parquet")
-    assert len(log) == result.ticks > 300
-    assert 0.3 < log["t"][-1] < 1.1
+    assert len(log) == result.ticks and 500 <= result.ticks < 510  # states already on their way
+    assert log["t"][-1] >= 0.499
     assert np.isfinite(log["tau"]).all() and np.isfinite(log["q"]).all()
     assert log.events[-1]["reason"] == "connection_lost"
     assert hook.calls and hook.calls[0][0] is not None
@@ -894,15 +900,32 @@ def test_joint_limits_stop(sim, tmp_path, kd7, reason, code, words):
 @pytest.mark.hardware
 @needs_sim
 def test_sigint_stops_and_saves(sim, tmp_path):
+    """Ctrl-C from another thread (as from the terminal) once 200 ticks have run."""
     hook = Finished()
-    timer = threading.Timer(0.8, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
+    running = threading.Event()
+
+    class Signals(JointPD):
+        def step(self, ctx, t, q, dq):
+            if ctx.ticks == 200:
+                running.set()
+            return super().step(ctx, t, q, dq)
+
+    finished = []
+
+    def press_ctrl_c():
+        if running.wait(60) and not finished:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    presser = threading.Thread(target=press_ctrl_c)
+    presser.start()
     try:
-        result = run_sim(JointPD(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
+        result = run_sim(Signals(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
     finally:
-        timer.cancel()
+        finished.append(True)
+        running.set()
+        presser.join()
     assert (result.status, result.reason, result.exit_code) == ("interrupted", "interrupted", 130)
-    assert result.ticks > 100
+    assert 200 <= result.ticks < 9000 and "Ctrl-C (SIGINT)" in result.message
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == result.ticks
     assert hook.calls
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored

@@ -4,7 +4,8 @@ franky-sim server (started by the command or by the test on a free loopback addr
 from __future__ import annotations
 
 import importlib.util
-import threading
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -45,21 +46,34 @@ def test_rock_chop_runs_without_faults(tmp_path):
     assert set(np.unique(log["mode"][np.isfinite(log["mode"])])) <= {0.0, 1.0}
 
 
+class KillsTheServer:
+    """A compiled mechanism that SIGKILLs the franky-sim server from inside its ``at``-th step
+    (the first step is the loop's probe of the first torque)."""
+
+    def __init__(self, mech, server, at):
+        self._mech, self._server, self._at, self.ticks = mech, server, at, 0
+
+    def __getattr__(self, name):
+        return getattr(self._mech, name)
+
+    def step(self, ctx, t, q, dq):
+        self.ticks += 1
+        if self.ticks == self._at:
+            os.killpg(self._server.proc.pid, signal.SIGKILL)
+        return self._mech.step(ctx, t, q, dq)
+
+
 def test_lost_connection_stops_safely_and_keeps_the_recording(tmp_path):
     from vmdsl.hardware.session import run_on_robot
     from vmdsl.hardware.simserver import SimServer
 
     mech = vmdsl.compile(MECHANISMS / "reach.vm")
     with SimServer(q0=mech.profile.q_start) as server:
-        killer = threading.Timer(1.5, server.kill)
-        killer.start()
-        try:
-            result = run_on_robot(mech, server.hostname, 10.0, tmp_path, realtime="ignore", out=None)
-        finally:
-            killer.cancel()
+        result = run_on_robot(KillsTheServer(mech, server, at=801), server.hostname, 10.0, tmp_path,
+                              realtime="ignore", out=None)
     assert result.reason == "connection_lost" and result.exit_code != 0
     log = RunLog.load(tmp_path / "timeseries.parquet")
-    assert 300 < len(log) < 2500  # the ticks up to the failure (1.5 s after the server started), not more
+    assert 800 <= len(log) < 810  # the ticks up to the failure (and states already on their way), not more
     assert (tmp_path / "recording.rrd").stat().st_size > 0
     assert any(e.get("kind") == "stop" and e.get("reason") == "connection_lost" for e in log.events)
 
