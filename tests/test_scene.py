@@ -85,7 +85,7 @@ def test_overrides(overrides, check):
         ({"knife.blade.lenght": 0.2}, ["unknown key 'knife.blade.lenght'",
                                         "knife.blade.length"]),
         ({"board.height_offset": "high"}, ["must be a number"]),
-        ({"board.height_offset": -0.01}, ["must be >= 0"]),
+        ({"board.height_offset": -0.01}, ["must be in [0, 1] m"]),
         ({"physics.timestep": 0.002}, ["must be in (0, 0.001] s"]),
         ({"physics.control_period": 0.0015}, ["whole multiple"]),
         ({"sensor.rate": 300.0}, ["must divide the control rate"]),

@@ -62,6 +62,17 @@ def nonnegative(v) -> str | None:
     return None if all(x >= 0 for x in np.atleast_1d(v)) else "must be >= 0"
 
 
+def within(lo: float, hi: float, unit: str, why: str, *, open_low: bool = False):
+    """A range check for a number or every element of a list: ``lo <= v <= hi`` (``lo < v``
+    with ``open_low``); the message gives the range, its unit and the reason for it."""
+
+    def check(v):
+        ok = all((lo < x if open_low else lo <= x) and x <= hi for x in np.atleast_1d(v))
+        return None if ok else f"must be in {'(' if open_low else '['}{lo:g}, {hi:g}] {unit}: {why}"
+
+    return check
+
+
 def flatten(table: dict, prefix: str = "") -> dict[str, object]:
     """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (arrays are leaves)."""
     out: dict[str, object] = {}
@@ -248,26 +259,37 @@ def plate_mass(mass: float, outline_yz: np.ndarray, thickness: float) -> MassPro
 # --------------------------------------------------------------------------------------------
 # The knife
 
+PAYLOAD = "an FR3 or Panda carries at most 3 kg"
+KNIFE = "beyond a kitchen knife (chef's knives: blades 0.15-0.30 m long, 2-3 mm thick)"
+#: Lengths of the handle, the mount and the sensor [m]: a tool this large is out of scale.
+PART = within(0, 0.5, "m", "a part larger than 0.5 m is not a knife's", open_low=True)
+
 KNIFE_SCHEMA: dict[str, Field] = {
     "name": Field("", "str", "knife name"),
     "description": Field("", "str", "one line"),
-    "blade.length": Field(None, "float", "heel to tip along the spine [m]", positive),
-    "blade.height": Field(None, "float", "spine to edge at the heel [m]", positive),
+    "blade.length": Field(None, "float", "heel to tip along the spine [m]",
+                          within(0, 0.6, "m", KNIFE, open_low=True)),
+    "blade.height": Field(None, "float", "spine to edge at the heel [m]",
+                          within(0, 0.2, "m", KNIFE, open_low=True)),
     "blade.belly_radius": Field(None, "float", "radius of the edge arc [m]", positive),
-    "blade.thickness": Field(0.002, "float", "blade thickness [m]", positive),
-    "blade.heel": Field(None, "float", "heel position along the spine frame y [m]"),
-    "blade.mass": Field(None, "float", "blade mass [kg]", positive),
-    "handle.length": Field(0.12, "float", "handle length from the heel [m]", positive),
-    "handle.height": Field(0.025, "float", "handle height [m]", positive),
-    "handle.width": Field(0.02, "float", "handle width [m]", positive),
-    "handle.drop": Field(0.01, "float", "handle axis below the spine [m]"),
-    "handle.mass": Field(0.05, "float", "handle mass [kg]", nonnegative),
-    "mount.offset": Field(0.10, "float", "flange to spine along the flange axis [m]", positive),
-    "mount.mass": Field(0.04, "float", "printed adapter mass (tool side) [kg]", nonnegative),
-    "mount.size": Field((0.03, 0.05), "vec2", "adapter cross-section x, y [m]", positive),
-    "sensor.height": Field(0.0375, "float", "wrist F/T sensor height [m]", positive),
-    "sensor.radius": Field(0.0375, "float", "wrist F/T sensor radius [m]", positive),
-    "sensor.mass": Field(0.30, "float", "wrist F/T sensor mass (flange side) [kg]", positive),
+    "blade.thickness": Field(0.002, "float", "blade thickness [m]", within(0, 0.02, "m", KNIFE, open_low=True)),
+    "blade.heel": Field(None, "float", "heel position along the spine frame y [m]",
+                        within(-0.5, 0.5, "m", "the heel lies near the mount")),
+    "blade.mass": Field(None, "float", "blade mass [kg]", within(0, 3, "kg", PAYLOAD, open_low=True)),
+    "handle.length": Field(0.12, "float", "handle length from the heel [m]", PART),
+    "handle.height": Field(0.025, "float", "handle height [m]", PART),
+    "handle.width": Field(0.02, "float", "handle width [m]", PART),
+    "handle.drop": Field(0.01, "float", "handle axis below the spine [m]",
+                         within(-0.5, 0.5, "m", "the handle lies near the spine")),
+    "handle.mass": Field(0.05, "float", "handle mass [kg]", within(0, 3, "kg", PAYLOAD)),
+    "mount.offset": Field(0.10, "float", "flange to spine along the flange axis [m]", PART),
+    "mount.mass": Field(0.04, "float", "printed adapter mass (tool side) [kg]",
+                        within(0, 3, "kg", PAYLOAD)),
+    "mount.size": Field((0.03, 0.05), "vec2", "adapter cross-section x, y [m]", PART),
+    "sensor.height": Field(0.0375, "float", "wrist F/T sensor height [m]", PART),
+    "sensor.radius": Field(0.0375, "float", "wrist F/T sensor radius [m]", PART),
+    "sensor.mass": Field(0.30, "float", "wrist F/T sensor mass (flange side) [kg]",
+                         within(0, 3, "kg", PAYLOAD, open_low=True)),
 }
 
 #: Number of straight segments approximating the edge arc in outlines and meshes.

@@ -26,11 +26,11 @@ from vmdsl.sim.knife import (
     find_file,
     flatten,
     load_knife,
-    nonnegative,
     positive,
     read_toml,
     resolve,
     unknown_key_message,
+    within,
 )
 
 REPO_SCENES = Path(__file__).resolve().parent.parent.parent / "robots" / "scenes"
@@ -55,28 +55,40 @@ def _unit_interval(v):
     return None if all(0 < x < 1 for x in v) else "needs 0 < dmin, dmax < 1 and width > 0"
 
 
+#: The arm's reach: an FR3 or Panda reaches 0.855 m from its shoulder, 0.333 m above the base.
+REACH = "beyond the reach of an FR3 or Panda (0.855 m from the shoulder, 0.333 m up)"
+
+
 SCENE_SCHEMA: dict[str, Field] = {
     "name": Field("", "str", "scene name"),
     "description": Field("", "str", "one line"),
     "robot": Field("fr3", "str", "robot profile name or .toml path"),
     "knife": Field("knife1", "str", "knife name in robots/knives or .toml path"),
-    "board.center": Field((0.45, 0.55), "vec2", "board centre x, y in the world [m]"),
+    "board.center": Field((0.45, 0.55), "vec2", "board centre x, y in the world [m]",
+                          within(-1.0, 1.0, "m", REACH)),
     "board.size": Field((0.30, 0.50, 0.025), "vec3", "board extent x, y and thickness [m]",
-                        positive),
-    "board.height_offset": Field(0.0, "float", "board raised by this much [m]", nonnegative),
-    "food.center": Field((0.445, 0.56), "vec2", "food region centre x, y [m]"),
+                        within(0.0, 2.0, "m", "a board larger than 2 m is " + REACH, open_low=True)),
+    "board.height_offset": Field(0.0, "float", "board raised by this much [m]",
+                                 within(0.0, 1.0, "m", "a board raised more than 1 m is " + REACH)),
+    "food.center": Field((0.445, 0.56), "vec2", "food region centre x, y [m]",
+                         within(-1.0, 1.0, "m", REACH)),
     "food.size": Field((0.10, 0.03, 0.025), "vec3", "food region extent x, y, height [m]",
-                       positive),
-    "slice.x0": Field(0.40, "float", "first slicing plane, world x [m]"),
-    "start.tilt": Field(0.05, "float", "start pose: tip below heel, about knife x [rad]"),
-    "start.clearance": Field(0.02, "float", "start pose: edge above food top [m]", positive),
-    "start.yaw": Field(0.0, "float", "start pose: knife heading about world z; 0 tip to +y, pi tip to -y [rad]"),
+                       within(0.0, 1.0, "m", "the food lies on the board, under the blade", open_low=True)),
+    "slice.x0": Field(0.40, "float", "first slicing plane, world x [m]", within(-1.0, 1.0, "m", REACH)),
+    "start.tilt": Field(0.05, "float", "start pose: tip below heel, about knife x [rad]",
+                        within(-1.5708, 1.5708, "rad", "beyond a right angle the blade stands on its tip or heel")),
+    "start.clearance": Field(0.02, "float", "start pose: edge above food top [m]",
+                             within(0.0, 0.5, "m", "the blade starts above the food, not " + REACH, open_low=True)),
+    "start.yaw": Field(0.0, "float", "start pose: knife heading about world z; 0 tip to +y, pi tip to -y [rad]",
+                       within(-6.2832, 6.2832, "rad", "one turn either way gives every heading")),
     "start.seed": Field((), "floats", "start pose: IK seed posture, one angle per joint [rad]; "
                         "empty: the profile's q_start turned towards the target"),
-    "sensor.rate": Field(100.0, "float", "wrist F/T sample rate [Hz]", positive),
-    "sensor.force_noise": Field(0.1, "float", "force noise std per axis [N]", nonnegative),
+    "sensor.rate": Field(100.0, "float", "wrist F/T sample rate [Hz]",
+                         within(0.0, 1000.0, "Hz", "at most one sample per 1 kHz control tick", open_low=True)),
+    "sensor.force_noise": Field(0.1, "float", "force noise std per axis [N]",
+                                within(0.0, 100.0, "N", "noise above 100 N hides every cutting force")),
     "sensor.torque_noise": Field(0.005, "float", "torque noise std per axis [N*m]",
-                                 nonnegative),
+                                 within(0.0, 10.0, "N*m", "noise above 10 N*m hides every wrist torque")),
     "sensor.tare": Field("reset", "str", "bias removal: reset | gravity | none",
                          _one_of(TARE_MODES)),
     "sensor.filter": Field("mean", "str", "each output sample: mean over its sample window "
@@ -84,10 +96,12 @@ SCENE_SCHEMA: dict[str, Field] = {
                            _one_of(SENSOR_FILTERS)),
     "physics.timestep": Field(0.001, "float", "MuJoCo timestep [s]", _at_most_1ms),
     "physics.control_period": Field(0.001, "float", "each command is held this long [s]",
-                                    positive),
+                                    within(0.0, 0.01, "s", "a virtual-model controller needs 100 Hz or more",
+                                           open_low=True)),
     "physics.integrator": Field("euler", "str", "euler | implicitfast | implicit",
                                 _one_of(INTEGRATORS)),
-    "contact.friction": Field(0.3, "float", "blade-board sliding friction [-]", positive),
+    "contact.friction": Field(0.3, "float", "blade-board sliding friction [-]",
+                              within(0.0, 10.0, "", "no board grips a blade ten times its load", open_low=True)),
     "contact.solref": Field((0.02, 1.0), "vec2", "timeconst [s], damping ratio [-]", positive),
     "contact.solimp": Field((0.95, 0.99, 0.001), "vec3", "dmin, dmax [-], width [m]",
                             _unit_interval),
@@ -319,7 +333,8 @@ def available_scenes() -> list[str]:
     return sorted(p.stem for p in REPO_SCENES.glob("*.toml"))
 
 
-def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = None) -> Scene:
+def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = None,
+               origin: str = "override") -> Scene:
     """Load ``robots/scenes/<name>.toml`` or a scene file by path.
 
     overrides: dotted keys, e.g. ``{"board.height_offset": 0.04, "knife": "knife2",
@@ -334,16 +349,16 @@ def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = N
         if key.startswith("knife."):
             sub = key[len("knife."):]
             if sub not in KNIFE_SCHEMA:
-                raise SceneError(unknown_key_message("override", key, scene_keys()))
+                raise SceneError(unknown_key_message(origin, key, scene_keys()))
             knife_over[sub] = value
         elif key in SCENE_SCHEMA:
             scene_over[key] = value
         else:
-            raise SceneError(unknown_key_message("override", key, scene_keys()))
+            raise SceneError(unknown_key_message(origin, key, scene_keys()))
     for key in raw:
         if key not in SCENE_SCHEMA:
             raise SceneError(unknown_key_message(str(path), key, list(SCENE_SCHEMA)))
-    v = resolve(str(path), SCENE_SCHEMA, raw, scene_over)
+    v = resolve(str(path), SCENE_SCHEMA, raw, scene_over, origin)
     try:
         profile = load_profile(v["robot"])
     except ProfileError as exc:
@@ -353,8 +368,25 @@ def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = N
             f"{path}: robot profile {profile.name!r} has no 'knife_mount' frame (frames: "
             f"{', '.join(profile.frames)}); add [frames.knife_mount] to its profile"
         )
+    _check_seed(origin if "start.seed" in scene_over else str(path), v["start.seed"], profile)
     knife = load_knife(v["knife"], knife_over, base=path.parent)
     return _build(path, v, profile, knife)
+
+
+def _check_seed(where: str, seed: tuple[float, ...], profile: RobotProfile) -> None:
+    """``start.seed``: empty, or one angle per joint inside the joint's range [rad]."""
+    if not seed:
+        return
+    if len(seed) != profile.nq:
+        raise SceneError(
+            f"{where}: start.seed = {list(seed)} has {len(seed)} angle{'s' * (len(seed) != 1)}; robot "
+            f"{profile.name!r} has {profile.nq} joints: give {profile.nq} angles [rad], or [] for the "
+            f"profile's q_start")
+    for j, (q, lo, hi) in enumerate(zip(seed, profile.q_lower, profile.q_upper)):
+        if not lo <= q <= hi:
+            raise SceneError(
+                f"{where}: start.seed[{j}] = {q:g} rad is outside {profile.joint_names[j]}'s range "
+                f"[{lo:.4f}, {hi:.4f}] rad")
 
 
 def _build(path: Path, v: dict, profile: RobotProfile, knife: Knife) -> Scene:
