@@ -256,20 +256,20 @@ def test_magnitude_clip_counts(tmp_path):
     result = run(ConstantTorque([80.0, 0, 0, 0, 20, 0, 0]), robot, 0.05, tmp_path, limits=limits,
                  energy_bound=1.0)
     # 20 N*m > 12 N*m on joint 5: refused, the first torque is above tau_max
-    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 6)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 15)
     assert "fr3_joint5" in result.message
     assert robot.written == []
 
 
 def test_velocity_limit_stops(tmp_path):
     result = run(ConstantTorque([0, 0, 0, 0, 0, 0, 5.0]), FakeRobot(inertia=0.01), 2.0, tmp_path)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "joint_velocity_limit", 13)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "joint_velocity_limit", 23)
     assert "fr3_joint7" in result.message and "rad/s" in result.message
 
 
 def test_controller_exception_and_bad_shape(tmp_path):
     result = run(Raises(PROFILE.q_start), FakeRobot(), 1.0, tmp_path / "a")
-    assert (result.reason, result.exit_code) == ("controller_error", 16)
+    assert (result.reason, result.exit_code) == ("controller_error", 26)
     assert "ZeroDivisionError" in result.message and "\n" not in result.message
     assert (tmp_path / "a" / "traceback.txt").is_file()
     assert len(RunLog.load(result.log_path)) == 6  # 5 good ticks + the failing one
@@ -285,14 +285,16 @@ def test_bad_config_and_failing_hook(tmp_path):
             return {"tau": 7}
 
     result = run(Clash(PROFILE.q_start), FakeRobot(), 1.0, tmp_path / "a")
-    assert (result.status, result.reason, result.exit_code) == ("refused", "bad_config", 2)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "bad_config", 10)
     assert (tmp_path / "a" / "timeseries.parquet").is_file()
 
     def hook(log, result):
         raise RuntimeError("disk full")
 
     result = run(JointPD(PROFILE.q_start), FakeRobot(), 0.01, tmp_path / "b", on_finish=hook)
-    assert result.ok and any("disk full" in n for n in result.notes)
+    # the run itself completed, but a file of it is missing: an output error, not a success
+    assert (result.status, result.reason, result.exit_code) == ("completed", "completed", 4)
+    assert not result.ok and "disk full" in result.write_error
 
 
 def test_sigterm_is_a_clean_interrupt(tmp_path):
@@ -318,7 +320,7 @@ def test_energy_monitor_stops(tmp_path):
 
     result = run(Charging(PROFILE.q_start), FakeRobot(), 5.0, tmp_path, energy_bound=1.0,
                  monitor_energy=True)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "energy_bound", 14)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "energy_bound", 24)
     log = RunLog.load(result.log_path)
     assert log["safety/energy"][-1] > 1.0 >= log["safety/energy"][-2]
 
@@ -408,7 +410,7 @@ def test_server_killed_mid_run(sim, tmp_path):
     finally:
         killer.cancel()
     elapsed = time.monotonic() - started
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "connection_lost", 17)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "connection_lost", 27)
     assert "\n" not in result.message and "robot state" in result.message
     assert elapsed < 2.0  # noticed within state_timeout; the stop does not wait for libfranka
     log = RunLog.load(tmp_path / "timeseries.parquet")
@@ -423,7 +425,7 @@ def test_server_killed_mid_run(sim, tmp_path):
 @needs_sim
 def test_nan_torque_stops_safely(sim, tmp_path):
     result = run(NaNAfter(200), franka(sim), 5.0, tmp_path)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "nonfinite_torque", 11)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "nonfinite_torque", 21)
     assert "non-finite torque" in result.message
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert len(log) == 201 and result.ticks == 200
@@ -437,7 +439,7 @@ def test_refuses_excessive_initial_energy(sim, tmp_path):
     controller = FlangeSpring(offset=[0.5, 0.0, -0.3], k=2000.0)
     hook = Finished()
     result = run(controller, franka(sim), 2.0, tmp_path, energy_bound=10.0, on_finish=hook)
-    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_energy", 5)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_energy", 14)
     assert result.initial_energy > 10.0 and "exceeds the bound 10 J" in result.message
     assert result.ticks == 0 and result.stats is None
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == 0
@@ -448,7 +450,7 @@ def test_refuses_excessive_initial_energy(sim, tmp_path):
 @needs_sim
 def test_refuses_excessive_first_torque(sim, tmp_path):
     result = run(ConstantTorque([0, 100.0, 0, 0, 0, 0, 0]), franka(sim), 2.0, tmp_path)
-    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 6)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 15)
     assert "fr3_joint2" in result.message and "87" in result.message
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == 0
 
@@ -458,8 +460,8 @@ def test_refuses_excessive_first_torque(sim, tmp_path):
 @pytest.mark.parametrize(
     "kd7, reason, code, words",
     [
-        (4.0, "joint_position_limit", 12, "upper limit"),  # creeps into the position limit
-        (0.5, "joint_velocity_limit", 13, "rad/s"),  # underdamped: too fast first
+        (4.0, "joint_position_limit", 22, "upper limit"),  # creeps into the position limit
+        (0.5, "joint_velocity_limit", 23, "rad/s"),  # underdamped: too fast first
     ],
 )
 def test_joint_limits_stop(sim, tmp_path, kd7, reason, code, words):
@@ -504,7 +506,7 @@ def test_sigint_stops_and_saves(sim, tmp_path):
 @needs_sim
 def test_deadline_misses_stop(sim, tmp_path):
     result = run(Sleepy(0.003), franka(sim), 5.0, tmp_path, max_deadline_misses=20)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "deadline_misses", 15)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "deadline_misses", 25)
     assert result.stats.deadline_misses >= 20
     assert result.stats.compute_median > 0.003
 
@@ -518,7 +520,7 @@ def test_connect_failed_without_server(no_hang, tmp_path):
     backend = FrankaBackend(free_loopback_address(), FrankaConfig(realtime="ignore"))
     hook = Finished()
     result = run(JointPD(PROFILE.q_start), backend, 1.0, tmp_path, on_finish=hook)
-    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_failed", 3)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_failed", 11)
     assert "cannot connect to a Franka at 127.0." in result.message
     assert hook.calls and (tmp_path / "timeseries.parquet").is_file()
 

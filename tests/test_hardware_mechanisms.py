@@ -67,7 +67,7 @@ def test_lost_connection_stops_safely_and_keeps_the_recording(tmp_path):
 def test_nan_from_a_parameter_override_stops_safely(tmp_path):
     r = run_cli("run", str(FIXTURES / "hardware" / "nan_floor.vm"), "--sim", "--duration", "5s",
                 "--set", "floor=0.36m", "--out", str(tmp_path))
-    assert r.returncode == 11, r.stderr  # nonfinite_torque
+    assert r.returncode == 21, r.stderr  # nonfinite_torque
     assert "Traceback" not in r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert 100 < len(log) < 5000
@@ -80,7 +80,7 @@ def test_rock_chop_without_a_board_stops_at_the_velocity_limit(tmp_path):
     loop stops it, keeps the log, and says so."""
     r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "4s",
                 "--out", str(tmp_path))
-    assert r.returncode == 13 and "joint_velocity_limit" in r.stderr, r.stderr
+    assert r.returncode == 23 and "joint_velocity_limit" in r.stderr, r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert 500 < len(log) < 4000 and (tmp_path / "recording.rrd").exists()
 
@@ -90,7 +90,7 @@ def test_rock_chop_from_its_profile_pose_is_refused(tmp_path):
     on the wrist exceeds its 12 N*m limit, so the run must not start."""
     r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--duration", "2s", "--out", str(tmp_path),
                 "--no-record")
-    assert r.returncode == 6 and "initial_torque" in r.stderr
+    assert r.returncode == 15 and "initial_torque" in r.stderr
 
 
 def test_run_usage_errors():

@@ -22,7 +22,7 @@ from vmdsl.runlog import RunLog
 def simulated(tmp_path_factory):
     out = tmp_path_factory.mktemp("sim")
     r = run_cli("simulate", str(MECHANISMS / "rock_chop.vm"), "--duration", "3s", "--out", str(out))
-    assert r.returncode in (0, 1), r.stderr  # 1: too short for a complete cycle is fine here
+    assert r.returncode in (0, 33), r.stderr  # 33 no_cycles: too short for a complete cycle is fine here
     assert "Traceback" not in r.stderr
     return out
 

@@ -1,18 +1,24 @@
 """The ``vmdsl`` command. Each subcommand parses its arguments and calls pipeline functions;
-no pipeline logic lives here. Exit codes: 0 success, 1 bad input or a failed run, 2 usage."""
+no pipeline logic lives here. Exit codes: :mod:`vmdsl.exitcodes` (one table, also in
+docs/cli.md)."""
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_INPUT, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+from . import exitcodes
+from .exitcodes import UserError
+
+EXIT_OK, EXIT_INPUT, EXIT_USAGE, EXIT_INTERNAL = (
+    exitcodes.OK, exitcodes.INPUT_ERROR, exitcodes.USAGE_ERROR, exitcodes.INTERNAL_ERROR)
 
 
-class UsageError(Exception):
-    pass
+class UsageError(UserError):
+    """A command-line mistake (exit code ``usage_error``)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -81,6 +87,9 @@ def cmd_graph(args) -> int:
     return EXIT_OK
 
 
+DURATION_EXPECTED = "{!r} is not a duration: a finite time > 0 s, e.g. 20s, 500ms, 2min"
+
+
 def parse_duration(text: str) -> float:
     """'20s', '500 ms', '2 min' or a plain number of seconds -> [s]."""
     from .units import TIME, UnitError, parse_unit
@@ -92,14 +101,44 @@ def parse_duration(text: str) -> float:
         value = float(num)
         factor, dim = parse_unit(unit) if unit else (1.0, TIME)
     except (ValueError, UnitError):
-        raise argparse.ArgumentTypeError(f"not a duration: {text!r} (e.g. 20s, 500ms)") from None
-    if dim != TIME or value * factor <= 0:
-        raise argparse.ArgumentTypeError(f"not a positive duration: {text!r}")
-    return value * factor
+        raise argparse.ArgumentTypeError(DURATION_EXPECTED.format(text)) from None
+    seconds = value * factor
+    if dim != TIME or not 0 < seconds < math.inf:
+        raise argparse.ArgumentTypeError(DURATION_EXPECTED.format(text))
+    return seconds
+
+
+def parse_energy(text: str) -> float:
+    """An energy bound [J]: a finite number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 <= value < math.inf:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not an energy bound: a finite number of joules >= 0, e.g. --max-energy 50")
+    return value
+
+
+def parse_seed(text: str) -> int:
+    """A seed of the sensor noise: a whole number in vmdsl.simulate.SEED_RANGE."""
+    from .simulate import SEED_RANGE
+
+    lo, hi = SEED_RANGE
+    try:
+        seed = int(text)
+    except ValueError:
+        seed = None
+    if seed is None or not lo <= seed <= hi:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a seed: a whole number in {lo} .. {hi} (2**32 - 1), e.g. --seed 1")
+    return seed
 
 
 def cmd_simulate(args) -> int:
+    from .sim.scene import SceneError
     from .simulate import simulate, summary_table
+    from .stopsignals import StopRequests
 
     scene = None
     checked = _check_only(args)
@@ -107,10 +146,10 @@ def cmd_simulate(args) -> int:
         return EXIT_INPUT
     robot = args.robot
     if checked.robot is not None:
-        from .sim.scene import SceneError, load_scene
+        from .sim.scene import load_scene
 
         try:
-            scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set))
+            scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set), origin="--scene-set")
         except SceneError as exc:
             print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
             return EXIT_INPUT
@@ -124,10 +163,20 @@ def cmd_simulate(args) -> int:
         return EXIT_INPUT
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
     meta = {"mechanism": args.file, "params": args.params, "set": args.set, "argv": sys.argv[1:]}
-    result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
-                      live=args.live, cut_mode=args.cut_mode, progress=sys.stderr, meta=meta)
+    try:
+        with StopRequests(sys.stderr) as stop:  # Ctrl-C and SIGTERM stop the run, which saves what it has
+            result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
+                              live=args.live, cut_mode=args.cut_mode, progress=sys.stderr, meta=meta,
+                              force=args.force, stop=stop)
+    except SceneError as exc:
+        print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
     print(summary_table(result, mech))
-    return EXIT_OK if result.ok else EXIT_INPUT
+    if result.write_errors:
+        from .outputs import OutputError
+
+        print(OutputError.for_files(result.write_errors).render("vmdsl simulate"), file=sys.stderr)
+    return result.exit_code
 
 
 def cmd_run(args) -> int:
@@ -157,7 +206,8 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"{Path(args.file).stem}-robot"
     meta = {"mechanism": args.file, "params": args.params, "set": args.set, "argv": sys.argv[1:]}
     result = run_on_robot(mech, args.robot_ip, args.duration, out, sim=args.sim, realtime=args.realtime,
-                          energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0)
+                          energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0,
+                          force=args.force)
     return result.exit_code
 
 
@@ -211,10 +261,14 @@ def _scene_overrides(items: list[str]) -> dict:
         if "=" not in item:
             raise UsageError(f"--scene-set needs KEY=VALUE, got {item!r}")
         key, value = item.split("=", 1)
+        text = value.strip()
         try:
-            out[key.strip()] = ast.literal_eval(value.strip())
+            out[key.strip()] = ast.literal_eval(text)
         except (ValueError, SyntaxError):
-            out[key.strip()] = value.strip()
+            try:  # nan, inf: a number the schema then rejects as not finite
+                out[key.strip()] = float(text)
+            except ValueError:
+                out[key.strip()] = text
     return out
 
 
@@ -252,8 +306,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene-set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene value, e.g. --scene-set board.height_offset=0.04 or knife=knife2")
     p.add_argument("--duration", type=parse_duration, default=20.0, help="simulated time, e.g. 20s (default 20 s)")
-    p.add_argument("--out", help="output folder (default runs/<mechanism name>)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    p.add_argument("--out", help="output folder (default runs/<mechanism name>); must be new or empty")
+    p.add_argument("--force", action="store_true", help="replace an earlier run in the output folder")
+    p.add_argument("--seed", type=parse_seed, default=0, help="seed of the sensor noise (0 .. 2**32 - 1)")
     p.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
                    help="stream to a rerun viewer while running: spawn one, or connect to URL")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
@@ -266,8 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", action="store_true", help="start a franky-sim server on loopback and run on it")
     p.add_argument("--scene", help="with --sim: start franky-sim at this scene's automatic start pose")
     p.add_argument("--duration", type=parse_duration, default=10.0, help="run time, e.g. 10s (default 10 s)")
-    p.add_argument("--out", help="output folder (default runs/<mechanism name>-robot)")
-    p.add_argument("--max-energy", type=float, default=50.0, metavar="J",
+    p.add_argument("--out", help="output folder (default runs/<mechanism name>-robot); must be new or empty")
+    p.add_argument("--force", action="store_true", help="replace an earlier run in the output folder")
+    p.add_argument("--max-energy", type=parse_energy, default=50.0, metavar="J",
                    help="refuse to start above this stored energy [J] (default 50)")
     p.add_argument("--realtime", choices=("enforce", "ignore"), default="enforce",
                    help="libfranka's real-time kernel check (ignore for franky-sim)")
@@ -299,12 +355,12 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     try:
         return args.func(args)
-    except UsageError as exc:
-        print(f"vmdsl {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    except UserError as exc:  # a user mistake or an unusable output folder: its own exit code
+        print(exc.render(f"vmdsl {args.command}"), file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return exitcodes.INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
     except Exception as exc:  # a bug in vmdsl: say so in one line, no traceback for users

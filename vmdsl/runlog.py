@@ -23,6 +23,31 @@ from pathlib import Path
 
 import numpy as np
 
+#: The run log lives in memory until the run ends: at most this many bytes [B]. Saving it
+#: needs about twice as much again (Arrow's copy), so a run at the limit peaks near 3.5 GB.
+#: rock_chop.vm logs 225 values per tick, 1.8 MB per simulated second at 1 kHz: ~600 s.
+MAX_LOG_BYTES = 1.2e9
+
+
+def check_log_size(duration: float, rate: float, width: int, option: str = "duration") -> int:
+    """The rows of a run of ``duration`` [s] at ``rate`` [Hz] with ``width`` values per row;
+    raises :class:`vmdsl.exitcodes.UserError` for a negative or non-finite duration and when the
+    log would exceed :data:`MAX_LOG_BYTES`."""
+    from .exitcodes import UserError
+
+    if not (isinstance(duration, (int, float)) and 0 <= duration < float("inf")):
+        raise UserError(f"{option} {duration!r} is not a finite time >= 0 [s]",
+                        "give seconds or a time with a unit, e.g. 20s, 500ms, 2min")
+    per_second = 8.0 * width * rate  # [B/s]
+    longest = MAX_LOG_BYTES / per_second
+    if not duration <= longest:
+        raise UserError(
+            f"{option} {duration:g} s needs {duration * per_second / 1e9:.3g} GB of memory for the "
+            f"run log ({width} values per tick at {rate:g} Hz, {per_second / 1e6:.2f} MB per second); "
+            f"the limit is {MAX_LOG_BYTES / 1e9:g} GB, at most {longest:.0f} s for this mechanism",
+            f"split a longer experiment into runs of at most {longest:.0f} s")
+    return int(round(duration * rate)) + 1
+
 
 @dataclass
 class RunLog:

@@ -14,16 +14,21 @@ from typing import TextIO
 
 import numpy as np
 
-from .runlog import RunLog
+from . import exitcodes
+from .exitcodes import UserError
+from .runlog import RunLog, check_log_size
+from .stopsignals import StopRequests
 
-# exit codes of `vmdsl simulate`
-EXIT_OK, EXIT_FAILED = 0, 1
+#: Seeds of the sensor noise: numpy's generators take any non-negative integer; we keep
+#: them to 32 bits so a seed is the same number in every tool that reads metrics.json.
+SEED_RANGE = (0, 2**32 - 1)
 
 
 @dataclass
 class SimResult:
-    """The outcome of :func:`simulate`. status: completed | fault | no_cycles;
-    reason: a short key (``joint_velocity_limit``, ``non_finite``, ...), message: one line."""
+    """The outcome of :func:`simulate`. status: completed | fault | no_cycles | interrupted;
+    reason: a short key (``joint_velocity_limit``, ``non_finite``, ...), message: one line;
+    write_errors: files of ``out_dir`` that could not be written (one line each)."""
 
     status: str
     reason: str
@@ -35,10 +40,17 @@ class SimResult:
     out_dir: Path | None = None
     files: dict[str, Path] = field(default_factory=dict)
     timing: dict[str, float] = field(default_factory=dict)  # [s] e.g. "post": the kinematics after the loop
+    write_errors: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        return self.status == "completed"
+        return self.status == "completed" and not self.write_errors
+
+    @property
+    def exit_code(self) -> int:
+        """The process exit code (:mod:`vmdsl.exitcodes`): a failed write first, then the
+        reason the run ended."""
+        return exitcodes.OUTPUT_ERROR if self.write_errors else exitcodes.code_of(self.reason)
 
     @property
     def realtime_factor(self) -> float:
@@ -73,21 +85,73 @@ class Progress:
 
 def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir: Path | None = None,
              record: bool = True, live: bool | str = False, cut_mode: str | None = None,
-             progress: TextIO | None = None, meta: dict | None = None) -> SimResult:
+             progress: TextIO | None = None, meta: dict | None = None, force: bool = False,
+             stop: StopRequests | None = None) -> SimResult:
     """Run ``mech`` (a compiled :class:`vmdsl.runtime.Mechanism`) for ``duration`` [s] on
     ``scene`` (a :class:`vmdsl.sim.scene.Scene`; ignored without a robot). ``cut_mode``
     names the cutting phase for the metrics (default: a mode called ``cut``, if any).
-    Writes outputs to ``out_dir`` when given. Never raises for a physical fault: the result
-    says what happened and keeps everything logged up to it. ``live``: stream to a rerun
-    viewer while running (True spawns one; a string is the URL of a running viewer)."""
-    if mech.profile is None:
-        result = _simulate_virtual(mech, duration, progress)
-    else:
-        if scene is None:
-            from .sim.scene import load_scene
 
-            scene = load_scene("rock_chop")
-        result = _simulate_plant(mech, scene, duration, seed, progress, live)
+    out_dir: the run's folder, opened as a :class:`vmdsl.outputs.RunFolder` (checked, locked,
+    marked) before the run; it must be new or empty, or hold an earlier run and ``force``. Bad
+    arguments, a scene without a start pose and an unusable folder raise
+    :class:`vmdsl.exitcodes.UserError` (or :class:`vmdsl.sim.scene.SceneError`) before the run.
+    Never raises for a physical fault: the result says what happened and keeps everything
+    logged up to it. ``stop``: an active :class:`vmdsl.stopsignals.StopRequests` (the CLI's):
+    a SIGINT or SIGTERM then stops the run at the next check (every 0.2 s of simulated time,
+    0.5 s without a robot) and what it has is saved, marked ``interrupted`` and ``partial``;
+    without it Ctrl-C raises KeyboardInterrupt as usual (no final file is left half written).
+    A failed write is in ``result.write_errors``. ``live``: stream to a rerun viewer while running
+    (True spawns one; a string is the URL of a running viewer)."""
+    with_plant = mech.profile is not None
+    if with_plant and scene is None:
+        from .sim.scene import load_scene
+
+        scene = load_scene("rock_chop")
+    rate = 1.0 / (scene.physics.control_period if with_plant else mech.control_period)
+    width = sum(log_groups(mech, with_plant).values())
+    rows = check_log_size(duration, rate, width, "--duration")
+    check_seed(seed)
+    if with_plant:
+        from .sim.startpose import start_pose
+
+        start_pose(scene.profile, scene)  # no start pose: a SceneError now, not after the folder is taken
+    folder = result = None
+    if out_dir is not None:
+        from .outputs import RunFolder, estimate_bytes
+
+        folder = RunFolder.open(out_dir, force=force, need_bytes=estimate_bytes(rows, width, record),
+                                command=" ".join(["vmdsl", *(meta or {}).get("argv", ["simulate"])]))
+        if progress is not None:
+            print(folder.describe(), file=progress, flush=True)
+    try:
+        result = _run(mech, scene, duration, seed, progress, live, stop)
+        if stop is not None:
+            stop.saving()
+        _finish(result, mech, scene, duration, seed, cut_mode, meta)
+        if folder is not None:
+            _write(result, folder, mech, scene, record)
+    finally:
+        if folder is not None:  # INCOMPLETE stays unless every file is in place
+            folder.close(complete=result is not None and bool(result.files) and not result.write_errors)
+    return result
+
+
+def check_seed(seed: int, option: str = "--seed") -> int:
+    lo, hi = SEED_RANGE
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not lo <= seed <= hi:
+        raise UserError(f"{option} {seed!r} is outside the seeds {lo} .. {hi} (2**32 - 1)",
+                        "the seed picks the sensor noise; any whole number in that range, e.g. --seed 1")
+    return int(seed)
+
+
+def _run(mech, scene, duration, seed, progress, live, stop) -> SimResult:
+    if mech.profile is None:
+        return _simulate_virtual(mech, duration, progress, stop)
+    return _simulate_plant(mech, scene, duration, seed, progress, live, stop)
+
+
+def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta) -> None:
+    """The run's metadata and (with a cutting mode) its metrics."""
     cut = cut_mode or ("cut" if "cut" in mech.mode_names else None)
     result.log.meta.update(meta or {})
     result.log.meta.update({"duration": duration, "seed": seed, "status": result.status, "reason": result.reason,
@@ -101,15 +165,18 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
             result.status, result.reason = "no_cycles", "no_cycles"
             result.message = (f"no complete cycle in {duration:g} s ({result.metrics.n_switch} "
                               f"'{cut}' -> raise switch{'es' * (result.metrics.n_switch != 1)})")
-    if out_dir is not None:
-        from .outputs import write_outputs
+            result.log.meta.update({"status": result.status, "reason": result.reason})
 
-        with_scene = scene is not None and mech.profile is not None
-        result.out_dir = Path(out_dir)
-        result.files = write_outputs(out_dir, result.log, mech, shapes=scene.shapes() if with_scene else [],
-                                     metrics=result.metrics, record=record, result=result,
-                                     hidden_links=scene.replaced_links() if with_scene else ())
-    return result
+
+def _write(result: SimResult, folder, mech, scene, record: bool) -> None:
+    from .outputs import write_outputs
+
+    with_scene = scene is not None and mech.profile is not None
+    result.out_dir = folder.path
+    written = write_outputs(folder, result.log, mech, shapes=scene.shapes() if with_scene else [],
+                            metrics=result.metrics, record=record, result=result,
+                            hidden_links=scene.replaced_links() if with_scene else ())
+    result.files, result.write_errors = written.files, written.errors
 
 
 def log_groups(mech, with_plant: bool) -> dict[str, int]:
@@ -148,7 +215,11 @@ def mechanism_pieces(mech, source: int, slices: dict[str, slice]) -> list[tuple[
     return pieces
 
 
-def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
+class _Interrupted(Exception):
+    """Internal: a stop request (SIGINT, SIGTERM) seen at a check of the loop."""
+
+
+def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> SimResult:
     from .sim.plant import Plant, PlantFault
     from .sim.startpose import start_pose
 
@@ -200,6 +271,10 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
                     sent += 1
             if k % 200 == 0:
                 bar.update(t, f"mode {ctx.mode}")
+                if stop is not None and stop.reason:
+                    raise _Interrupted(stop.reason)
+    except _Interrupted as why:
+        status, reason, message = "interrupted", "interrupted", f"interrupted by {why} at t = {k * dt:.3f} s"
     except PlantFault as fault:
         status, reason = "fault", fault.reason
         message = f"stopped at t = {fault.time:.3f} s: {fault}"
@@ -220,7 +295,8 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
     post = clock() - a
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
-        log.events.append({"t": k * dt, "kind": "fault", "reason": reason, "message": message})
+        kind = "stop" if status == "interrupted" else "fault"
+        log.events.append({"t": k * dt, "kind": kind, "reason": reason, "message": message})
     return SimResult(status, reason, message, log, k * dt, wall, timing={"post": post})
 
 
@@ -251,7 +327,7 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     out[: len(log), sl["wrench_fresh"].start] = (np.arange(len(log)) % every == 0)
 
 
-def _simulate_virtual(mech, duration, stream) -> SimResult:
+def _simulate_virtual(mech, duration, stream, stop=None) -> SimResult:
     """A mechanism without a robot: the virtual masses alone, at the control rate."""
     dt = mech.control_period
     n = int(round(duration / dt))
@@ -279,6 +355,9 @@ def _simulate_virtual(mech, duration, stream) -> SimResult:
             break
         if k % 500 == 0:
             bar.update(t, f"mode {ctx.mode}")
+            if stop is not None and stop.reason and k < n:
+                status, reason, message = "interrupted", "interrupted", f"interrupted by {stop.reason} at t = {t:.3f} s"
+                break
     bar.close()
     log.events.extend(ev.to_dict() for ev in ctx.events)
     return SimResult(status, reason, message, log, k * dt, time.perf_counter() - wall0)

@@ -32,9 +32,11 @@ from typing import Callable, TextIO
 
 import numpy as np
 
+from vmdsl import exitcodes
 from vmdsl.hardware.backend import Backend, BackendError, Controller
 from vmdsl.robots import RobotProfile
 from vmdsl.runlog import RunLog
+from vmdsl.stopsignals import holding_signals
 
 TIMESERIES_NAME = "timeseries.parquet"
 TRACEBACK_NAME = "traceback.txt"
@@ -44,7 +46,7 @@ MAX_PREALLOCATED_ROWS = 600_000  # 10 min at 1 kHz; longer runs grow the log by 
 @dataclass(frozen=True)
 class StopReason:
     """Why a run ended. status: completed | refused | stopped | interrupted; exit_code: what
-    ``vmdsl run`` should exit with."""
+    ``vmdsl run`` should exit with (from the one table, :mod:`vmdsl.exitcodes`)."""
 
     code: str
     status: str
@@ -52,27 +54,11 @@ class StopReason:
     summary: str
 
 
+#: The stop reasons of a hardware run: the ``run`` rows of :data:`vmdsl.exitcodes.TABLE`.
 REASONS: dict[str, StopReason] = {
-    r.code: r
-    for r in (
-        StopReason("completed", "completed", 0, "ran for the requested duration"),
-        StopReason("internal_error", "stopped", 1, "bug in the hardware loop (traceback.txt)"),
-        StopReason("bad_config", "refused", 2, "controller, backend or limits do not fit"),
-        StopReason("connect_failed", "refused", 3, "cannot connect to the robot"),
-        StopReason("initial_state", "refused", 4, "start state not finite, or outside the limits"),
-        StopReason("initial_energy", "refused", 5, "initial stored energy above energy_bound"),
-        StopReason("initial_torque", "refused", 6, "first torque not finite or above tau_max"),
-        StopReason("nonfinite_state", "stopped", 10, "NaN/inf in q or dq"),
-        StopReason("nonfinite_torque", "stopped", 11, "controller returned NaN/inf torque"),
-        StopReason("joint_position_limit", "stopped", 12, "q within q_margin of a joint limit"),
-        StopReason("joint_velocity_limit", "stopped", 13, "|dq| above dq_fraction * dq_max"),
-        StopReason("energy_bound", "stopped", 14, "stored energy above energy_bound (monitor_energy)"),
-        StopReason("deadline_misses", "stopped", 15, "too many missed deadlines in miss_window"),
-        StopReason("controller_error", "stopped", 16, "controller raised or returned a bad shape"),
-        StopReason("connection_lost", "stopped", 17, "robot state stopped arriving / network error"),
-        StopReason("robot_error", "stopped", 18, "robot left torque control (reflex, watchdog)"),
-        StopReason("interrupted", "interrupted", 130, "Ctrl-C (SIGINT) or SIGTERM"),
-    )
+    e.name: StopReason(e.name, {"success": "completed", "error": "stopped"}.get(e.kind, e.kind), e.code, e.meaning)
+    for e in exitcodes.for_command("run")
+    if e.kind != "error" or e.name == "internal_error"
 }
 
 
@@ -245,7 +231,8 @@ class RunResult:
     message: one line saying what happened; exit_code: for the CLI; ticks: completed control
     ticks; t_end: robot time of the last tick since the start [s]; initial_energy [J];
     stats: loop timing (None if no tick completed); log_path: the saved time series (None if
-    saving failed); notes: problems after the stop (saving, on_finish).
+    saving failed); notes: problems after the stop (saving, on_finish); write_error: a file
+    that could not be written (then ``exit_code`` is ``output_error``, whatever the reason).
     """
 
     status: str
@@ -259,14 +246,22 @@ class RunResult:
     stats: LoopStats | None = None
     log_path: Path | None = None
     notes: list[str] = field(default_factory=list)
+    write_error: str | None = None
 
     @property
     def ok(self) -> bool:
-        return self.status == "completed"
+        return self.status == "completed" and self.write_error is None
+
+    def fail_to_write(self, message: str) -> None:
+        """A file of the run could not be written: the exit code says so, whatever the reason."""
+        self.write_error = message if self.write_error is None else f"{self.write_error}; {message}"
+        self.exit_code = exitcodes.OUTPUT_ERROR
 
     def summary(self) -> str:
         """One line with the outcome, then the loop timing statistics and any notes."""
         lines = [f"run {self.status}: {self.reason}: {self.message} (exit code {self.exit_code})"]
+        if self.write_error is not None:
+            lines.append(f"error: the run's files are incomplete: {self.write_error}")
         if self.stats is not None:
             lines.append(self.stats.format())
         if self.log_path is not None:
@@ -429,7 +424,8 @@ class _Runner:
                 )
             finally:
                 self._stop_backend(close_backend)
-        return self._finish(stop, on_finish)
+        with holding_signals():  # a second Ctrl-C must not cut the files in half
+            return self._finish(stop, on_finish)
 
     def _stop_backend(self, close_backend: bool) -> None:
         try:
@@ -761,10 +757,11 @@ class _Runner:
         )
 
     def _write_traceback(self) -> Path | str:
+        from vmdsl.outputs import write_text
+
         path = self.out_dir / TRACEBACK_NAME
         try:
-            path.write_text(traceback.format_exc())
-            return path
+            return write_text(path, traceback.format_exc())
         except OSError:
             return "<not saved>"
 
@@ -805,15 +802,17 @@ class _Runner:
             {"kind": "stop", "t": result.t_end, "reason": result.reason, "message": result.message}
         )
         log.meta["result"] = result.as_dict()
+        from vmdsl.outputs import describe_error, save_log
+
         try:
-            result.log_path = log.save(self.out_dir / TIMESERIES_NAME)
-        except Exception as exc:
-            result.notes.append(f"could not save {self.out_dir / TIMESERIES_NAME}: {exc}")
+            result.log_path = save_log(log, self.out_dir / TIMESERIES_NAME)
+        except Exception as exc:  # the run's data is lost: an error, not a note
+            result.fail_to_write(f"could not save {self.out_dir / TIMESERIES_NAME}: {describe_error(exc)}")
         if on_finish is not None:
             try:
                 on_finish(log, result)
-            except (Exception, KeyboardInterrupt) as exc:
-                result.notes.append(f"on_finish failed: {type(exc).__name__}: {exc}")
+            except (Exception, KeyboardInterrupt) as exc:  # on_finish writes the rest of the files
+                result.fail_to_write(f"on_finish failed: {type(exc).__name__}: {_first_line(exc)}")
         return result
 
 
