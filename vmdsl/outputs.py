@@ -28,7 +28,7 @@ import sys
 import time
 from contextlib import contextmanager, suppress
 from pathlib import Path
-from typing import Iterator, TextIO
+from typing import Iterator
 
 from .exitcodes import UserError
 from .runlog import RunLog, to_json
@@ -130,7 +130,7 @@ class RunFolder:
 
     path: the folder; state: ``new`` (created here), ``empty`` (existed, empty) or
     ``replaced`` (held an earlier run, removed with ``force``); replaced: the removed names.
-    Use :meth:`open`, then :meth:`close` (``complete``: every file was written) or ``with``.
+    Use :meth:`open`, then :meth:`close` (``complete``: every file was written).
     """
 
     def __init__(self, path: Path, fd: int | None, state: str, replaced: list[str]):
@@ -200,12 +200,6 @@ class RunFolder:
         finally:
             os.close(self._fd)
             self._fd = None
-
-    def __enter__(self) -> "RunFolder":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        self.close(complete=False)
 
 
 def _lock(fd: int, path: Path) -> None:
