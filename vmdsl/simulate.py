@@ -137,6 +137,7 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
 
 
 def check_seed(seed: int, option: str = "--seed") -> int:
+    """``seed`` if it is a whole number in :data:`SEED_RANGE`; else a UserError."""
     lo, hi = SEED_RANGE
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not lo <= seed <= hi:
         raise UserError(f"{option} {seed!r} is outside the seeds {lo} .. {hi} (2**32 - 1)",
