@@ -256,20 +256,20 @@ def test_magnitude_clip_counts(tmp_path):
     result = run(ConstantTorque([80.0, 0, 0, 0, 20, 0, 0]), robot, 0.05, tmp_path, limits=limits,
                  energy_bound=1.0)
     # 20 N*m > 12 N*m on joint 5: refused, the first torque is above tau_max
-    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 6)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 15)
     assert "fr3_joint5" in result.message
     assert robot.written == []
 
 
 def test_velocity_limit_stops(tmp_path):
     result = run(ConstantTorque([0, 0, 0, 0, 0, 0, 5.0]), FakeRobot(inertia=0.01), 2.0, tmp_path)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "joint_velocity_limit", 13)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "joint_velocity_limit", 23)
     assert "fr3_joint7" in result.message and "rad/s" in result.message
 
 
 def test_controller_exception_and_bad_shape(tmp_path):
     result = run(Raises(PROFILE.q_start), FakeRobot(), 1.0, tmp_path / "a")
-    assert (result.reason, result.exit_code) == ("controller_error", 16)
+    assert (result.reason, result.exit_code) == ("controller_error", 26)
     assert "ZeroDivisionError" in result.message and "\n" not in result.message
     assert (tmp_path / "a" / "traceback.txt").is_file()
     assert len(RunLog.load(result.log_path)) == 6  # 5 good ticks + the failing one
@@ -285,14 +285,16 @@ def test_bad_config_and_failing_hook(tmp_path):
             return {"tau": 7}
 
     result = run(Clash(PROFILE.q_start), FakeRobot(), 1.0, tmp_path / "a")
-    assert (result.status, result.reason, result.exit_code) == ("refused", "bad_config", 2)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "bad_config", 10)
     assert (tmp_path / "a" / "timeseries.parquet").is_file()
 
     def hook(log, result):
         raise RuntimeError("disk full")
 
     result = run(JointPD(PROFILE.q_start), FakeRobot(), 0.01, tmp_path / "b", on_finish=hook)
-    assert result.ok and any("disk full" in n for n in result.notes)
+    # the run itself completed, but a file of it is missing: an output error, not a success
+    assert (result.status, result.reason, result.exit_code) == ("completed", "completed", 4)
+    assert not result.ok and "disk full" in result.write_error
 
 
 def test_sigterm_is_a_clean_interrupt(tmp_path):
@@ -318,7 +320,7 @@ def test_energy_monitor_stops(tmp_path):
 
     result = run(Charging(PROFILE.q_start), FakeRobot(), 5.0, tmp_path, energy_bound=1.0,
                  monitor_energy=True)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "energy_bound", 14)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "energy_bound", 24)
     log = RunLog.load(result.log_path)
     assert log["safety/energy"][-1] > 1.0 >= log["safety/energy"][-2]
 
@@ -419,7 +421,7 @@ def test_deadline_miss_window_uses_the_loop_clock(tmp_path, spacing_ms, stops):
     result = run(ScriptedCompute(clock, [c * 1e-3 for c in compute]), robot, 3 * gap * 1e-3, tmp_path,
                  clock=clock, max_deadline_misses=2, miss_window=1.0)
     if stops:
-        assert (result.reason, result.exit_code) == ("deadline_misses", 15)
+        assert (result.reason, result.exit_code) == ("deadline_misses", 25)
         assert "3 deadline misses within 1 s" in result.message and "compute 1.50 ms" in result.message
         assert result.ticks == 3 * gap
     else:
@@ -448,8 +450,9 @@ class SignalledWhileSaving:
 
 @pytest.mark.parametrize("first", [None, signal.SIGINT, signal.SIGTERM])
 def test_signals_during_the_flush_do_not_abort_it(tmp_path, first):
-    """The stop path (safe stop, then save + on_finish) is shielded: a second (or first) Ctrl-C
-    or SIGTERM while the outputs are written is noted, not acted on."""
+    """The stop path (safe stop, then save + on_finish) is shielded: Ctrl-C or SIGTERM while
+    the outputs are written (a second one, or the first) is held off (vmdsl.stopsignals notes
+    it on stderr), and every file is complete."""
 
     class MaybeSignals(JointPD):
         def step(self, ctx, t, q, dq):
@@ -464,8 +467,7 @@ def test_signals_during_the_flush_do_not_abort_it(tmp_path, first):
     result = run(MaybeSignals(PROFILE.q_start), robot, 0.1, tmp_path, on_finish=hook)
     assert out.read_text().splitlines()[-1] == "end"  # the hook ran to its end
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == result.ticks
-    assert not any("on_finish failed" in n for n in result.notes)
-    assert any(n.startswith("3 stop signal(s) arrived during the stop and the flush") for n in result.notes)
+    assert result.write_error is None
     if first is None:
         assert (result.reason, result.exit_code) == ("completed", 0) and result.ticks == 101
     else:
@@ -527,8 +529,8 @@ def test_bad_timeouts_are_refused(field, value):
 @pytest.mark.parametrize(
     "option, value, words",
     [("--state-timeout", "1ms", "'1ms' is outside 0.002 s .. 10 s"), ("--state-timeout", "1min", "outside 0.002 s .. 10 s"),
-     ("--state-timeout", "0s", "not a positive duration"),
-     ("--connect-timeout", "1e9s", "outside 0.001 s .. 600 s"), ("--connect-timeout", "-1s", "not a positive"),
+     ("--state-timeout", "0s", "is not a duration: a finite time > 0 s"),
+     ("--connect-timeout", "1e9s", "outside 0.001 s .. 600 s"), ("--connect-timeout", "-1s", "is not a duration: a finite time > 0 s"),
      ("--state-timeout", "fast", "not a duration")],
 )
 def test_cli_timeout_options_are_checked(option, value, words):
@@ -636,7 +638,7 @@ def test_connect_times_out_on_a_silent_host(silent_host, tmp_path):
     started = time.monotonic()
     result = run(JointPD(PROFILE.q_start), backend, 1.0, tmp_path, on_finish=hook)
     elapsed = time.monotonic() - started
-    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_timeout", 7)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_timeout", 12)
     assert silent_host.accepted.is_set()  # it did reach the host
     assert f"no answer from a Franka at {silent_host.hostname} within the connect timeout of 0.5 s" in result.message
     assert 0.5 <= elapsed < 2.0  # gives up at the limit, not libfranka's never
@@ -665,7 +667,7 @@ def test_cli_connect_timeout(silent_host, tmp_path):
     finally:
         proc.kill()
     gave_up = time.monotonic() - silent_host.accepted_at
-    assert proc.returncode == 7, stderr
+    assert proc.returncode == 12, stderr
     assert f"connect_timeout: no answer from a Franka at {silent_host.hostname} within the connect timeout of 1 s" \
         in stderr
     assert "Traceback" not in stderr
@@ -786,7 +788,7 @@ def test_server_killed_mid_run(sim, tmp_path):
     hook = Finished()
     result = run_sim(KillsTheServer(PROFILE.q_start), franka(sim), 10.0, tmp_path, on_finish=hook)
     noticed = time.monotonic() - killed[0]
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "connection_lost", 17)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "connection_lost", 27)
     assert "\n" not in result.message and "robot state" in result.message
     assert "state timeout 900 ms" in result.message  # the loopback default, before libfranka's 1 s
     assert noticed < 2.5  # the 0.9 s state timeout; the stop does not wait for libfranka
@@ -829,7 +831,7 @@ def test_a_stalled_simulator_is_late_not_lost(sim, tmp_path, state_timeout):
         assert (result.reason, result.exit_code) == ("completed", 0), result.message
         assert result.stats.period_max >= 0.3 and result.stats.late_states >= 1
     else:
-        assert (result.reason, result.exit_code) == ("connection_lost", 17)
+        assert (result.reason, result.exit_code) == ("connection_lost", 27)
         assert "(state timeout 100 ms)" in result.message and sim.hostname in result.message
 
 
@@ -837,7 +839,7 @@ def test_a_stalled_simulator_is_late_not_lost(sim, tmp_path, state_timeout):
 @needs_sim
 def test_nan_torque_stops_safely(sim, tmp_path):
     result = run_sim(NaNAfter(200), franka(sim), 5.0, tmp_path)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "nonfinite_torque", 11)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "nonfinite_torque", 21)
     assert "non-finite torque" in result.message
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert len(log) == 201 and result.ticks == 200
@@ -851,7 +853,7 @@ def test_refuses_excessive_initial_energy(sim, tmp_path):
     controller = FlangeSpring(offset=[0.5, 0.0, -0.3], k=2000.0)
     hook = Finished()
     result = run_sim(controller, franka(sim), 2.0, tmp_path, energy_bound=10.0, on_finish=hook)
-    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_energy", 5)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_energy", 14)
     assert result.initial_energy > 10.0 and "exceeds the bound 10 J" in result.message
     assert result.ticks == 0 and result.stats is None
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == 0
@@ -862,7 +864,7 @@ def test_refuses_excessive_initial_energy(sim, tmp_path):
 @needs_sim
 def test_refuses_excessive_first_torque(sim, tmp_path):
     result = run_sim(ConstantTorque([0, 100.0, 0, 0, 0, 0, 0]), franka(sim), 2.0, tmp_path)
-    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 6)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "initial_torque", 15)
     assert "fr3_joint2" in result.message and "87" in result.message
     assert len(RunLog.load(tmp_path / "timeseries.parquet")) == 0
 
@@ -872,8 +874,8 @@ def test_refuses_excessive_first_torque(sim, tmp_path):
 @pytest.mark.parametrize(
     "kd7, reason, code, words",
     [
-        (4.0, "joint_position_limit", 12, "upper limit"),  # creeps into the position limit
-        (0.5, "joint_velocity_limit", 13, "rad/s"),  # underdamped: too fast first
+        (4.0, "joint_position_limit", 22, "upper limit"),  # creeps into the position limit
+        (0.5, "joint_velocity_limit", 23, "rad/s"),  # underdamped: too fast first
     ],
 )
 def test_joint_limits_stop(sim, tmp_path, kd7, reason, code, words):
@@ -935,7 +937,7 @@ def test_sigint_stops_and_saves(sim, tmp_path):
 @needs_sim
 def test_deadline_misses_stop(sim, tmp_path):
     result = run_sim(Sleepy(0.003), franka(sim), 5.0, tmp_path, max_deadline_misses=20)
-    assert (result.status, result.reason, result.exit_code) == ("stopped", "deadline_misses", 15)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "deadline_misses", 25)
     assert result.stats.deadline_misses >= 20
     assert result.stats.compute_median > 0.003
 
@@ -949,7 +951,7 @@ def test_connect_failed_without_server(no_hang, tmp_path):
     backend = FrankaBackend(free_loopback_address(), FrankaConfig(realtime="ignore"))
     hook = Finished()
     result = run(JointPD(PROFILE.q_start), backend, 1.0, tmp_path, on_finish=hook)
-    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_failed", 3)
+    assert (result.status, result.reason, result.exit_code) == ("refused", "connect_failed", 11)
     assert "cannot connect to a Franka at 127.0." in result.message
     assert hook.calls and (tmp_path / "timeseries.parquet").is_file()
 
