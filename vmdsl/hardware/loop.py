@@ -12,9 +12,11 @@ Per control cycle (1 kHz on an FR3)::
 Before the first cycle the loop refuses to start when the start pose is outside the limits,
 the controller's stored energy exceeds ``energy_bound``, or its first torque exceeds
 ``tau_max``. Every way out (completion, a safety stop, a lost connection, a robot error, an
-exception in the controller, Ctrl-C or SIGTERM) stops the robot, saves
+exception in the controller, Ctrl-C or SIGTERM, also while connecting) stops the robot, saves
 ``out_dir/timeseries.parquet``, calls ``on_finish(log, result)`` and returns a
 :class:`RunResult` whose ``reason`` is one of :data:`REASONS`; nothing raises to the caller.
+From the connect until the outputs are written, SIGINT/SIGTERM never raise: the first one
+ends the run, later ones cannot abort the safe stop or the flush.
 See ``docs/hardware.md``.
 """
 
@@ -331,6 +333,7 @@ def run(
     out: TextIO | None = None,
     close_backend: bool = True,
     meta: dict | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> RunResult:
     """Run ``controller`` on ``backend`` for ``duration`` [s] of robot time.
 
@@ -345,7 +348,8 @@ def run(
     on_finish: called as ``on_finish(log, result)`` after the log is saved, in every case;
     out: if given, the result summary and loop statistics are printed there;
     close_backend: close the backend at the end (else only stop it); meta: merged into the
-    RunLog's metadata.
+    RunLog's metadata; clock: the wall clock [s] the loop times its ticks with (``loop/*``
+    columns, deadline misses); tests pass a scripted one.
 
     Connects the backend if needed. Never raises for robot, controller or user events: the
     returned :class:`RunResult` says what happened.
@@ -363,6 +367,7 @@ def run(
         compute_deadline=compute_deadline,
         monitor_energy=monitor_energy,
         meta=meta or {},
+        clock=clock,
     )
     result = runner.execute(on_finish, close_backend)
     if out is not None:
@@ -373,7 +378,7 @@ def run(
 class _Runner:
     def __init__(self, controller, backend, duration, out_dir, *, limits, energy_bound,
                  max_deadline_misses, miss_window, period_deadline, compute_deadline,
-                 monitor_energy, meta):
+                 monitor_energy, meta, clock):
         self.controller = controller
         self.backend = backend
         self.duration = duration
@@ -388,6 +393,7 @@ class _Runner:
         self.compute_deadline = 1.0 / rate if compute_deadline is None else float(compute_deadline)
         self.monitor_energy = monitor_energy
         self.meta = meta
+        self.clock = clock
         self.log: RunLog | None = None
         self.ctx = None
         self.started = False
@@ -424,8 +430,10 @@ class _Runner:
                 )
             finally:
                 self._stop_backend(close_backend)
-        with holding_signals():  # a second Ctrl-C must not cut the files in half
-            return self._finish(stop, on_finish)
+            # Still inside _StopSignals: no moment between the safe stop and the flush where a
+            # signal could raise; while the files are written, signals are held off.
+            with holding_signals():
+                return self._finish(stop, on_finish)
 
     def _stop_backend(self, close_backend: bool) -> None:
         try:
@@ -508,8 +516,19 @@ class _Runner:
         )
 
     def _connect(self, signals: _StopSignals) -> None:
-        if not self.backend.connected:
-            self.backend.connect()
+        b = self.backend
+        if not b.connected:
+            started = time.monotonic()
+            b.connect(interrupted=lambda: signals.flag[0])
+            if signals.flag[0]:
+                where = b.describe().get("hostname")
+                raise _Stop(
+                    "interrupted",
+                    f"interrupted by {signals.flag[0]} while connecting"
+                    f"{f' to {where}' if where else ''} ({time.monotonic() - started:.1f} s)",
+                )
+            if not b.connected:
+                raise BackendError("connect_failed", f"{type(b).__name__}.connect() returned unconnected")
         if signals.flag[0]:
             raise _Stop("interrupted", f"interrupted by {signals.flag[0]} before the start")
 
@@ -573,7 +592,7 @@ class _Runner:
         read, write = b.read_state, b.write_torque
         step, write_log, energy_of = c.step, c.write_log, c.stored_energy
         new_row = log.new_row
-        perf = time.perf_counter
+        perf = self.clock
         isfinite = math.isfinite
         minimum, maximum, subtract, absolute, add = (
             np.minimum, np.maximum, np.subtract, np.abs, np.add

@@ -26,14 +26,18 @@ def loop_log_width(mech) -> int:
 def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, sim: bool = False,
                  realtime: str = "enforce", energy_bound: float = DEFAULT_ENERGY_BOUND,
                  record: bool = True, out: TextIO | None = sys.stderr, meta: dict | None = None,
-                 q0=None, force: bool = False) -> RunResult:
+                 q0=None, force: bool = False, connect_timeout: float | None = None,
+                 state_timeout: float | None = None) -> RunResult:
     """Run ``mech`` for ``duration`` [s] on the robot at ``robot_ip`` (or, with ``sim``, on a
     franky-sim server started here at ``q0``, default the profile's start pose); write the time
     series, the switch log, ``metrics.json`` and (``record``) a rerun recording into
     ``out_dir``, a :class:`vmdsl.outputs.RunFolder` opened (checked, locked) before connecting:
     new or empty, or with ``force`` an earlier run's folder. An unusable folder raises
     :class:`vmdsl.outputs.OutputError`; a file that cannot be written makes the result's exit
-    code ``output_error``."""
+    code ``output_error``. ``connect_timeout`` / ``state_timeout`` [s]: None keeps
+    :class:`FrankaConfig`'s defaults. The state timeout, franky's watchdog and the
+    deadline-miss limit follow the target (:func:`~vmdsl.hardware.franka.target_defaults`: a
+    loopback address is a simulator)."""
     from vmdsl.hardware.simserver import SimServer
     from vmdsl.outputs import RunFolder, estimate_bytes, write_outputs
     from vmdsl.runlog import check_log_size
@@ -51,7 +55,8 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
                 server = stack.enter_context(SimServer(robot_ip, q0=mech.profile.q_start if q0 is None else q0))
                 robot_ip = server.hostname
                 realtime = "ignore"
-            config = FrankaConfig(realtime=realtime, state_timeout=0.04 if sim else FrankaConfig.state_timeout)
+            timeouts = {"connect_timeout": connect_timeout} if connect_timeout is not None else {}
+            config = FrankaConfig(realtime=realtime, state_timeout=state_timeout, **timeouts)
             backend = FrankaBackend(robot_ip, config)
             contexts = []
 
@@ -81,7 +86,8 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
                     result.fail_to_write(error)
 
             result = run(Recorded(), backend, duration, folder.path, energy_bound=energy_bound,
-                         on_finish=on_finish, out=out, meta=meta)
+                         on_finish=on_finish, out=out, meta=meta,
+                         max_deadline_misses=backend.target.max_deadline_misses)
     finally:  # INCOMPLETE stays unless every file is in place
         folder.close(complete=result is not None and result.write_error is None)
     return result
