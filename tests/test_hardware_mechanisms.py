@@ -4,7 +4,8 @@ franky-sim server (started by the command or by the test on a free loopback addr
 from __future__ import annotations
 
 import importlib.util
-import threading
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -45,21 +46,34 @@ def test_rock_chop_runs_without_faults(tmp_path):
     assert set(np.unique(log["mode"][np.isfinite(log["mode"])])) <= {0.0, 1.0}
 
 
+class KillsTheServer:
+    """A compiled mechanism that SIGKILLs the franky-sim server from inside its ``at``-th step
+    (the first step is the loop's probe of the first torque)."""
+
+    def __init__(self, mech, server, at):
+        self._mech, self._server, self._at, self.ticks = mech, server, at, 0
+
+    def __getattr__(self, name):
+        return getattr(self._mech, name)
+
+    def step(self, ctx, t, q, dq):
+        self.ticks += 1
+        if self.ticks == self._at:
+            os.killpg(self._server.proc.pid, signal.SIGKILL)
+        return self._mech.step(ctx, t, q, dq)
+
+
 def test_lost_connection_stops_safely_and_keeps_the_recording(tmp_path):
     from vmdsl.hardware.session import run_on_robot
     from vmdsl.hardware.simserver import SimServer
 
     mech = vmdsl.compile(MECHANISMS / "reach.vm")
     with SimServer(q0=mech.profile.q_start) as server:
-        killer = threading.Timer(1.5, server.kill)
-        killer.start()
-        try:
-            result = run_on_robot(mech, server.hostname, 10.0, tmp_path, realtime="ignore", out=None)
-        finally:
-            killer.cancel()
+        result = run_on_robot(KillsTheServer(mech, server, at=801), server.hostname, 10.0, tmp_path,
+                              realtime="ignore", out=None)
     assert result.reason == "connection_lost" and result.exit_code != 0
     log = RunLog.load(tmp_path / "timeseries.parquet")
-    assert 300 < len(log) < 2500  # the ticks up to the failure (1.5 s after the server started), not more
+    assert 800 <= len(log) < 810  # the ticks up to the failure (and states already on their way), not more
     assert (tmp_path / "recording.rrd").stat().st_size > 0
     assert any(e.get("kind") == "stop" and e.get("reason") == "connection_lost" for e in log.events)
 
@@ -67,7 +81,7 @@ def test_lost_connection_stops_safely_and_keeps_the_recording(tmp_path):
 def test_nan_from_a_parameter_override_stops_safely(tmp_path):
     r = run_cli("run", str(FIXTURES / "hardware" / "nan_floor.vm"), "--sim", "--duration", "5s",
                 "--set", "floor=0.36m", "--out", str(tmp_path))
-    assert r.returncode == 11, r.stderr  # nonfinite_torque
+    assert r.returncode == 21, r.stderr  # nonfinite_torque
     assert "Traceback" not in r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert 100 < len(log) < 5000
@@ -80,7 +94,7 @@ def test_rock_chop_without_a_board_stops_at_the_velocity_limit(tmp_path):
     loop stops it, keeps the log, and says so."""
     r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "4s",
                 "--out", str(tmp_path))
-    assert r.returncode == 13 and "joint_velocity_limit" in r.stderr, r.stderr
+    assert r.returncode == 23 and "joint_velocity_limit" in r.stderr, r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert 500 < len(log) < 4000 and (tmp_path / "recording.rrd").exists()
 
@@ -90,7 +104,7 @@ def test_rock_chop_from_its_profile_pose_is_refused(tmp_path):
     on the wrist exceeds its 12 N*m limit, so the run must not start."""
     r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--duration", "2s", "--out", str(tmp_path),
                 "--no-record")
-    assert r.returncode == 6 and "initial_torque" in r.stderr
+    assert r.returncode == 15 and "initial_torque" in r.stderr
 
 
 def test_run_usage_errors():
