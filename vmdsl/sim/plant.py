@@ -6,10 +6,12 @@ Semantics, matching the real arm's torque interface:
 - ``step(tau_user)`` takes the *user* torque [N*m] (gravity excluded), clips it to ``tau_max``,
   limits its rate to ``dtau_max`` [N*m/s] relative to the previously applied torque, holds it
   for one control period (1 ms) and advances the physics by that period.
-- Gravity of robot and knife is compensated inside MuJoCo (``body.gravcomp = 1`` on every
-  body): exact for the modelled masses, applied at the joints (so the wrist sensor still feels
-  the knife's weight), outside the user torque limits, and free of per-tick Python work. The
-  real arm does the same with its model plus the configured end-effector load.
+- Gravity of the robot's links is compensated inside MuJoCo (``body.gravcomp = 1``): exact for
+  the modelled masses, applied at the joints (so the wrist sensor still feels the knife's
+  weight), outside the user torque limits, and free of per-tick Python work. The real arm does
+  the same with its model plus the configured end-effector load. The tool (knife, adapter,
+  sensor) is compensated only with the scene's ``tool.gravity_compensated`` (the rock-chop
+  scenes leave its ~5 N weight acting, as an arm without that load configured does).
 - The wrist sensor outputs a sample every ``1 / sensor.rate`` s and holds it in between. With
   ``sensor.filter = "mean"`` (default) a sample is the mean of the wrench over the physics
   steps of its window, as the anti-aliasing decimation of a real F/T sensor delivers it;
@@ -213,9 +215,10 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
         spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE,
                         objname="wrist")
     _add_contact_sensor(spec)
+    tool = ("knife", "ft_sensor")  # compensated only when configured as a load
     for body in spec.bodies:
         if body.name != "world":
-            body.gravcomp = 1.0
+            body.gravcomp = 1.0 if scene.tool_gravity_compensated or body.name not in tool else 0.0
 
     opt = spec.option
     opt.timestep = scene.physics.timestep
@@ -760,7 +763,8 @@ class Plant:
 
     def gravity_torque(self) -> np.ndarray:
         """The gravity compensation applied in the last step [N*m] (not part of
-        :attr:`applied_torque`)."""
+        :attr:`applied_torque`): the robot's links, and the tool's weight only with
+        ``tool.gravity_compensated``."""
         return self.data.qfrc_gravcomp.copy()
 
     def blade_contact(self) -> BladeContact:

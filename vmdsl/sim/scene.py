@@ -36,6 +36,7 @@ from vmdsl.sim.knife import (
 REPO_SCENES = Path(__file__).resolve().parent.parent.parent / "robots" / "scenes"
 
 TARE_MODES = ("reset", "gravity", "none")
+REST_ON = ("food", "board")
 SENSOR_FILTERS = ("mean", "sample")
 INTEGRATORS = ("euler", "implicitfast", "implicit")
 
@@ -77,8 +78,12 @@ SCENE_SCHEMA: dict[str, Field] = {
     "slice.x0": Field(0.40, "float", "first slicing plane, world x [m]", within(-1.0, 1.0, "m", REACH)),
     "start.tilt": Field(0.05, "float", "start pose: tip below heel, about knife x [rad]",
                         within(-1.5708, 1.5708, "rad", "beyond a right angle the blade stands on its tip or heel")),
-    "start.clearance": Field(0.02, "float", "start pose: edge above food top [m]",
-                             within(0.0, 0.5, "m", "the blade starts above the food, not " + REACH, open_low=True)),
+    "start.clearance": Field(0.02, "float", "start pose: lowest edge point above the surface "
+                             "start.rest_on names [m]",
+                             within(0.0, 0.5, "m", "the blade starts above the food or board, not " + REACH,
+                                    open_low=True)),
+    "start.rest_on": Field("food", "str", "start pose: the clearance is measured from the food "
+                           "region's top (food) or the board's (board)", _one_of(REST_ON)),
     "start.yaw": Field(0.0, "float", "start pose: knife heading about world z; 0 tip to +y, pi tip to -y [rad]",
                        within(-6.2832, 6.2832, "rad", "one turn either way gives every heading")),
     "start.seed": Field((), "floats", "start pose: IK seed posture, one angle per joint [rad]; "
@@ -107,6 +112,9 @@ SCENE_SCHEMA: dict[str, Field] = {
                             _unit_interval),
     "contact.board_collision": Field("plane", "str", "board collides as: plane | box",
                                      _one_of(("plane", "box"))),
+    "tool.gravity_compensated": Field(True, "bool", "the arm compensates the tool's weight "
+                                      "(knife, adapter, sensor) as a configured end-effector load; "
+                                      "false: the weight acts on the arm like a load it does not know"),
     "reflex.enabled": Field(True, "bool", "stop like the real arm's collision reflex at the "
                             "robot profile's [reflex] thresholds"),
 }
@@ -192,14 +200,17 @@ class ContactSpec:
 @dataclass(frozen=True)
 class StartSpec:
     """Start pose request: tilt [rad] (tip below heel), clearance [m] of the lowest edge point
-    above the food region's top, yaw [rad] heading of the knife about world z (0: tip towards
-    +y, pi: tip towards -y), seed: joint angles [rad] the inverse kinematics starts from and
-    is pulled towards (it picks the arm's redundant posture; empty: the profile's q_start)."""
+    above ``rest_on``'s top (``"food"``: the food region, ``"board"``: the board, so a blade
+    started just above it begins rocking without a landing), yaw [rad] heading of the knife
+    about world z (0: tip towards +y, pi: tip towards -y), seed: joint angles [rad] the inverse
+    kinematics starts from and is pulled towards (it picks the arm's redundant posture; empty:
+    the profile's q_start)."""
 
     tilt: float
     clearance: float
     yaw: float = 0.0
     seed: tuple[float, ...] = ()
+    rest_on: str = "food"
 
 
 @dataclass(frozen=True)
@@ -221,6 +232,7 @@ class Scene:
     contact: ContactSpec
     values: dict
     reflex: bool = True  # the profile's collision reflex stops the simulated arm
+    tool_gravity_compensated: bool = True  # the arm compensates the tool's weight
 
     # --- frames ---------------------------------------------------------------------------
     @property
@@ -439,13 +451,15 @@ def _build(path: Path, v: dict, profile: RobotProfile, knife: Knife) -> Scene:
         board=board,
         food=food,
         slice_x0=v["slice.x0"],
-        start=StartSpec(v["start.tilt"], v["start.clearance"], v["start.yaw"], v["start.seed"]),
+        start=StartSpec(v["start.tilt"], v["start.clearance"], v["start.yaw"], v["start.seed"],
+                        v["start.rest_on"]),
         sensor=sensor,
         physics=physics,
         contact=ContactSpec(v["contact.friction"], v["contact.solref"], v["contact.solimp"],
                             v["contact.board_collision"]),
         values=values,
         reflex=v["reflex.enabled"],
+        tool_gravity_compensated=v["tool.gravity_compensated"],
     )
 
 

@@ -5,7 +5,8 @@ The target (:func:`start_target`): knife frame K world-aligned but for a heading
 ``start.yaw`` [rad] about world z and a tilt of ``start.tilt`` [rad] about its x axis (tip
 down); K's origin in the slicing plane
 x = ``slice.x0``; the edge's lowest point above the food region's centre line (y) and
-``start.clearance`` [m] above the food region's top (z), the whole edge over the board.
+``start.clearance`` [m] above the food region's top or, with ``start.rest_on = "board"``, the
+board's (z), the whole edge over the board.
 """
 
 from __future__ import annotations
@@ -82,7 +83,8 @@ def start_target(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
             f"({board.size[1]:.3f} m along y)"
         )
     y = min(max(y, lo), hi)
-    z = max(food.top, board.top) + scene.start.clearance - edge_w[low, 2]
+    surface = board.top if scene.start.rest_on == "board" else max(food.top, board.top)
+    z = surface + scene.start.clearance - edge_w[low, 2]
     return rot, np.array([scene.slice_x0, y, z])
 
 
