@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from vmdsl.runlog import RunLog
 from vmdsl.sim.metrics import (
+    ON_BOARD_TOL,
     MetricsError,
     cutting_metrics,
     format_summary,
@@ -187,6 +188,18 @@ def test_missing_columns():
         cutting_metrics(log, CUT)
 
 
+def test_metrics_up_to_a_switch():
+    """``switches=k``: the log up to its k-th cut -> raise switch (a slicing length), the same
+    cycles as the whole log's first k - 1."""
+    log = make_log(cycles(6))
+    whole, part = cutting_metrics(log, CUT), cutting_metrics(log, CUT, switches=3)
+    assert (part.n_switch, part.n_cycles) == (3, 2)
+    assert part.cycles == whole.cycles[:2]
+    assert cutting_metrics(log, CUT, switches=99).to_dict() == whole.to_dict()
+    with pytest.raises(ValueError):
+        cutting_metrics(log, CUT, switches=0)
+
+
 def test_json_and_summary(tmp_path):
     m = cutting_metrics(make_log(cycles(6)), CUT)
     path = m.save_json(tmp_path / "metrics.json")
@@ -204,6 +217,58 @@ def test_metrics_survive_a_saved_log(tmp_path):
     log = make_log(cycles(4))
     back = RunLog.load(log.save(tmp_path / "run.parquet"))
     assert cutting_metrics(back, CUT).to_dict() == cutting_metrics(log, CUT).to_dict()
+
+
+def with_contact(log, first=200, unload=(300, 10), lift=(2600, 50)):
+    """``log`` with contact columns (a new RunLog): off the board before row ``first``; then
+    on it, but every 1000 rows from unload[0] on MuJoCo reports no contact for unload[1]
+    rows while the edge stays within half of ON_BOARD_TOL (an unloading inside the contact's
+    indentation), and the blade lifts 5 mm for lift[1] rows from row lift[0]. The contact
+    point moves along the blade from 0.2 to 0.1 m over every 1000 rows."""
+    n = len(log)
+    groups = {**log.groups, "contact/found": 1, "contact/gap": 1, "contact/s": 1}
+    out = RunLog(groups, capacity=n)
+    rows = np.arange(n)
+    found = rows >= first
+    gap = np.where(found, -1e-4, 0.01)
+    unloading = ((rows - unload[0]) % 1000 < unload[1]) & (rows >= unload[0])
+    found &= ~unloading
+    gap[unloading] = 0.5 * ON_BOARD_TOL
+    lifted = (rows >= lift[0]) & (rows < lift[0] + lift[1])
+    found &= ~lifted
+    gap[lifted] = 0.005
+    s = np.where(found, 0.2 - 0.1 * (rows % 1000) / 999, np.nan)
+    for k in range(n):
+        out.append(**{name: log[name][k] for name in log.groups},
+                   **{"contact/found": float(found[k]), "contact/gap": gap[k], "contact/s": s[k]})
+    return out
+
+
+def test_contact_metrics_known_answers():
+    """Per cycle (rows 1000-1999, 2000-2999, 3000-3999): MuJoCo contact, on the board (contact
+    or within ON_BOARD_TOL), onsets of being on the board, airborne time, roll travel; the
+    run's summary after the first touchdown."""
+    m = cutting_metrics(with_contact(make_log(cycles(4))), CUT)
+    assert [c.index for c in m.cycles] == [0, 1, 2]
+    c0, c1, c2 = m.cycles
+    assert c0.contact == pytest.approx(0.99) and c0.on_board == 1.0
+    assert (c0.onsets, c0.airborne) == (0, 0.0)
+    assert c1.contact == pytest.approx(0.94) and c1.on_board == pytest.approx(0.95)
+    assert c1.onsets == 1 and c1.airborne == pytest.approx(0.05)
+    assert c2.onsets == 0
+    for c in m.cycles:
+        assert c.roll_travel == pytest.approx(0.1, abs=1e-3)
+    summary = m.contact
+    assert summary.t_first == pytest.approx(0.2)
+    assert summary.onsets == 1 and summary.onsets_per_cycle == pytest.approx(1 / 3)
+    assert summary.contact_onsets == 5 + 1  # five unloadings, one landing
+    assert summary.max_gap == pytest.approx(0.005)
+    assert summary.on_board == pytest.approx(1 - 50 / 4300)
+    assert summary.contact == pytest.approx(1 - (50 + 5 * 10) / 4300)
+    text = format_summary(m)
+    assert "1 onsets (0.33 a cycle)" in text and "largest gap 5.0 mm" in text
+    assert m.f_ratio_median == pytest.approx(1.0)  # a constant force: F_peak = F_avg
+    assert json.loads(json.dumps(m.to_dict()))["contact"]["onsets"] == 1
 
 
 # ------------------------------------------------------------------------------------------

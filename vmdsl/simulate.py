@@ -204,8 +204,9 @@ def log_groups(mech, with_plant: bool) -> dict[str, int]:
 #: net force of the board on the blade, world [N], ``point`` world [m]); filled in after the
 #: run: ``normal_force`` [N], ``s`` the point's position along the blade (spine-frame y [m],
 #: NaN without contact), ``gap`` the edge's lowest point above the board [m], and what the
-#: arm's reflex compares: the largest |external joint torque| [N*m] and |external end-effector
-#: force or moment component| [N, N*m].
+#: arm's reflex compares (``Plant.external_wrench``: the contact and the tool's weight when the
+#: arm does not compensate it): the largest |external joint torque| [N*m] and |external
+#: end-effector force or moment component| [N, N*m].
 CONTACT_GROUPS = {"contact/found": 1, "contact/force": 3, "contact/point": 3, "contact/normal_force": 1,
                   "contact/s": 1, "contact/gap": 1, "reflex/tau_ext": 1, "reflex/f_ext": 1}
 
@@ -352,6 +353,9 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     k_pos = np.zeros((n, 3))
     k_y = np.zeros((n, 3))
     kframe = sites["knife_frame"]
+    load = plant._unknown_load  # bodies whose weight the arm does not compensate
+    load_mass = float(sum(model.body_mass[b] for b in load))
+    load_com = np.zeros((n, 3))
     for i in range(n):
         data.qpos[:] = q[i]
         mujoco.mj_kinematics(model, data)
@@ -362,16 +366,26 @@ def wrist_and_knife(plant, log: RunLog) -> None:
         out[i, sl["knife_heel"]] = data.site_xpos[heel]
         k_pos[i] = data.site_xpos[kframe]
         k_y[i] = data.site_xmat[kframe].reshape(3, 3)[:, 1]
+        if load:
+            load_com[i] = sum(model.body_mass[b] * data.xipos[b] for b in load) / load_mass
     out[:n, sl["wrist_vel"]] = np.einsum("nij,nj->ni", jv, dq[:n])
     # the contact point's position along the blade (K's y axis = the spine frame's y)
     rel = point - k_pos
     s_along = np.where(found, np.einsum("ni,ni->n", rel, k_y), np.nan)
-    # what the arm's estimator sees: J_c^T f with J_c = J_wrist - [c - wrist]x J_w, and the
-    # force and its moment about K
-    arm = point - out[:n, sl["wrist_pos"]]
-    tau = np.einsum("nij,ni->nj", jv, force) + np.einsum("nij,ni->nj", jw, np.cross(arm, force))
-    tau_ext = np.where(found, np.abs(tau).max(axis=1), 0.0)
-    f_ext = np.where(found, np.maximum(np.abs(force).max(axis=1), np.abs(np.cross(rel, force)).max(axis=1)), 0.0)
+    # what the arm's estimator sees (Plant.external_wrench): the contact force (zero without
+    # one) and the weight it does not compensate, as J_p^T f with J_p = J_wrist - [p - wrist]x
+    # J_w at each one's point p, and their sum and moment about K
+    contact = np.where(found[:, None], force, 0.0)
+    weight = np.broadcast_to(load_mass * model.opt.gravity, (n, 3))
+    wrist_pos = out[:n, sl["wrist_pos"]]
+    tau = np.zeros((n, model.nv))
+    total, moment = np.zeros((n, 3)), np.zeros((n, 3))
+    for where, f in ((point, contact), (load_com, weight)):
+        tau += np.einsum("nij,ni->nj", jv, f) + np.einsum("nij,ni->nj", jw, np.cross(where - wrist_pos, f))
+        total += f
+        moment += np.cross(where - k_pos, f)
+    tau_ext = np.abs(tau).max(axis=1)
+    f_ext = np.maximum(np.abs(total).max(axis=1), np.abs(moment).max(axis=1))
     out[:n, sl["contact/normal_force"].start] = force[:, 2]
     out[:n, sl["contact/s"].start] = s_along
     out[:n, sl["reflex/tau_ext"].start] = tau_ext

@@ -26,6 +26,7 @@ Definitions (Zhang et al., "Periodic robust robotic rock chop via virtual model 
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -82,24 +83,31 @@ class CycleMetrics:
     roll_travel: float = math.nan
 
 
-#: The blade counts as on the board within this gap [m] of it: MuJoCo's rigid arm on a stiff
-#: contact makes sliding micro-hops of 20-70 um at 50-100 Hz (friction-induced, measured), far
-#: below a cutting board's knife-scarred surface and what the blade's and adapter's compliance
-#: take up; a landing after a lift-off is millimetres to centimetres.
-ON_BOARD_TOL = 0.0005
+#: The blade counts as on the board when MuJoCo reports a blade-board contact or the edge's
+#: lowest point is within this gap [m] of the board: the contact model's indentation scale.
+#: The rock-chop scenes' board contact lets the edge sink 0.11-0.22 mm at 5-35 N (measured),
+#: as a steel edge sinks into polyethylene; MuJoCo's soft contact has no surface that springs
+#: back, so its force vanishes as soon as the edge rises to the undeformed surface (distance
+#: 0), while a real board's surface would follow an edge that rises by less than its
+#: indentation. Such unloadings (median 9 um, at most 0.17 mm high, measured) are not the
+#: blade leaving the board; a lift-off before a landing is millimetres to centimetres.
+ON_BOARD_TOL = 0.0002
 
 
 @dataclass
 class ContactSummary:
-    """The run's contact after the first touchdown (row ``first`` at ``t_first`` [s]):
-    fractions of the rows with a MuJoCo contact and on the board, onsets after it, the
-    largest gap [m]."""
+    """The run's contact after the first touchdown (at ``t_first`` [s]): fractions of the rows
+    on the board (MuJoCo contact or the edge within :data:`ON_BOARD_TOL`) and with a MuJoCo
+    contact alone; onsets (off -> on the board) after it, also per complete cycle, and the
+    MuJoCo contact's own onsets; the largest gap [m]."""
 
     t_first: float
     contact: float
     on_board: float
     onsets: int
     max_gap: float
+    onsets_per_cycle: float = math.nan
+    contact_onsets: int = 0
 
 
 @dataclass
@@ -132,6 +140,7 @@ class CuttingMetrics:
     f_peak_mean: float = math.nan
     v_avg_mean: float = math.nan
     v_peak_mean: float = math.nan
+    f_ratio_median: float = math.nan  # median over cycles of F_peak / F_avg of their cut
     contact: ContactSummary | None = None
     energy: list = field(default_factory=list)  # per cycle: vmdsl.sim.energy.CycleEnergy dicts
 
@@ -170,6 +179,7 @@ def cutting_metrics(
     skip: int = 2,
     sample_every: int | None = None,
     force_sign: float = -1.0,
+    switches: int | None = None,
 ) -> CuttingMetrics:
     """The paper's metrics for one run.
 
@@ -177,7 +187,8 @@ def cutting_metrics(
     any other mode counts as raising for the switch count); skip: cycles ignored by the
     periodicity spread; sample_every: use every k-th row as a sensor sample instead of the
     ``wrench_fresh`` column; force_sign: F = force_sign * wrench[:3] in the work (-1: the
-    force the robot applies to the environment).
+    force the robot applies to the environment); switches: only the log up to its
+    ``switches``-th cut -> raise switch (e.g. the cuts of a given length of slicing).
     """
     missing = [c for c in REQUIRED if c not in log]
     if missing:
@@ -186,6 +197,8 @@ def cutting_metrics(
         )
     if skip < 0:
         raise ValueError("skip must be >= 0")
+    if switches is not None:
+        log = _up_to_switch(log, cut_mode, raise_mode, switches)
     n = len(log)
     t = np.asarray(log["t"], dtype=float)
     duration = float(t[-1] - t[0]) if n > 1 else 0.0
@@ -247,8 +260,33 @@ def cutting_metrics(
         f_peak_mean=_mean([p.f_peak for p in complete]),
         v_avg_mean=_mean([p.v_avg for p in complete]),
         v_peak_mean=_mean([p.v_peak for p in complete]),
+        f_ratio_median=_median([c.f_peak / c.f_avg for c in cycles if c.f_avg > 0]),
         contact=contact,
     )
+
+
+def _up_to_switch(log: RunLog, cut_mode: int, raise_mode: int | None, k: int) -> RunLog:
+    """A view of ``log`` ending at the first row after its ``k``-th cut -> raise switch (the
+    whole log if it has fewer)."""
+    if k < 1:
+        raise ValueError("switches must be >= 1")
+    mode = np.rint(np.asarray(log["mode"], dtype=float).ravel())
+    after = mode != cut_mode if raise_mode is None else mode == raise_mode
+    rows = np.flatnonzero((mode[:-1] == cut_mode) & after[1:]) + 1
+    view = copy.copy(log)
+    if len(rows) >= k:
+        view.n = int(rows[k - 1]) + 1
+    return view
+
+
+def period_deviation(cycles: list[CycleMetrics], start: int = 2) -> tuple[float, float]:
+    """The periods of ``cycles[start:]``: (relative std, largest relative deviation from their
+    median) [-]; NaN with fewer than two."""
+    periods = np.array([c.period for c in cycles[start:]], dtype=float)
+    if len(periods) < 2:
+        return math.nan, math.nan
+    median = float(np.median(periods))
+    return float(periods.std() / periods.mean()), float(np.abs(periods / median - 1.0).max())
 
 
 def on_board_rows(log) -> tuple[np.ndarray, np.ndarray]:
@@ -263,8 +301,7 @@ def _add_contact(log, t, switches, cycles) -> ContactSummary | None:
     found, on = on_board_rows(log)
     gap = np.asarray(log["contact/gap"], dtype=float).ravel()
     s = np.asarray(log["contact/s"], dtype=float).ravel()
-    onset = np.zeros(len(on), dtype=bool)
-    onset[1:] = on[1:] & ~on[:-1]
+    onset, found_onset = _onsets(on), _onsets(found)
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
     for j, c in enumerate(cycles):
         a, b = int(switches[j]), int(switches[j + 1])
@@ -278,7 +315,15 @@ def _add_contact(log, t, switches, cycles) -> ContactSummary | None:
         return None
     first = int(np.argmax(on))
     return ContactSummary(float(t[first]), float(found[first:].mean()), float(on[first:].mean()),
-                          int(onset[first + 1:].sum()), float(gap[first:].max()))
+                          int(onset[first + 1:].sum()), float(gap[first:].max()),
+                          _mean([c.onsets for c in cycles]), int(found_onset[first + 1:].sum()))
+
+
+def _onsets(on: np.ndarray) -> np.ndarray:
+    """Rows where ``on`` becomes true."""
+    out = np.zeros(len(on), dtype=bool)
+    out[1:] = on[1:] & ~on[:-1]
+    return out
 
 
 def _fresh_rows(log: RunLog, n: int, sample_every: int | None) -> np.ndarray:
@@ -324,6 +369,11 @@ def _mean(values) -> float:
     return float(np.mean(vals)) if vals else math.nan
 
 
+def _median(values) -> float:
+    vals = [v for v in values if math.isfinite(v)]
+    return float(np.median(vals)) if vals else math.nan
+
+
 def _spread(values) -> Spread | None:
     vals = np.array([v for v in values if math.isfinite(v)], dtype=float)
     if not len(vals):
@@ -365,7 +415,10 @@ def format_summary(m: CuttingMetrics, *, per_cycle: bool = False) -> str:
         c = m.contact
         lines.append(f"  blade on the board after the first touchdown (t = {c.t_first:.3f} s): "
                      f"{100 * c.on_board:.1f}% (MuJoCo contact {100 * c.contact:.1f}%), "
-                     f"{c.onsets} onsets, largest gap {1e3 * c.max_gap:.1f} mm")
+                     f"{c.onsets} onsets ({num(c.onsets_per_cycle, '.2f')} a cycle), largest gap "
+                     f"{1e3 * c.max_gap:.1f} mm")
+    if math.isfinite(m.f_ratio_median):
+        lines.append(f"  F_peak / F_avg per cycle: median {m.f_ratio_median:.2f}")
     if per_cycle and m.cycles:
         lines += ["", f"  {'cycle':>5}{'start [s]':>11}{'period [s]':>12}{'F_avg [N]':>11}"
                       f"{'F_peak [N]':>12}{'v_peak [m/s]':>14}{'E_C [J]':>10}"]

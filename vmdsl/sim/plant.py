@@ -363,6 +363,10 @@ class Plant:
         self._edge_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "knife_edge")
         self._board_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "board_contact")
         self._tool_mass = float(m.body_mass[self.knife_body])
+        #: bodies whose weight the arm does not compensate (tool.gravity_compensated false):
+        #: the arm's estimator sees it as an external load
+        self._unknown_load = () if scene.tool_gravity_compensated else tuple(
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in ("knife", "ft_sensor"))
 
         p = self.profile
         # limits as contiguous float64, for the kernel's per-tick helpers
@@ -520,26 +524,31 @@ class Plant:
             self._xfrc_set = False
         if self.check_faults:
             self.check()
-            if self._reflex_on and self._contact[0] > 0:
+            if self._reflex_on and self._contact[0] > 0:  # (the tool's weight alone: < 5 N)
                 self._check_reflex()
 
     def external_wrench(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """What the arm's own estimator would see of the board's push on the blade in the last
-        physics step: (tau_ext [N*m] per joint, f_ext [N] world force, m_ext [N*m] world
-        moment about the knife frame K's origin). The real FR3 estimates these from its joint
-        torque sensors (``tau_ext_hat_filtered``, ``O_F_ext_hat_K``); here they are J^T f
-        and (p - o_K) x f of MuJoCo's net contact force f at its point p. Zeros without
-        contact."""
+        """What the arm's own estimator would see as external load in the last physics step:
+        (tau_ext [N*m] per joint, f_ext [N] world force, m_ext [N*m] world moment about the
+        knife frame K's origin). The real FR3 estimates these from its joint torque sensors
+        against its model with the configured end-effector load (``tau_ext_hat_filtered``,
+        ``O_F_ext_hat_K``); here they are J^T f and (p - o_K) x f of MuJoCo's net contact
+        force f at its point p, plus, when the tool's weight is not compensated (an arm
+        without that load configured), the tool's weight at its centre of mass. Zeros without
+        either."""
         c = self._contact
-        if c[0] <= 0:
-            z = np.zeros(3)
-            return np.zeros(self.nq), z, z.copy()
-        f = -np.asarray(c[1:4])  # board on blade
-        point = np.asarray(c[4:7])
+        tau, f, moment = np.zeros(self.nq), np.zeros(3), np.zeros(3)
         self._update_kinematics()
-        mujoco.mj_jac(self.model, self.data, self._jac_c, None, point, self.knife_body)
-        tau = self._jac_c.T @ f
-        moment = _cross(point - self.data.site_xpos[self._k_site], f)
+        d = self.data
+        o_k = d.site_xpos[self._k_site]
+        loads = [(d.xipos[b], self.model.body_mass[b] * self._g) for b in self._unknown_load]
+        if c[0] > 0:
+            loads.append((np.asarray(c[4:7]), -np.asarray(c[1:4])))  # board on blade
+        for point, force in loads:
+            mujoco.mj_jac(self.model, d, self._jac_c, None, point, self.knife_body)
+            tau += self._jac_c.T @ force
+            f += force
+            moment += _cross(point - o_k, force)
         return tau, f, moment
 
     def _check_reflex(self) -> None:
