@@ -22,8 +22,7 @@ sys.path.insert(0, str(ROOT))
 
 def big_mechanism(lines: int = 300) -> str:
     """rock_chop.vm, plus more keepers, points, springs and a mode cycle, to `lines` lines."""
-    out = (ROOT / "mechanisms" / "rock_chop.vm").read_text().splitlines()
-    out = [ln.replace('"lib/plane.vm"', f'"{ROOT / "mechanisms" / "lib" / "plane.vm"}"') for ln in out]
+    out = (ROOT / "mechanisms" / "rock_chop.vm").read_text().splitlines()  # "lib/plane.vm": the bundled library
     i = 0
     while len(out) < lines - 4:
         out += [

@@ -36,7 +36,7 @@ GENERATED: dict[str, bytes] = {
     "huge.vm": b"param a = 1 m\n" * 150_000,
     "deep.vm": b"param a = " + b"-" * 5000 + b"1\n",
 }
-COPIED = {"lib/plane.vm": "mechanisms/lib/plane.vm", "reach.vm": "mechanisms/reach.vm",
+COPIED = {"lib/plane.vm": "vmdsl/library/lib/plane.vm", "reach.vm": "mechanisms/reach.vm",
           "rock_chop.vm": "mechanisms/rock_chop.vm"}
 
 FENCE = re.compile(r"^```([A-Za-z0-9_-]*)[ \t]*\n(.*?)^```[ \t]*$", re.M | re.S)
@@ -96,10 +96,13 @@ def workspace():
         for name, data in GENERATED.items():
             (work / name).write_bytes(data)
         os.chdir(work)
+        import_path = os.environ.pop("VMDSL_IMPORT_PATH", None)  # the hints show it
         try:
             yield work
         finally:
             os.chdir(old)
+            if import_path is not None:
+                os.environ["VMDSL_IMPORT_PATH"] = import_path
 
 
 def run(command: str, work: Path, example: str | None) -> str:

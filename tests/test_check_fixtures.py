@@ -16,6 +16,7 @@ only reachable from the command line (``--set``, ``--params``) are tested throug
 from __future__ import annotations
 
 import json
+import os
 import re
 from pathlib import Path
 
@@ -140,6 +141,12 @@ SAYS = {
     "syntax_missing_value": ["line 6 ends with '='"],
     "syntax_chained_comparison": ["comparisons do not chain"],
     "wrong_dimension_angle_coordinate": ["for a coordinate in [1]"],
+    "import_absolute_path": ["not absolute", "$VMDSL_IMPORT_PATH"],
+    "import_outside_roots": ["outside the import roots", "vmdsl's library (lib/plane.vm)"],
+    "invalid_number_overflow": ["the number '1e309 N/m' is too large", "1.798e+308"],
+    "template_expansion_too_large": ["more than 2,000 declarations in all: t12 -> t11 -> t10 -> t9 -> ... -> t2 -> t1 -> t0",
+                                     "the limit is reached at 'use b = t0(...)'"],
+    "template_nesting_too_deep": ["more than 16 levels deep: t16 -> t15", "'use inner = t0(...)'"],
 }
 
 
@@ -207,6 +214,121 @@ def test_unusable_files(tmp_path):
 def test_every_exception_is_tested_here(tmp_path):
     written = {code for _, code in _unusable_inputs(tmp_path).values()}
     assert set(NOT_FROM_FIXTURES) <= written | {"E703", "E705"}
+
+
+def test_special_files_are_never_opened(tmp_path):
+    """A FIFO (which would block) and a character device (which never ends) are refused by
+    their type before anything is read; through the CLI too, under a timeout."""
+    import os
+
+    fifo = tmp_path / "pipe.vm"
+    os.mkfifo(fifo)
+    for path, words in ((fifo, "a named pipe (FIFO)"), (Path("/dev/zero"), "a character device")):
+        (diag,) = check(path).diagnostics
+        assert diag.code == "E001" and words in diag.message and diag.span is None, diag.render()
+        r = run_cli("check", str(path), timeout=60)
+        assert r.returncode == 1 and "error[E001]" in r.stdout and "Traceback" not in r.stdout + r.stderr
+
+
+def test_reads_are_bounded(tmp_path, monkeypatch):
+    """A file that grows past the limit after its size was checked is still refused (E003):
+    the read itself stops one byte past the limit."""
+    import vmdsl.loader as loader
+
+    path = tmp_path / "grows.vm"
+    path.write_bytes(b"param a = 1 m\n" * 10)
+    reads = []
+    real_read = os.read
+
+    def counting_read(fd, n):
+        reads.append(n)
+        return real_read(fd, n)
+
+    monkeypatch.setattr(loader.os, "read", counting_read)
+    result = loader.Loader(loader.Reporter(), max_bytes=100).read(path, "grows.vm")
+    assert result is None and sum(reads) <= 101
+
+
+def _write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+SECRET = "param secret_first_line = 1 m  # must never be shown\n"
+USES_GAIN = "param m = 1 kg\nmass z = m slides along world.z\nspring s = linear(gain) on z.z\n"
+
+
+def test_imports_stay_inside_their_roots(tmp_path):
+    """Symlinks are resolved before the containment test, special files are refused, and no
+    error shows any of the target's content."""
+    import os
+
+    outside = _write(tmp_path / "elsewhere" / "secret.vm", SECRET)
+    mech = tmp_path / "mech"
+    (mech / "sub").mkdir(parents=True)
+    os.symlink(outside, mech / "link.vm")
+    os.symlink("/dev/zero", mech / "zero.vm")
+    os.mkfifo(mech / "pipe.vm")
+    _write(mech / "sub" / "ok.vm", "param gain = 10 N/m\n")
+    cases = {
+        "link.vm": "E607", "zero.vm": "E607", "pipe.vm": "E001", "../elsewhere/secret.vm": "E607",
+        str(outside): "E607", "sub/../../elsewhere/secret.vm": "E607", "sub/ok.vm": None,
+    }
+    for target, code in cases.items():
+        main = _write(mech / "main.vm", f'import gain from "{target}"\n' + USES_GAIN)
+        diags = [d for d in check(main).diagnostics if d.severity == "error"]
+        assert [d.code for d in diags] == ([code] if code else []), (target, [d.render() for d in diags])
+        for d in diags:
+            assert "secret_first_line" not in d.render() and (d.span.line, d.span.col) == (1, 18)
+
+
+def test_import_search_path(tmp_path, monkeypatch):
+    """A name not next to the importing file is looked up in the import_path folders, then in
+    $VMDSL_IMPORT_PATH, then in vmdsl's bundled library; each folder is a root of its own."""
+    shared = _write(tmp_path / "shared" / "gains.vm", "param gain = 10 N/m\n").parent
+    env_dir = _write(tmp_path / "env" / "more.vm", "param gain = 20 N/m\n").parent
+    main = _write(tmp_path / "mech" / "main.vm", 'import gain from "gains.vm"\n' + USES_GAIN)
+    assert [d.code for d in check(main).diagnostics if d.severity == "error"] == ["E600"]
+    result = check(main, import_path=[shared])
+    assert result.ok and result.mechanism.params["gain"].default == 10
+    monkeypatch.setenv("VMDSL_IMPORT_PATH", str(env_dir))
+    main.write_text('import gain from "more.vm"\n' + USES_GAIN)
+    assert check(main).mechanism.params["gain"].default == 20
+    main.write_text('import gain from "../shared/gains.vm"\n' + USES_GAIN)  # out of mech/, into no root
+    assert [d.code for d in check(main).diagnostics] == ["E607"]
+    assert check(main, import_path=[shared]).ok  # into the import_path root: inside a root
+    lib = _write(tmp_path / "mech" / "keeper.vm", 'import plane_keeper from "lib/plane.vm"\n'
+                 "robot arm = fr3\nuse k = plane_keeper(arm.flange(0, 0, 0.1) m, world.yz, 800 N/m, 50 N, 10 N*s/m)\n")
+    assert check(lib).ok  # the bundled library, from any folder
+
+
+def test_template_expansion_is_bounded():
+    """A 1.6 KB file whose unused templates nest 24 levels, each using the one below twice:
+    checking every unused template would expand 2^24 bodies. The check stops at the limit."""
+    from vmdsl.checker import MAX_TEMPLATE_DECLARATIONS, Checker
+
+    lines = ["template t0(a: point) {", "  mass q = 1 kg slides along world.z near a",
+             "  spring s = linear(1 N/m) from a to q", "}"]
+    for i in range(1, 25):
+        lines += [f"template t{i}(a: point) {{", f"  use x = t{i - 1}(a)", f"  use y = t{i - 1}(a)", "}"]
+    text = "\n".join(lines + ["param unused = 1 m"]) + "\n"
+    assert len(text) < 1700
+    counted = []
+    original = Checker.expansion_allowed
+
+    def spy(self, node, tmpl):
+        allowed = original(self, node, tmpl)
+        counted.append(self.expanded)
+        return allowed
+
+    Checker.expansion_allowed = spy
+    try:
+        result = check(CHECK / "bomb.vm", text=text)
+    finally:
+        Checker.expansion_allowed = original
+    assert [d.code for d in result.diagnostics if d.severity == "error"] == ["E606"]
+    assert max(counted) <= MAX_TEMPLATE_DECLARATIONS + 2 and len(counted) <= MAX_TEMPLATE_DECLARATIONS
 
 
 def test_bom_is_ignored(tmp_path):

@@ -8,8 +8,10 @@ expression, checks dimensions and the robot binding, and reports *every* problem
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterable
 
 from . import ir
 from . import nodes as n
@@ -18,7 +20,7 @@ from .diagnostics import Diagnostic, Note, Reporter, did_you_mean
 from .evaluate import ConstEnv, EvalError, compile_expr, evaluate_const
 from .ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_BOOL, T_ERROR, T_FRAME,
                  T_PLANE, T_POINT, T_TRANSFORM, TRANSFORM, VECTOR, Type, Var)
-from .loader import Loader
+from .loader import ImportRoots, Loader
 from .robots import ProfileError, available_profiles, frame_table
 from .source import Source, Span
 from .units import LENGTH, MASS, NONE, TIME, Dim, UnitError, describe, format_dim, parse_unit, UNITS
@@ -39,6 +41,11 @@ ROLE_RULES = {
 }
 TEMPLATE_TYPES = ("point", "frame", "axis", "plane", "scalar", "vector", "bool")
 IN_TEMPLATE = (n.PointDecl, n.MassDecl, n.ComponentDecl, n.LetDecl, n.UseDecl, n.FrameDecl)
+# Template expansion is bounded (E606, docs/language.md "Templates"): nested uses multiply, so a
+# small file could otherwise expand to millions of declarations. Counted over the whole check,
+# unused templates' checks included.
+MAX_TEMPLATE_DECLARATIONS = 2000  # statements expanded from template bodies
+MAX_TEMPLATE_DEPTH = 16  # nested uses
 
 
 
@@ -105,6 +112,9 @@ class Checker:
         self.template_env: dict[int, dict[str, n.TemplateDecl]] = {}
         self.pending_warnings: list[tuple[str, str, Span]] = []  # reported when there is no error
         self.unresolved: set[str] = set()  # names of failed imports: their uses are not reported again
+        self.expanded = 0  # statements expanded from template bodies so far (MAX_TEMPLATE_DECLARATIONS)
+        self.expansion_stopped = False  # E606 was reported: no more expansions, no follow-up errors
+        self.dry_template: str | None = None  # the unused template being checked, if any
 
     # ------------------------------------------------------------ reporting
 
@@ -213,7 +223,12 @@ class Checker:
         self.declare(scope, item.binding, Sym("robot", item.binding, item, scope), item.binding_span)
 
     def collect_import(self, item: n.Import, scope: Scope, source: Source, chain) -> None:
-        path, display = Loader.resolve_import(source, item.path)
+        found = self.loader.resolve_import(source, item.path)
+        if found.code is not None:  # outside the roots, or missing: nothing of the target is read
+            self.error(found.code, found.message, item.path_span, hint=found.hint)
+            self.unresolved.update(name for name, _ in item.names)
+            return
+        path, display = found.path, found.display
         names_in_chain = [c[0] for c in chain]
         top = source.path.resolve() if source.path is not None else None
         cycle = self.import_cycle(path, display, item.path_span, [(top, source.name, None)])
@@ -223,10 +238,6 @@ class Checker:
                       for _, shown, span in cycle[2:]]
             self.error("E601", f"cyclic import: {' -> '.join(names_in_chain[:-1] + [c[1] for c in cycle])}",
                        item.path_span, notes=tuple(notes))
-            self.unresolved.update(name for name, _ in item.names)
-            return
-        if not path.exists():
-            self.error("E600", f"cannot import '{item.path}': no such file ({display})", item.path_span)
             self.unresolved.update(name for name, _ in item.names)
             return
         module = self.loader.load(path, display, at=item.path_span)
@@ -242,9 +253,9 @@ class Checker:
         for name, span in item.names:
             sub = exports.get(name)
             if sub is None:
-                hint = did_you_mean(name, exports) or (f"'{display}' defines: {', '.join(sorted(exports))}"
-                                                      if exports else f"'{display}' defines no templates or params")
-                self.error("E602", f"'{display}' has no template or param '{name}'", span, hint=hint)
+                hint = did_you_mean(name, exports) or (f"'{item.path}' defines: {', '.join(sorted(exports))}"
+                                                      if exports else f"'{item.path}' defines no templates or params")
+                self.error("E602", f"'{item.path}' has no template or param '{name}'", span, hint=hint)
                 self.unresolved.add(name)
                 continue
             if isinstance(sub, n.LetDecl):
@@ -270,12 +281,12 @@ class Checker:
             return {}
         seen.add(key)
         visible = {sub.name: sub for sub in module.items if isinstance(sub, n.TemplateDecl)}
-        quiet = Loader(Reporter())
+        quiet = self.loader.quiet()
         for sub in module.items:
             if not isinstance(sub, n.Import):
                 continue
-            path, display = Loader.resolve_import(module.source, sub.path)
-            other = quiet.load(path, display) if path.is_file() else None
+            found = quiet.resolve_import(module.source, sub.path)
+            other = quiet.load(found.path, found.display) if found.path is not None else None
             if other is None:
                 continue
             theirs = self.file_templates(other, seen)
@@ -286,12 +297,11 @@ class Checker:
             self.template_env.setdefault(id(tmpl), visible)
         return visible
 
-    @staticmethod
-    def import_cycle(path: Path, display: str, span: Span, stack: list) -> list | None:
+    def import_cycle(self, path: Path, display: str, span: Span, stack: list) -> list | None:
         """The chain of imports from ``stack`` (``(resolved path, display, span)`` entries, the
         importing file last) through ``path`` that comes back to a file on the chain, or None.
         Files further down are parsed quietly: only their import statements are read here."""
-        probe = Loader(Reporter())
+        probe = self.loader.quiet()
         finished: set[Path] = set()
 
         def visit(path: Path, display: str, span: Span, stack: list) -> list | None:
@@ -303,8 +313,10 @@ class Checker:
             module = probe.load(path, display)
             for sub in module.items if module is not None else ():
                 if isinstance(sub, n.Import):
-                    sub_path, sub_display = Loader.resolve_import(module.source, sub.path)
-                    found = visit(sub_path, sub_display, sub.path_span, stack + [(key, display, span)])
+                    target = probe.resolve_import(module.source, sub.path)
+                    if target.path is None:
+                        continue
+                    found = visit(target.path, target.display, sub.path_span, stack + [(key, display, span)])
                     if found is not None:
                         return found
             finished.add(key)
@@ -823,6 +835,8 @@ class Checker:
             self.error("E603", f"template '{tmpl.name}' uses itself: {' -> '.join(self.use_stack + [tmpl.name])}",
                        node.template_span)
             return None
+        if not self.expansion_allowed(node, tmpl):
+            return None
         bound = self.bind_template_args(node, tmpl, scope)
         if bound is None:
             return None
@@ -845,6 +859,27 @@ class Checker:
         if not scope.dry:
             self.instances[sym.name] = inst
         return inst
+
+    def expansion_allowed(self, node: n.UseDecl, tmpl: n.TemplateDecl) -> bool:
+        """Count the statements ``use`` would expand; False (after one E606) past the limits."""
+        if self.expansion_stopped:
+            return False
+        chain = [self.dry_template] * (self.dry_template is not None) + self.use_stack + [tmpl.name]
+        self.expanded += len(tmpl.body)
+        if len(self.use_stack) >= MAX_TEMPLATE_DEPTH:
+            what = f"templates are nested more than {MAX_TEMPLATE_DEPTH} levels deep"
+        elif self.expanded > MAX_TEMPLATE_DECLARATIONS:
+            what = f"templates expand to more than {MAX_TEMPLATE_DECLARATIONS:,} declarations in all"
+        else:
+            return True
+        self.expansion_stopped = True
+        outermost = self.notes[0].span if self.notes else node.span
+        shown = chain if len(chain) <= 8 else chain[:4] + ["..."] + chain[-3:]
+        self.rep.error("E606", f"{what}: {' -> '.join(shown)}", outermost,
+                       notes=(Note(f"the limit is reached at 'use {node.name} = {tmpl.name}(...)'", node.span),),
+                       hint="each use expands its template's body once, and a body's uses expand theirs: "
+                       "flatten the nesting or use fewer instances")
+        return False
 
     def synthetic_point(self, name: str, e: ir.E) -> ir.E:
         """Name an inline point (a template argument, a component end) so it can be logged and drawn."""
@@ -979,6 +1014,7 @@ class Checker:
     def dry_check_template(self, tmpl: n.TemplateDecl) -> None:
         """Check a template that is never used, with placeholder arguments of the declared types."""
         scope = Scope(prefix=f"<{tmpl.name}>.", dry=True, template=tmpl)
+        self.dry_template = tmpl.name
         for p in tmpl.params:
             typ, default = self.template_param_type(p, Scope(template=tmpl))
             if typ is None:  # reported: the body sees an error value, not an undefined name
@@ -990,6 +1026,7 @@ class Checker:
         self.collect_template_body(tmpl, scope)
         for s in list(scope.symbols.values()):
             self.check_sym(s)
+        self.dry_template = None
 
     @staticmethod
     def placeholder(typ: Type, span: Span) -> ir.E:
@@ -1069,6 +1106,8 @@ class Checker:
         if "." in name:
             if name in self.mech.components:
                 return name
+            if self.expansion_stopped:  # the instance was not expanded after E606
+                return None
             self.error("E200", f"undefined component '{name}'", span,
                        hint=did_you_mean(name, self.mech.components))
             return None
@@ -1309,6 +1348,9 @@ class Checker:
         new_dim = dim if e.type.dim == ANY else (e.type.dim * dim if isinstance(e.type.dim, Dim) else dim)
         if isinstance(e, ir.Const):
             value = tuple(v * factor for v in e.value) if isinstance(e.value, tuple) else e.value * factor
+            if not all(math.isfinite(v) for v in (value if isinstance(value, tuple) else (value,))):
+                self.error("E308", "this value is not finite: in SI units it overflows a 64-bit float", e.span)
+                return self.err(e.span)
             if e.type.dim == ANY and value in (0.0, (0.0, 0.0, 0.0)):
                 new_dim = dim
             return ir.Const(Type(e.type.kind, new_dim), e.var, e.span, value)
@@ -1350,8 +1392,9 @@ class Checker:
             value = tuple(float(v) for v in value)
         elif e.type.kind == SCALAR:
             value = float(value)
-            if not math.isfinite(value):
-                self.error("E308", "this value is not finite", e.span)
+        if e.type.kind != BOOL and not all(math.isfinite(v) for v in (value if e.type.kind == VECTOR else (value,))):
+            self.error("E308", "this value is not finite (it overflows a 64-bit float, or is undefined)", e.span)
+            return ir.Const(T_ERROR, Var.CONST, e.span, 0.0)
         return ir.Const(e.type, Var.CONST, e.span, value)
 
     def expr(self, node: n.Expr, scope: Scope) -> ir.E:
@@ -1362,14 +1405,19 @@ class Checker:
         return ir.Const(T_ERROR, Var.CONST, span, 0.0)
 
     def x_Number(self, node: n.Number, scope) -> ir.E:
+        factor, dim = 1.0, (ANY if node.value == 0 else NONE)
         if node.unit:
             try:
                 factor, dim = parse_unit(node.unit)
             except UnitError:
                 self.error("E103", f"unknown unit '{node.unit}'", node.unit_span)
                 return self.err(node.span)
-            return ir.Const(Type(SCALAR, dim), Var.CONST, node.span, node.value * factor)
-        return ir.Const(Type(SCALAR, ANY if node.value == 0 else NONE), Var.CONST, node.span, node.value)
+        value = node.value * factor
+        if not math.isfinite(value):
+            self.error("E308", f"the number '{node.span.text}' is too large: it overflows a 64-bit float",
+                       node.span, hint=f"values in SI units must stay below {sys.float_info.max:.4g}")
+            return self.err(node.span)
+        return ir.Const(Type(SCALAR, dim), Var.CONST, node.span, value)
 
     def x_Blank(self, node: n.Blank, scope) -> ir.E:
         self.error("E306", "'_' marks a free coordinate of a sliding mass ('at (0, _, -0.1) m') and "
@@ -1424,6 +1472,8 @@ class Checker:
             return ir.CounterRef(Type(SCALAR, NONE), Var.STATE, span, sym.name)
         if kind == "robot":
             self.error("E302", f"'{shown}' is the robot; name one of its frames: {shown}.flange", span)
+            return self.err(span)
+        if kind == "instance" and self.expansion_stopped:  # not expanded after E606: said so
             return self.err(span)
         if kind == "instance":
             self.error("E302", f"'{shown}' is a template instance; name one of its members: {shown}.<name>", span)
@@ -1978,10 +2028,11 @@ class CheckResult:
 
 
 def check(path: str | Path, *, robot: str | None = None, display: str | None = None,
-          text: str | None = None) -> CheckResult:
-    """Check one file (or ``text`` given as that file). Never raises for bad input."""
+          text: str | None = None, import_path: Iterable[str | Path] = ()) -> CheckResult:
+    """Check one file (or ``text`` given as that file). Never raises for bad input.
+    import_path: folders searched for imports before ``$VMDSL_IMPORT_PATH`` (docs/language.md)."""
     try:
-        return _check(path, robot, display, text)
+        return _check(path, robot, display, text, import_path)
     except RecursionError:
         reporter = Reporter()
         reporter.error("E005", "expressions are nested too deeply to check (thousands of levels)",
@@ -1990,10 +2041,10 @@ def check(path: str | Path, *, robot: str | None = None, display: str | None = N
         return CheckResult(None, reporter.diagnostics)
 
 
-def _check(path, robot, display, text) -> CheckResult:
+def _check(path, robot, display, text, import_path) -> CheckResult:
     reporter = Reporter()
-    loader = Loader(reporter)
     path = Path(path)
+    loader = Loader(reporter, ImportRoots.for_file(path, import_path))
     shown = display or str(path)
     if text is not None:
         from .parser import parse

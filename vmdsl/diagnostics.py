@@ -16,7 +16,7 @@ from .source import Span
 # code -> (name, one-line description)
 CODES: dict[str, tuple[str, str]] = {
     # input files
-    "E001": ("unreadable-file", "the file cannot be read (missing, a directory, no permission)"),
+    "E001": ("unreadable-file", "the file cannot be read (missing, a directory, a device or pipe, no permission)"),
     "E002": ("binary-file", "the file is not UTF-8 text"),
     "E003": ("file-too-large", "the file is larger than the input limit"),
     "E004": ("empty-mechanism", "the file declares nothing"),
@@ -67,6 +67,8 @@ CODES: dict[str, tuple[str, str]] = {
     "E603": ("template-recursion", "a template that uses itself"),
     "E604": ("not-in-template", "a statement that is not allowed inside a template"),
     "E605": ("bad-template-parameter", "a template parameter with an unknown type or a bad default"),
+    "E606": ("template-too-large", "templates that expand to more declarations, or nest deeper, than the limit"),
+    "E607": ("import-outside-roots", "an import that is absolute or leads outside the import roots"),
     # parameters
     "E700": ("out-of-bounds", "a parameter value outside its declared bounds"),
     "E701": ("bad-bounds", "bounds that are not constant or not ordered"),
