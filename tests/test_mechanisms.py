@@ -7,11 +7,12 @@ import pytest
 import vmdsl
 from conftest import MECHANISMS
 from vmdsl.checker import check
+from vmdsl.loader import LIBRARY
 
-FILES = sorted(MECHANISMS.glob("*.vm")) + sorted(MECHANISMS.glob("lib/*.vm"))
+FILES = sorted(MECHANISMS.glob("*.vm")) + sorted(LIBRARY.rglob("*.vm"))
 
 
-@pytest.mark.parametrize("path", FILES, ids=[str(p.relative_to(MECHANISMS)) for p in FILES])
+@pytest.mark.parametrize("path", FILES, ids=[p.name for p in FILES])
 def test_checks_clean(path):
     result = check(path)
     assert result.ok, "\n".join(d.render() for d in result.diagnostics)

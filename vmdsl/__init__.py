@@ -23,20 +23,22 @@ class CompileError(Exception):
         super().__init__(message or render_all(self.diagnostics))
 
 
-def check(path, robot: str | None = None):
-    """Parse and check a .vm file: a :class:`vmdsl.checker.CheckResult`."""
+def check(path, robot: str | None = None, import_path=()):
+    """Parse and check a .vm file: a :class:`vmdsl.checker.CheckResult`. import_path:
+    folders searched for imports before ``$VMDSL_IMPORT_PATH`` (docs/language.md, "Imports")."""
     from .checker import check as _check
 
-    return _check(path, robot=robot)
+    return _check(path, robot=robot, import_path=import_path)
 
 
 def compile(path, *, robot: str | None = None, params: str | None = None, overrides=None,  # noqa: A001
-            control_rate: float | None = None):
+            control_rate: float | None = None, import_path=()):
     """Compile a .vm file into a :class:`vmdsl.runtime.Mechanism`.
 
     robot: another robot profile than the file's (name or path); params: a named parameter
     set; overrides: ``{"k2": "150 N/m"}`` or SI numbers, or ``["k2=150N/m"]``;
-    control_rate: ticks per second [Hz] (default: the robot profile's, else 1000).
+    control_rate: ticks per second [Hz] (default: the robot profile's, else 1000);
+    import_path: folders searched for imports before ``$VMDSL_IMPORT_PATH``.
     Raises :class:`CompileError` with located diagnostics.
     """
     from .checker import check as _check
@@ -45,7 +47,7 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
     from .robots import ProfileError, load_profile
     from .runtime import Mechanism, ParameterError
 
-    result = _check(path, robot=robot)
+    result = _check(path, robot=robot, import_path=import_path)
     errors = [d for d in result.diagnostics if d.severity == "error"]
     if errors or result.mechanism is None:
         raise CompileError(errors or result.diagnostics)
@@ -64,6 +66,12 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
         program = lower(mech, profile)
         mechanism = Mechanism(program, values, control_rate=control_rate)
         mechanism.new_context()  # validates parameter-dependent values once
-    except (LoweringError, ParameterError) as exc:
+    except ParameterError as exc:
+        if exc.span is None:
+            raise CompileError([], f"{path}: {exc}") from None
+        from .diagnostics import Diagnostic
+
+        raise CompileError([Diagnostic("E308", str(exc), exc.span)]) from None
+    except LoweringError as exc:
         raise CompileError([], f"{path}: {exc}") from None
     return mechanism

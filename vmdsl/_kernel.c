@@ -701,15 +701,58 @@ static int get_views(Kernel *K, PyObject *b, PyObject *d, Views *vw) {
 
 static void release(Views *vw) { PyBuffer_Release(&vw->buf); PyBuffer_Release(&vw->dq); }
 
-/* step(buf, t, dq) -> fired switch index, or -1 after computing torques */
+/* A velocity argument the kernel can use as it is: a C-contiguous 1-D float64 buffer of exactly
+ * n finite values. 0 and the view (to release) when it is; -1 otherwise, with no view held and no
+ * Python error set (the caller says why, or converts). */
+static int state_view(PyObject *o, Py_ssize_t n, Py_buffer *view) {
+    if (PyObject_GetBuffer(o, view, PyBUF_FORMAT | PyBUF_C_CONTIGUOUS) < 0) { PyErr_Clear(); return -1; }
+    const char *f = view->format;
+    if (f && (f[0] == '<' || f[0] == '=' || f[0] == '@')) f++;  /* native little-endian doubles only */
+    int ok = view->ndim == 1 && view->itemsize == (Py_ssize_t)sizeof(double) && f && f[0] == 'd' && f[1] == 0
+             && view->shape[0] == n;
+    const double *x = (const double *)view->buf;
+    for (Py_ssize_t i = 0; ok && i < n; i++) ok = isfinite(x[i]);
+    if (!ok) { PyBuffer_Release(view); return -1; }
+    return 0;
+}
+
+/* 1 when the robot kinematics pinocchio wrote for this tick are finite (a NaN or inf in q shows
+ * up in the Jacobian and the placements); they are read in place, so this costs no copy */
+static int kinematics_finite(const Kernel *K) {
+    const int nq = K->layout[L_NQ], nhost = K->layout[L_NHOST];
+    int ok = 1;
+    for (int i = 0; i < 6 * nq; i++) ok &= isfinite(K->J[i]);
+    for (int k = 0; k < nhost; k++) {
+        for (int i = 0; i < 9; i++) ok &= isfinite(K->host_R[k][i]);
+        for (int i = 0; i < 3; i++) ok &= isfinite(K->host_t[k][i]);
+    }
+    return ok;
+}
+
+/* step(buf, t, dq) -> fired switch index, -1 after computing torques, or -2 when t, dq or the
+ * robot kinematics (from q) cannot be used as they are (not finite, dq not nq float64 values):
+ * then the context is untouched */
 static PyObject *Kernel_step(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 3) { PyErr_SetString(PyExc_TypeError, "step(buf, t, dq)"); return NULL; }
     const double t = PyFloat_AsDouble(args[1]);
-    if (t == -1.0 && PyErr_Occurred()) return NULL;
-    Views vw;
-    if (get_views(K, args[0], args[2], &vw) < 0) return NULL;
-    double *buf = (double *)vw.buf.buf;
-    const double *dq = (const double *)vw.dq.buf;
+    if (t == -1.0 && PyErr_Occurred()) { PyErr_Clear(); return PyLong_FromLong(-2); }
+    if (!isfinite(t)) return PyLong_FromLong(-2);
+    const Py_ssize_t nq = K->layout[L_NQ];
+    Py_buffer dv, bv;
+    if (nq > 0) {
+        if (state_view(args[2], nq, &dv) < 0) return PyLong_FromLong(-2);
+        if (!kinematics_finite(K)) { PyBuffer_Release(&dv); return PyLong_FromLong(-2); }
+    } else if (PyObject_GetBuffer(args[2], &dv, PyBUF_C_CONTIGUOUS) < 0) {
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[0], &bv, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) { PyBuffer_Release(&dv); return NULL; }
+    if (bv.len < (Py_ssize_t)(K->layout[L_SIZE] * sizeof(double))) {
+        PyBuffer_Release(&bv); PyBuffer_Release(&dv);
+        PyErr_SetString(PyExc_ValueError, "context buffer too small");
+        return NULL;
+    }
+    double *buf = (double *)bv.buf;
+    const double *dq = (const double *)dv.buf;
     buf[K->layout[L_T]] = t;
     eval_nodes(K, buf, dq);
     const int s = fired_switch(K, buf);
@@ -717,7 +760,7 @@ static PyObject *Kernel_step(Kernel *K, PyObject *const *args, Py_ssize_t nargs)
         finish(K, buf, dq);
         buf[K->layout[L_TLAST]] = t;
     }
-    release(&vw);
+    PyBuffer_Release(&bv); PyBuffer_Release(&dv);
     return PyLong_FromLong(s);
 }
 
@@ -794,7 +837,8 @@ static PyObject *kernel_law(PyObject *mod, PyObject *args) {
 }
 
 static PyMethodDef Kernel_methods[] = {
-    {"step", (PyCFunction)(void (*)(void))Kernel_step, METH_FASTCALL, "step(buf, t, dq) -> switch index or -1"},
+    {"step", (PyCFunction)(void (*)(void))Kernel_step, METH_FASTCALL,
+     "step(buf, t, dq) -> switch index, -1, or -2 for an input it cannot use"},
     {"evaluate", (PyCFunction)(void (*)(void))Kernel_evaluate, METH_FASTCALL, "evaluate(buf, dq)"},
     {"finish", (PyCFunction)(void (*)(void))Kernel_finish, METH_FASTCALL, "finish(buf, dq)"},
     {"stored_energy", (PyCFunction)(void (*)(void))Kernel_stored_energy, METH_FASTCALL, "stored_energy(buf)"},

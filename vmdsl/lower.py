@@ -64,6 +64,7 @@ class Slot:
     size: int
     compute: object  # closure -> float | 3-tuple | 9-tuple
     label: str
+    span: object = None  # vmdsl.source.Span of the expression or declaration it comes from
 
 
 @dataclass
@@ -161,6 +162,7 @@ class _Lowering:
         self.host_of_joint: dict[int, int] = {}
         self.select: list[int] = []
         self.initials: list[tuple[int, int]] = []
+        self.where = None  # the span of the declaration being lowered: where its slots come from
         if profile is not None:
             self.model = profile.pin_model()
             self.nq = self.model.nv
@@ -180,9 +182,9 @@ class _Lowering:
 
     # ------------------------------------------------------------ slots
 
-    def slot(self, size: int, compute, label: str) -> int:
+    def slot(self, size: int, compute, label: str, span=None) -> int:
         off = self.nparams
-        self.slots.append(Slot(off, size, compute, label))
+        self.slots.append(Slot(off, size, compute, label, span or self.where))
         self.nparams += size
         return off
 
@@ -192,7 +194,7 @@ class _Lowering:
         return self.slot(size, lambda: v, label)
 
     def expr_slot(self, e: ir.E, size: int, label: str) -> int:
-        return self.slot(size, ev.compile_expr(e, self.env), label)
+        return self.slot(size, ev.compile_expr(e, self.env), label, e.span)
 
     # ------------------------------------------------------------ nodes
 
@@ -221,7 +223,7 @@ class _Lowering:
         if isinstance(e, ir.PointRef):
             return self.named_point(e.name)
         if e.var <= ir.Var.PARAM and e.type.kind in (ir.SCALAR, ir.VECTOR, ir.POINT, ir.AXIS, ir.PLANE, ir.BOOL):
-            off = self.expr_slot(e, dim, self.label(e))
+            off = self.expr_slot(e, dim, f"'{self.label(e)}'")
             return self.add(Node("const", dim, off, label=self.label(e)))
         if isinstance(e, ir.Builtin):
             return self.add(Node(e.name, 1, label=e.name))
@@ -240,23 +242,23 @@ class _Lowering:
                 q = ev.matvec(R, coords_f())
                 return (q[0] + p[0], q[1] + p[1], q[2] + p[2])
 
-            off = self.slot(3, offset, self.label(e))
+            off = self.slot(3, offset, f"'{self.label(e)}'")
             return self.add(Node("robot_point", 3, host, off, label=self.label(e)))
         if op == "origin":
             host, local = self.moving_frame(e.args[0])
-            off = self.slot(3, lambda local=local: local()[1], self.label(e))
+            off = self.slot(3, lambda local=local: local()[1], f"'{self.label(e)}'")
             return self.add(Node("robot_point", 3, host, off, label=self.label(e)))
         if op in ("axis", "plane"):
             host, local = self.moving_frame(e.args[0])
             i = e.index
-            off = self.slot(3, lambda local=local: ev.column(local()[0], i), self.label(e))
+            off = self.slot(3, lambda local=local: ev.column(local()[0], i), f"'{self.label(e)}'")
             return self.add(Node("robot_axis", 3, host, off, label=self.label(e)))
         if op == "comp":
             a = self.node(e.args[0])
             return self.add(Node("comp", 1, a, e.index, label=self.label(e)))
         if op == "pow":
             a = self.node(e.args[0])
-            off = self.expr_slot(e.args[1], 1, "exponent")
+            off = self.expr_slot(e.args[1], 1, f"the exponent of '{self.label(e)}'")
             return self.add(Node("pow", 1, a, off, label=self.label(e)))
         if op == "scale":
             s, v = e.args
@@ -327,22 +329,27 @@ class _Lowering:
         masses = []
         for i, name in enumerate(self.mass_names):
             m = mech.masses[name]
+            self.where = m.span
             frame = ev.IDENTITY if m.frame == "world" else None
             ff = (lambda: ev.IDENTITY) if frame else self.env.frame(m.frame)
-            mass_off = self.expr_slot(m.mass, 1, f"{name}.mass")
-            origin_off = self.slot(3, lambda ff=ff: ff()[1], f"{name}.origin")
-            rot_off = self.slot(9, lambda ff=ff: ff()[0], f"{name}.rotation")
+            mass_off = self.expr_slot(m.mass, 1, f"the mass of '{name}'")
+            origin_off = self.slot(3, lambda ff=ff: ff()[1], f"the origin of the frame of mass '{name}'")
+            rot_off = self.slot(9, lambda ff=ff: ff()[0], f"the rotation of the frame of mass '{name}'")
             fixed_f = [ev.compile_expr(c, self.env) if c is not None else (lambda: 0.0) for c in m.fixed]
-            fixed_off = self.slot(3, lambda fixed_f=fixed_f: tuple(float(f()) for f in fixed_f), f"{name}.fixed")
+            fixed_off = self.slot(3, lambda fixed_f=fixed_f: tuple(float(f()) for f in fixed_f),
+                                  f"the fixed coordinates of mass '{name}'")
             axes = list(m.free) + [0] * (3 - len(m.free))
             masses.append((self.dof_of[i], len(m.free), *axes, mass_off, origin_off, rot_off, fixed_off))
         # every named point gets a node (for logging and drawing)
         for name in list(mech.points) + list(mech.masses) + list(mech.refs):
+            decl = mech.points.get(name) or mech.masses.get(name) or mech.refs.get(name)
+            self.where = decl.span
             self.named_point(name)
         # components and their laws
         comps, comp_rows, laws = [], [], []
         roots = []
         for ci, comp in enumerate(mech.components.values()):
+            self.where = comp.span
             coord = self.node(comp.coord)
             roots.append(coord)
             mass = mech.masses[comp.ends[0]].mass if comp.spec.first_end_mass and comp.ends else None
@@ -355,10 +362,12 @@ class _Lowering:
         # switches
         sw_rows, probes = [], []
         for sw in mech.switches:
+            self.where = sw.span
             guard = self.node(sw.guard)
-            dwell = self.expr_slot(sw.dwell, 1, f"dwell {sw.text}") if sw.dwell is not None else -1
+            dwell = self.expr_slot(sw.dwell, 1, f"the dwell of switch '{sw.text}'") if sw.dwell is not None else -1
             sw_rows.append((self.mode_names.index(sw.source), self.mode_names.index(sw.target), guard, dwell))
             probes.append([(text, self.node(e)) for text, e in sw.probes])
+        self.where = None
         # initial() points: slots frozen at context creation from the value of their argument
         initials = []
         for e in list(self.memo_initials()):
@@ -436,16 +445,16 @@ class _Lowering:
         code = LAW_CODE[law.law]
         dim = self.nodes[coord].dim
         p = law.params
-        label = f"{comp.name}.{law.law}"
+        label = f"{comp.category} '{comp.name}': the {law.law.replace('_', ' ')}'s".replace("'s'", "'")
         if law.law == "linear_damper":
             kdim = 3 if _is_vector(p["c"]) else 1
-            return (code, ci, coord, dim, kdim, self.value_slot(p["c"], kdim, label + ".c"), 0, 0)
+            return (code, ci, coord, dim, kdim, self.value_slot(p["c"], kdim, label + " c"), 0, 0)
         if law.law == "linear_spring":
             kdim = 3 if _is_vector(p["k"]) else 1
-            return (code, ci, coord, dim, kdim, self.value_slot(p["k"], kdim, label + ".k"),
-                    self.value_slot(p["rest"], 1, label + ".rest"), self.value_slot(p["deadband"], 1, label + ".deadband"))
-        return (code, ci, coord, dim, 1, self.value_slot(p["k"], 1, label + ".k"),
-                self.value_slot(p["sigma"], 1, label + ".sigma"), 0)
+            return (code, ci, coord, dim, kdim, self.value_slot(p["k"], kdim, label + " k"),
+                    self.value_slot(p["rest"], 1, label + " rest"), self.value_slot(p["deadband"], 1, label + " deadband"))
+        return (code, ci, coord, dim, 1, self.value_slot(p["k"], 1, label + " k"),
+                self.value_slot(p["sigma"], 1, label + " sigma"), 0)
 
     def value_slot(self, e: ir.E, size: int, label: str) -> int:
         f = ev.compile_expr(e, self.env)
@@ -454,8 +463,8 @@ class _Lowering:
                 v = f()
                 return tuple(v) if isinstance(v, tuple) else (v, v, v)
 
-            return self.slot(3, vec, label)
-        return self.slot(1, f, label)
+            return self.slot(3, vec, label, e.span)
+        return self.slot(1, f, label, e.span)
 
     def mark_jacobians(self, roots) -> None:
         need = set(roots)

@@ -21,7 +21,60 @@ from .lower import ENERGY_FIELDS, LAYOUT, OP_CODE, OUT_FIELDS, OUTW, Program
 
 
 class ParameterError(ValueError):
-    """A parameter value the mechanism cannot run with (a negative stiffness, a NaN, ...)."""
+    """A parameter value the mechanism cannot run with (a negative stiffness, a NaN, ...);
+    ``span`` is the declaration or expression of the .vm file that cannot be computed."""
+
+    def __init__(self, message: str, span=None):
+        super().__init__(message)
+        self.span = span
+
+
+class StateError(ValueError):
+    """An input of :meth:`Mechanism.step` (or ``new_context``) that cannot be used: not a
+    number array, the wrong shape, or a non-finite value. ``argument`` names it (``q``, ``dq``,
+    ``t``), ``expected`` says what it must be, ``got`` what it was. The context is unchanged."""
+
+    def __init__(self, argument: str, expected: str, got: str):
+        self.argument, self.expected, self.got = argument, expected, got
+        super().__init__(f"{argument} must be {expected}; got {got}")
+
+
+def _shown(x) -> str:
+    """What an input was, in words: 'an int64 array of shape (9,)', 'a list of 6 values'."""
+    if isinstance(x, np.ndarray):
+        return f"a{'n' * (x.dtype.name[0] in 'aeiou')} {x.dtype.name} array of shape {x.shape}"
+    if isinstance(x, (list, tuple)):
+        return f"a {type(x).__name__} of {len(x)} value{'s' * (len(x) != 1)}"
+    return f"{type(x).__name__} {x!r}"[:80]
+
+
+def joint_vector(name: str, x, n: int, what: str) -> np.ndarray:
+    """``x`` as a C-contiguous float64 array of ``n`` finite values (from any array-like of
+    integers or floats), or :class:`StateError`. what: 'joint positions [rad]'."""
+    expected = f"{n} finite {what}: an array-like of shape ({n},)"
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError):
+        raise StateError(name, expected, _shown(x)) from None
+    if a.dtype.kind not in "iuf" or a.shape != (n,):
+        kind = "" if a.dtype.kind in "iuf" else " (numbers are needed)"
+        raise StateError(name, expected, _shown(x) + kind)
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        raise StateError(name, expected, f"{name}[{bad[0]}] = {a[bad[0]]}")
+    return a
+
+
+def finite_time(t) -> float:
+    """``t`` [s] as a finite float, or :class:`StateError`."""
+    try:
+        value = float(t)
+    except (TypeError, ValueError):
+        raise StateError("t", "a finite time [s]", _shown(t)) from None
+    if not math.isfinite(value):
+        raise StateError("t", "a finite time [s]", repr(value))
+    return value
 
 
 @dataclass
@@ -156,10 +209,11 @@ class Mechanism:
             for spec in comp.spec.args:
                 if spec.minimum == "any" or spec.name not in comp.args:
                     continue
+                arg = comp.args[spec.name]
                 checks.append((f"{comp.category} '{comp.name}': {spec.name}", spec.minimum,
-                               compile_expr(comp.args[spec.name], self.program.env)))
+                               compile_expr(arg, self.program.env), arg.span or comp.span))
         for name, m in self.mech.masses.items():
-            checks.append((f"mass of '{name}'", "positive", compile_expr(m.mass, self.program.env)))
+            checks.append((f"mass of '{name}'", "positive", compile_expr(m.mass, self.program.env), m.mass.span or m.span))
         return checks
 
     # ------------------------------------------------------------ contexts
@@ -215,41 +269,40 @@ class Mechanism:
             return self._no_dq
         if q0 is None:
             return np.array(self.profile.q_start, dtype=float)
-        q0 = np.ascontiguousarray(q0, dtype=float)
-        if q0.shape != (self.program.nq,):
-            raise ValueError(f"q0 needs {self.program.nq} joint values, got shape {q0.shape}")
-        return q0
+        return joint_vector("q0", q0, self.program.nq, "joint positions [rad]")
 
     def refresh(self, ctx: Context) -> None:
         """Recompute every parameter-level slot (gains, fixed points, frames) for ``ctx``."""
         p = self.program
         p.env.cur = ctx
         P = ctx.buf[self.lay["params"]:self.lay["params"] + p.nparams]
+        span = None
         try:
             for slot in p.slots:
+                span = slot.span
                 value = slot.compute()
                 if slot.size == 1:
                     P[slot.offset] = value
                 else:
                     P[slot.offset:slot.offset + slot.size] = value
-            for label, minimum, f in self._checks:
+            for label, minimum, f, span in self._checks:
                 v = f()
                 values = v if isinstance(v, tuple) else (v,)
                 if any(not math.isfinite(x) for x in values):
-                    raise ParameterError(f"{label} is not finite ({v})")
+                    raise ParameterError(f"{label} is not finite ({v})", span)
                 if minimum == "positive" and any(x <= 0 for x in values):
-                    raise ParameterError(f"{label} must be positive, got {v}")
+                    raise ParameterError(f"{label} must be positive, got {v}", span)
                 if minimum == "nonnegative" and any(x < 0 for x in values):
-                    raise ParameterError(f"{label} must not be negative, got {v}")
+                    raise ParameterError(f"{label} must not be negative, got {v}", span)
         except (ArithmeticError, ValueError) as exc:
             if isinstance(exc, ParameterError):
                 raise
-            raise ParameterError(f"cannot compute {slot.label!r}: {exc}") from None
+            raise ParameterError(f"cannot compute {slot.label}: {exc}", span) from None
         finally:
             p.env.cur = None
         if not np.all(np.isfinite(P)):
-            bad = next(s.label for s in p.slots if not np.all(np.isfinite(P[s.offset:s.offset + s.size])))
-            raise ParameterError(f"'{bad}' is not finite with these parameters")
+            bad = next(s for s in p.slots if not np.all(np.isfinite(P[s.offset:s.offset + s.size])))
+            raise ParameterError(f"{bad.label} is not finite with these parameters", bad.span)
 
     def set_params(self, ctx: Context, values: dict[str, object], refresh: bool = True) -> None:
         """Set parameters of a context: numbers in SI units or strings with units (``"150 N/m"``)."""
@@ -269,14 +322,39 @@ class Mechanism:
 
     def step(self, ctx: Context, t: float, q, dq) -> np.ndarray:
         """Joint torques [N*m] at time t [s] for joint positions q [rad] and velocities dq
-        [rad/s] (float64 arrays). Evaluates the switch rules first, then the forces, then
-        advances the virtual masses by one control period. Returns a view into the context,
-        overwritten by the next step (copy it to keep it)."""
+        [rad/s] (array-likes of nq numbers; float64 arrays are used as they are). Evaluates
+        the switch rules first, then the forces, then advances the virtual masses by one
+        control period. Returns a view into the context, overwritten by the next step (copy
+        it to keep it). An input that is not nq finite numbers raises :class:`StateError`
+        and leaves the context as it was. Without a robot, q and dq are ignored."""
         if self._cjj is not None:
+            try:
+                self._cjj(self.model, self.data, q)
+            except Exception:  # not a q pinocchio takes (a list, another length): say why
+                return self._step_checked(ctx, t, q, dq)
+        else:
+            dq = self._no_dq
+        k = self._kstep(ctx.buf, t, dq)  # checks t, dq and the kinematics of q before any change
+        if k == -1:
+            return ctx.buf[self._tau]
+        if k == -2:  # an input the kernel cannot use as it is: convert it, or say why not
+            return self._step_checked(ctx, t, q, dq)
+        self._switch(ctx, k, t, dq)
+        return ctx.buf[self._tau]
+
+    def _step_checked(self, ctx: Context, t, q, dq) -> np.ndarray:
+        """The step on converted inputs (lists, integer or float32 arrays, non-contiguous
+        views), or :class:`StateError` for inputs that are not nq finite numbers."""
+        t = finite_time(t)
+        if self._cjj is not None:
+            q = joint_vector("q", q, self.program.nq, "joint positions [rad]")
+            dq = joint_vector("dq", dq, self.program.nq, "joint velocities [rad/s]")
             self._cjj(self.model, self.data, q)
         else:
             dq = self._no_dq
         k = self._kstep(ctx.buf, t, dq)
+        if k == -2:  # finite inputs, and still non-finite kinematics
+            raise StateError("q", "joint positions with finite kinematics", f"non-finite Jacobians at q = {q}")
         if k >= 0:
             self._switch(ctx, k, t, dq)
         return ctx.buf[self._tau]
