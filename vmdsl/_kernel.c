@@ -9,7 +9,7 @@
  * Conventions (docs/semantics.md): generalised coordinates u = [q; x_virtual] (N = nq + nv);
  * a component on coordinate z with law force F (the force resisting extension) applies
  * -J_z^T F to u; tau is the robot part. Virtual DoFs are integrated with linearly implicit
- * Euler over one control period h.
+ * Euler over one control period h, refused (status -3) beyond omega h = 2.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -63,6 +63,8 @@ typedef struct {
     double *J;         /* pinocchio data.J, 6 x nq, column-major */
     double **host_R;   /* per host: rotation, 3x3 column-major */
     double **host_t;   /* per host: translation */
+    double *Kv;        /* scratch: the virtual block of the tangent stiffness K, nv x nv */
+    double *mv, *g, *d; /* scratch per virtual DoF: its mass, stability bounds (stability_bounds) */
     PyObject *keep;    /* the numpy views above, kept alive */
 } Kernel;
 
@@ -100,6 +102,7 @@ static void Kernel_dealloc(Kernel *self) {
     PyMem_Free(self->nodes); PyMem_Free(self->laws); PyMem_Free(self->masses);
     PyMem_Free(self->sw); PyMem_Free(self->comps); PyMem_Free(self->select); PyMem_Free(self->support);
     PyMem_Free(self->host_R); PyMem_Free(self->host_t);
+    PyMem_Free(self->Kv); PyMem_Free(self->mv); PyMem_Free(self->g); PyMem_Free(self->d);
     Py_XDECREF(self->keep);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -183,6 +186,12 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds) {
         Py_XDECREF(r); Py_XDECREF(t);
         if (!self->host_R[k] || !self->host_t[k]) return -1;
     }
+    const int nv = L[L_NV] > 0 ? L[L_NV] : 1;
+    self->Kv = PyMem_Malloc(sizeof(double) * nv * nv);
+    self->mv = PyMem_Malloc(sizeof(double) * nv);
+    self->g = PyMem_Malloc(sizeof(double) * nv);
+    self->d = PyMem_Malloc(sizeof(double) * nv);
+    if (!self->Kv || !self->mv || !self->g || !self->d) { PyErr_NoMemory(); return -1; }
     self->keep = Py_BuildValue("(OOO)", J, hR, ht);
     return self->keep ? 0 : -1;
 }
@@ -531,7 +540,8 @@ static int chol_solve(double *A, double *b, int n) {
 
 /* Apply the summed law force F (and its stiffness Kz, damping Dz) on one coordinate: tau and the
  * virtual generalised force get -Jz^T F, the virtual block of the implicit matrix
- * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side). */
+ * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side); Jv^T Kz Jv is
+ * also summed into K->Kv for the stability test. */
 static void apply_coordinate(const Kernel *K, const int *nd, const double *Jz, const double *F, const double *Kz,
                              const double *Dz, double *tau, double *rhs, double *A, const double *v) {
     const int *L = K->layout;
@@ -571,12 +581,40 @@ static void apply_coordinate(const Kernel *K, const int *nd, const double *Jz, c
             }
             if (kij == 0.0 && dij == 0.0) continue;
             A[i * nv + cj - nq] += h * dij + h * h * kij;
+            K->Kv[i * nv + cj - nq] += kij;
             rhs[i] -= h * kij * v[cj - nq];  /* the -h K v term */
         }
     }
 }
 
-static void finish(Kernel *K, double *buf, const double *dq) {
+/* Stability bounds of the virtual step (docs/semantics.md, "Stability"), with m_i the mass of
+ * virtual DoF i: g_i = sum_j |K_ij| / sqrt(m_i m_j) bounds the squared angular frequencies of the
+ * virtual block (Gershgorin), d_i = sum_j |D_ij| / sqrt(m_i m_j) its damping rates. A holds
+ * h D + h^2 K on entry; g and d go to K->g and K->d. */
+static void stability_bounds(const Kernel *K, const double *A, double h, int nv) {
+    const double *Kv = K->Kv, *mv = K->mv;
+    for (int i = 0; i < nv; i++) {
+        double g = 0.0, d = 0.0;
+        for (int j = 0; j < nv; j++) {
+            const double w = 1.0 / sqrt(mv[i] * mv[j]);
+            g += fabs(Kv[i * nv + j]) * w;
+            d += fabs(A[i * nv + j] / h - h * Kv[i * nv + j]) * w;
+        }
+        K->g[i] = g;
+        K->d[i] = d;
+    }
+}
+
+/* The bounds into the context after a failed step: rhs <- g, the first row of A <- d. 1. */
+static int report_unstable(const Kernel *K, double *A, double *rhs, int nv) {
+    for (int i = 0; i < nv; i++) { rhs[i] = K->g[i]; A[i] = K->d[i]; }
+    return 1;
+}
+
+/* Forces, torques, outputs and the virtual step of one tick; 0, or 1 when the virtual step is
+ * beyond what the control period can integrate (the masses are then not advanced, and the rhs
+ * block holds the per-DoF bound g_i of unstable_virtual) */
+static int finish(Kernel *K, double *buf, const double *dq) {
     const int *L = K->layout;
     const int nq = L[L_NQ], nv = L[L_NV], N = nq + nv;
     const double *V = buf + L[L_VAL], *JB = buf + L[L_JAC], *P = buf + L[L_PARAMS], *en = buf + L[L_ENABLED];
@@ -586,6 +624,7 @@ static void finish(Kernel *K, double *buf, const double *dq) {
     memset(tau, 0, sizeof(double) * nq);
     memset(A, 0, sizeof(double) * nv * nv);
     memset(rhs, 0, sizeof(double) * nv);  /* generalised force on the virtual DoFs */
+    memset(K->Kv, 0, sizeof(double) * nv * nv);
     double F[3], dFz[9], dFv[9], Ft[3], zd[3], Kz[9], Dz[9];
     /* components on the same coordinate (a spring and its damper) are adjacent: their rate is
        computed once and their summed force is applied through one Jacobian product */
@@ -655,28 +694,42 @@ static void finish(Kernel *K, double *buf, const double *dq) {
         const int *mr = K->masses + m * MW;
         for (int k = 0; k < mr[1]; k++) vkin += 0.5 * P[mr[5]] * v[mr[0] + k] * v[mr[0] + k];
     }
-    /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v) */
-    if (nv > 0) {
-        const double h = K->h;
-        for (int m = 0; m < L[L_NMASS]; m++) {
-            const int *mr = K->masses + m * MW;
-            const double mass = P[mr[5]];
-            for (int k = 0; k < mr[1]; k++) A[(mr[0] + k) * nv + mr[0] + k] += mass;
-        }
-        for (int i = 0; i < nv; i++) rhs[i] *= h;
-        if (!chol_solve(A, rhs, nv)) {
-            /* not positive definite: fall back to explicit Euler on the masses */
-            for (int m = 0; m < L[L_NMASS]; m++) {
-                const int *mr = K->masses + m * MW;
-                for (int k = 0; k < mr[1]; k++) rhs[mr[0] + k] /= (P[mr[5]] > 0 ? P[mr[5]] : 1.0);
-            }
-        }
-        for (int i = 0; i < nv; i++) { v[i] += rhs[i]; x[i] += h * v[i]; }
-    }
     E[E_STORED] = stored;
     E[E_VKIN] = vkin;
     E[E_PDISS] = pdiss;
     E[E_DISS] += pdiss * K->h;
+    /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v) */
+    if (nv > 0) {
+        const double h = K->h;
+        double *mv = K->mv;
+        for (int m = 0; m < L[L_NMASS]; m++) {
+            const int *mr = K->masses + m * MW;
+            for (int k = 0; k < mr[1]; k++) mv[mr[0] + k] = P[mr[5]];
+        }
+        /* the tick resolves the virtual motion when omega h <= 2 (h^2 g_i <= 4) */
+        stability_bounds(K, A, h, nv);
+        for (int i = 0; i < nv; i++)
+            if (!(h * h * K->g[i] <= 4.0)) return report_unstable(K, A, rhs, nv);
+        for (int i = 0; i < nv; i++) A[i * nv + i] += mv[i];
+        for (int i = 0; i < nv; i++) rhs[i] *= h;
+        if (!chol_solve(A, rhs, nv)) {
+            /* not positive definite (a negative tangent stiffness): explicit (symplectic) Euler on
+               the masses, stable only when h d_i <= 2 as well */
+            for (int i = 0; i < nv; i++)
+                if (!(h * K->d[i] <= 2.0)) return report_unstable(K, A, rhs, nv);
+            for (int i = 0; i < nv; i++) rhs[i] /= mv[i] > 0 ? mv[i] : 1.0;
+        }
+        for (int i = 0; i < nv; i++) {  /* never a non-finite state: the step is refused instead */
+            const double vn = v[i] + rhs[i];
+            if (!isfinite(vn) || !isfinite(x[i] + h * vn)) {
+                report_unstable(K, A, rhs, nv);
+                rhs[i] = INFINITY;
+                return 1;
+            }
+        }
+        for (int i = 0; i < nv; i++) { v[i] += rhs[i]; x[i] += h * v[i]; }
+    }
+    return 0;
 }
 
 /* ------------------------------------------------------------------ Python methods */
@@ -729,9 +782,10 @@ static int kinematics_finite(const Kernel *K) {
     return ok;
 }
 
-/* step(buf, t, dq) -> fired switch index, -1 after computing torques, or -2 when t, dq or the
+/* step(buf, t, dq) -> fired switch index, -1 after computing torques, -2 when t, dq or the
  * robot kinematics (from q) cannot be used as they are (not finite, dq not nq float64 values):
- * then the context is untouched */
+ * then the context is untouched, or -3 when the virtual step is beyond what the control period
+ * can integrate (the masses are not advanced; see finish) */
 static PyObject *Kernel_step(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 3) { PyErr_SetString(PyExc_TypeError, "step(buf, t, dq)"); return NULL; }
     const double t = PyFloat_AsDouble(args[1]);
@@ -755,10 +809,10 @@ static PyObject *Kernel_step(Kernel *K, PyObject *const *args, Py_ssize_t nargs)
     const double *dq = (const double *)dv.buf;
     buf[K->layout[L_T]] = t;
     eval_nodes(K, buf, dq);
-    const int s = fired_switch(K, buf);
+    int s = fired_switch(K, buf);
     if (s < 0) {
-        finish(K, buf, dq);
-        buf[K->layout[L_TLAST]] = t;
+        if (finish(K, buf, dq)) s = -3;  /* beyond the integrable: the caller raises */
+        else buf[K->layout[L_TLAST]] = t;
     }
     PyBuffer_Release(&bv); PyBuffer_Release(&dv);
     return PyLong_FromLong(s);
@@ -774,16 +828,17 @@ static PyObject *Kernel_evaluate(Kernel *K, PyObject *const *args, Py_ssize_t na
     Py_RETURN_NONE;
 }
 
-/* finish(buf, dq): forces, torques, outputs and the virtual DoF update for this tick */
+/* finish(buf, dq) -> 0, or 1 when the virtual step is beyond the integrable (not taken): forces,
+ * torques, outputs and the virtual DoF update for this tick */
 static PyObject *Kernel_finish(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2) { PyErr_SetString(PyExc_TypeError, "finish(buf, dq)"); return NULL; }
     Views vw;
     if (get_views(K, args[0], args[1], &vw) < 0) return NULL;
     double *buf = (double *)vw.buf.buf;
-    finish(K, buf, (const double *)vw.dq.buf);
-    buf[K->layout[L_TLAST]] = buf[K->layout[L_T]];
+    const int bad = finish(K, buf, (const double *)vw.dq.buf);
+    if (!bad) buf[K->layout[L_TLAST]] = buf[K->layout[L_T]];
     release(&vw);
-    Py_RETURN_NONE;
+    return PyLong_FromLong(bad);
 }
 
 /* stored_energy(buf) at the current node values */
@@ -840,7 +895,7 @@ static PyMethodDef Kernel_methods[] = {
     {"step", (PyCFunction)(void (*)(void))Kernel_step, METH_FASTCALL,
      "step(buf, t, dq) -> switch index, -1, or -2 for an input it cannot use"},
     {"evaluate", (PyCFunction)(void (*)(void))Kernel_evaluate, METH_FASTCALL, "evaluate(buf, dq)"},
-    {"finish", (PyCFunction)(void (*)(void))Kernel_finish, METH_FASTCALL, "finish(buf, dq)"},
+    {"finish", (PyCFunction)(void (*)(void))Kernel_finish, METH_FASTCALL, "finish(buf, dq) -> 0, or 1 if unstable"},
     {"stored_energy", (PyCFunction)(void (*)(void))Kernel_stored_energy, METH_FASTCALL, "stored_energy(buf)"},
     {NULL, NULL, 0, NULL},
 };

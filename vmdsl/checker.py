@@ -46,6 +46,11 @@ IN_TEMPLATE = (n.PointDecl, n.MassDecl, n.ComponentDecl, n.LetDecl, n.UseDecl, n
 # unused templates' checks included.
 MAX_TEMPLATE_DECLARATIONS = 2000  # statements expanded from template bodies
 MAX_TEMPLATE_DEPTH = 16  # nested uses
+# The control tick resolves a virtual mass's motion up to omega h = 2 (docs/semantics.md,
+# "Stability"); the runtime refuses a step beyond it (vmdsl.runtime.UnstableError), and check
+# warns (W102) where the springs on a mass exceed it with the parameters' defaults.
+OMEGA_H_LIMIT = 2.0
+DEFAULT_CONTROL_RATE = 1000.0  # [Hz] without a robot, as vmdsl.compile
 
 
 
@@ -1100,6 +1105,49 @@ class Checker:
                     self.error("E503", f"ref '{name}' has no binding in mode '{m.name}' and no default",
                                m.name_span, hint=f"add '{name} = <point>' to mode '{m.name}'")
             mech.modes[m.name] = ir.ModeDef(m.name, m is initial[0], bindings, toggles, m.span)
+        self.check_ref_cycles()
+
+    def refs_in(self, e: ir.E, seen: set) -> set[str]:
+        """The refs an expression depends on, through named points."""
+        out = set()
+        for sub in ir.walk(e):
+            if isinstance(sub, ir.PointRef) and sub.name not in seen:
+                seen.add(sub.name)
+                if sub.name in self.mech.refs:
+                    out.add(sub.name)
+                elif sub.name in self.mech.points:
+                    out |= self.refs_in(self.mech.points[sub.name].expr, seen)
+        return out
+
+    def check_ref_cycles(self) -> None:
+        """E207 for refs bound, in any mode or by their default, to points that depend on
+        themselves (``r = r``, or ``r = s`` in one mode and ``s = r`` in another): a ref's
+        value is computed from every binding it can take."""
+        edges: dict[str, list[tuple[str, ir.E]]] = {}
+        for name, ref in self.mech.refs.items():
+            values = [ref.default] if ref.default is not None else []
+            values += [m.bindings[name] for m in self.mech.modes.values() if name in m.bindings]
+            edges[name] = [(other, value) for value in values for other in sorted(self.refs_in(value, set()))]
+        reported: set[frozenset] = set()
+        for start in self.mech.refs:
+            path = self.ref_path(start, start, edges, [])
+            if path is None or frozenset(n for n, _ in path) in reported:
+                continue
+            reported.add(frozenset(n for n, _ in path))
+            chain = " -> ".join([start] + [n for n, _ in path])
+            self.error("E207", f"cyclic definition: {chain}", path[0][1].span,
+                       hint="a ref is bound to a point; that point must not depend on the ref itself")
+
+    def ref_path(self, start: str, here: str, edges, path: list) -> list | None:
+        """The edges from ``here`` back to ``start``, or None."""
+        for other, value in edges.get(here, ()):
+            if other == start:
+                return path + [(other, value)]
+            if other not in (n for n, _ in path):
+                found = self.ref_path(start, other, edges, path + [(other, value)])
+                if found is not None:
+                    return found
+        return None
 
     def component_name(self, name: str, span: Span) -> str | None:
         sym = self.lookup(name.split(".")[0], self.globals)
@@ -1276,6 +1324,12 @@ class Checker:
         for name, m in self.mech.masses.items():
             if name not in connected:
                 self.error("W100", f"mass '{name}' is not connected to any component; it will not move", m.span)
+        self.warn_stiffness()
+
+    def warn_stiffness(self) -> None:
+        self.mech.robot = self.robot
+        for d in stiffness_warnings(self.mech, rate=control_rate(self.mech)):
+            self.error(d.code, d.message, d.span, hint=d.hint)
 
     # ------------------------------------------------------------ expressions
 
@@ -1361,23 +1415,7 @@ class Checker:
     def default_value(self, e: ir.E):
         """The value of a constant, or of a parameter-level expression with every param at its
         default; None when it cannot be known when checking (frames, points, robot state)."""
-        if isinstance(e, ir.Const):
-            return e.value
-        if e.var != Var.PARAM or e.type.kind not in (SCALAR, VECTOR):
-            return None
-        params = self.mech.params
-
-        class Defaults(ConstEnv):
-            def param(self, name):
-                if name not in params:
-                    return super().param(name)
-                return lambda: params[name].default
-
-        try:
-            value = compile_expr(e, Defaults())()
-        except (EvalError, ArithmeticError, ValueError, TypeError, KeyError):
-            return None
-        return tuple(float(v) for v in value) if e.type.kind == VECTOR else float(value)
+        return param_value(self.mech, e)
 
     def fold(self, e: ir.Op) -> ir.E:
         if e.var != Var.CONST or e.type.kind not in (SCALAR, VECTOR, BOOL):
@@ -2012,6 +2050,94 @@ class Checker:
                 self.error("E303", "a frame rotation must not depend on the robot state", src.value.span)
                 return self.err(node.span)
         return ir.Op(T_TRANSFORM, max(a.var for a in args), node.span, "rpy", tuple(args))
+
+
+# ---------------------------------------------------------------- values with parameters
+
+
+def param_value(mech: ir.Mechanism, e: ir.E, values: dict | None = None):
+    """The value of a constant or parameter-level expression, with the params at ``values``
+    (SI, from vmdsl.overrides.resolve_params) or their defaults; None when it cannot be known
+    when checking (frames, points, robot state) or cannot be computed."""
+    if isinstance(e, ir.Const):
+        return e.value
+    if e.var > Var.PARAM or e.type.kind not in (SCALAR, VECTOR):
+        return None
+    params, chosen = mech.params, values or {}
+
+    class Values(ConstEnv):
+        def param(self, name):
+            if name not in params:
+                return super().param(name)
+            return lambda: chosen.get(name, params[name].default)
+
+    try:
+        value = compile_expr(e, Values())()
+    except (EvalError, ArithmeticError, ValueError, TypeError, KeyError):
+        return None
+    return tuple(float(v) for v in value) if e.type.kind == VECTOR else float(value)
+
+
+def control_rate(mech: ir.Mechanism) -> float:
+    """The control rate [Hz] of the mechanism's robot profile, or vmdsl.compile's default."""
+    if mech.robot is None or mech.robot.profile is None:
+        return DEFAULT_CONTROL_RATE
+    from .robots import load_profile
+
+    try:
+        return load_profile(mech.robot.target).control_rate
+    except ProfileError:
+        return DEFAULT_CONTROL_RATE
+
+
+def _masses_moved_by(mech: ir.Mechanism, e: ir.E, seen: set) -> set[str]:
+    """The virtual masses whose position an expression depends on (through named points)."""
+    out = set()
+    for sub in ir.walk(e):
+        if isinstance(sub, ir.PointRef) and sub.name not in seen:
+            seen.add(sub.name)
+            if sub.name in mech.masses:
+                out.add(sub.name)
+            elif sub.name in mech.points:
+                out |= _masses_moved_by(mech, mech.points[sub.name].expr, seen)
+    return out
+
+
+def stiffness_warnings(mech: ir.Mechanism, values: dict | None = None,
+                       rate: float = DEFAULT_CONTROL_RATE) -> list[Diagnostic]:
+    """W102 where the springs on a virtual mass (their stiffness k summed: a tanh spring's
+    tangent stiffness at zero extension, a follower's k or m/tau^2) give a stiffness/mass ratio
+    above (OMEGA_H_LIMIT * rate)^2 [1/s^2], with the params at ``values`` or their defaults.
+    Coordinates that are lengths only; the runtime test (vmdsl.runtime.UnstableError) covers
+    every coordinate exactly. rate: the control rate [Hz]."""
+    limit = (OMEGA_H_LIMIT * rate) ** 2
+    held: dict[str, list[tuple[float, ir.ComponentDef]]] = {}
+    for comp in mech.components.values():
+        if comp.coord.type.dim != LENGTH:
+            continue
+        first = mech.masses.get(comp.ends[0]) if comp.spec.first_end_mass and comp.ends else None
+        laws = comp.spec.lower(comp.args, comp.coord, first.mass if first else None)
+        ks = [param_value(mech, law.params["k"], values) for law in laws if "k" in law.params]
+        k = max((max(abs(x) for x in (v if isinstance(v, tuple) else (v,))) for v in ks if v is not None),
+                default=0.0)
+        if k > 0:
+            for name in _masses_moved_by(mech, comp.coord, set()):
+                held.setdefault(name, []).append((k, comp))
+    out = []
+    for name, springs in held.items():
+        mass = param_value(mech, mech.masses[name].mass, values)
+        total = sum(k for k, _ in springs)
+        if not isinstance(mass, float) or mass <= 0 or total / mass <= limit:
+            continue
+        k, comp = max(springs, key=lambda item: item[0])
+        others = f" (with {len(springs) - 1} more, {total:g} N/m in all)" if len(springs) > 1 else ""
+        out.append(Diagnostic(
+            "W102", f"{comp.category} '{comp.name}' holds mass '{name}' ({mass:g} kg) with {k:g} N/m{others}: "
+            f"stiffness/mass {total / mass:.3g} 1/s^2 is above {limit:.3g} 1/s^2, what a {rate:g} Hz control "
+            f"rate can integrate (omega h = {math.sqrt(total / mass) / rate:.3g} > {OMEGA_H_LIMIT:g})", comp.span,
+            hint="simulate and run stop at the first tick with an 'unstable' fault: soften the spring, give the "
+            "mass more inertia, or raise the control rate"))
+    return out
 
 
 # ---------------------------------------------------------------- entry points

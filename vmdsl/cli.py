@@ -27,7 +27,7 @@ def _color(stream) -> bool:
 
 
 def cmd_check(args) -> int:
-    from .checker import check
+    from .checker import check, control_rate, stiffness_warnings
     from .diagnostics import render_all
     from .overrides import resolve_params
 
@@ -36,8 +36,11 @@ def cmd_check(args) -> int:
         result = check(f, robot=args.robot)
         diagnostics += result.diagnostics
         if result.mechanism is not None and (args.params or args.set) and result.ok:
-            _, extra = resolve_params(result.mechanism, args.params, args.set)
+            values, extra = resolve_params(result.mechanism, args.params, args.set)
             diagnostics += extra
+            if not any(d.severity == "error" for d in extra):  # W102 with these values, not the defaults
+                diagnostics = [d for d in diagnostics if not (d.code == "W102" and d in result.diagnostics)]
+                diagnostics += stiffness_warnings(result.mechanism, values, control_rate(result.mechanism))
     if not args.warnings:
         diagnostics = [d for d in diagnostics if d.severity == "error"]
     errors = sum(d.severity == "error" for d in diagnostics)

@@ -79,6 +79,7 @@ CODES: dict[str, tuple[str, str]] = {
     # warnings
     "W100": ("unused", "a declared parameter, point or mass that nothing uses"),
     "W101": ("no-effect", "a component whose two ends are the same point, so it never acts"),
+    "W102": ("too-stiff-for-rate", "springs on a virtual mass stiffer than the control rate can integrate"),
 }
 
 

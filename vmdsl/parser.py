@@ -237,7 +237,7 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
     before = source.text[:start].rstrip(" \t")
     if tok.type == "NAME" and (("UNIT" in expected and before[-1:] in (")", "[")) or before[-1:].isdigit()) \
             and str(tok) not in _WORDS and str(tok) not in STATEMENT_KEYWORDS:
-        word = re.match(r"[A-Za-z][A-Za-z0-9_]*(?:[*/^][A-Za-z0-9_-]+)*", source.text[start:]).group(0)
+        word = re.match(r"[A-Za-z_][A-Za-z0-9_]*(?:[*/^][A-Za-z0-9_-]+)*", source.text[start:]).group(0)
         close = _suggest_unit(word)
         return Diagnostic("E103", f"unknown unit '{word}'", source.span(start, start + len(word)),
                           hint=(close + " " if close else "") + "units: " + " ".join(UNITS) +

@@ -39,6 +39,20 @@ class StateError(ValueError):
         super().__init__(f"{argument} must be {expected}; got {got}")
 
 
+class UnstableError(FloatingPointError):
+    """The virtual masses cannot be integrated at the control rate (docs/semantics.md,
+    "Stability"): a stiffness/mass ratio above 4/h^2 (omega h > 2), a damping/mass ratio above
+    2/h where the step is explicit, or a state that would not be finite. The masses were not
+    advanced. mass: its name; ratio [1/s^2 or 1/s] and limit: the bound that failed; kind:
+    "stiffness", "damping" or "non_finite"; t [s]."""
+
+    reason = "unstable"
+
+    def __init__(self, message: str, *, mass: str, kind: str, ratio: float, limit: float, t: float):
+        super().__init__(message)
+        self.mass, self.kind, self.ratio, self.limit, self.t = mass, kind, ratio, limit, t
+
+
 def _shown(x) -> str:
     """What an input was, in words: 'an int64 array of shape (9,)', 'a list of 6 values'."""
     if isinstance(x, np.ndarray):
@@ -339,6 +353,8 @@ class Mechanism:
             return ctx.buf[self._tau]
         if k == -2:  # an input the kernel cannot use as it is: convert it, or say why not
             return self._step_checked(ctx, t, q, dq)
+        if k == -3:
+            raise self._unstable(ctx, t)
         self._switch(ctx, k, t, dq)
         return ctx.buf[self._tau]
 
@@ -355,6 +371,8 @@ class Mechanism:
         k = self._kstep(ctx.buf, t, dq)
         if k == -2:  # finite inputs, and still non-finite kinematics
             raise StateError("q", "joint positions with finite kinematics", f"non-finite Jacobians at q = {q}")
+        if k == -3:
+            raise self._unstable(ctx, t)
         if k >= 0:
             self._switch(ctx, k, t, dq)
         return ctx.buf[self._tau]
@@ -396,7 +414,39 @@ class Mechanism:
         after = self.kernel.stored_energy(buf)
         buf[lay["energy"] + ENERGY_FIELDS.index("injected")] += after - before
         ctx.events.append(SwitchEvent(t, sw.text, sw.source, sw.target, guards, after - before, k))
-        self.kernel.finish(buf, dq)
+        if self.kernel.finish(buf, dq):
+            raise self._unstable(ctx, t)
+
+    def _unstable(self, ctx: Context, t: float) -> UnstableError:
+        """The fault of a refused virtual step, from the bounds the kernel left in the context:
+        per virtual DoF, g (squared angular frequency bound [1/s^2]) in the rhs block and d
+        (damping rate bound [1/s]) in the first row of the matrix block."""
+        lay, h, nv = self.lay, self.control_period, self.program.nv
+        g = ctx.buf[lay["b"]:lay["b"] + nv]
+        d = ctx.buf[lay["A"]:lay["A"] + nv]
+        names = list(self.mech.masses)
+        owner = [names[i] for i, row in enumerate(self.program.masses) for _ in range(row[1])]
+        rate = 1.0 / h
+        if not np.all(np.isfinite(g)):
+            i = int(np.flatnonzero(~np.isfinite(g))[0])
+            return UnstableError(f"unstable: the state of virtual mass '{owner[i]}' would not be finite at "
+                                 f"t = {t:.3f} s", mass=owner[i], kind="non_finite", ratio=math.inf,
+                                 limit=0.0, t=t)
+        i = int(np.argmax(g * h * h))
+        if g[i] * h * h > 4.0:
+            limit = 4.0 / (h * h)
+            return UnstableError(
+                f"unstable: virtual mass '{owner[i]}' at t = {t:.3f} s: stiffness/mass {g[i]:.3g} 1/s^2 "
+                f"(omega h = {math.sqrt(g[i]) * h:.3g}) is above {limit:.3g} 1/s^2 (omega h = 2), what the "
+                f"{rate:g} Hz control rate can integrate; soften the springs on it, give it more mass, or "
+                f"raise the control rate", mass=owner[i], kind="stiffness", ratio=float(g[i]), limit=limit, t=t)
+        i = int(np.argmax(d))
+        limit = 2.0 / h
+        return UnstableError(
+            f"unstable: virtual mass '{owner[i]}' at t = {t:.3f} s: damping/mass {d[i]:.3g} 1/s is above "
+            f"{limit:.3g} 1/s, what the {rate:g} Hz control rate can integrate explicitly (a negative tangent "
+            f"stiffness made the implicit step unsolvable)", mass=owner[i], kind="damping", ratio=float(d[i]),
+            limit=limit, t=t)
 
     def _enter_mode(self, ctx: Context, mode: int) -> None:
         mdef = self.mech.modes[self.program.mode_names[mode]]

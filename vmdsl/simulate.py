@@ -208,7 +208,8 @@ def _simulate_plant(mech, scene, duration, seed, stream, live) -> SimResult:
 
         if not isinstance(exc, (ParameterError, FloatingPointError, ValueError)):
             raise
-        status, reason, message = "fault", "controller_error", f"stopped at t = {k * dt:.3f} s: {exc}"
+        reason = getattr(exc, "reason", "controller_error")  # UnstableError: "unstable"
+        status, message = "fault", f"stopped at t = {k * dt:.3f} s: {exc}"
     finally:
         log.n = k + 1  # rows 0..k are filled, also when the plant stopped at tick k
         bar.close()
@@ -270,7 +271,12 @@ def _simulate_virtual(mech, duration, stream) -> SimResult:
         row[s_x] = ctx.x_virtual
         row[s_v] = ctx.v_virtual
         if k < n:
-            mech.step(ctx, t, None, None)
+            try:
+                mech.step(ctx, t, None, None)
+            except FloatingPointError as exc:  # vmdsl.runtime.UnstableError: the integration cannot go on
+                status, reason, message = "fault", getattr(exc, "reason", "non_finite"), str(exc)
+                mech.write_log(ctx, row, sl)
+                break
         else:
             mech.kernel.evaluate(ctx.buf, mech._no_dq)
         mech.write_log(ctx, row, sl)
@@ -281,6 +287,8 @@ def _simulate_virtual(mech, duration, stream) -> SimResult:
             bar.update(t, f"mode {ctx.mode}")
     bar.close()
     log.events.extend(ev.to_dict() for ev in ctx.events)
+    if status != "completed":
+        log.events.append({"t": k * dt, "kind": "fault", "reason": reason, "message": message})
     return SimResult(status, reason, message, log, k * dt, time.perf_counter() - wall0)
 
 
