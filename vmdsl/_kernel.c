@@ -63,8 +63,7 @@ typedef struct {
     double *J;         /* pinocchio data.J, 6 x nq, column-major */
     double **host_R;   /* per host: rotation, 3x3 column-major */
     double **host_t;   /* per host: translation */
-    double *Kv;        /* scratch: the virtual block of the tangent stiffness K, nv x nv */
-    double *mv, *g, *d; /* scratch per virtual DoF: its mass, stability bounds (stability_bounds) */
+    double *g, *d;     /* scratch per virtual DoF i: sum_j |K_ij| and sum_j |D_ij| (report_unstable) */
     PyObject *keep;    /* the numpy views above, kept alive */
 } Kernel;
 
@@ -102,7 +101,7 @@ static void Kernel_dealloc(Kernel *self) {
     PyMem_Free(self->nodes); PyMem_Free(self->laws); PyMem_Free(self->masses);
     PyMem_Free(self->sw); PyMem_Free(self->comps); PyMem_Free(self->select); PyMem_Free(self->support);
     PyMem_Free(self->host_R); PyMem_Free(self->host_t);
-    PyMem_Free(self->Kv); PyMem_Free(self->mv); PyMem_Free(self->g); PyMem_Free(self->d);
+    PyMem_Free(self->g); PyMem_Free(self->d);
     Py_XDECREF(self->keep);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -187,11 +186,9 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds) {
         if (!self->host_R[k] || !self->host_t[k]) return -1;
     }
     const int nv = L[L_NV] > 0 ? L[L_NV] : 1;
-    self->Kv = PyMem_Malloc(sizeof(double) * nv * nv);
-    self->mv = PyMem_Malloc(sizeof(double) * nv);
     self->g = PyMem_Malloc(sizeof(double) * nv);
     self->d = PyMem_Malloc(sizeof(double) * nv);
-    if (!self->Kv || !self->mv || !self->g || !self->d) { PyErr_NoMemory(); return -1; }
+    if (!self->g || !self->d) { PyErr_NoMemory(); return -1; }
     self->keep = Py_BuildValue("(OOO)", J, hR, ht);
     return self->keep ? 0 : -1;
 }
@@ -540,8 +537,8 @@ static int chol_solve(double *A, double *b, int n) {
 
 /* Apply the summed law force F (and its stiffness Kz, damping Dz) on one coordinate: tau and the
  * virtual generalised force get -Jz^T F, the virtual block of the implicit matrix
- * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side); Jv^T Kz Jv is
- * also summed into K->Kv for the stability test. */
+ * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side); the absolute
+ * values of both go into the row sums K->g and K->d for the stability test. */
 static void apply_coordinate(const Kernel *K, const int *nd, const double *Jz, const double *F, const double *Kz,
                              const double *Dz, double *tau, double *rhs, double *A, const double *v) {
     const int *L = K->layout;
@@ -581,33 +578,27 @@ static void apply_coordinate(const Kernel *K, const int *nd, const double *Jz, c
             }
             if (kij == 0.0 && dij == 0.0) continue;
             A[i * nv + cj - nq] += h * dij + h * h * kij;
-            K->Kv[i * nv + cj - nq] += kij;
+            K->g[i] += fabs(kij);
+            K->d[i] += fabs(dij);
             rhs[i] -= h * kij * v[cj - nq];  /* the -h K v term */
         }
     }
 }
 
-/* Stability bounds of the virtual step (docs/semantics.md, "Stability"), with m_i the mass of
- * virtual DoF i: g_i = sum_j |K_ij| / sqrt(m_i m_j) bounds the squared angular frequencies of the
- * virtual block (Gershgorin), d_i = sum_j |D_ij| / sqrt(m_i m_j) its damping rates. A holds
- * h D + h^2 K on entry; g and d go to K->g and K->d. */
-static void stability_bounds(const Kernel *K, const double *A, double h, int nv) {
-    const double *Kv = K->Kv, *mv = K->mv;
-    for (int i = 0; i < nv; i++) {
-        double g = 0.0, d = 0.0;
-        for (int j = 0; j < nv; j++) {
-            const double w = 1.0 / sqrt(mv[i] * mv[j]);
-            g += fabs(Kv[i * nv + j]) * w;
-            d += fabs(A[i * nv + j] / h - h * Kv[i * nv + j]) * w;
+/* Stability bounds of the virtual step (docs/semantics.md, "Stability"): with the mass m_i of
+ * virtual DoF i, g_i = sum_j |K_ij| / m_i bounds the squared angular frequencies of the virtual
+ * block and d_i = sum_j |D_ij| / m_i its damping rates (Gershgorin on M^-1 K and M^-1 D; the
+ * sums are of the absolute contributions, a bound of the sums' absolute values). After a
+ * refused step they go into the context: rhs <- g_i, the first row of A <- d_i. Returns 1. */
+static int report_unstable(const Kernel *K, const double *P, double *A, double *rhs) {
+    for (int m = 0; m < K->layout[L_NMASS]; m++) {
+        const int *mr = K->masses + m * MW;
+        for (int k = 0; k < mr[1]; k++) {
+            const int i = mr[0] + k;
+            rhs[i] = K->g[i] / P[mr[5]];
+            A[i] = K->d[i] / P[mr[5]];
         }
-        K->g[i] = g;
-        K->d[i] = d;
     }
-}
-
-/* The bounds into the context after a failed step: rhs <- g, the first row of A <- d. 1. */
-static int report_unstable(const Kernel *K, double *A, double *rhs, int nv) {
-    for (int i = 0; i < nv; i++) { rhs[i] = K->g[i]; A[i] = K->d[i]; }
     return 1;
 }
 
@@ -624,7 +615,8 @@ static int finish(Kernel *K, double *buf, const double *dq) {
     memset(tau, 0, sizeof(double) * nq);
     memset(A, 0, sizeof(double) * nv * nv);
     memset(rhs, 0, sizeof(double) * nv);  /* generalised force on the virtual DoFs */
-    memset(K->Kv, 0, sizeof(double) * nv * nv);
+    memset(K->g, 0, sizeof(double) * nv);
+    memset(K->d, 0, sizeof(double) * nv);
     double F[3], dFz[9], dFv[9], Ft[3], zd[3], Kz[9], Dz[9];
     /* components on the same coordinate (a spring and its damper) are adjacent: their rate is
        computed once and their summed force is applied through one Jacobian product */
@@ -701,28 +693,35 @@ static int finish(Kernel *K, double *buf, const double *dq) {
     /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v) */
     if (nv > 0) {
         const double h = K->h;
-        double *mv = K->mv;
+        int beyond = 0;  /* the tick resolves the virtual motion when omega h <= 2 (h^2 g_i <= 4) */
         for (int m = 0; m < L[L_NMASS]; m++) {
             const int *mr = K->masses + m * MW;
-            for (int k = 0; k < mr[1]; k++) mv[mr[0] + k] = P[mr[5]];
+            const double mass = P[mr[5]], limit = 4.0 / (h * h) * mass;  /* g_i m_i <= 4 m_i / h^2 */
+            for (int k = 0; k < mr[1]; k++) {
+                const int i = mr[0] + k;
+                A[i * nv + i] += mass;
+                beyond |= !(K->g[i] <= limit);
+            }
         }
-        /* the tick resolves the virtual motion when omega h <= 2 (h^2 g_i <= 4) */
-        stability_bounds(K, A, h, nv);
-        for (int i = 0; i < nv; i++)
-            if (!(h * h * K->g[i] <= 4.0)) return report_unstable(K, A, rhs, nv);
-        for (int i = 0; i < nv; i++) A[i * nv + i] += mv[i];
+        if (beyond) return report_unstable(K, P, A, rhs);
         for (int i = 0; i < nv; i++) rhs[i] *= h;
         if (!chol_solve(A, rhs, nv)) {
             /* not positive definite (a negative tangent stiffness): explicit (symplectic) Euler on
                the masses, stable only when h d_i <= 2 as well */
-            for (int i = 0; i < nv; i++)
-                if (!(h * K->d[i] <= 2.0)) return report_unstable(K, A, rhs, nv);
-            for (int i = 0; i < nv; i++) rhs[i] /= mv[i] > 0 ? mv[i] : 1.0;
+            for (int m = 0; m < L[L_NMASS]; m++) {
+                const int *mr = K->masses + m * MW;
+                for (int k = 0; k < mr[1]; k++) beyond |= !(h * K->d[mr[0] + k] <= 2.0 * P[mr[5]]);
+            }
+            if (beyond) return report_unstable(K, P, A, rhs);
+            for (int m = 0; m < L[L_NMASS]; m++) {
+                const int *mr = K->masses + m * MW;
+                for (int k = 0; k < mr[1]; k++) rhs[mr[0] + k] /= (P[mr[5]] > 0 ? P[mr[5]] : 1.0);
+            }
         }
         for (int i = 0; i < nv; i++) {  /* never a non-finite state: the step is refused instead */
             const double vn = v[i] + rhs[i];
             if (!isfinite(vn) || !isfinite(x[i] + h * vn)) {
-                report_unstable(K, A, rhs, nv);
+                report_unstable(K, P, A, rhs);
                 rhs[i] = INFINITY;
                 return 1;
             }

@@ -419,8 +419,10 @@ class Mechanism:
 
     def _unstable(self, ctx: Context, t: float) -> UnstableError:
         """The fault of a refused virtual step, from the bounds the kernel left in the context:
-        per virtual DoF, g (squared angular frequency bound [1/s^2]) in the rhs block and d
-        (damping rate bound [1/s]) in the first row of the matrix block."""
+        per virtual DoF i, g_i = sum_j |K_ij| / m_i (a bound of the squared angular frequencies
+        [1/s^2]) in the rhs block and d_i = sum_j |D_ij| / m_i (of the damping rates [1/s]) in
+        the first row of the matrix block; an infinite g_i marks a state that would not be
+        finite."""
         lay, h, nv = self.lay, self.control_period, self.program.nv
         g = ctx.buf[lay["b"]:lay["b"] + nv]
         d = ctx.buf[lay["A"]:lay["A"] + nv]
