@@ -85,13 +85,9 @@ class Mutant:
 
 
 def _is_unit(word: str) -> bool:
-    from vmdsl.units import UnitError, parse_unit
+    from vmdsl.parser import _is_unit as is_unit
 
-    try:
-        parse_unit(word)
-        return True
-    except UnitError:
-        return False
+    return is_unit(word)
 
 
 def _number_edit(rng: random.Random, token: str) -> tuple[str, str]:

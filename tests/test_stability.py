@@ -6,13 +6,14 @@ limit; the bundled mechanisms are far below it in every parameter set."""
 
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import numpy as np
 import pytest
 
 import vmdsl
-from conftest import MECHANISMS
+from conftest import MECHANISMS, run_cli
 from vmdsl.checker import check, control_rate, stiffness_warnings
 from vmdsl.overrides import resolve_params
 from vmdsl.runtime import UnstableError
@@ -192,3 +193,15 @@ def test_bundled_mechanisms_are_within_the_limit(path, paramset):
         q = q0 + 0.15 * math.sin(phase) * np.array([0, 1, 0, -1, 0, 1, 0.5])
         dq = 0.15 * 2 * math.pi * math.cos(phase) * np.array([0, 1, 0, -1, 0, 1, 0.5])
         mech.step(ctx, t, q, dq)
+
+
+@pytest.mark.hardware
+@pytest.mark.skipif(not (importlib.util.find_spec("franky") and importlib.util.find_spec("franky_sim")),
+                    reason="needs franky-control and franky-sim (pip install -e '.[hardware]')")
+def test_the_hardware_loop_stops_on_an_unstable_mechanism(tmp_path):
+    """Through the real protocol (a franky-sim server): the loop's first step raises
+    UnstableError, so the robot is never driven and the run says why."""
+    r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--set", "kb=1e6N/m",
+                "--duration", "1s", "--out", str(tmp_path), "--no-record")
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "unstable: virtual mass 'pb'" in r.stderr, r.stderr
