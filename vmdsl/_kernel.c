@@ -9,7 +9,7 @@
  * Conventions (docs/semantics.md): generalised coordinates u = [q; x_virtual] (N = nq + nv);
  * a component on coordinate z with law force F (the force resisting extension) applies
  * -J_z^T F to u; tau is the robot part. Virtual DoFs are integrated with linearly implicit
- * Euler over one control period h.
+ * Euler over one control period h, refused (status -3) beyond omega h = 2.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -63,6 +63,7 @@ typedef struct {
     double *J;         /* pinocchio data.J, 6 x nq, column-major */
     double **host_R;   /* per host: rotation, 3x3 column-major */
     double **host_t;   /* per host: translation */
+    double *g, *d;     /* scratch per virtual DoF i: sum_j |K_ij| and sum_j |D_ij| (report_unstable) */
     PyObject *keep;    /* the numpy views above, kept alive */
 } Kernel;
 
@@ -100,6 +101,7 @@ static void Kernel_dealloc(Kernel *self) {
     PyMem_Free(self->nodes); PyMem_Free(self->laws); PyMem_Free(self->masses);
     PyMem_Free(self->sw); PyMem_Free(self->comps); PyMem_Free(self->select); PyMem_Free(self->support);
     PyMem_Free(self->host_R); PyMem_Free(self->host_t);
+    PyMem_Free(self->g); PyMem_Free(self->d);
     Py_XDECREF(self->keep);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -183,6 +185,10 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds) {
         Py_XDECREF(r); Py_XDECREF(t);
         if (!self->host_R[k] || !self->host_t[k]) return -1;
     }
+    const int nv = L[L_NV] > 0 ? L[L_NV] : 1;
+    self->g = PyMem_Malloc(sizeof(double) * nv);
+    self->d = PyMem_Malloc(sizeof(double) * nv);
+    if (!self->g || !self->d) { PyErr_NoMemory(); return -1; }
     self->keep = Py_BuildValue("(OOO)", J, hR, ht);
     return self->keep ? 0 : -1;
 }
@@ -531,7 +537,8 @@ static int chol_solve(double *A, double *b, int n) {
 
 /* Apply the summed law force F (and its stiffness Kz, damping Dz) on one coordinate: tau and the
  * virtual generalised force get -Jz^T F, the virtual block of the implicit matrix
- * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side). */
+ * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side); the absolute
+ * values of both go into the row sums K->g and K->d for the stability test. */
 static void apply_coordinate(const Kernel *K, const int *nd, const double *Jz, const double *F, const double *Kz,
                              const double *Dz, double *tau, double *rhs, double *A, const double *v) {
     const int *L = K->layout;
@@ -571,12 +578,34 @@ static void apply_coordinate(const Kernel *K, const int *nd, const double *Jz, c
             }
             if (kij == 0.0 && dij == 0.0) continue;
             A[i * nv + cj - nq] += h * dij + h * h * kij;
+            K->g[i] += fabs(kij);
+            K->d[i] += fabs(dij);
             rhs[i] -= h * kij * v[cj - nq];  /* the -h K v term */
         }
     }
 }
 
-static void finish(Kernel *K, double *buf, const double *dq) {
+/* Stability bounds of the virtual step (docs/semantics.md, "Stability"): with the mass m_i of
+ * virtual DoF i, g_i = sum_j |K_ij| / m_i bounds the squared angular frequencies of the virtual
+ * block and d_i = sum_j |D_ij| / m_i its damping rates (Gershgorin on M^-1 K and M^-1 D; the
+ * sums are of the absolute contributions, a bound of the sums' absolute values). After a
+ * refused step they go into the context: rhs <- g_i, the first row of A <- d_i. Returns 1. */
+static int report_unstable(const Kernel *K, const double *P, double *A, double *rhs) {
+    for (int m = 0; m < K->layout[L_NMASS]; m++) {
+        const int *mr = K->masses + m * MW;
+        for (int k = 0; k < mr[1]; k++) {
+            const int i = mr[0] + k;
+            rhs[i] = K->g[i] / P[mr[5]];
+            A[i] = K->d[i] / P[mr[5]];
+        }
+    }
+    return 1;
+}
+
+/* Forces, torques, outputs and the virtual step of one tick; 0, or 1 when the virtual step is
+ * beyond what the control period can integrate (the masses are then not advanced, and the rhs
+ * block holds the per-DoF bound g_i of unstable_virtual) */
+static int finish(Kernel *K, double *buf, const double *dq) {
     const int *L = K->layout;
     const int nq = L[L_NQ], nv = L[L_NV], N = nq + nv;
     const double *V = buf + L[L_VAL], *JB = buf + L[L_JAC], *P = buf + L[L_PARAMS], *en = buf + L[L_ENABLED];
@@ -586,6 +615,8 @@ static void finish(Kernel *K, double *buf, const double *dq) {
     memset(tau, 0, sizeof(double) * nq);
     memset(A, 0, sizeof(double) * nv * nv);
     memset(rhs, 0, sizeof(double) * nv);  /* generalised force on the virtual DoFs */
+    memset(K->g, 0, sizeof(double) * nv);
+    memset(K->d, 0, sizeof(double) * nv);
     double F[3], dFz[9], dFv[9], Ft[3], zd[3], Kz[9], Dz[9];
     /* components on the same coordinate (a spring and its damper) are adjacent: their rate is
        computed once and their summed force is applied through one Jacobian product */
@@ -655,28 +686,49 @@ static void finish(Kernel *K, double *buf, const double *dq) {
         const int *mr = K->masses + m * MW;
         for (int k = 0; k < mr[1]; k++) vkin += 0.5 * P[mr[5]] * v[mr[0] + k] * v[mr[0] + k];
     }
+    E[E_STORED] = stored;
+    E[E_VKIN] = vkin;
+    E[E_PDISS] = pdiss;
+    E[E_DISS] += pdiss * K->h;
     /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v) */
     if (nv > 0) {
         const double h = K->h;
+        int beyond = 0;  /* the tick resolves the virtual motion when omega h <= 2 (h^2 g_i <= 4) */
         for (int m = 0; m < L[L_NMASS]; m++) {
             const int *mr = K->masses + m * MW;
-            const double mass = P[mr[5]];
-            for (int k = 0; k < mr[1]; k++) A[(mr[0] + k) * nv + mr[0] + k] += mass;
+            const double mass = P[mr[5]], limit = 4.0 / (h * h) * mass;  /* g_i m_i <= 4 m_i / h^2 */
+            for (int k = 0; k < mr[1]; k++) {
+                const int i = mr[0] + k;
+                A[i * nv + i] += mass;
+                beyond |= !(K->g[i] <= limit);
+            }
         }
+        if (beyond) return report_unstable(K, P, A, rhs);
         for (int i = 0; i < nv; i++) rhs[i] *= h;
         if (!chol_solve(A, rhs, nv)) {
-            /* not positive definite: fall back to explicit Euler on the masses */
+            /* not positive definite (a negative tangent stiffness): explicit (symplectic) Euler on
+               the masses, stable only when h d_i <= 2 as well */
+            for (int m = 0; m < L[L_NMASS]; m++) {
+                const int *mr = K->masses + m * MW;
+                for (int k = 0; k < mr[1]; k++) beyond |= !(h * K->d[mr[0] + k] <= 2.0 * P[mr[5]]);
+            }
+            if (beyond) return report_unstable(K, P, A, rhs);
             for (int m = 0; m < L[L_NMASS]; m++) {
                 const int *mr = K->masses + m * MW;
                 for (int k = 0; k < mr[1]; k++) rhs[mr[0] + k] /= (P[mr[5]] > 0 ? P[mr[5]] : 1.0);
             }
         }
+        for (int i = 0; i < nv; i++) {  /* never a non-finite state: the step is refused instead */
+            const double vn = v[i] + rhs[i];
+            if (!isfinite(vn) || !isfinite(x[i] + h * vn)) {
+                report_unstable(K, P, A, rhs);
+                rhs[i] = INFINITY;
+                return 1;
+            }
+        }
         for (int i = 0; i < nv; i++) { v[i] += rhs[i]; x[i] += h * v[i]; }
     }
-    E[E_STORED] = stored;
-    E[E_VKIN] = vkin;
-    E[E_PDISS] = pdiss;
-    E[E_DISS] += pdiss * K->h;
+    return 0;
 }
 
 /* ------------------------------------------------------------------ Python methods */
@@ -701,23 +753,67 @@ static int get_views(Kernel *K, PyObject *b, PyObject *d, Views *vw) {
 
 static void release(Views *vw) { PyBuffer_Release(&vw->buf); PyBuffer_Release(&vw->dq); }
 
-/* step(buf, t, dq) -> fired switch index, or -1 after computing torques */
+/* A velocity argument the kernel can use as it is: a C-contiguous 1-D float64 buffer of exactly
+ * n finite values. 0 and the view (to release) when it is; -1 otherwise, with no view held and no
+ * Python error set (the caller says why, or converts). */
+static int state_view(PyObject *o, Py_ssize_t n, Py_buffer *view) {
+    if (PyObject_GetBuffer(o, view, PyBUF_FORMAT | PyBUF_C_CONTIGUOUS) < 0) { PyErr_Clear(); return -1; }
+    const char *f = view->format;
+    if (f && (f[0] == '<' || f[0] == '=' || f[0] == '@')) f++;  /* native little-endian doubles only */
+    int ok = view->ndim == 1 && view->itemsize == (Py_ssize_t)sizeof(double) && f && f[0] == 'd' && f[1] == 0
+             && view->shape[0] == n;
+    const double *x = (const double *)view->buf;
+    for (Py_ssize_t i = 0; ok && i < n; i++) ok = isfinite(x[i]);
+    if (!ok) { PyBuffer_Release(view); return -1; }
+    return 0;
+}
+
+/* 1 when the robot kinematics pinocchio wrote for this tick are finite (a NaN or inf in q shows
+ * up in the Jacobian and the placements); they are read in place, so this costs no copy */
+static int kinematics_finite(const Kernel *K) {
+    const int nq = K->layout[L_NQ], nhost = K->layout[L_NHOST];
+    int ok = 1;
+    for (int i = 0; i < 6 * nq; i++) ok &= isfinite(K->J[i]);
+    for (int k = 0; k < nhost; k++) {
+        for (int i = 0; i < 9; i++) ok &= isfinite(K->host_R[k][i]);
+        for (int i = 0; i < 3; i++) ok &= isfinite(K->host_t[k][i]);
+    }
+    return ok;
+}
+
+/* step(buf, t, dq) -> fired switch index, -1 after computing torques, -2 when t, dq or the
+ * robot kinematics (from q) cannot be used as they are (not finite, dq not nq float64 values):
+ * then the context is untouched, or -3 when the virtual step is beyond what the control period
+ * can integrate (the masses are not advanced; see finish) */
 static PyObject *Kernel_step(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 3) { PyErr_SetString(PyExc_TypeError, "step(buf, t, dq)"); return NULL; }
     const double t = PyFloat_AsDouble(args[1]);
-    if (t == -1.0 && PyErr_Occurred()) return NULL;
-    Views vw;
-    if (get_views(K, args[0], args[2], &vw) < 0) return NULL;
-    double *buf = (double *)vw.buf.buf;
-    const double *dq = (const double *)vw.dq.buf;
+    if (t == -1.0 && PyErr_Occurred()) { PyErr_Clear(); return PyLong_FromLong(-2); }
+    if (!isfinite(t)) return PyLong_FromLong(-2);
+    const Py_ssize_t nq = K->layout[L_NQ];
+    Py_buffer dv, bv;
+    if (nq > 0) {
+        if (state_view(args[2], nq, &dv) < 0) return PyLong_FromLong(-2);
+        if (!kinematics_finite(K)) { PyBuffer_Release(&dv); return PyLong_FromLong(-2); }
+    } else if (PyObject_GetBuffer(args[2], &dv, PyBUF_C_CONTIGUOUS) < 0) {
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[0], &bv, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) { PyBuffer_Release(&dv); return NULL; }
+    if (bv.len < (Py_ssize_t)(K->layout[L_SIZE] * sizeof(double))) {
+        PyBuffer_Release(&bv); PyBuffer_Release(&dv);
+        PyErr_SetString(PyExc_ValueError, "context buffer too small");
+        return NULL;
+    }
+    double *buf = (double *)bv.buf;
+    const double *dq = (const double *)dv.buf;
     buf[K->layout[L_T]] = t;
     eval_nodes(K, buf, dq);
-    const int s = fired_switch(K, buf);
+    int s = fired_switch(K, buf);
     if (s < 0) {
-        finish(K, buf, dq);
-        buf[K->layout[L_TLAST]] = t;
+        if (finish(K, buf, dq)) s = -3;  /* beyond the integrable: the caller raises */
+        else buf[K->layout[L_TLAST]] = t;
     }
-    release(&vw);
+    PyBuffer_Release(&bv); PyBuffer_Release(&dv);
     return PyLong_FromLong(s);
 }
 
@@ -731,16 +827,17 @@ static PyObject *Kernel_evaluate(Kernel *K, PyObject *const *args, Py_ssize_t na
     Py_RETURN_NONE;
 }
 
-/* finish(buf, dq): forces, torques, outputs and the virtual DoF update for this tick */
+/* finish(buf, dq) -> 0, or 1 when the virtual step is beyond the integrable (not taken): forces,
+ * torques, outputs and the virtual DoF update for this tick */
 static PyObject *Kernel_finish(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
     if (nargs != 2) { PyErr_SetString(PyExc_TypeError, "finish(buf, dq)"); return NULL; }
     Views vw;
     if (get_views(K, args[0], args[1], &vw) < 0) return NULL;
     double *buf = (double *)vw.buf.buf;
-    finish(K, buf, (const double *)vw.dq.buf);
-    buf[K->layout[L_TLAST]] = buf[K->layout[L_T]];
+    const int bad = finish(K, buf, (const double *)vw.dq.buf);
+    if (!bad) buf[K->layout[L_TLAST]] = buf[K->layout[L_T]];
     release(&vw);
-    Py_RETURN_NONE;
+    return PyLong_FromLong(bad);
 }
 
 /* stored_energy(buf) at the current node values */
@@ -794,9 +891,10 @@ static PyObject *kernel_law(PyObject *mod, PyObject *args) {
 }
 
 static PyMethodDef Kernel_methods[] = {
-    {"step", (PyCFunction)(void (*)(void))Kernel_step, METH_FASTCALL, "step(buf, t, dq) -> switch index or -1"},
+    {"step", (PyCFunction)(void (*)(void))Kernel_step, METH_FASTCALL,
+     "step(buf, t, dq) -> switch index, -1, or -2 for an input it cannot use"},
     {"evaluate", (PyCFunction)(void (*)(void))Kernel_evaluate, METH_FASTCALL, "evaluate(buf, dq)"},
-    {"finish", (PyCFunction)(void (*)(void))Kernel_finish, METH_FASTCALL, "finish(buf, dq)"},
+    {"finish", (PyCFunction)(void (*)(void))Kernel_finish, METH_FASTCALL, "finish(buf, dq) -> 0, or 1 if unstable"},
     {"stored_energy", (PyCFunction)(void (*)(void))Kernel_stored_energy, METH_FASTCALL, "stored_energy(buf)"},
     {NULL, NULL, 0, NULL},
 };
