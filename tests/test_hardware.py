@@ -170,6 +170,19 @@ class Raises(JointPD):
         return tau
 
 
+class GoesUnstable(JointPD):
+    """Raises the runtime's UnstableError after 5 ticks, as a mechanism beyond omega h = 2 does."""
+
+    def step(self, ctx, t, q, dq):
+        from vmdsl.runtime import UnstableError
+
+        tau = super().step(ctx, t, q, dq)
+        if ctx.ticks > 5:
+            raise UnstableError("mass 'm': stiffness/mass 5e6 1/s^2 above the limit 4e6 1/s^2",
+                                mass="m", kind="stiffness", ratio=5e6, limit=4e6, t=t)
+        return tau
+
+
 class Finished:
     """An on_finish hook that records its calls."""
 
@@ -277,6 +290,14 @@ def test_controller_exception_and_bad_shape(tmp_path):
     bad = ConstantTorque(np.zeros(6))
     result = run(bad, FakeRobot(), 1.0, tmp_path / "b")
     assert result.status == "refused" and result.reason == "controller_error"
+
+
+def test_an_unstable_mechanism_stops_the_robot(tmp_path):
+    result = run(GoesUnstable(PROFILE.q_start), FakeRobot(), 1.0, tmp_path)
+    assert (result.status, result.reason, result.exit_code) == ("stopped", "unstable", 30)
+    assert "stiffness/mass" in result.message and "\n" not in result.message
+    assert not (tmp_path / "traceback.txt").exists()  # a user's mechanism, not a vmdsl bug
+    assert len(RunLog.load(result.log_path)) == 6
 
 
 def test_bad_config_and_failing_hook(tmp_path):

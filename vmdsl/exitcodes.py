@@ -72,7 +72,7 @@ TABLE: tuple[ExitCode, ...] = (
              "the robot left torque control (reflex, user stop, watchdog)"),
     ExitCode(29, "reflex", "stopped", "simulate",
              "the simulated arm's reflex (contact or torque beyond the robot's thresholds)"),
-    ExitCode(30, "unstable", "stopped", "simulate",
+    ExitCode(30, "unstable", "stopped", "simulate, run",
              "the mechanism's virtual integration is numerically unstable"),
     ExitCode(31, "non_finite", "stopped", "simulate", "the simulated state became NaN/inf"),
     ExitCode(32, "bad_command", "stopped", "simulate", "a torque command to the plant is not finite"),

@@ -768,6 +768,8 @@ class _Runner:
     # -- faults and the end -------------------------------------------------------------
 
     def _controller_fault(self, exc: Exception, where: str) -> _Stop:
+        if getattr(exc, "reason", None) == "unstable":  # vmdsl.runtime.UnstableError: no traceback needed
+            return _Stop("unstable", f"{_first_line(exc)} {where}")
         path = self._write_traceback()
         return _Stop(
             "controller_error",
