@@ -7,6 +7,7 @@ checked with the ``rerun`` binary. ``-m slow`` adds the headless screenshot test
 
 from __future__ import annotations
 
+import inspect
 import shutil
 import socket
 import subprocess
@@ -19,6 +20,7 @@ import pytest
 
 from vmdsl.geometry import Shape
 from vmdsl.record import (
+    ENERGY_PANELS,
     Crossings,
     ElementSpec,
     LiveStream,
@@ -27,6 +29,7 @@ from vmdsl.record import (
     RecordError,
     ReplayError,
     decimation_indices,
+    energy_term_unit,
     entity_path,
     event_text,
     poincare_crossings,
@@ -34,6 +37,7 @@ from vmdsl.record import (
     rerun_binary,
     write_recording,
 )
+from vmdsl.record.blueprint import blueprint_part, default_blueprint
 from vmdsl.robots import load_profile
 from vmdsl.runlog import RunLog
 
@@ -85,7 +89,7 @@ def rock_chop_log(seconds: float = 4.0, rate: float = 1000.0, fault: bool = True
             groups[f"element/{e.name}/{qty}"] = 1
         if e.ends:
             groups[f"element/{e.name}/force_vec"] = 3
-    for term in ("stored", "virtual_kinetic", "robot_kinetic", "total"):
+    for term in ("stored", "virtual_kinetic", "dissipation_power", "robot_kinetic", "total"):
         groups[f"energy/{term}"] = 1
     log = RunLog(groups, capacity=max(n, 1), meta={"mechanism": "synthetic_rock_chop.vm",
                                                  "scene": "board_and_knife", "k1": 400.0})
@@ -164,6 +168,8 @@ def rock_chop_log(seconds: float = 4.0, rate: float = 1000.0, fault: bool = True
     log["energy/stored"][:] = stored
     log["energy/virtual_kinetic"][:] = kinetic_v
     log["energy/robot_kinetic"][:] = kinetic_r
+    log["energy/dissipation_power"][:] = sum(  # c * rate^2 of the dampers [W]
+        20.0 * log[f"element/{e.name}/rate"] ** 2 for e in layout.elements if e.category == "damper")
     log["energy/total"][:] = stored + kinetic_v + kinetic_r
     cut = mode < 0.5
     fz = np.where(cut, 8 + 6 * np.abs(np.sin(phase)), 1.0) + 0.2 * np.sin(37 * t)
@@ -318,6 +324,66 @@ def static_strings(path: Path, entity: str, component: str) -> list[str]:
             if name.endswith(component):
                 return batch.column(name).to_pylist()[0]
     raise AssertionError(f"no static {component} on {entity}")
+
+
+def blueprint_entities(path: Path) -> dict[str, dict]:
+    """entity -> {component: last value, "_column": arrow column} of the default blueprint
+    stored in the recording (views are ``/view/<id>``, the time panel ``/time_panel``)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    out: dict[str, dict] = {}
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        info = out.setdefault(str(chunk.entity_path), {})
+        for name in batch.schema.names:
+            if ":" in name:
+                info[name.split(":", 1)[1]] = batch.column(name).to_pylist()[-1]
+                info["_column:" + name.split(":", 1)[1]] = batch.column(name)
+    return out
+
+
+def blueprint_views(path: Path) -> dict[str, dict]:
+    """View name -> {"origin", "kind", "ranges": {timeline: (start kind, end kind)}}."""
+    entities = blueprint_entities(path)
+    views = {}
+    for entity, info in entities.items():
+        if "class_identifier" not in info:  # containers have names too
+            continue
+        ranges = {}
+        col = entities.get(entity + "/VisibleTimeRanges", {}).get("_column:ranges")
+        if col is not None:
+            items = col[len(col) - 1].values  # the last row's list of VisibleTimeRange
+            for i in range(len(items)):
+                ranges[items.field("timeline")[i].as_py()] = tuple(
+                    _union_kind(items.field("range").field(end), i) for end in ("start", "end"))
+        assert info["display_name"][0] not in views, f"two views named {info['display_name']}"
+        views[info["display_name"][0]] = {"origin": info["space_origin"][0],
+                                          "kind": info["class_identifier"][0], "ranges": ranges}
+    return views
+
+
+def _union_kind(union, i: int) -> str:
+    """Name of the variant (``Infinite``, ``CursorRelative``, ``Absolute``) of union row i."""
+    code = union.type_codes[i].as_py()
+    return union.type.field(union.type.type_codes.index(code)).name
+
+
+def section_points(path: Path) -> tuple[list[int], list[list]]:
+    """(sim_time [ns], positions) of each row of ``/poincare/section``."""
+    from rerun.chunk import RrdReader
+
+    times, points = [], []
+    for chunk in RrdReader(path).stream().filter(content="/poincare/section"):
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if chunk.is_static:
+            continue
+        tcol = next(n for n in names if n.endswith("sim_time"))
+        times += batch.column(tcol).cast("int64").to_pylist()
+        points += batch.column(next(n for n in names if n.endswith("Points2D:positions"))).to_pylist()
+    return times, points
 
 
 def text_rows(path: Path, entity: str) -> list[tuple[int, str, str]]:
@@ -554,6 +620,97 @@ def test_joint_transforms_match_rerun_urdf():
         assert np.allclose(ours_t, tr, atol=1e-6), joint.name
         same = np.minimum(np.abs(ours_q - qt).max(axis=1), np.abs(ours_q + qt).max(axis=1))
         assert np.all(same < 1e-6), joint.name
+
+
+def test_poincare_view_shows_every_crossing_whatever_the_cursor(run, recording):
+    log, _, _, _ = run
+    view = blueprint_views(recording)["Poincaré section (q, dq)"]
+    assert view["origin"] == "/poincare/section" and view["kind"] == "2D"
+    # The view's query spans all time on both timelines: a cursor at t = 0 (the replay opens
+    # there), before the first crossing, still shows every crossing.
+    assert view["ranges"] == {"sim_time": ("Infinite", "Infinite"),
+                              "cycle": ("Infinite", "Infinite")}
+    cross = poincare_crossings(log["t"], log["q"], log["dq"])  # what write_recording uses
+    times, points = section_points(recording)
+    assert len(cross) >= 3 and len(points) == len(cross)
+    assert all(len(p) == 1 for p in points)  # one crossing per row: rows never overlap
+    assert times == [round(t * 1e9) for t in cross.t]
+    expected = np.column_stack([cross.q[:, 1], cross.dq[:, 1]]).astype(np.float32)
+    assert np.allclose([p[0] for p in points], expected, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("term, unit", [
+    ("stored", "J"), ("virtual_kinetic", "J"), ("dissipated", "J"), ("injected", "J"),
+    ("robot_kinetic", "J"), ("total", "J"), ("dissipation_power", "W"), ("friction_power", "W"),
+])
+def test_energy_terms_take_their_unit_from_their_name(term, unit):
+    assert energy_term_unit(term) == unit
+
+
+def test_energy_and_power_in_separate_panels(run, recording):
+    log, _, _, _ = run
+    views = blueprint_views(recording)
+    panels = {title: entity for _, entity, title in ENERGY_PANELS}
+    assert panels == {"energy [J]": "/series/energy", "power [W]": "/series/power"}
+    for title, entity in panels.items():
+        assert views[title]["origin"] == entity and views[title]["kind"] == "TimeSeries"
+    assert static_strings(recording, "/series/energy", "SeriesLines:names") == [
+        "stored", "virtual_kinetic", "robot_kinetic", "total"]
+    assert static_strings(recording, "/series/power", "SeriesLines:names") == ["dissipation_power"]
+    rows = store_rows(read_store(recording))
+    assert rows["/series/power"]["rows"] == len(decimation_indices(log["t"], 250.0))
+
+
+def test_blueprint_without_power_terms_has_no_power_panel(tmp_path, run):
+    log, layout, _, _ = run
+    bp = default_blueprint(layout, energy_terms=["stored", "total"], has_cycles=False,
+                           has_crossings=False)
+    import rerun as rr
+
+    rec = rr.RecordingStream("vmdsl-test", recording_id="bp")
+    rec.save(tmp_path / "bp.rrd", default_blueprint=bp)
+    rec.flush()
+    rec.disconnect()
+    views = blueprint_views(tmp_path / "bp.rrd")
+    assert "energy [J]" in views and "power [W]" not in views
+
+
+def _fake_time_panel(*parameters: str):
+    """A class named TimePanel whose __init__ takes the keywords ``parameters``."""
+    def init(self, **kwargs):
+        self.kwargs = kwargs
+
+    P = inspect.Parameter
+    init.__signature__ = inspect.Signature(
+        [P("self", P.POSITIONAL_ONLY)] + [P(p, P.KEYWORD_ONLY, default=None) for p in parameters])
+    return type("TimePanel", (), {"__init__": init})
+
+
+@pytest.mark.parametrize("parameters, passed", [
+    (("state", "timeline", "play_state"), {"state": "collapsed", "timeline": "sim_time",
+                                           "play_state": "paused"}),       # rerun 0.41-0.44
+    (("state", "timeline"), {"state": "collapsed", "timeline": "sim_time"}),  # rerun 0.45+
+])
+def test_time_panel_keywords_follow_the_rerun_version(parameters, passed):
+    panel = blueprint_part(_fake_time_panel(*parameters), state="collapsed",
+                           timeline="sim_time", play_state="paused")
+    assert panel.kwargs == passed
+
+
+def test_only_version_keywords_are_left_out():
+    with pytest.raises(TypeError):  # a misspelt keyword still fails loudly
+        import rerun.blueprint as rrb
+
+        blueprint_part(rrb.TimePanel, timelime="sim_time")
+
+
+def test_time_panel_in_the_recording(recording):
+    import rerun.blueprint as rrb
+
+    panel = blueprint_entities(recording)["/time_panel"]
+    assert panel["timeline"] == ["sim_time"]
+    takes_play_state = "play_state" in inspect.signature(rrb.TimePanel.__init__).parameters
+    assert ("play_state" in panel) == takes_play_state
 
 
 def test_given_crossings_are_used(tmp_path, run):

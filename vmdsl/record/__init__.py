@@ -11,12 +11,15 @@
 
 from vmdsl.record.layout import (
     ELEMENT_QUANTITIES,
+    ENERGY_PANELS,
     POINT_KINDS,
     Crossings,
     ElementSpec,
     LayoutError,
     MechanismLayout,
     PointSpec,
+    energy_panels,
+    energy_term_unit,
     entity_path,
 )
 from vmdsl.record.live import LiveStream, LiveStreamError
@@ -50,6 +53,7 @@ def __getattr__(name: str):
 
 __all__ = [
     "ELEMENT_QUANTITIES",
+    "ENERGY_PANELS",
     "POINT_KINDS",
     "Crossings",
     "ElementSpec",
@@ -65,6 +69,8 @@ __all__ = [
     "ViewerProcess",
     "cut_frequency",
     "decimation_indices",
+    "energy_panels",
+    "energy_term_unit",
     "entity_path",
     "event_text",
     "load_mesh",

@@ -1,28 +1,66 @@
 """The default rerun layout of a vmdsl recording.
 
 Left: the 3D view (robot, scene, mechanism) over the switch/fault log. Middle: tabs of
-time-series plots (element forces by category, energy, wrist force, mode, extensions,
-powers, joints). Right: per-cycle metrics and the Poincaré section. The time panel starts
-on ``sim_time``; switch it to ``cycle`` to plot the per-cycle metrics against the cycle
-number instead of the cycle end time.
+time-series plots (element forces by category, extensions, powers, joints), the energy
+terms [J] and powers [W] in one panel per unit, wrist force, mode. Right: per-cycle metrics
+and the Poincaré section, which shows every crossing whatever the time cursor. The time
+panel starts on ``sim_time``; switch it to ``cycle`` to plot the per-cycle metrics against
+the cycle number instead of the cycle end time.
+
+rerun-sdk 0.41-0.46 are supported; where their blueprint classes differ,
+:func:`blueprint_part` passes a keyword only to the versions that take it.
 """
 
 from __future__ import annotations
 
-from vmdsl.record.layout import MechanismLayout, entity_path
+import functools
+import inspect
+from collections.abc import Sequence
+
+from vmdsl.record.layout import MechanismLayout, energy_panels, entity_path
+
+VERSION_KEYWORDS = {"TimePanel": ("play_state",)}
+"""Blueprint keywords some supported rerun versions lack; :func:`blueprint_part` leaves
+them out there. ``TimePanel(play_state=...)``: 0.41-0.44 only (0.45 removed it)."""
+
+ALL_TIME = ("sim_time", "cycle")
+"""Timelines on which the Poincaré section shows all of its rows, whatever the cursor."""
 
 
 CAMERA_OFFSET = (0.45, -0.45, 0.22)
 """Default eye position relative to the look target [m] (world axes, z up)."""
 
 
-def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
-                      has_crossings: bool = True,
+@functools.cache
+def _parameters(cls) -> frozenset[str]:
+    return frozenset(inspect.signature(cls.__init__).parameters)
+
+
+def blueprint_part(cls, **kwargs):
+    """``cls(**kwargs)`` without the keywords of :data:`VERSION_KEYWORDS` that this rerun's
+    ``cls`` does not take (read once from its signature); any other keyword goes through."""
+    optional = VERSION_KEYWORDS.get(cls.__name__, ())
+    taken = _parameters(cls)
+    return cls(**{k: v for k, v in kwargs.items() if k in taken or k not in optional})
+
+
+def all_time_ranges():
+    """Visible time ranges from -infinity to +infinity on each of :data:`ALL_TIME`."""
+    import rerun.blueprint as rrb
+
+    every = rrb.TimeRangeBoundary.infinite()
+    return [rrb.VisibleTimeRange(timeline, start=every, end=every) for timeline in ALL_TIME]
+
+
+def default_blueprint(layout: MechanismLayout, *, energy_terms: Sequence[str] = (),
+                      has_cycles: bool = True, has_crossings: bool = True,
                       look_at: tuple[float, float, float] | None = None):
     """A ``rerun.blueprint.Blueprint`` for a recording written by ``write_recording``.
 
-    look_at: point the 3D camera looks at [m] (e.g. the mechanism's centroid); the eye sits
-    at ``look_at + CAMERA_OFFSET``. None leaves the viewer's automatic camera.
+    energy_terms: the run's ``energy/<term>`` names, plotted one panel per unit
+    (:func:`~vmdsl.record.layout.energy_panels`); look_at: point the 3D camera looks at [m]
+    (e.g. the mechanism's centroid); the eye sits at ``look_at + CAMERA_OFFSET``. None
+    leaves the viewer's automatic camera.
     """
     import rerun.blueprint as rrb
 
@@ -60,14 +98,16 @@ def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
     series = rrb.Tabs(
         *force_tabs,
         rrb.TimeSeriesView(name="extension [m]", origin="/series/elements/extension"),
-        rrb.TimeSeriesView(name="stored energy [J]", origin="/series/elements/energy"),
-        rrb.TimeSeriesView(name="power [W]", origin="/series/elements/power"),
+        rrb.TimeSeriesView(name="element energy [J]", origin="/series/elements/energy"),
+        rrb.TimeSeriesView(name="element power [W]", origin="/series/elements/power"),
         rrb.TimeSeriesView(name="joints q [rad]", origin="/series/joints/q"),
         name="elements",
     )
+    energy = [rrb.TimeSeriesView(name=title, origin=entity)
+              for entity, title, _ in energy_panels(energy_terms)]
     middle = rrb.Vertical(
         series,
-        rrb.TimeSeriesView(name="energy [J]", origin="/series/energy"),
+        *energy,
         rrb.TimeSeriesView(name="wrist force [N]", origin="/series/wrench",
                            contents=["+ /series/wrench/force", "+ /series/wrench/force_norm"]),
         rrb.Vertical(
@@ -75,7 +115,7 @@ def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
             rrb.TimeSeriesView(name="mode index", origin="/series/mode"),
             row_shares=[1, 1],
         ),
-        row_shares=[3, 2, 2, 2],
+        row_shares=[3] + [2] * len(energy) + [2, 2],
         name="time series",
     )
     right_parts = []
@@ -88,7 +128,8 @@ def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
         ]
     if has_crossings:
         right_parts += [
-            rrb.Spatial2DView(name="Poincaré section (q, dq)", origin="/poincare/section"),
+            rrb.Spatial2DView(name="Poincaré section (q, dq)", origin="/poincare/section",
+                              time_ranges=all_time_ranges()),
             rrb.TimeSeriesView(name="return step |x_k - x_k-1|", origin="/poincare/return_step"),
         ]
     right_parts.append(rrb.TextDocumentView(name="summary", origin="/summary"))
@@ -99,7 +140,8 @@ def default_blueprint(layout: MechanismLayout, *, has_cycles: bool = True,
     ]
     return rrb.Blueprint(
         rrb.Horizontal(*columns, column_shares=[6, 4, 3]),
-        rrb.TimePanel(timeline="sim_time", play_state="paused", state="collapsed"),
+        blueprint_part(rrb.TimePanel, timeline="sim_time", play_state="paused",
+                       state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         collapse_panels=False,

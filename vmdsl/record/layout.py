@@ -23,6 +23,33 @@ ELEMENT_QUANTITIES = ("extension", "rate", "force", "power", "energy")
 """Scalar quantities a RunLog may hold per element (``element/<name>/<quantity>``)."""
 
 
+ENERGY_PANELS = (("J", "/series/energy", "energy [J]"), ("W", "/series/power", "power [W]"))
+"""(unit, entity, panel title) of the run's energy terms, one panel per unit, in this order."""
+
+
+def energy_term_unit(term: str) -> str:
+    """The unit of the RunLog column ``energy/<term>``, read from its name: a term ending in
+    ``_power`` (``dissipation_power``) is a power [W], every other term an energy [J]. A term
+    added later lands in its unit's panel by this rule (see :func:`energy_panels`)."""
+    return "W" if term.endswith("_power") else "J"
+
+
+def energy_terms(columns) -> list[str]:
+    """The terms of a RunLog's ``energy/<term>`` column groups (``columns``: group names)."""
+    return [c.split("/", 1)[1] for c in columns if c.startswith("energy/")]
+
+
+def energy_panels(terms) -> list[tuple[str, str, list[str]]]:
+    """(entity, panel title, terms) for each unit of :data:`ENERGY_PANELS` that ``terms``
+    (names after ``energy/``, in log order) use; units without a term are left out."""
+    panels = []
+    for unit, entity, title in ENERGY_PANELS:
+        group = [t for t in terms if energy_term_unit(t) == unit]
+        if group:
+            panels.append((entity, title, group))
+    return panels
+
+
 class LayoutError(ValueError):
     """A mechanism layout is inconsistent; the message names the offending entry."""
 

@@ -31,7 +31,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from vmdsl.geometry import Shape
-from vmdsl.record.layout import MechanismLayout
+from vmdsl.record.layout import MechanismLayout, energy_terms
 from vmdsl.robots import RobotProfile
 from vmdsl.runlog import RunLog
 
@@ -271,7 +271,8 @@ class _Sender:
         self.profile = profile
         self.rec = rr.RecordingStream(config.application_id,
                                       recording_id=config.recording_id or None)
-        bp = default_blueprint(config.layout, has_cycles=False, has_crossings=False)
+        bp = default_blueprint(config.layout, energy_terms=energy_terms(config.groups),
+                               has_cycles=False, has_crossings=False)
         kind, arg = config.sink
         self.memory = None
         if kind == "spawn":

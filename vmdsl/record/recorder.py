@@ -15,6 +15,7 @@ joint, computed here from the URDF joint origins and axes.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -34,6 +35,8 @@ from vmdsl.record.layout import (
     Crossings,
     ElementSpec,
     MechanismLayout,
+    energy_panels,
+    energy_terms,
     entity_path,
 )
 from vmdsl.robots import RobotProfile, load_profile, rpy_matrix
@@ -164,6 +167,12 @@ def _spec(archetype: str, component: str):
     return _SPECS[key]
 
 
+@functools.cache
+def numpy_dtype(arrow_type: pa.DataType) -> np.dtype:
+    """The numpy dtype of a primitive arrow type (float32, uint32, ...), without pandas."""
+    return pa.array([], type=arrow_type).to_numpy().dtype
+
+
 def static_columns(archetype: str, **fields) -> list[_Column]:
     """One row of ``archetype`` components: lists of primitive values (strings, packed
     colours, radii, enum numbers) or (k, d) arrays for fixed-size vectors."""
@@ -172,7 +181,7 @@ def static_columns(archetype: str, **fields) -> list[_Column]:
         desc, typ = _spec(archetype, name)
         item = typ.value_type
         if pa.types.is_fixed_size_list(item):
-            arr = np.ascontiguousarray(values, dtype=item.value_type.to_pandas_dtype())
+            arr = np.ascontiguousarray(values, dtype=numpy_dtype(item.value_type))
             k = arr.shape[0]
             inner = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), type=item)
         else:
@@ -201,7 +210,7 @@ def fixed_column(archetype: str, component: str, values: np.ndarray) -> _Column:
     """One fixed-size vector per row: ``values`` (n, k), e.g. Points3D positions."""
     desc, typ = _spec(archetype, component)
     fsl = typ.value_type
-    values = np.ascontiguousarray(values, dtype=fsl.value_type.to_pandas_dtype())
+    values = np.ascontiguousarray(values, dtype=numpy_dtype(fsl.value_type))
     n = values.shape[0]
     inner = pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), type=fsl)
     return _Column(desc, pa.ListArray.from_arrays(_offsets(n), inner, type=typ))
@@ -213,7 +222,7 @@ def scalar_column(archetype: str, component: str, values: np.ndarray) -> _Column
     values = np.asarray(values)
     n = values.shape[0]
     per = 1 if values.ndim == 1 else values.shape[1]
-    dtype = typ.value_type.to_pandas_dtype()
+    dtype = numpy_dtype(typ.value_type)
     flat = pa.array(np.ascontiguousarray(values).reshape(-1).astype(dtype))
     return _Column(desc, pa.ListArray.from_arrays(_offsets(n, per), flat, type=typ))
 
@@ -1127,6 +1136,7 @@ def write_recording(
     path.parent.mkdir(parents=True, exist_ok=True)
     blueprint = default_blueprint(
         layout,
+        energy_terms=energy_terms(log.groups),
         has_cycles=bool(cycles),
         has_crossings=cross is not None and len(cross) > 0,
         look_at=mechanism_centroid(log, layout),
@@ -1405,10 +1415,8 @@ class _Writer:
                 entity = "/series/elements/" + "/".join(
                     self.rr.escape_entity_path_part(p) for p in (quantity, category))
                 self._series(entity, values, [e.name for e in present])
-        terms = self.log.names("energy/")
-        if terms:
-            self._series("/series/energy", self._columns_at(rows, terms),
-                         [t.split("/", 1)[1] for t in terms])
+        for entity, _title, group in energy_panels(energy_terms(self.log.groups)):
+            self._series(entity, self._columns_at(rows, [f"energy/{t}" for t in group]), group)
         if "wrench" in self.log:
             w = self.block("wrench")[rows]
             self._series("/series/wrench/force", w[:, :3], ["fx", "fy", "fz"])
@@ -1507,21 +1515,9 @@ class _Writer:
             j = 1 if cross.joint != 1 else 0
         j = min(j, q.shape[1] - 1)
         xy = np.column_stack([q[:, j], dq[:, j]])
-        counts = np.arange(1, k + 1)
-        flat = np.concatenate([xy[: c] for c in counts])
-        offsets = pa.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32))
-        desc, typ = _spec("Points2D", "positions")
-        inner = pa.FixedSizeListArray.from_arrays(pa.array(flat.astype(np.float32).ravel()),
-                                                  type=typ.value_type)
-        positions = _Column(desc, pa.ListArray.from_arrays(offsets, inner, type=typ))
-        shade = np.concatenate([_crossing_colors(c) for c in counts])
-        cdesc, ctyp = _spec("Points2D", "colors")
-        colors = _Column(cdesc, pa.ListArray.from_arrays(
-            offsets, pa.array(shade, pa.uint32()), type=ctyp))
-        radii_flat = np.concatenate([np.where(np.arange(c) == c - 1, -6.0, -3.5) for c in counts])
-        rdesc, rtyp = _spec("Points2D", "radii")
-        radii = _Column(rdesc, pa.ListArray.from_arrays(
-            offsets, pa.array(radii_flat.astype(np.float32)), type=rtyp))
+        positions = fixed_column("Points2D", "positions", xy)
+        colors = scalar_column("Points2D", "colors", _crossing_colors(k))
+        radii = scalar_column("Points2D", "radii", np.where(np.arange(k) == k - 1, -6.0, -3.5))
         times = [cycle_numbers(np.arange(k)), sim_times(cross.t)]
         self.send("/poincare/section", times, [positions, colors, radii])
         joint_label = f"joint {j + 1}"
@@ -1610,7 +1606,7 @@ def _is_number(v: Any) -> bool:
 
 
 def _crossing_colors(count: int) -> np.ndarray:
-    """Older crossings grey-blue, the newest bright orange."""
+    """Earlier crossings grey-blue, the last one bright orange."""
     c = np.tile(np.array([[120, 140, 190, 200]]), (count, 1))
     c[-1] = (255, 150, 30, 255)
     return pack_rgba(c)
