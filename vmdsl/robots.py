@@ -1,4 +1,4 @@
-"""Robot profiles: a TOML file in ``robots/`` naming a URDF that is already on disk, the
+"""Robot profiles: a TOML file (bundled in ``robots/``, or on ``$VMDSL_PATH``) naming a URDF that is already on disk, the
 controlled joints and their limits, simulator joint friction, named frames and a start pose.
 
 Loading a profile only reads TOML and the URDF's XML (fast, no pinocchio); the pinocchio model
@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from vmdsl import datapath
+
 if TYPE_CHECKING:  # numpy only for annotations here: `vmdsl check` does not import it
     import numpy as np
-
-REPO_ROBOTS = Path(__file__).resolve().parent.parent / "robots"
 
 
 class ProfileError(Exception):
@@ -146,27 +146,14 @@ def _pin_model(profile: RobotProfile):
     )
 
 
-def profile_search_path() -> list[Path]:
-    """Directories searched for ``<name>.toml``: $VMDSL_ROBOT_PATH (os.pathsep separated),
-    then the repository's ``robots/``."""
-    paths = [Path(p) for p in os.environ.get("VMDSL_ROBOT_PATH", "").split(os.pathsep) if p]
-    return paths + [REPO_ROBOTS]
-
-
 def available_profiles() -> list[str]:
-    names: list[str] = []
-    for d in profile_search_path():
-        if d.is_dir():
-            names += sorted(p.stem for p in d.glob("*.toml") if p.stem not in names)
-    return names
+    """Names of the profiles on the search path (:mod:`vmdsl.datapath`)."""
+    return datapath.available("profile")
 
 
 def find_profile(name: str) -> Path | None:
-    for d in profile_search_path():
-        candidate = d / f"{name}.toml"
-        if candidate.is_file():
-            return candidate
-    return None
+    """``<name>.toml`` on the search path: ``$VMDSL_PATH``, then the bundled profiles."""
+    return datapath.find("profile", name)
 
 
 def load_profile(name_or_path: str | os.PathLike) -> RobotProfile:
@@ -186,8 +173,7 @@ def frame_table(name_or_path: str | os.PathLike) -> "FrameTable":
         return FrameTable(path.stem, {}, tuple(_urdf_links(path)))
     path = Path(text) if text.endswith(".toml") else find_profile(text)
     if path is None or not path.is_file():
-        known = ", ".join(available_profiles()) or "none"
-        raise ProfileError(f"no robot profile {text!r} (available: {known})")
+        raise ProfileError(datapath.not_found("profile", text))
     data = _read_toml(path.resolve())
     try:
         urdf, _, _ = _locate_urdf(data["urdf"], path.parent)
@@ -234,8 +220,7 @@ def _load(text: str) -> RobotProfile:
         return _load_bare_urdf(Path(text))
     path = Path(text) if text.endswith(".toml") else find_profile(text)
     if path is None or not path.is_file():
-        known = ", ".join(available_profiles()) or "none"
-        raise ProfileError(f"no robot profile {text!r} (available: {known})")
+        raise ProfileError(datapath.not_found("profile", text))
     return _load_profile_file(path.resolve())
 
 

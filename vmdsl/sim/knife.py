@@ -1,4 +1,4 @@
-"""Knife files (``robots/knives/<name>.toml``): a parametric rock-chop knife and its mount.
+"""Knife files (``knives/<name>.toml``, bundled or on ``$VMDSL_PATH``): a parametric rock-chop knife and its mount.
 
 Geometry lives in the *spine frame* S of the knife: origin on the spine where the printed mount
 clamps the blade, x normal to the blade plane, y along the spine towards the tip, z up (away
@@ -26,8 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-REPO_KNIVES = Path(__file__).resolve().parent.parent.parent / "robots" / "knives"
-
+from vmdsl import datapath
 
 class SceneError(Exception):
     """A scene or knife file (or an override) is invalid; the message says why and what fits."""
@@ -155,8 +154,9 @@ def read_toml(path: Path) -> dict:
         raise SceneError(f"{path}: {exc}") from None
 
 
-def find_file(name_or_path: str | Path, folder: Path, what: str, base: Path | None = None) -> Path:
-    """A ``.toml`` path (relative to ``base`` or the working directory) or a name in ``folder``."""
+def find_file(name_or_path: str | Path, kind: str, base: Path | None = None) -> Path:
+    """A ``.toml`` path (relative to ``base`` or the working directory) or the name of a
+    ``kind`` (``scene``, ``knife``) on the search path of :mod:`vmdsl.datapath`."""
     text = str(name_or_path)
     if text.endswith(".toml") or "/" in text or "\\" in text:
         candidates = [Path(text)]
@@ -165,12 +165,11 @@ def find_file(name_or_path: str | Path, folder: Path, what: str, base: Path | No
         for candidate in candidates:
             if candidate.is_file():
                 return candidate.resolve()
-        raise SceneError(f"{what} file not found: {text}")
-    candidate = folder / f"{text}.toml"
-    if candidate.is_file():
-        return candidate.resolve()
-    known = ", ".join(sorted(p.stem for p in folder.glob("*.toml"))) or "none"
-    raise SceneError(f"no {what} {text!r} in {folder} (available: {known})")
+        raise SceneError(f"{kind} file not found: {text}")
+    found = datapath.find(kind, text)
+    if found is None:
+        raise SceneError(datapath.not_found(kind, text))
+    return found
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,12 +413,13 @@ def belly_radius_range(length: float, height: float) -> tuple[float, float]:
 
 def load_knife(name_or_path: str | Path, overrides: dict[str, object] | None = None,
                base: Path | None = None) -> Knife:
-    """Load ``robots/knives/<name>.toml`` or a knife file by path.
+    """Load the knife ``<name>`` (``knives/<name>.toml`` on the search path of
+    :mod:`vmdsl.datapath`) or a knife file by path.
 
     overrides: dotted keys such as ``{"blade.belly_radius": 0.25}``; unknown keys raise
     :class:`SceneError` listing the valid ones. base: directory for relative paths.
     """
-    path = find_file(name_or_path, REPO_KNIVES, "knife", base)
+    path = find_file(name_or_path, "knife", base)
     values = resolve(str(path), KNIFE_SCHEMA, flatten(read_toml(path)), overrides, "knife override")
     return knife_from_values(values, path)
 
@@ -468,4 +468,5 @@ def knife_from_values(v: dict[str, object], source: Path | None) -> Knife:
 
 
 def available_knives() -> list[str]:
-    return sorted(p.stem for p in REPO_KNIVES.glob("*.toml"))
+    """Names of the knives on the search path (``$VMDSL_PATH``, then the bundled ones)."""
+    return datapath.available("knife")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vmdsl import datapath
 from vmdsl.geometry import Shape
 from vmdsl.robots import ProfileError, RobotProfile, load_profile
 from vmdsl.sim.knife import (
@@ -33,7 +34,6 @@ from vmdsl.sim.knife import (
     unknown_key_message,
 )
 
-REPO_SCENES = Path(__file__).resolve().parent.parent.parent / "robots" / "scenes"
 
 TARE_MODES = ("reset", "gravity", "none")
 SENSOR_FILTERS = ("mean", "sample")
@@ -316,17 +316,19 @@ def scene_keys() -> list[str]:
 
 
 def available_scenes() -> list[str]:
-    return sorted(p.stem for p in REPO_SCENES.glob("*.toml"))
+    """Names of the scenes on the search path (``$VMDSL_PATH``, then the bundled ones)."""
+    return datapath.available("scene")
 
 
 def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = None) -> Scene:
-    """Load ``robots/scenes/<name>.toml`` or a scene file by path.
+    """Load the scene ``<name>`` (``scenes/<name>.toml`` on the search path of
+    :mod:`vmdsl.datapath`) or a scene file by path.
 
     overrides: dotted keys, e.g. ``{"board.height_offset": 0.04, "knife": "knife2",
     "knife.blade.belly_radius": 0.25}``. An unknown key, a wrong type or an out-of-range value
     raises :class:`SceneError` whose message lists what is valid.
     """
-    path = find_file(name_or_path, REPO_SCENES, "scene")
+    path = find_file(name_or_path, "scene")
     raw = flatten(read_toml(path))
     scene_over: dict[str, object] = {}
     knife_over: dict[str, object] = {}
