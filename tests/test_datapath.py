@@ -60,8 +60,11 @@ def test_every_bundled_file_is_package_data():
     """pyproject's package-data globs for vmdsl.data cover every file in robots/."""
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert config["package-dir"]["vmdsl.data"] == "robots"
-    globs = config["package-data"]["vmdsl.data"]
-    covered = {p for g in globs for p in (ROOT / "robots").glob(g)}
+    covered = set()
+    for package, globs in config["package-data"].items():
+        if package.startswith("vmdsl.data"):
+            folder = ROOT.joinpath("robots", *package.split(".")[2:])
+            covered |= {p for g in globs for p in folder.glob(g)}
     files = {p for p in (ROOT / "robots").rglob("*") if p.is_file() and "__pycache__" not in p.parts}
     assert files and files == covered
 
@@ -69,7 +72,8 @@ def test_every_bundled_file_is_package_data():
 def test_every_subpackage_is_listed():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "vmdsl").rglob("__init__.py")}
-    assert found | {"vmdsl.data"} == set(config["packages"])
+    data = {"vmdsl.data"} | {"vmdsl.data." + d.name for d in (ROOT / "robots").iterdir() if d.is_dir()}
+    assert found | data == set(config["packages"])
 
 
 def test_user_folders_come_first(user_folder):
