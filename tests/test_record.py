@@ -688,7 +688,7 @@ def _fake_time_panel(*parameters: str):
 
 @pytest.mark.parametrize("parameters, passed", [
     (("state", "timeline", "play_state"), {"state": "collapsed", "timeline": "sim_time",
-                                           "play_state": "paused"}),       # rerun 0.38-0.44
+                                           "play_state": "paused"}),       # rerun 0.39-0.44
     (("state", "timeline"), {"state": "collapsed", "timeline": "sim_time"}),  # rerun 0.45+
 ])
 def test_time_panel_keywords_follow_the_rerun_version(parameters, passed):

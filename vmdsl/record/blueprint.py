@@ -7,7 +7,7 @@ and the Poincaré section, which shows every crossing whatever the time cursor. 
 panel starts on ``sim_time``; switch it to ``cycle`` to plot the per-cycle metrics against
 the cycle number instead of the cycle end time.
 
-rerun-sdk 0.38-0.46 are supported; where their blueprint classes differ,
+rerun-sdk 0.39-0.46 are supported; where their blueprint classes differ,
 :func:`blueprint_part` passes a keyword only to the versions that take it.
 """
 
@@ -21,7 +21,7 @@ from vmdsl.record.layout import MechanismLayout, energy_panels, entity_path
 
 VERSION_KEYWORDS = {"TimePanel": ("play_state",)}
 """Blueprint keywords some supported rerun versions lack; :func:`blueprint_part` leaves
-them out there. ``TimePanel(play_state=...)``: 0.38-0.44 only (0.45 removed it)."""
+them out there. ``TimePanel(play_state=...)``: 0.39-0.44 only (0.45 removed it)."""
 
 ALL_TIME = ("sim_time", "cycle")
 """Timelines on which the Poincaré section shows all of its rows, whatever the cursor."""
