@@ -47,13 +47,18 @@ def user_folder(tmp_path, monkeypatch):
 
 
 def test_bundled_files_are_found_by_name(monkeypatch):
+    """From the source tree (editable) or the installed package (wheel): robots/'s files."""
     monkeypatch.delenv(datapath.PATH_ENV, raising=False)
+    bundled = datapath.bundled_folder()
+    installed = Path(datapath.__file__).parent / "data"
+    assert bundled in ((ROOT / "robots").resolve(), installed)
     for kind, names in BUNDLED.items():
         assert datapath.available(kind) == names
         for name in names:
             sub = datapath.KINDS[kind][0]
-            assert datapath.find(kind, name) == (ROOT / "robots" / sub / f"{name}.toml").resolve()
-    assert datapath.bundled_folder().resolve() == (ROOT / "robots").resolve()
+            found = datapath.find(kind, name)
+            assert found == (bundled / sub / f"{name}.toml").resolve()
+            assert found.read_bytes() == (ROOT / "robots" / sub / f"{name}.toml").read_bytes()
 
 
 def test_every_bundled_file_is_package_data():
