@@ -78,7 +78,13 @@ def test_every_subpackage_is_listed():
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "vmdsl").rglob("__init__.py")}
     data = {"vmdsl.data"} | {"vmdsl.data." + d.name for d in (ROOT / "robots").iterdir() if d.is_dir()}
+    library = ROOT / "vmdsl" / "library"  # the bundled .vm library: data folders, no __init__.py
+    data |= {".".join(d.relative_to(ROOT).parts) for d in [library, *library.rglob("*")]
+             if d.is_dir() and any(d.glob("*.vm"))} | {"vmdsl.library"}
     assert found | data == set(config["packages"])
+    for package in data - {"vmdsl.data"}:
+        if package.startswith("vmdsl.library"):
+            assert config["package-data"][package] == ["*.vm"]
 
 
 def test_user_folders_come_first(user_folder):
