@@ -9,6 +9,7 @@ import subprocess
 import time
 import urllib.request
 
+import numpy as np
 import pytest
 
 from conftest import MECHANISMS, ROOT, run_cli, vmdsl_command
@@ -55,6 +56,60 @@ def test_recorded_switches_equal_the_controller_log(simulated):
     assert [e for e in log.events if e["kind"] == "switch"] == switches
     logged = text_rows(simulated / "recording.rrd", "/events/switch")
     assert [(t, text) for t, text, _ in logged] == [(round(e["t"] * 1e9), event_text(e)) for e in switches]
+
+
+def _entity_rows(path, entity: str, component: str) -> tuple[list[int], list, list]:
+    """(sim_time [ns] per row, that row's ``component`` values, static CoordinateFrame) of
+    ``entity``, read from the recording's chunks."""
+    from rerun.chunk import RrdReader
+
+    times, values, frame = [], [], None
+    for chunk in RrdReader(path).stream().filter(content=entity):
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if chunk.is_static:
+            frame = batch.column("CoordinateFrame:frame").to_pylist()[0]
+            continue
+        times += batch.column("sim_time").cast("int64").to_pylist()
+        values += batch.column(next(n for n in names if n.endswith(component))).to_pylist()
+    return times, values, frame
+
+
+def test_recording_shows_the_contact_point_its_force_and_its_path_on_the_blade(simulated):
+    """The board contact in the recording: the point on the board and the board's force as an
+    arrow on the rows MuJoCo reports a contact (none elsewhere), equal to the time series; and
+    its path over the last second in the knife link's frame, every point of it on the blade's
+    edge arc (the knife geometry, indented at most 0.3 mm), rolling along the blade."""
+    from vmdsl.record.recorder import CONTACT_ARROW
+    from vmdsl.sim import load_scene
+
+    rrd = simulated / "recording.rrd"
+    log = RunLog.load(simulated / "timeseries.parquet")
+    row_of = {round(t * 1e9): i for i, t in enumerate(np.asarray(log["t"]).ravel())}
+    found = np.asarray(log["contact/found"]).ravel() > 0
+    times, points, frame = _entity_rows(rrd, "/scene/contact/point", "Points3D:positions")
+    assert len(times) >= 300 and frame == ["base"]
+    rows = [row_of[t] for t in times]
+    assert [len(p) for p in points] == [int(found[i]) for i in rows]
+    on = [k for k, i in enumerate(rows) if found[i]]
+    assert len(on) > 200
+    assert np.allclose([points[k][0] for k in on], log["contact/point"][[rows[k] for k in on]], atol=1e-6)
+    _, vectors, _ = _entity_rows(rrd, "/scene/contact/force", "Arrows3D:vectors")
+    expect = log["contact/force"][[rows[k] for k in on]] * CONTACT_ARROW
+    assert np.allclose([vectors[k][0] for k in on], expect, atol=1e-6)
+    _, strips, frame = _entity_rows(rrd, "/scene/contact/path", "LineStrips3D:strips")
+    scene = load_scene("rock_chop")
+    assert frame == [scene.knife_link]
+    rot, pos = scene.spine_frame()  # the spine frame S in the link's frame
+    knife = scene.knife
+    yc, zc = knife.belly_center
+    last = np.array(strips[-1][0])
+    assert len(last) >= 50  # a second at the 100 Hz of the 3D view, nearly all in contact
+    in_spine = (last - pos) @ rot
+    radius = np.hypot(in_spine[:, 1] - yc, in_spine[:, 2] - zc)
+    assert np.abs(radius - knife.belly_radius).max() < 3e-4
+    assert knife.heel < in_spine[:, 1].min() and in_spine[:, 1].max() < knife.heel + knife.length
+    assert np.ptp(in_spine[:, 1]) > 0.05  # it rolls along the blade within a cycle
 
 
 def _free_port() -> int:

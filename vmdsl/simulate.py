@@ -203,12 +203,14 @@ def log_groups(mech, with_plant: bool) -> dict[str, int]:
 #: contact sensor of the physics step ending at the row's time (``found``: contacts, ``force``:
 #: net force of the board on the blade, world [N], ``point`` world [m]); filled in after the
 #: run: ``normal_force`` [N], ``s`` the point's position along the blade (spine-frame y [m],
-#: NaN without contact), ``gap`` the edge's lowest point above the board [m], and what the
-#: arm's reflex compares (``Plant.external_wrench``: the contact and the tool's weight when the
-#: arm does not compensate it): the largest |external joint torque| [N*m] and |external
-#: end-effector force or moment component| [N, N*m].
+#: NaN without contact), ``point_link`` the point in the knife link's frame (the log's meta
+#: ``contact_link`` names the link; NaN without contact) [m], ``gap`` the edge's lowest point
+#: above the board [m], and what the arm's reflex compares (``Plant.external_wrench``: the
+#: contact and the tool's weight when the arm does not compensate it): the largest |external
+#: joint torque| [N*m] and |external end-effector force or moment component| [N, N*m].
 CONTACT_GROUPS = {"contact/found": 1, "contact/force": 3, "contact/point": 3, "contact/normal_force": 1,
-                  "contact/s": 1, "contact/gap": 1, "reflex/tau_ext": 1, "reflex/f_ext": 1}
+                  "contact/s": 1, "contact/point_link": 3, "contact/gap": 1, "reflex/tau_ext": 1,
+                  "reflex/f_ext": 1}
 
 
 def plant_pieces(mech, plant, ctx, sl) -> list[tuple[int, int, int, int]]:
@@ -264,7 +266,8 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     nq = mech.profile.nq
     groups = log_groups(mech, True)
     log = RunLog(groups, capacity=n + 1, meta={"scene": scene.name, "scene_values": dict(scene.values),
-                                               "q0": q0.tolist(), "control_period": dt})
+                                               "q0": q0.tolist(), "control_period": dt,
+                                               "contact_link": scene.knife_link})
     sl = log.slices
     data = plant.data
     # one C call per tick copies the time, the joint state, the command, the sensor and the
@@ -357,6 +360,8 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     load = plant._unknown_load  # bodies whose weight the arm does not compensate
     load_mass = float(sum(model.body_mass[b] for b in load))
     load_com = np.zeros((n, 3))
+    link = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, plant.scene.knife_link)
+    link_pos, link_rot = np.zeros((n, 3)), np.zeros((n, 3, 3))
     for i in range(n):
         data.qpos[:] = q[i]
         mujoco.mj_kinematics(model, data)
@@ -367,6 +372,8 @@ def wrist_and_knife(plant, log: RunLog) -> None:
         out[i, sl["knife_heel"]] = data.site_xpos[heel]
         k_pos[i] = data.site_xpos[kframe]
         k_y[i] = data.site_xmat[kframe].reshape(3, 3)[:, 1]
+        link_pos[i] = data.xpos[link]
+        link_rot[i] = data.xmat[link].reshape(3, 3)
         if load:
             load_com[i] = sum(model.body_mass[b] * data.xipos[b] for b in load) / load_mass
     out[:n, sl["wrist_vel"]] = np.einsum("nij,nj->ni", jv, dq[:n])
@@ -389,6 +396,8 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     f_ext = np.maximum(np.abs(total).max(axis=1), np.abs(moment).max(axis=1))
     out[:n, sl["contact/normal_force"].start] = force[:, 2]
     out[:n, sl["contact/s"].start] = s_along
+    in_link = np.einsum("nji,nj->ni", link_rot, point - link_pos)  # R^T (p - o)
+    out[:n, sl["contact/point_link"]] = np.where(found[:, None], in_link, np.nan)
     out[:n, sl["reflex/tau_ext"].start] = tau_ext
     out[:n, sl["reflex/f_ext"].start] = f_ext
     from .sim.rolling import edge_contact

@@ -109,7 +109,8 @@ def default_blueprint(layout: MechanismLayout, *, energy_terms: Sequence[str] = 
         series,
         *energy,
         rrb.TimeSeriesView(name="wrist force [N]", origin="/series/wrench",
-                           contents=["+ /series/wrench/force", "+ /series/wrench/force_norm"]),
+                           contents=["+ /series/wrench/force", "+ /series/wrench/force_norm",
+                                     "+ /series/wrench/contact_normal"]),
         rrb.Vertical(
             rrb.StateTimelineView(name="mode", origin="/mode"),
             rrb.TimeSeriesView(name="mode index", origin="/series/mode"),

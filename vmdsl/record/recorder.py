@@ -67,6 +67,12 @@ FORCE_RAMP = np.array(
 ARROW_LENGTH = 0.15
 """Length of the longest force arrow of the run [m]."""
 
+CONTACT_ARROW = 0.004
+"""Length of the board's contact force arrow per newton [m/N] (25 N: 10 cm)."""
+
+CONTACT_PATH = 1.0
+"""The contact's path along the blade spans this much of the recent run [s]."""
+
 EVENT_LEVELS = {"switch": "INFO", "fault": "ERROR"}
 """TextLog level per event kind; other kinds are logged as DEBUG."""
 
@@ -245,6 +251,33 @@ def segment_column(a: np.ndarray, b: np.ndarray) -> _Column:
     inner = pa.FixedSizeListArray.from_arrays(pa.array(pts.reshape(-1)), type=strip_type.value_type)
     strips = pa.ListArray.from_arrays(_offsets(n, 2), inner, type=strip_type)
     return _Column(desc, pa.ListArray.from_arrays(_offsets(n), strips, type=typ))
+
+
+def ragged_column(archetype: str, component: str, values: np.ndarray, counts: np.ndarray) -> _Column:
+    """``counts[i]`` fixed-size vectors in row i (0 clears the entity there), taken in order
+    from ``values`` (sum(counts), k), e.g. Points3D positions present only on some rows."""
+    desc, typ = _spec(archetype, component)
+    fsl = typ.value_type
+    values = np.ascontiguousarray(values, dtype=numpy_dtype(fsl.value_type)).reshape(-1)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(values), type=fsl)
+    offsets = pa.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), pa.int32())
+    return _Column(desc, pa.ListArray.from_arrays(offsets, inner, type=typ))
+
+
+def strip_column(strips: Sequence[np.ndarray]) -> _Column:
+    """One line strip per row through the (k_i, 3) points ``strips[i]``; a row with fewer
+    than two points has none."""
+    desc, typ = _spec("LineStrips3D", "strips")
+    strip_type = typ.value_type
+    kept = [np.asarray(p, dtype=np.float32).reshape(-1, 3) for p in strips]
+    per_row = np.array([1 if len(p) >= 2 else 0 for p in kept])
+    points = [p for p in kept if len(p) >= 2]
+    flat = np.concatenate(points).reshape(-1) if points else np.zeros(0, np.float32)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=strip_type.value_type)
+    point_offsets = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int32)
+    lines = pa.ListArray.from_arrays(pa.array(point_offsets, pa.int32()), inner, type=strip_type)
+    row_offsets = np.concatenate([[0], np.cumsum(per_row)]).astype(np.int32)
+    return _Column(desc, pa.ListArray.from_arrays(pa.array(row_offsets, pa.int32()), lines, type=typ))
 
 
 def pack_rgba(rgba: np.ndarray) -> np.ndarray:
@@ -1147,6 +1180,7 @@ def write_recording(
         writer = _Writer(rec, log, layout, profile, opts)
         writer.scene(shapes)
         writer.mechanism()
+        writer.contact()
         writer.series()
         writer.events()
         writer.cycles(cycles or [])
@@ -1349,6 +1383,43 @@ class _Writer:
                 if name in pos:
                     self._arrow(name, pos[name], vec)
 
+    def contact(self) -> None:
+        """The blade-board contact of a simulated run (``contact/*`` columns): the point on the
+        board (``/scene/contact/point``), the board's force on the blade as an arrow
+        (``/scene/contact/force``, :data:`CONTACT_ARROW`), both only while MuJoCo reports a
+        contact, and the point's path along the blade over the last :data:`CONTACT_PATH`
+        seconds, drawn in the knife link's frame so it moves with the blade
+        (``/scene/contact/path``)."""
+        if not all(f"contact/{c}" in self.log for c in ("found", "point", "force")) or not len(self.i3):
+            return
+        i3 = self.i3
+        found = self.block("contact/found")[i3, 0] > 0
+        point, force = self.block("contact/point")[i3], self.block("contact/force")[i3]
+        counts = found.astype(np.int64)
+        if self.statics:
+            self.static_cols("/scene/contact/point", static_columns(
+                "Points3D", colors=pack_rgba(np.array([(255, 40, 40, 255)])), radii=[0.005]),
+                self.frame())
+            self.static_cols("/scene/contact/force", static_columns(
+                "Arrows3D", colors=pack_rgba(np.array([(255, 120, 40, 255)])), radii=[0.0025]),
+                self.frame())
+        self.send("/scene/contact/point", [self.times3],
+                  [ragged_column("Points3D", "positions", point[found], counts)])
+        self.send("/scene/contact/force", [self.times3], [
+            ragged_column("Arrows3D", "origins", point[found], counts),
+            ragged_column("Arrows3D", "vectors", force[found] * CONTACT_ARROW, counts)])
+        link = self.log.meta.get("contact_link")
+        if "contact/point_link" not in self.log or not link:
+            return
+        on_blade = self.block("contact/point_link")[i3]
+        start = np.searchsorted(self.t[i3], self.t[i3] - CONTACT_PATH)
+        strips = [on_blade[a:b + 1][found[a:b + 1]] for b, a in enumerate(start)]
+        if self.statics:
+            self.static_cols("/scene/contact/path", static_columns(
+                "LineStrips3D", colors=pack_rgba(np.array([(255, 40, 40, 255)])), radii=[0.0015]),
+                self.frame(link))
+        self.send("/scene/contact/path", [self.times3], [strip_column(strips)])
+
     def _force_magnitude(self, e: ElementSpec, vecs: dict) -> np.ndarray | None:
         """|force| of ``e`` at the 3D samples [N]."""
         if e.name in vecs:
@@ -1423,6 +1494,9 @@ class _Writer:
             self._series("/series/wrench/force_norm", np.linalg.norm(w[:, :3], axis=1), ["|F|"])
             if w.shape[1] >= 6:
                 self._series("/series/wrench/torque", w[:, 3:6], ["tx", "ty", "tz"])
+            if "contact/normal_force" in self.log:  # the board's push, for comparison
+                self._series("/series/wrench/contact_normal",
+                             self.block("contact/normal_force")[rows, 0], ["board normal force"])
         else:
             self.missing.append("wrench")
         joints = list(self.profile.joint_names)
