@@ -1,6 +1,7 @@
 """Real-time factor of a 20 s rock chop on the default FR3 scene: controller plus physics, the
 time series kept in memory; the share of the loop spent in physics, the controller and
-logging; and the cost of writing the rerun recording relative to the simulation.
+logging; the cost of the blade-board contact columns (row gather, MuJoCo contact sensor) with and
+without them; and the cost of writing the rerun recording relative to the simulation.
 
     python benchmarks/sim.py [--duration 20] [--repeat 3]
 
@@ -43,26 +44,47 @@ def replay_physics(mech, scene, log) -> float:
     return time.perf_counter() - a
 
 
-def replay_logging(mech, scene, log) -> float:
-    """Wall time [s] of filling the rows (the C gathers) for the whole run."""
-    from vmdsl.simulate import log_groups, mechanism_pieces, row_gather
+def replay_logging(mech, scene, log, contact: bool = True) -> float:
+    """Wall time [s] of filling the rows (the C gathers of vmdsl.simulate) for the whole run;
+    ``contact`` False leaves out the blade-board contact columns (the cost before them)."""
     from vmdsl.runlog import RunLog
     from vmdsl.sim.plant import Plant
+    from vmdsl.simulate import log_groups, plant_pieces, plant_sources, row_gather
 
     plant = Plant(scene, seed=0)
     ctx = mech.new_context(log["q"][0].copy())
     out = RunLog(log_groups(mech, True), capacity=len(log))
     sl, nq, data = out.slices, mech.profile.nq, plant.data
-    fill = row_gather([data.qpos, data.qvel, ctx.buf, plant.wrench],
-                      [(-1, 0, sl["t"].start, 1), (0, 0, sl["q"].start, nq), (1, 0, sl["dq"].start, nq),
-                       (2, mech.lay["tau"], sl["tau_cmd"].start, nq), (3, 0, sl["wrench"].start, 6)]
-                      + mechanism_pieces(mech, 2, sl)).run
+    pieces = [p for p in plant_pieces(mech, plant, ctx, sl) if contact or p[0] != 4]  # 4: contact sensor
+    fill = row_gather(plant_sources(plant, ctx), pieces).run
     applied = row_gather([data.ctrl], [(0, 0, sl["tau"].start, nq)]).run
     table = out.data
     a = time.perf_counter()
     for k in range(len(log)):
         fill(table, k, 0.0)
         applied(table, k, 0.0)
+    return time.perf_counter() - a
+
+
+def replay_mj_step(scene, log, contact: bool = True) -> float:
+    """Wall time [s] of MuJoCo's own step over the logged commands, with or without the
+    blade-board contact sensor in the model (its evaluation every physics step)."""
+    import mujoco
+
+    from vmdsl.sim.plant import build_spec
+
+    spec = build_spec(scene)
+    if not contact:
+        spec.delete(spec.sensor("blade_board"))
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    data.qpos[:] = log["q"][0]
+    mujoco.mj_forward(model, data)
+    cmds = log["tau"].copy()
+    a = time.perf_counter()
+    for k in range(len(cmds) - 1):
+        data.ctrl[:] = cmds[k]
+        mujoco.mj_step(model, data)
     return time.perf_counter() - a
 
 
@@ -101,6 +123,18 @@ def main() -> None:
         print(f"  {key:<26} {value:8.2f} {value / total:7.1%}")
     print(f"after the loop: wrist/knife kinematics {statistics.median(r.timing['post'] for r in runs) / ticks * 1e6:.2f}"
           f" us/tick (not in the real-time factor)")
+
+    # the contact columns' cost: the row gather and MuJoCo's contact sensor, with and without
+    log = runs[0].log
+    rows = []
+    for label, f in (("row gather", lambda c: replay_logging(mech, scene, log, c)),
+                     ("mj_step (contact sensor)", lambda c: replay_mj_step(scene, log, c))):
+        with_c = statistics.median(f(True) for _ in range(args.repeat)) / ticks * 1e6
+        without = statistics.median(f(False) for _ in range(args.repeat)) / ticks * 1e6
+        rows.append((label, without, with_c))
+    print(f"{'contact columns [us/tick]':<28} {'without':>8} {'with':>8} {'ratio':>7}")
+    for label, without, with_c in rows:
+        print(f"  {label:<26} {without:8.2f} {with_c:8.2f} {with_c / without:7.3f}")
 
     try:
         from vmdsl.record import write_recording

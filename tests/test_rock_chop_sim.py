@@ -247,7 +247,8 @@ def test_reflex_columns_are_what_the_arm_would_estimate():
     estimator sees: the board's push at the contact point plus the weight of the tool the arm
     does not compensate (knife and sensor bodies at their centres of mass), as a force, its
     moment about K and the joint torques J^T f, checked against MuJoCo's own Jacobians on a
-    few rows; and the plant's external_wrench() gives the same numbers while running."""
+    few rows (at the pose of the row before: MuJoCo evaluates a step's contact at its start);
+    and the plant's external_wrench() gives the same numbers while running."""
     import mujoco
 
     result, scene = _run(duration=1.5)
@@ -260,7 +261,7 @@ def test_reflex_columns_are_what_the_arm_would_estimate():
     jac = np.zeros((3, m.nv))
     k_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "knife_frame")
     for i in list(found[:: max(1, len(found) // 8)]) + [0]:
-        d.qpos[:] = log["q"][i]
+        d.qpos[:] = log["q"][max(i - 1, 0)]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         f_c = log["contact/force"][i] if log["contact/found"][i] > 0 else np.zeros(3)
@@ -287,9 +288,9 @@ def test_reflex_columns_are_what_the_arm_would_estimate():
     for k in range(300):
         plant.step(mech.step(ctx, k * plant.dt, plant.q, plant.dq))
         tau, f, moment = plant.external_wrench()
-        assert np.abs(tau).max() == pytest.approx(log["reflex/tau_ext"][k + 1], rel=1e-6, abs=1e-6)
+        assert np.abs(tau).max() == pytest.approx(log["reflex/tau_ext"][k + 1], rel=1e-9, abs=1e-9)
         assert max(np.abs(f).max(), np.abs(moment).max()) == pytest.approx(log["reflex/f_ext"][k + 1],
-                                                                          rel=1e-6, abs=1e-6)
+                                                                          rel=1e-9, abs=1e-9)
 
 
 def test_contact_columns_match_the_plant_and_the_geometry():

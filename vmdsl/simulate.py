@@ -377,6 +377,12 @@ def wrist_and_knife(plant, log: RunLog) -> None:
         if load:
             load_com[i] = sum(model.body_mass[b] * data.xipos[b] for b in load) / load_mass
     out[:n, sl["wrist_vel"]] = np.einsum("nij,nj->ni", jv, dq[:n])
+    # a row's contact is from the physics step that ended at it, which MuJoCo evaluated at the
+    # step's start: the pose of the row before (row 0: the reset's pose)
+    seen = np.concatenate([[0], np.arange(n - 1)]) if n else np.zeros(0, dtype=int)
+    jv, jw, k_pos, k_y = jv[seen], jw[seen], k_pos[seen], k_y[seen]
+    link_pos, link_rot, load_com = link_pos[seen], link_rot[seen], load_com[seen]
+    wrist_pos = out[:n, sl["wrist_pos"]][seen]
     # the contact point's position along the blade (K's y axis = the spine frame's y)
     rel = point - k_pos
     s_along = np.where(found, np.einsum("ni,ni->n", rel, k_y), np.nan)
@@ -385,7 +391,6 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     # J_w at each one's point p, and their sum and moment about K
     contact = np.where(found[:, None], force, 0.0)
     weight = np.broadcast_to(load_mass * model.opt.gravity, (n, 3))
-    wrist_pos = out[:n, sl["wrist_pos"]]
     tau = np.zeros((n, model.nv))
     total, moment = np.zeros((n, 3)), np.zeros((n, 3))
     for where, f in ((point, contact), (load_com, weight)):

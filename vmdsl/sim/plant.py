@@ -367,6 +367,15 @@ class Plant:
         #: the arm's estimator sees it as an external load
         self._unknown_load = () if scene.tool_gravity_compensated else tuple(
             mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in ("knife", "ft_sensor"))
+        self._zero3 = np.zeros(3)
+        self._load_weight = None  # (weight [N], its centre of mass in the knife body's frame [m])
+        if self._unknown_load:
+            mujoco.mj_forward(m, self.data)
+            mass = sum(float(m.body_mass[b]) for b in self._unknown_load)
+            com = sum(m.body_mass[b] * self.data.xipos[b] for b in self._unknown_load) / mass
+            rot = self.data.xmat[self.knife_body].reshape(3, 3)
+            self._load_weight = (mass * np.array(m.opt.gravity),
+                                 (rot.T @ (com - self.data.xpos[self.knife_body])).tolist())
 
         p = self.profile
         # limits as contiguous float64, for the kernel's per-tick helpers
@@ -535,45 +544,64 @@ class Plant:
         ``O_F_ext_hat_K``); here they are J^T f and (p - o_K) x f of MuJoCo's net contact
         force f at its point p, plus, when the tool's weight is not compensated (an arm
         without that load configured), the tool's weight at its centre of mass. Zeros without
-        either."""
+        either. Evaluated with the kinematics MuJoCo computed for that step, the state its
+        contact sensor saw (the pose 1 ms before :attr:`q`; a helper such as
+        :meth:`site_position` called since moves them to the current pose)."""
+        tau, wrench = self._external()
+        return tau, np.array(wrench[:3]), np.array(wrench[3:])
+
+    def _external(self) -> tuple[np.ndarray, list[float]]:
+        """:meth:`external_wrench` as (tau_ext, [f_ext, m_ext] floats): the reflex's per-tick
+        path (MuJoCo's mj_applyFT for J^T f, plain floats for the rest)."""
+        m, d = self.model, self.data
         c = self._contact
-        tau, f, moment = np.zeros(self.nq), np.zeros(3), np.zeros(3)
-        self._update_kinematics()
-        d = self.data
-        o_k = d.site_xpos[self._k_site]
-        loads = [(d.xipos[b], self.model.body_mass[b] * self._g) for b in self._unknown_load]
+        tau = np.zeros(self.nq)
+        ox, oy, oz = d.site_xpos[self._k_site].tolist()
+        w = [0.0] * 6
+        loads = []
+        if self._load_weight is not None:  # the tool bodies are rigid on the knife body
+            weight, (cx, cy, cz) = self._load_weight
+            body = self.knife_body
+            r = d.xmat[body].tolist()
+            px, py, pz = d.xpos[body].tolist()
+            loads.append((np.array([px + r[0] * cx + r[1] * cy + r[2] * cz,
+                                    py + r[3] * cx + r[4] * cy + r[5] * cz,
+                                    pz + r[6] * cx + r[7] * cy + r[8] * cz]), weight))
         if c[0] > 0:
-            loads.append((np.asarray(c[4:7]), -np.asarray(c[1:4])))  # board on blade
+            loads.append((np.array(c[4:7]), -np.array(c[1:4])))  # board on blade
         for point, force in loads:
-            mujoco.mj_jac(self.model, d, self._jac_c, None, point, self.knife_body)
-            tau += self._jac_c.T @ force
-            f += force
-            moment += _cross(point - o_k, force)
-        return tau, f, moment
+            mujoco.mj_applyFT(m, d, force, self._zero3, point, self.knife_body, tau)
+            x, y, z = point.tolist()
+            x, y, z = x - ox, y - oy, z - oz
+            fx, fy, fz = force.tolist()
+            w[0] += fx
+            w[1] += fy
+            w[2] += fz
+            w[3] += y * fz - z * fy
+            w[4] += z * fx - x * fz
+            w[5] += x * fy - y * fx
+        return tau, w
 
     def _check_reflex(self) -> None:
-        tau, f, moment = self.external_wrench()
+        tau, wrench = self._external()
+        torques = tau.tolist()
+        if self._reflex_torque is not None and max(map(abs, torques)) > self._reflex_torque:
+            i = max(range(len(torques)), key=lambda j: abs(torques[j]))
+            name = self.profile.joint_names[i]
+            self._reflex_fault(f"torque on {name} {torques[i]:+.1f} N*m beyond the threshold "
+                               f"{self._reflex_torque:g} N*m", name, torques[i], self._reflex_torque)
+        if self._reflex_force is not None and max(map(abs, wrench)) > self._reflex_force:
+            i = max(range(6), key=lambda j: abs(wrench[j]))
+            axis = ("force x", "force y", "force z", "torque x", "torque y", "torque z")[i]
+            self._reflex_fault(f"{axis} at the end effector {wrench[i]:+.1f} {'N' if i < 3 else 'N*m'} "
+                               f"beyond the threshold {self._reflex_force:g}", axis, wrench[i],
+                               self._reflex_force)
+
+    def _reflex_fault(self, what: str, where: str, value: float, threshold: float) -> None:
         t = self.time
-        if self._reflex_torque is not None:
-            i = int(np.argmax(np.abs(tau)))
-            if abs(tau[i]) > self._reflex_torque:
-                name = self.profile.joint_names[i]
-                self._fault = PlantFault(
-                    "reflex", f"reflex: external torque on {name} {tau[i]:+.1f} N*m beyond the "
-                    f"threshold {self._reflex_torque:g} N*m at t = {t:.3f} s (blade on the board)",
-                    t, name, float(tau[i]), self._reflex_torque)
-                raise self._fault
-        if self._reflex_force is not None:
-            wrench = np.concatenate([f, moment])
-            i = int(np.argmax(np.abs(wrench)))
-            if abs(wrench[i]) > self._reflex_force:
-                axis = ("force x", "force y", "force z", "torque x", "torque y", "torque z")[i]
-                unit = "N" if i < 3 else "N*m"
-                self._fault = PlantFault(
-                    "reflex", f"reflex: external {axis} at the end effector {wrench[i]:+.1f} "
-                    f"{unit} beyond the threshold {self._reflex_force:g} at t = {t:.3f} s "
-                    f"(blade on the board)", t, axis, float(wrench[i]), self._reflex_force)
-                raise self._fault
+        self._fault = PlantFault("reflex", f"reflex: external {what} at t = {t:.3f} s (blade on "
+                                 f"the board)", t, where, float(value), threshold)
+        raise self._fault
 
     def _bad_command(self, cmd) -> None:
         bad = [n for n, v in zip(self.profile.joint_names, cmd) if not math.isfinite(v)]
