@@ -3,9 +3,10 @@
     PYTHONPATH=. python benchmarks/physics.py [--scene rock_chop] [--repeats 15]
 
 Rows: ``mj_step`` alone and ``Plant.step`` (torque limits, physics, 100 Hz sensor, fault
-checks) with the knife in the air and with the blade on the board (pressed statically, and
-rolling under a test impedance controller whose own cost is not counted), for both board
-collision shapes; then start-pose IK and model construction. Times are medians over
+checks, the reflex's external-load estimate while in contact) with the knife held in the air
+(its weight compensated, 3 cm above the board) and with the blade on the board (pressed
+statically, and rolling under a test impedance controller whose own cost is not counted), for
+both board collision shapes; then start-pose IK and model construction. Times are medians over
 ``--repeats`` batches [us per call]; the machine's load shows in the spread (min..max).
 """
 
@@ -20,7 +21,7 @@ import mujoco
 import numpy as np
 
 from vmdsl.sim import Plant, load_scene, start_pose
-from vmdsl.sim.startpose import solve_ik, start_target, tilt_rotation, yaw_rotation
+from vmdsl.sim.startpose import rest_surface, solve_ik, start_target, tilt_rotation, yaw_rotation
 
 
 def batches(fn, n: int, repeats: int) -> list[float]:
@@ -34,14 +35,19 @@ def batches(fn, n: int, repeats: int) -> list[float]:
 
 
 def pressed(plant: Plant, depth: float = 0.0005) -> np.ndarray:
-    """Put the blade on the board and return a constant torque pressing it with ~20 N."""
+    """Put the blade on the board and return a constant torque pressing it with ~20 N at the
+    edge's lowest point (no moment about the contact, so it stays put)."""
     scene = plant.scene
     rot, pos = start_target(scene)
     pos = pos.copy()
-    pos[2] -= scene.food.top - scene.board.top + scene.start.clearance + depth
+    pos[2] -= rest_surface(scene) - scene.board.top + scene.start.clearance + depth
     plant.reset(solve_ik(scene.profile, rot, pos, q_seed=start_pose(scene.profile, scene)))
-    jac = plant.site_jacobian("knife_frame")
-    tau = jac[:3].T @ np.array([0.0, 0.0, -20.0])
+    k_rot, k_pos = plant.knife_frame()
+    edge = scene.knife.edge_points(400) + [0.0, 0.0, scene.spine_offset()]
+    low = k_pos + edge[int(np.argmin((edge @ k_rot.T)[:, 2]))] @ k_rot.T
+    jac = np.zeros((3, plant.model.nv))
+    mujoco.mj_jac(plant.model, plant.data, jac, None, low, plant.knife_body)
+    tau = jac.T @ np.array([0.0, 0.0, -20.0])
     for _ in range(300):
         plant.step(tau)
     assert plant.blade_contact().in_contact
@@ -93,8 +99,10 @@ def main() -> None:
     print(f"plant cost per 1 ms tick, scene {args.scene!r}: median, min .. max of {r} batches "
           f"of {n} [us]")
     zero = np.zeros(7)
+    # the knife held in the air: the tool's weight compensated, the blade 3 cm above the board
+    held = {"tool.gravity_compensated": True, "start.clearance": 0.03}
     for collision in ("plane", "box"):
-        scene = load_scene(args.scene, {"contact.board_collision": collision})
+        scene = load_scene(args.scene, {"contact.board_collision": collision, **held})
         plant = Plant(scene, seed=0)
         m, d = plant.model, plant.data
         print(f" board collision = {collision!r}")
@@ -111,7 +119,7 @@ def main() -> None:
         roll = rolling_step_times(plant, 3.0)
         print(row("Plant.step, blade rolling (per tick)",
                   [statistics.median(roll[i::r]) for i in range(r)]))
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene, held)
     plant = Plant(scene)
     print(" other")
     print(row("Plant.step(0) + wrist_state()",

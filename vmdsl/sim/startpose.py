@@ -83,9 +83,15 @@ def start_target(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
             f"({board.size[1]:.3f} m along y)"
         )
     y = min(max(y, lo), hi)
-    surface = board.top if scene.start.rest_on == "board" else max(food.top, board.top)
-    z = surface + scene.start.clearance - edge_w[low, 2]
+    z = rest_surface(scene) + scene.start.clearance - edge_w[low, 2]
     return rot, np.array([scene.slice_x0, y, z])
+
+
+def rest_surface(scene: Scene) -> float:
+    """World z [m] the start clearance is measured from: the board's top
+    (``start.rest_on = "board"``) or the food region's (``"food"``, at least the board's)."""
+    board, food = scene.board, scene.food
+    return board.top if scene.start.rest_on == "board" else max(food.top, board.top)
 
 
 def start_pose(profile: RobotProfile, scene: Scene, *, tol: float = 1e-10,
