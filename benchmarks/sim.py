@@ -129,8 +129,9 @@ def main() -> None:
     rows = []
     for label, f in (("row gather", lambda c: replay_logging(mech, scene, log, c)),
                      ("mj_step (contact sensor)", lambda c: replay_mj_step(scene, log, c))):
-        with_c = statistics.median(f(True) for _ in range(args.repeat)) / ticks * 1e6
-        without = statistics.median(f(False) for _ in range(args.repeat)) / ticks * 1e6
+        pairs = [(f(False), f(True)) for _ in range(args.repeat)]  # interleaved: the same load
+        without = statistics.median(p[0] for p in pairs) / ticks * 1e6
+        with_c = statistics.median(p[1] for p in pairs) / ticks * 1e6
         rows.append((label, without, with_c))
     print(f"{'contact columns [us/tick]':<28} {'without':>8} {'with':>8} {'ratio':>7}")
     for label, without, with_c in rows:

@@ -408,7 +408,7 @@ SLICING = [  # (thickness [mm], duration [s], slices): what the slicing plane tr
     pytest.param(7.0, None, 14, id="food-length-7mm"),           # x 0.42 -> 0.52 m
     pytest.param(7.0, None, 33, id="board-length-7mm", marks=pytest.mark.xfail(
         strict=True, reason="beyond x ~ 0.52 m the extended arm lifts the blade in every raise: "
-        "on the board ~92 %, docs/simulation.md")),
+        "on the board ~91 %, docs/simulation.md")),
     pytest.param(7.0, 60.0, None, id="60s-7mm", marks=pytest.mark.xfail(
         strict=True, reason="80 cuts of 7 mm reach x = 0.98 m, off the board and beyond the arm's "
         "reach at board height: the blade lifts and lands, and the reflex trips")),

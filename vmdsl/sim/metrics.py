@@ -85,12 +85,13 @@ class CycleMetrics:
 
 #: The blade counts as on the board when MuJoCo reports a blade-board contact or the edge's
 #: lowest point is within this gap [m] of the board: the contact model's indentation scale.
-#: The rock-chop scenes' board contact lets the edge sink 0.11-0.22 mm at 5-35 N (measured),
-#: as a steel edge sinks into polyethylene; MuJoCo's soft contact has no surface that springs
-#: back, so its force vanishes as soon as the edge rises to the undeformed surface (distance
-#: 0), while a real board's surface would follow an edge that rises by less than its
-#: indentation. Such unloadings (median 9 um, at most 0.17 mm high, measured) are not the
-#: blade leaving the board; a lift-off before a landing is millimetres to centimetres.
+#: The rock-chop scenes' board contact lets the edge sink ~0.1 mm at 5-25 N (median 0.08-0.10
+#: mm, 95th percentile 0.26-0.28 mm, measured), as a steel edge sinks into polyethylene;
+#: MuJoCo's soft contact has no surface that springs back, so its force vanishes as soon as the
+#: edge rises to the undeformed surface (distance 0), while a real board's surface would follow
+#: an edge that rises by less than its indentation. Such unloadings (median 9 um, at most
+#: 0.17 mm high, measured) are not the blade leaving the board; a lift-off before a landing
+#: is millimetres to centimetres.
 ON_BOARD_TOL = 0.0002
 
 
