@@ -7,7 +7,8 @@ It follows the paper's equations directly ("Virtual cutting mechanisms design"):
     f_1 = f(k1, s1, p_a - p_1) + c1 (dp_a - dp_1)                tip -> sliding mass p_a
     f_2 = f(k2, s2, p_b - p_2) + c2 (dp_b - dp_2)                handle -> sliding mass p_b
     f_i = f(k_ori, s_ori, p_si - p_i) + c_ori (dp_si - dp_i)     i = 3..6, plane keepers
-    f_e = k_e (p_home - p_e) - c_e dp_e                          weak elbow spring (simulations)
+    f_e = k_e (p_home - p_e) - c_e dp_e                          weak elbow spring (simulations;
+                                                                 p_home moves with the slicing plane)
     tau = sum_i J_i(q)^T f_i
 
 The virtual masses' world positions and velocities are inputs (the controller's state).
@@ -21,12 +22,12 @@ import pinocchio as pin
 # The default (robustness) parameters of mechanisms/rock_chop.vm, from the paper's Table 5c,
 # plus the choices of that file (elbow spring) [SI units].
 PARAMS = dict(k1=30.0, sigma1=10.0, c1=1.0, k2=130.0, sigma2=25.0, c2=2.0, k_ori=800.0, sigma_ori=50.0,
-              c_ori=10.0, k_elbow=50.0, c_elbow=5.0)
+              c_ori=10.0, k_elbow=200.0, c_elbow=20.0)
 # rock_chop.vm's knife frame (the paper's "end effector" p1..p6 are given in): the profile's
 # knife_mount moved along its own axes by KNIFE_FRAME_XYZ [m] and turned about its x axis by
-# KNIFE_FRAME_ROT_X [rad] (`arm.knife_mount * move(0, 0, -70 mm) * rot_x(0.06)`).
-KNIFE_FRAME_XYZ = (0.0, 0.0, -0.07)
-KNIFE_FRAME_ROT_X = 0.06
+# KNIFE_FRAME_ROT_X [rad] (`arm.knife_mount * move(0, 0, -25 mm) * rot_x(-0.06)`).
+KNIFE_FRAME_XYZ = (0.0, 0.0, -0.025)
+KNIFE_FRAME_ROT_X = -0.06
 KNIFE_POINTS = {  # in the knife frame [m] (Table 5 caption)
     "p1": (0.0, 0.2, 0.05), "p2": (0.0, -0.2, 0.05),
     "p3": (0.0, 0.5, 0.0), "p4": (0.0, -0.5, 0.0), "p5": (0.0, 0.0, 0.5), "p6": (0.0, 0.0, -0.5),
@@ -122,7 +123,7 @@ class RockChopController(RockChopReference):
         elif self.mode == "raise" and abs(pts["p2"][2] - self.r22[1]) < self.delta2:
             self.mode = "cut"
         masses = {k: (self.pos[k], self.vel[k]) for k in self.pos}
-        tau = self.torque(q, dq, masses, self.home)
+        tau = self.torque(q, dq, masses, self.home + np.array([self.shift, 0.0, 0.0]))
         # forces on the masses (equal and opposite), only the in-plane components move them
         p = self.p
         ref = np.array([self.x0 + self.shift, *(self.r21 if self.mode == "cut" else self.r22)])

@@ -89,11 +89,12 @@ def test_nan_from_a_parameter_override_stops_safely(tmp_path):
 
 
 def test_rock_chop_without_a_board_stops_at_the_velocity_limit(tmp_path):
-    """The default set (tau = 0.1 s) with nothing to cut into: the arm speeds up towards the
-    cut reference under the missing board until a joint passes 90% of its speed limit; the
-    loop stops it, keeps the log, and says so."""
+    """The paper's fast set (tau = 15 ms) with nothing to cut into: the arm speeds up towards
+    the cut reference under the missing board until a joint passes 90% of its speed limit; the
+    loop stops it, keeps the log, and says so. (The default set, tau = 0.1 s, with issue 10's
+    geometry stays below that for 10 s without a board.)"""
     r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "4s",
-                "--out", str(tmp_path))
+                "--params", "fast", "--out", str(tmp_path))
     assert r.returncode == 23 and "joint_velocity_limit" in r.stderr, r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert 500 < len(log) < 4000 and (tmp_path / "recording.rrd").exists()
