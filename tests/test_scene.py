@@ -75,6 +75,10 @@ def test_scene_by_path():
         ({"sensor.tare": "gravity"}, lambda s: s.sensor.tare == "gravity"),
         ({"food.center": [0.46, 0.35]}, lambda s: s.food.center == (0.46, 0.35)),
         ({"board.height_offset": 0.02}, lambda s: s.food.bottom == pytest.approx(0.045)),
+        ({}, lambda s: s.start.rest_on == "board" and not s.tool_gravity_compensated),
+        ({"start.rest_on": "food"}, lambda s: s.start.rest_on == "food"),
+        ({"tool.gravity_compensated": True}, lambda s: s.tool_gravity_compensated),
+        ({"contact.solimp": [0.01, 0.99, 0.001]}, lambda s: s.contact.solimp[0] == 0.01),
     ],
 )
 def test_overrides(overrides, check):
@@ -101,6 +105,9 @@ def test_overrides(overrides, check):
         ({"knife": "knife9"}, ["no knife 'knife9'", "available: knife1, knife2"]),
         ({"robot": "nao"}, ["no robot profile 'nao'"]),
         ({"knife.blade.belly_radius": 0.9}, ["valid: 0.1081 <= belly_radius < 0.4618"]),
+        ({"start.rest_on": "table"}, ["must be one of 'food', 'board'"]),
+        ({"tool.gravity_compensated": "no"}, ["must be true or false"]),
+        ({"contact.solimp": [0.0, 0.99, 0.001]}, ["needs 0 < dmin, dmax < 1"]),
     ],
 )
 def test_bad_overrides_are_scene_errors(overrides, fragments):

@@ -401,7 +401,6 @@ class Plant:
         self._reflex_torque = p.reflex_torque if scene.reflex else None
         self._reflex_force = p.reflex_force if scene.reflex else None
         self._reflex_on = self._reflex_torque is not None or self._reflex_force is not None
-        self._jac_c = np.zeros((3, m.nv))
         self._k_site = self._site["knife_frame"]
         self._mean = sensor.filter == "mean"
         self._window_sum = np.zeros(6)
