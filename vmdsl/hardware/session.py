@@ -56,7 +56,10 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
                 robot_ip = server.hostname
                 realtime = "ignore"
             timeouts = {"connect_timeout": connect_timeout} if connect_timeout is not None else {}
-            config = FrankaConfig(realtime=realtime, state_timeout=state_timeout, **timeouts)
+            profile = mech.profile  # the collision reflex thresholds: the profile's, as in simulation
+            reflex = {k: v for k, v in (("torque_threshold", profile.reflex_torque),
+                                        ("force_threshold", profile.reflex_force)) if v is not None}
+            config = FrankaConfig(realtime=realtime, state_timeout=state_timeout, **timeouts, **reflex)
             backend = FrankaBackend(robot_ip, config)
             contexts = []
 
@@ -72,6 +75,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
 
                 step = staticmethod(mech.step)
                 stored_energy = staticmethod(mech.stored_energy)
+                robot_energy = staticmethod(mech.robot_energy)
                 log_groups = staticmethod(mech.log_groups)
                 write_log = staticmethod(mech.write_log)
 
