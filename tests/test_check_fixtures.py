@@ -306,7 +306,7 @@ def test_import_search_path(tmp_path, monkeypatch):
 def test_template_expansion_is_bounded():
     """A 1.6 KB file whose unused templates nest 24 levels, each using the one below twice:
     checking every unused template would expand 2^24 bodies. The check stops at the limit."""
-    from vmdsl.checker import MAX_TEMPLATE_DECLARATIONS, Checker
+    from vmdsl.checker import MAX_TEMPLATE_DECLARATIONS, templates
 
     lines = ["template t0(a: point) {", "  mass q = 1 kg slides along world.z near a",
              "  spring s = linear(1 N/m) from a to q", "}"]
@@ -315,18 +315,18 @@ def test_template_expansion_is_bounded():
     text = "\n".join(lines + ["param unused = 1 m"]) + "\n"
     assert len(text) < 1700
     counted = []
-    original = Checker.expansion_allowed
+    original = templates.expansion_allowed
 
-    def spy(self, node, tmpl):
-        allowed = original(self, node, tmpl)
-        counted.append(self.expanded)
+    def spy(checker, node, tmpl):
+        allowed = original(checker, node, tmpl)
+        counted.append(checker.expanded)
         return allowed
 
-    Checker.expansion_allowed = spy
+    templates.expansion_allowed = spy
     try:
         result = check(CHECK / "bomb.vm", text=text)
     finally:
-        Checker.expansion_allowed = original
+        templates.expansion_allowed = original
     assert [d.code for d in result.diagnostics if d.severity == "error"] == ["E606"]
     assert max(counted) <= MAX_TEMPLATE_DECLARATIONS + 2 and len(counted) <= MAX_TEMPLATE_DECLARATIONS
 

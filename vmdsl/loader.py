@@ -17,10 +17,10 @@ import os
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Iterator
 
 from . import nodes
-from .diagnostics import DiagnosticError, Note, Reporter
+from .diagnostics import DiagnosticError, Reporter
 from .parser import parse
 from .source import Source, Span
 
@@ -104,7 +104,8 @@ class Loader:
     # ------------------------------------------------------------ reading one file
 
     def read(self, path: Path, display: str, at: Span | None = None) -> Source | None:
-        """The decoded text of a file, or None after reporting why it cannot be used."""
+        """The decoded text of a file, or None after reporting why it cannot be used.
+        Emits: E001, E003, E002."""
         where = {"file": display} if at is None else {}
         code_span = at  # import errors point at the import statement
 
@@ -194,7 +195,8 @@ class Loader:
     def resolve_import(self, importer: Source, target: str) -> Resolved:
         """The file an import string names: relative to the importing file's folder, then to
         each user folder, then to the bundled library; the first that exists inside its root.
-        An absolute path, or one that leads outside every root, is E607; none found is E600."""
+        An absolute path, or one that leads outside every root, is E607; none found is E600.
+        Emits (as ``Resolved.code``, reported by the importing check): E607, E600."""
         roots = self.roots or ImportRoots.for_file(importer.path)
         if Path(target).is_absolute() or target.startswith("~"):
             return Resolved(None, target, "E607", f"cannot import '{target}': an import path is relative "
@@ -220,10 +222,37 @@ class Loader:
         return Resolved(None, target, "E600", f"cannot import '{target}': no such file",
                         hint=f"searched {roots.describe()}")
 
+    def imports_of(self, module: nodes.Module) -> Iterator[tuple[nodes.Import, Resolved]]:
+        """The import statements of a parsed file, each with where it leads."""
+        for sub in module.items:
+            if isinstance(sub, nodes.Import):
+                yield sub, self.resolve_import(module.source, sub.path)
+
+    def import_cycle(self, path: Path, display: str, span: Span, stack: list) -> list | None:
+        """The chain of imports from ``stack`` (``(resolved path, display, span)`` entries, the
+        importing file last) through ``path`` that comes back to a file on the chain, or None.
+        Files further down are parsed quietly: only their import statements are read here."""
+        probe = self.quiet()
+        finished: set[Path] = set()
+
+        def visit(path: Path, display: str, span: Span, stack: list) -> list | None:
+            key = path.resolve()
+            if any(entry[0] == key for entry in stack):
+                return stack + [(key, display, span)]
+            if key in finished or not path.is_file():
+                return None
+            module = probe.load(path, display)
+            for sub, target in probe.imports_of(module) if module is not None else ():
+                if target.path is None:
+                    continue
+                found = visit(target.path, target.display, sub.path_span, stack + [(key, display, span)])
+                if found is not None:
+                    return found
+            finished.add(key)
+            return None
+
+        return visit(path, display, span, stack)
+
 
 class _NotRegular(OSError):
     """The opened file turned out not to be a regular file (raced with the stat)."""
-
-
-def cycle_note(chain: list[tuple[str, Span]]) -> list[Note]:
-    return [Note(f"'{name}' is imported here", span) for name, span in chain]

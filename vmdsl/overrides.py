@@ -4,9 +4,10 @@ overrides (``k2=150N/m``), each checked for name, dimension and bounds."""
 from __future__ import annotations
 
 from . import ir
-from .checker import Checker, Scope
+from .checker.params import param_value
+from .checker.scope import Scope
+from .checker.typer import Typer
 from .diagnostics import Diagnostic, DiagnosticError, Reporter, did_you_mean
-from .loader import Loader
 from .parser import parse_expression
 
 
@@ -14,7 +15,8 @@ def resolve_params(mech: ir.Mechanism, paramset: str | None = None,
                    sets: dict[str, object] | list[str] | None = None) -> tuple[dict[str, object], list[Diagnostic]]:
     """Parameter values by name. ``sets`` is a list of ``NAME=VALUE`` strings (the CLI) or a
     dict of name -> value, where a value is a number in SI units, a 3-sequence, or a string
-    with units (``"150 N/m"``)."""
+    with units (``"150 N/m"``), typed by the expression typer alone (numbers, units, operators
+    and builtins; no declarations). Emits: E705, E704, E702, E703."""
     reporter = Reporter()
     values = {name: p.default for name, p in mech.params.items()}
     if paramset:
@@ -26,8 +28,7 @@ def resolve_params(mech: ir.Mechanism, paramset: str | None = None,
         else:
             values.update(mech.paramsets[paramset])
     items = list(sets.items()) if isinstance(sets, dict) else [_split(s, reporter) for s in (sets or [])]
-    checker = Checker(Loader(reporter), reporter)
-    checker.mech = mech
+    typer = Typer.alone(reporter)
     for item in items:
         if item is None:
             continue
@@ -49,10 +50,10 @@ def resolve_params(mech: ir.Mechanism, paramset: str | None = None,
                     reporter.error("E703", f"cannot read the value of '{name}': {d.message}", d.span,
                                    hint=d.hint)
                 continue
-            e = checker.expr(expr_node, Scope())
+            e = typer.expr(expr_node, Scope())
             if e.type.kind == ir.ERROR:
                 continue
-            checked = checker.param_value(param, e, expr_node.span, f"--set {name}")
+            checked = param_value(typer.report, param, e, expr_node.span, f"--set {name}")
         else:
             checked = _plain(param, value, reporter, name)
         if checked is not None:
@@ -61,6 +62,7 @@ def resolve_params(mech: ir.Mechanism, paramset: str | None = None,
 
 
 def _split(text: str, reporter: Reporter):
+    """``NAME=VALUE`` as (name, value), or None after an error. Emits: E703."""
     if "=" not in text:
         reporter.error("E703", f"'--set {text}' needs NAME=VALUE, e.g. --set k2=150N/m", None, file="--set")
         return None
@@ -69,7 +71,7 @@ def _split(text: str, reporter: Reporter):
 
 
 def _plain(param: ir.Param, value, reporter: Reporter, name: str):
-    """A value given from Python: a number (SI units) or a 3-sequence."""
+    """A value given from Python: a number (SI units) or a 3-sequence. Emits: E703, E700."""
     try:
         if param.type.kind == ir.VECTOR:
             v = tuple(float(x) for x in value)

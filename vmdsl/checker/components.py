@@ -1,0 +1,185 @@
+"""Checks of component declarations (``spring tip = linear(k) from a to b``): the kind in the
+registry (:mod:`vmdsl.components`), the coordinate it acts on, and its arguments, bound by
+:mod:`vmdsl.checker.binder` with dimensions that follow the coordinate's."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .. import ir
+from .. import nodes as n
+from ..components import CATEGORIES, REGISTRY, kinds_of
+from ..diagnostics import did_you_mean
+from ..ir import ANY, ERROR, POINT, SCALAR, VECTOR, Type, Var
+from ..units import LENGTH, describe, format_dim
+from .binder import Parameter, Signature, argument_span, bind
+from .params import unit_suffix
+
+if TYPE_CHECKING:
+    from .core import Checker
+    from .scope import Scope, Sym
+
+# How an argument's dimension follows the coordinate's (the roles of vmdsl.components.ROLE_DIMS).
+ROLE_RULES = {
+    "stiffness": "[J] divided by the coordinate's unit squared (N*m per rad for an angle)",
+    "damping": "[J*s] divided by the coordinate's unit squared (N*m*s per rad for an angle)",
+    "force": "[J] divided by the coordinate's unit (a torque [N*m] for an angle)",
+    "coordinate": "in the coordinate's own unit",
+}
+
+
+def check_component(ck: "Checker", sym: "Sym"):
+    """A component of a registered kind on a moving coordinate, with its arguments.
+    Emits: E204, E302, E301, W101."""
+    node: n.ComponentDecl = sym.node
+    scope = sym.scope
+    if node.category not in CATEGORIES:
+        ck.error("E204", f"unknown component category '{node.category}'", node.category_span,
+                 hint=did_you_mean(node.category, CATEGORIES) or f"categories: {', '.join(sorted(CATEGORIES))}")
+        return None
+    spec = REGISTRY.get((node.category, node.kind))
+    if spec is None:
+        kinds = kinds_of(node.category)
+        sigs = ", ".join(REGISTRY[(node.category, k)].signature for k in kinds)
+        close = did_you_mean(node.kind, kinds)
+        ck.error("E204", f"unknown {node.category} kind '{node.kind}'", node.kind_span,
+                 hint=(close + " " if close else "") + f"{node.category} kinds: {sigs}")
+        return None
+    attached = coordinate(ck, sym)
+    if attached is None:
+        return None
+    coord, ends = attached
+    span = node.attach.exprs[0].span.to(node.attach.exprs[-1].span)
+    if spec.coordinate == "vector" and coord.type.kind != VECTOR:
+        ck.error("E302", f"a {node.category} of kind '{node.kind}' acts between two points", span)
+        return None
+    if spec.coordinate == "scalar" and coord.type.kind != SCALAR:
+        ck.error("E302", f"a {node.category} of kind '{node.kind}' acts on a scalar coordinate", span)
+        return None
+    if spec.first_end_mass:  # the lowering reads the mass from the mechanism's masses
+        kind, _ = ck.names.by_name.get(ends[0], (None, None)) if ends else (None, None)
+        if kind != "mass":
+            ck.error("E302", f"a {node.category} moves a virtual mass: its first end must be a mass",
+                     node.attach.exprs[0].span)
+            return None
+    args = bind(ck.report, ck.typer, signature(ck, node, spec, coord), node.args, scope)
+    if args is None:
+        return None
+    names = [a.name for a in spec.args]
+    spec.check(args, coord, lambda msg, arg: ck.error(
+        "E301", f"{node.category} '{node.name}': {msg}", argument_span(node.args, names, arg, node.kind_span)))
+    if ends is not None and ends[0] == ends[1] and not scope.dry:  # placeholders all look alike
+        ck.report.pending.append(("W101", f"{node.category} '{node.name}' connects '{ends[0]}' to itself: "
+                                  f"its coordinate is always zero, so it has no effect", span))
+    comp = ir.ComponentDef(sym.name, node.category, node.kind, spec, args, coord, ends, node.span)
+    ck.record(scope, ck.mech.components, sym.name, comp)
+    return comp
+
+
+def coordinate(ck: "Checker", sym: "Sym") -> tuple[ir.E, tuple[str, str] | None] | None:
+    """What a component acts on (``from A to B``, or ``on <expr>``), and its two named ends
+    when it has them; None after an error. Emits: E304."""
+    node: n.ComponentDecl = sym.node
+    scope = sym.scope
+    ends = None
+    if node.attach.kind == "between":
+        a_node, b_node = node.attach.exprs
+        a = ck.typer.point_expr(a_node, scope, f"the first end of {node.category} '{node.name}'")
+        b = ck.typer.point_expr(b_node, scope, f"the second end of {node.category} '{node.name}'")
+        if a is None or b is None:
+            return None
+        if not scope.dry:
+            if not isinstance(a, ir.PointRef):
+                a = ck.synthetic_point(sym.name + ".from", a)
+            if not isinstance(b, ir.PointRef):
+                b = ck.synthetic_point(sym.name + ".to", b)
+        coord = ir.Op(Type(VECTOR, LENGTH), max(a.var, b.var), node.attach.span, "pdiff", (b, a))
+        if isinstance(a, ir.PointRef) and isinstance(b, ir.PointRef):
+            ends = (a.name, b.name)
+    else:
+        coord = ck.expr(node.attach.exprs[0], scope)
+        if coord.type.kind == ERROR:
+            return None
+        if coord.type.kind == POINT:
+            ck.error("E304", f"{node.category} '{node.name}' acts on a point; a coordinate is a "
+                     f"difference or a number", node.attach.exprs[0].span,
+                     hint="write 'from A to B', or 'on (A - B).z'")
+            return None
+        if coord.type.kind not in (SCALAR, VECTOR):
+            ck.error("E304", f"{node.category} '{node.name}' needs a coordinate (a scalar or a vector), "
+                     f"got {ck.typer.tdesc(coord)}", node.attach.exprs[0].span)
+            return None
+        if isinstance(coord, ir.Op) and coord.op == "pdiff" and all(
+                isinstance(x, ir.PointRef) for x in coord.args):
+            ends = (coord.args[1].name, coord.args[0].name)
+    span = node.attach.exprs[0].span.to(node.attach.exprs[-1].span)
+    if coord.var != Var.STATE:
+        what = (f"connects '{node.attach.exprs[0].span.text}' and '{node.attach.exprs[1].span.text}', "
+                f"which never move" if node.attach.kind == "between" else
+                f"acts on '{span.text}', which never moves")
+        ck.error("E304", f"{node.category} '{node.name}' {what}", span,
+                 hint="at least one end must be a robot point or a virtual mass")
+        return None
+    if not ck.typer.guard_only(coord, f"the coordinate of {node.category} '{node.name}'"):
+        return None
+    return coord, ends
+
+
+def signature(ck: "Checker", node: n.ComponentDecl, spec, coord: ir.E) -> Signature:
+    """The kind's arguments, their dimensions fixed by the coordinate's."""
+    order = [a.name for a in spec.args]
+    params = tuple(Parameter(a.name, None if a.default is None else
+                             ir.Const(Type(SCALAR, a.dim(coord.type.dim)), Var.CONST, None, float(a.default)),
+                             describe(a.dim(coord.type.dim)), accepting(ck, node, a, coord))
+                   for a in spec.args)
+    return Signature(params, spec.signature, f"{node.kind}()", "argument",
+                     f"{node.kind}() takes at most {len(order)} arguments: {spec.signature}",
+                     f"arguments: {spec.signature}", f"{node.category} '{node.name}'", node.kind_span)
+
+
+def accepting(ck: "Checker", node: n.ComponentDecl, a, coord: ir.E):
+    """How argument ``a`` (a vmdsl.components ArgSpec) accepts a value: a number (or a per-axis
+    vector) of the dimension its role gives on this coordinate, fixed during a tick, in range."""
+    coord_dim = coord.type.dim
+    want = a.dim(coord_dim)
+    kinds = (SCALAR, VECTOR) if (a.per_axis and coord.type.kind == VECTOR) else (SCALAR,)
+
+    def accept(arg: n.Arg, e: ir.E) -> ir.E | None:
+        """Emits: E302, E301, E303, E308."""
+        where = f"'{a.name}' of {node.category} '{node.name}'"
+        if e.type.kind not in kinds:
+            what = "a number or a per-axis vector" if len(kinds) == 2 else "a number"
+            ck.error("E302", f"{where} must be {what}, got {ck.typer.tdesc(e)}", arg.value.span)
+            return None
+        if e.type.dim not in (ANY, want):
+            if coord_dim != LENGTH and a.role in ROLE_RULES:
+                hint = (f"{a.name} is the {a.role}; on a coordinate in [{format_dim(coord_dim)}] it is "
+                        f"{ROLE_RULES[a.role]}")
+            else:
+                hint = f"{a.name} is the {a.role}: {a.doc}" if a.doc else None
+            ck.error("E301", f"{where} must be {describe(want)} for a coordinate in [{format_dim(coord_dim)}], "
+                     f"got {describe(e.type.dim)}", arg.value.span, hint=hint)
+            return None
+        if e.var == Var.STATE:
+            ck.error("E303", f"{where} must not depend on the robot state", arg.value.span)
+            return None
+        value = ck.default_value(e) if a.minimum != "any" else None
+        if value is None:
+            return e
+        values = value if isinstance(value, tuple) else (value,)
+        bad = any(v <= 0 for v in values) if a.minimum == "positive" else any(v < 0 for v in values)
+        if not bad:
+            return e
+        word = "positive" if a.minimum == "positive" else "zero or positive"
+        if a.role in ("stiffness", "damping"):
+            hint = "negative stiffness or damping would inject energy (the mechanism must be passive)"
+        else:
+            hint = f"{a.name} is the {a.role}: {a.doc}" if a.doc else None
+        if not isinstance(e, ir.Const):
+            shown = ", ".join(f"{v:g}" for v in values)
+            shown = (f"({shown})" if len(values) > 1 else shown) + unit_suffix(e.type.dim)
+            hint = f"with the params' defaults it is {shown}; " + (hint or "")
+        ck.error("E308", f"{where} must be {word}", arg.value.span, hint=hint)
+        return None
+
+    return accept

@@ -1,0 +1,195 @@
+"""Symbols, scopes and what a name means where an expression is typed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+from .. import ir
+from .. import nodes as n
+from ..diagnostics import Note, did_you_mean
+from ..ir import T_FRAME, T_POINT, SCALAR, Type, Var
+from ..robots import ProfileError, available_profiles, frame_table
+from ..source import Span
+from ..units import NONE, UNITS
+from .builtins import BUILTIN_FUNCTIONS
+from .report import Report, error_value
+
+BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
+
+
+@dataclass(eq=False)
+class Sym:
+    kind: str  # param let frame point mass ref component template instance robot counter tparam paramset
+    name: str  # qualified name
+    node: object
+    scope: "Scope | None" = None
+    bound: ir.E | None = None  # template parameters: the argument
+    span: Span | None = None
+
+
+@dataclass(eq=False)
+class Scope:
+    symbols: dict[str, Sym] = field(default_factory=dict)
+    prefix: str = ""
+    dry: bool = False  # checking a template definition with placeholders: record nothing
+    template: n.TemplateDecl | None = None
+    use_span: Span | None = None
+
+
+@dataclass(eq=False)
+class Instance:
+    decl: n.UseDecl
+    template: n.TemplateDecl
+    scope: Scope  # the instance's scope (members)
+
+
+def _no_declaration(sym: Sym) -> None:
+    return None
+
+
+class Names:
+    """The names an expression can use: a scope's symbols, the builtin names, the robot's
+    frames and the members of template instances.
+
+    Alone (``Names(report)``) it knows the builtin names only, which is what a ``--set`` value
+    may use. The checker gives it the file's symbols (``globals``, ``robot``) and ``resolve``,
+    which checks a declaration when a name first needs its value; ``used`` collects the names
+    read, ``by_name`` the checked declarations by qualified name.
+    """
+
+    def __init__(self, report: Report, resolve: Callable[[Sym], object] = _no_declaration):
+        self.report = report
+        self.resolve = resolve
+        self.globals = Scope()
+        self.robot: ir.RobotBinding | None = None
+        self.used: set[str] = set()
+        self.by_name: dict[str, tuple[str, object]] = {}  # qualified name -> (kind, checked decl)
+
+    @staticmethod
+    def lookup(name: str, scope: Scope) -> Sym | None:
+        return scope.symbols.get(name)
+
+    @staticmethod
+    def visible(scope: Scope) -> list[str]:
+        return list(scope.symbols) + list(BUILTIN_NAMES)
+
+    def undefined(self, name: str, span: Span, scope: Scope, what: str = "name") -> None:
+        """Report a name that ``scope`` does not define. Emits: E200, E202, E402."""
+        error = self.report.error
+        if name in BUILTIN_NAMES:  # world, pi, time, mode_time where a declared name is needed
+            error("E202", f"'{name}' is a builtin name, not a {what}", span)
+            return
+        if name in self.report.unresolved and scope.template is None:  # the import failed, and said so
+            return
+        hint = did_you_mean(name, [v for v in self.visible(scope) if v != name])
+        if hint is None and name in UNITS:
+            hint = "a unit goes right after a number without spaces: '30 N/m', not '30 N / m'"
+        if hint is None and name in available_profiles() and self.robot is None:
+            error("E402", f"'{name}' is a robot profile, but this file has no robot", span,
+                  hint=f"declare it first: 'robot {name}'")
+            return
+        if hint is None and scope.template is not None and name in self.globals.symbols:
+            hint = (f"templates only see their own parameters; pass '{name}' as an argument of "
+                    f"template '{scope.template.name}'")
+        error("E200", f"undefined {what} '{name}'", span, hint=hint)
+
+    def value(self, sym: Sym, span: Span, shown: str) -> ir.E:
+        """The value of a declared name where an expression uses it (``shown`` as written).
+        Emits: E302, E202."""
+        kind = sym.kind
+        self.used.add(sym.name)
+        if kind == "tparam":
+            return sym.bound
+        if kind == "param":
+            p = self.resolve(sym)
+            if not isinstance(p, ir.Param):
+                return error_value(span)
+            return ir.ParamRef(p.type, Var.PARAM, span, p.name)
+        if kind == "let":
+            value = self.resolve(sym)
+            return value if value is not None else error_value(span)
+        if kind == "frame":
+            f = self.resolve(sym)
+            if f is None:
+                return error_value(span)
+            return ir.FrameRef(T_FRAME, Var.STATE if f.moving else Var.PARAM, span, sym.name)
+        if kind in ("point", "mass", "ref"):
+            d = self.resolve(sym)
+            if d is None:
+                return error_value(span)
+            var = d.expr.var if kind == "point" else Var.STATE
+            return ir.PointRef(T_POINT, var, span, sym.name)
+        if kind == "counter":
+            return ir.CounterRef(Type(SCALAR, NONE), Var.STATE, span, sym.name)
+        if kind == "robot":
+            self.report.error("E302", f"'{shown}' is the robot; name one of its frames: {shown}.flange", span)
+            return error_value(span)
+        if kind == "instance" and self.report.expansion_stopped:  # not expanded after E606: said so
+            return error_value(span)
+        if kind == "instance":
+            self.report.error("E302", f"'{shown}' is a template instance; name one of its members: "
+                              f"{shown}.<name>", span)
+            return error_value(span)
+        words = {"component": "a component", "template": "a template", "paramset": "a parameter set"}
+        self.report.error("E202", f"'{shown}' is {words.get(kind, kind)} and has no value here", span)
+        return error_value(span)
+
+    def robot_frame(self, node: n.Attr, sym: Sym) -> ir.E:
+        """``arm.flange``: a frame of the robot's profile. Emits: E401."""
+        binding = self.robot
+        profile = binding.profile if binding else None
+        if profile is None:
+            return error_value(node.span)
+        spec = profile.frame_spec(node.name)
+        if spec is None:
+            names = profile.frame_names()
+            shown = ", ".join(names[:24]) + (", ..." if len(names) > 24 else "")
+            self.report.error("E401", f"robot '{sym.name}' ({profile.name}) has no frame '{node.name}'",
+                              node.name_span, hint=did_you_mean(node.name, names),
+                              notes=(Note(f"available frames: {shown}"),))
+            return error_value(node.span)
+        return ir.RobotFrame(T_FRAME, Var.STATE, node.span, node.name, spec.link, spec.xyz, spec.rpy)
+
+    def profile_with_frame(self, base: str, frame: str, scope: Scope) -> str | None:
+        """The first robot profile with a frame ``frame``, when ``base.frame`` can only mean a robot
+        frame in a file without a robot (``base`` undefined and not a misspelt name)."""
+        if self.robot is not None or base in BUILTIN_NAMES or base in BUILTIN_FUNCTIONS:
+            return None
+        if did_you_mean(base, self.visible(scope)) is not None:
+            return None
+        for name in available_profiles():
+            if name == base:
+                return None  # 'fr3.flange' without 'robot fr3': undefined() says so
+            try:
+                if frame in frame_table(name).frame_names():
+                    return name
+            except ProfileError:
+                continue
+        return None
+
+    def instance_of(self, node: n.Expr, scope: Scope) -> Instance | None:
+        """The template instance a name (``p3``) or member chain (``a.b``) refers to, if any."""
+        if isinstance(node, n.Name):
+            sym = self.lookup(node.id, scope)
+            if sym is not None and sym.kind == "instance":
+                return self.resolve(sym)
+            return None
+        if isinstance(node, n.Attr):
+            outer = self.instance_of(node.value, scope)
+            if outer is not None:
+                member = outer.scope.symbols.get(node.name)
+                if member is not None and member.kind == "instance":
+                    return self.resolve(member)
+        return None
+
+    def depends_on_mass(self, e: ir.E) -> bool:
+        """True when ``e`` depends on a virtual mass or a (mode-switched) ref."""
+        for sub in ir.walk(e):
+            if isinstance(sub, ir.PointRef):
+                kind, decl = self.by_name.get(sub.name, (None, None))
+                if kind in ("mass", "ref"):
+                    return True
+                if kind == "point" and decl is not None and self.depends_on_mass(decl.expr):
+                    return True
+        return False
