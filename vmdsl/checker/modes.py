@@ -11,6 +11,7 @@ from ..diagnostics import Note, did_you_mean
 from ..ir import ANY, BOOL, ERROR, SCALAR, VECTOR, Var
 from ..source import Span
 from ..units import LENGTH, NONE, TIME, describe
+from .places import reached
 
 if TYPE_CHECKING:
     from .core import Checker
@@ -77,19 +78,6 @@ def check_modes(ck: "Checker") -> None:
     check_ref_cycles(ck)
 
 
-def refs_in(mech: ir.Mechanism, e: ir.E, seen: set) -> set[str]:
-    """The refs an expression depends on, through named points."""
-    out = set()
-    for sub in ir.walk(e):
-        if isinstance(sub, ir.PointRef) and sub.name not in seen:
-            seen.add(sub.name)
-            if sub.name in mech.refs:
-                out.add(sub.name)
-            elif sub.name in mech.points:
-                out |= refs_in(mech, mech.points[sub.name].expr, seen)
-    return out
-
-
 def check_ref_cycles(ck: "Checker") -> None:
     """Refs bound, in any mode or by their default, to points that depend on themselves
     (``r = r``, or ``r = s`` in one mode and ``s = r`` in another): a ref's value is computed
@@ -99,7 +87,7 @@ def check_ref_cycles(ck: "Checker") -> None:
     for name, ref in mech.refs.items():
         values = [ref.default] if ref.default is not None else []
         values += [m.bindings[name] for m in mech.modes.values() if name in m.bindings]
-        edges[name] = [(other, value) for value in values for other in sorted(refs_in(mech, value, set()))]
+        edges[name] = [(other, value) for value in values for other in sorted(reached(mech, value, mech.refs))]
     reported: set[frozenset] = set()
     for start in mech.refs:
         path = ref_path(start, start, edges, [])

@@ -66,3 +66,18 @@ def check_ref(ck: "Checker", sym: "Sym"):
     ref = ir.RefDef(sym.name, default, node.span)
     ck.record(sym.scope, ck.mech.refs, sym.name, ref)
     return ref
+
+
+def reached(mech: ir.Mechanism, e: ir.E, names: dict, seen: set | None = None) -> set[str]:
+    """The entries of ``names`` (the mechanism's refs, or its masses) whose points an expression
+    depends on, directly or through named points."""
+    seen = set() if seen is None else seen
+    out = set()
+    for sub in ir.walk(e):
+        if isinstance(sub, ir.PointRef) and sub.name not in seen:
+            seen.add(sub.name)
+            if sub.name in names:
+                out.add(sub.name)
+            elif sub.name in mech.points:
+                out |= reached(mech, mech.points[sub.name].expr, names, seen)
+    return out

@@ -15,6 +15,7 @@ from ..evaluate import ConstEnv, EvalError, compile_expr
 from ..ir import SCALAR, VECTOR, Var
 from ..robots import ProfileError
 from ..units import LENGTH
+from .places import reached
 
 if TYPE_CHECKING:
     from .core import Checker
@@ -88,19 +89,6 @@ def control_rate(mech: ir.Mechanism) -> float:
         return DEFAULT_CONTROL_RATE
 
 
-def _masses_moved_by(mech: ir.Mechanism, e: ir.E, seen: set) -> set[str]:
-    """The virtual masses whose position an expression depends on (through named points)."""
-    out = set()
-    for sub in ir.walk(e):
-        if isinstance(sub, ir.PointRef) and sub.name not in seen:
-            seen.add(sub.name)
-            if sub.name in mech.masses:
-                out.add(sub.name)
-            elif sub.name in mech.points:
-                out |= _masses_moved_by(mech, mech.points[sub.name].expr, seen)
-    return out
-
-
 def stiffness_warnings(mech: ir.Mechanism, values: dict | None = None,
                        rate: float = DEFAULT_CONTROL_RATE) -> list[Diagnostic]:
     """W102 where the springs on a virtual mass (their stiffness k summed: a tanh spring's
@@ -119,7 +107,7 @@ def stiffness_warnings(mech: ir.Mechanism, values: dict | None = None,
         k = max((max(abs(x) for x in (v if isinstance(v, tuple) else (v,))) for v in ks if v is not None),
                 default=0.0)
         if k > 0:
-            for name in _masses_moved_by(mech, comp.coord, set()):
+            for name in reached(mech, comp.coord, mech.masses):
                 held.setdefault(name, []).append((k, comp))
     out = []
     for name, springs in held.items():
