@@ -61,7 +61,7 @@ _AFTER_VALUE = re.compile(r"(?:[0-9]|\))[ \t]*([A-Za-z][A-Za-z0-9_]*(?:[*/^][A-Z
 def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
     """A word right after a number or ')' that is not a unit, on the line of the error or the
     one before: ``30 Nm``. The grammar reads it as the start of a component, so the parser
-    only fails later; name the real mistake instead."""
+    only fails later; name the real mistake instead. Emits: E103."""
     from .components import CATEGORIES
 
     if isinstance(exc, UnexpectedCharacters):
@@ -214,6 +214,9 @@ def _describe_expected(expected: set[str], parser: Lark) -> str:
 
 
 def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Diagnostic:
+    """The diagnostic for lark's exception: an unexpected character, the end of the file, a
+    misspelt unit, or an unexpected token with what was expected there.
+    Emits: E101, E102, E103, E100."""
     if isinstance(exc, UnexpectedCharacters):
         pos = exc.pos_in_stream
         ch = source.text[pos] if pos < len(source.text) else ""
