@@ -141,6 +141,7 @@ SAYS = {
     "syntax_missing_value": ["line 6 ends with '='"],
     "syntax_chained_comparison": ["comparisons do not chain"],
     "wrong_dimension_angle_coordinate": ["for a coordinate in [1]"],
+    "not_a_coordinate_always_zero": ["acts on '0 * (tip.z - home.z)', which is always zero"],
     "import_absolute_path": ["not absolute", "$VMDSL_IMPORT_PATH"],
     "import_outside_roots": ["outside the import roots", "vmdsl's library (lib/plane.vm)"],
     "invalid_number_overflow": ["the number '1e309 N/m' is too large", "1.798e+308"],

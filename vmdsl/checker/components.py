@@ -122,6 +122,11 @@ def coordinate(ck: "Checker", sym: "Sym") -> tuple[ir.E, tuple[str, str] | None]
         return None
     if not ck.typer.guard_only(coord, f"the coordinate of {node.category} '{node.name}'"):
         return None
+    if coord.type.dim == ANY:  # only a literal 0 has no dimension: 0 * tip.z is zero whatever the robot does
+        ck.error("E304", f"{node.category} '{node.name}' acts on '{span.text}', which is always zero", span,
+                 hint="multiplying or dividing the number 0 gives zero whatever the robot does: write the "
+                 "coordinate without the 0")
+        return None
     return coord, ends
 
 
