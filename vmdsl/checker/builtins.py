@@ -275,8 +275,7 @@ TABLE: tuple[Builtin, ...] = (
             "a transform"),
 )
 
-BUILTINS: dict[str, Builtin] = {b.name: b for b in TABLE}
-BUILTIN_FUNCTIONS = tuple(BUILTINS)
+BUILTINS: dict[str, Builtin] = {b.name: b for b in TABLE}  # the registry: every lookup reads it
 GUARD_ONLY_OPS = {op: b.name for b in TABLE if b.guard_only for op in b.ops}  # op -> the builtin it comes from
 
 

@@ -13,7 +13,7 @@ from ..loader import Loader
 from ..robots import ProfileError, available_profiles, frame_table
 from ..source import Source, Span
 from . import components, imports, masses, modes, params, places, templates, warn
-from .builtins import BUILTIN_FUNCTIONS
+from .builtins import BUILTINS
 from .report import Report
 from .scope import BUILTIN_NAMES, Instance, Names, Scope, Sym
 from .typer import Typer
@@ -95,7 +95,7 @@ class Checker:
             self.error("E201", f"'{name}' is already defined", span,
                        notes=(Note("first defined here", prev.span),) if prev.span else ())
             return
-        if scope is self.globals and (name in BUILTIN_NAMES or name in BUILTIN_FUNCTIONS):
+        if scope is self.globals and (name in BUILTIN_NAMES or name in BUILTINS):
             self.error("E201", f"'{name}' is a builtin name and cannot be redefined", span)
             return
         sym.span = span

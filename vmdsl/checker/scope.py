@@ -12,7 +12,7 @@ from ..ir import T_FRAME, T_POINT, SCALAR, Type, Var
 from ..robots import ProfileError, available_profiles, frame_table
 from ..source import Span
 from ..units import NONE, UNITS
-from .builtins import BUILTIN_FUNCTIONS
+from .builtins import BUILTINS
 from .report import Report, error_value
 
 BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
@@ -154,7 +154,7 @@ class Names:
     def profile_with_frame(self, base: str, frame: str, scope: Scope) -> str | None:
         """The first robot profile with a frame ``frame``, when ``base.frame`` can only mean a robot
         frame in a file without a robot (``base`` undefined and not a misspelt name)."""
-        if self.robot is not None or base in BUILTIN_NAMES or base in BUILTIN_FUNCTIONS:
+        if self.robot is not None or base in BUILTIN_NAMES or base in BUILTINS:
             return None
         if did_you_mean(base, self.visible(scope)) is not None:
             return None

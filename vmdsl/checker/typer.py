@@ -20,7 +20,7 @@ from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T
 from ..source import Span
 from ..units import LENGTH, NONE, TIME, Dim, UnitError, describe, format_dim, parse_unit
 from . import operators
-from .builtins import BUILTINS, BUILTIN_FUNCTIONS, GUARD_ONLY_OPS, call_builtin
+from .builtins import BUILTINS, GUARD_ONLY_OPS, call_builtin
 from .report import Report, error_value
 from .scope import Names, Scope
 
@@ -187,7 +187,7 @@ class Typer:
                 return ir.Const(Type(SCALAR, NONE), Var.CONST, node.span, math.pi)
             if name in ("time", "mode_time"):
                 return ir.Builtin(Type(SCALAR, TIME), Var.STATE, node.span, name)
-            if name in BUILTIN_FUNCTIONS:
+            if name in BUILTINS:
                 self.error("E302", f"'{name}' is a function; call it: {name}(...)", node.span)
                 return error_value(node.span)
             self.names.undefined(name, node.span, scope)
@@ -299,8 +299,8 @@ class Typer:
         if func not in BUILTINS:
             frames = [k for k, v in scope.symbols.items() if v.kind == "frame"]
             self.error("E203", f"unknown function '{func}'", node.func_span,
-                       hint=did_you_mean(func, list(BUILTIN_FUNCTIONS) + frames) or
-                       "functions: " + ", ".join(BUILTIN_FUNCTIONS))
+                       hint=did_you_mean(func, list(BUILTINS) + frames) or
+                       "functions: " + ", ".join(BUILTINS))
             return error_value(node.span)
         if node.unit:
             self.error("E104", f"a unit cannot follow {func}(...); put it on the numbers inside", node.unit_span)
