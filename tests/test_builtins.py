@@ -54,6 +54,7 @@ CASES = [
     ("clamp(-1 N, 0 N, 2 N)", ir.SCALAR, "N", 0.0),
     ("clamp(1.5 N, 0 N, 2 N)", ir.SCALAR, "N", 1.5),
     ("norm((3, 4, 12) m)", ir.SCALAR, "m", 13.0),
+    ("dist(world(1, 2, 3) m, world(4, 6, 15) m)", ir.SCALAR, "m", 13.0),
     ("dot((1, 2, 3) m, (4, 5, 6) N)", ir.SCALAR, "N*m", 32.0),
     ("dot((1, 2, 3) m, world.y)", ir.SCALAR, "m", 2.0),
     ("proj((1, 2, 3) m, world.y)", ir.VECTOR, "m", (0.0, 2.0, 0.0)),
@@ -97,11 +98,12 @@ def test_every_builtin_has_a_case():
 # ---------------------------------------------------------------- the table as data
 
 PARAMS = ("param a = 1 m\nparam b = 2 m\nparam c = 3 m\nparam area = 2 m^2\nparam v = (1, 2, 3) m\n"
-          "param ang = 30 deg\nparam x = 0.5\n")
+          "param w = (0, 1, 0) m\nparam ang = 30 deg\nparam x = 0.5\n")
 CALLS = {  # calls on parameters, so nothing is folded away
     "abs": ["abs(a)"], "min": ["min(a, b, c)"], "max": ["max(a, b)"], "sqrt": ["sqrt(area)"],
     "sin": ["sin(ang)"], "cos": ["cos(ang)"], "tan": ["tan(ang)"], "tanh": ["tanh(x)"], "exp": ["exp(x)"],
     "log": ["log(x)"], "atan2": ["atan2(a, b)"], "clamp": ["clamp(a, b, c)"], "norm": ["norm(v)"],
+    "dist": ["dist(world(v), world(w))"],
     "dot": ["dot(v, v)", "dot(v, world.z)"], "proj": ["proj(v, world.y)", "proj(v, world.xy)"],
     "rate": ["rate(a)"], "initial": ["initial(world(v))"], "move": ["move(a, b, c)", "move(v)"],
     "rot_x": ["rot_x(ang)"], "rot_y": ["rot_y(ang)"], "rot_z": ["rot_z(ang)"], "rpy": ["rpy(ang, ang, ang)"],
@@ -138,6 +140,31 @@ def test_docs_table_is_the_registry():
     start = text.index("| function | arguments | result and dimension rule |")
     have = text[start:text.index("\n\n", start)].splitlines()[2:]
     assert have == want, "docs/language.md's builtin table should read:\n" + "\n".join(want)
+
+
+def test_dist_compiles_to_the_torques_of_norm(tmp_path):
+    """``dist(p, q)`` is ``norm(p - q)``: the same torques at random states, in a coordinate and
+    in a guard, through the real lowering and kernel."""
+    import numpy as np
+
+    import vmdsl
+
+    def mechanism(length: str) -> str:
+        return ("robot arm = fr3\npoint tip = arm.flange(0, 0, 0.1) m\npoint elbow = arm.elbow(0, 0, 0) m\n"
+                f"spring s = linear(80 N/m, rest = 5 cm) on {length.format('tip', 'elbow')}\n"
+                "damper d = linear(3 N*s/m) from tip to elbow\ninitial mode near\nmode far\n"
+                f"switch near -> far when {length.format('tip', 'elbow')} > 0.3 m\n")
+
+    paths = {}
+    for name, length in (("dist", "dist({}, {})"), ("norm", "norm({} - {})")):
+        paths[name] = tmp_path / f"{name}.vm"
+        paths[name].write_text(mechanism(length), encoding="utf-8")
+    mechs = {name: vmdsl.compile(path) for name, path in paths.items()}
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        q, dq = rng.uniform(-1.5, 1.5, 7), rng.normal(0, 1, 7)
+        taus = [np.array(m.step(m.new_context(q), 0.0, q, dq)) for m in mechs.values()]
+        assert np.allclose(*taus, rtol=0, atol=1e-12) and np.abs(taus[0]).max() > 0
 
 
 # ---------------------------------------------------------------- adding one

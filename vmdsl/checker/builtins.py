@@ -146,6 +146,14 @@ def length_of(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
     return t.fold(ir.Op(Type(SCALAR, a.type.dim), a.var, node.span, "norm", (a,)))
 
 
+def distance(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
+    """``dist(p, q)``: the length of ``p - q`` [m]."""
+    a, b = args
+    var = max(a.var, b.var)
+    gap = ir.Op(Type(VECTOR, LENGTH), var, node.span, "pdiff", (a, b))
+    return ir.Op(Type(SCALAR, LENGTH), var, node.span, "norm", (gap,))
+
+
 def dot_product(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
     """Of two vectors (product of the dimensions), or a vector's component along an axis."""
     a, b = args
@@ -255,6 +263,8 @@ TABLE: tuple[Builtin, ...] = (
             "three scalars of one dimension", "that dimension"),
     Builtin("norm", (1,), (Takes((VECTOR,), "takes a vector", ((POINT, "the distance between points is norm(p - q)"),)),),
             length_of, ("norm",), ("norm(v)",), "a vector", "a scalar of its dimension"),
+    Builtin("dist", (2,), (Takes((POINT,), "takes a point first"), Takes((POINT,), "takes a point second")),
+            distance, ("pdiff", "norm"), ("dist(p, q)",), "two points", "the distance between them [m]"),
     Builtin("dot", (2,), (A_VECTOR, Takes((VECTOR, AXIS), "takes a vector or an axis second")), dot_product,
             ("dot",), ("dot(a, b)",), "two vectors / a vector and an axis",
             "product of the dimensions / the component along the axis"),
