@@ -4,6 +4,7 @@ are dimensionless, as in SI. Every literal is converted to SI when it is read.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import dataclass
@@ -79,6 +80,7 @@ class UnitError(ValueError):
     pass
 
 
+@functools.lru_cache(maxsize=1024)  # a file repeats its few units; the result is immutable
 def parse_unit(text: str) -> tuple[float, Dim]:
     """``"N*s/m"`` -> (1.0, Dim(1, 0, -1)); operators apply left to right."""
     pos, factor, dim = 0, 1.0, NONE
@@ -138,12 +140,14 @@ def _compose(factors: list[tuple[str, int]]) -> str:
     return text
 
 
+_WORDS: dict[Dim, str] = {
+    M: "a length", KG: "a mass", S: "a time", N: "a force", J: "an energy",
+    STIFFNESS: "a stiffness", DAMPING: "a damping", VELOCITY: "a velocity",
+    NONE: "a dimensionless number", FREQUENCY: "a frequency", J / S: "a power",
+}
+
+
 def describe(d: Dim) -> str:
     """``[N/m]`` with a word for common dimensions: ``a stiffness [N/m]``."""
-    words = {
-        M: "a length", KG: "a mass", S: "a time", N: "a force", J: "an energy",
-        STIFFNESS: "a stiffness", DAMPING: "a damping", VELOCITY: "a velocity",
-        NONE: "a dimensionless number", FREQUENCY: "a frequency", J / S: "a power",
-    }
-    word = words.get(d)
+    word = _WORDS.get(d)
     return f"{word} [{format_dim(d)}]" if word else f"[{format_dim(d)}]"

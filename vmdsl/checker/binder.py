@@ -8,8 +8,7 @@ and in how each :class:`Parameter` accepts a value (types, dimensions, ranges).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 from .. import ir
 from .. import nodes as n
@@ -22,20 +21,19 @@ from .scope import Scope
 Accept = Callable[[n.Arg, ir.E], "ir.E | None"]  # the bound value, or None after reporting why not
 
 
-@dataclass(frozen=True)
-class Parameter:
-    """One parameter: its name; its default (None: the argument is required); ``words``, its
-    type in the missing-argument message ('a stiffness [N/m]'), None when the parameter itself
-    is broken (already reported: it binds nothing and says nothing more); ``accept``."""
+class Parameter(NamedTuple):
+    """One parameter: its name; its default (None: the argument is required); ``words``, which
+    gives its type for the missing-argument message ('a stiffness [N/m]'; a function, so that
+    the words are only made for a message), None when the parameter itself is broken (already
+    reported: it binds nothing and says nothing more); ``accept``."""
 
     name: str
     default: ir.E | None
-    words: str | None
+    words: Callable[[], str] | None
     accept: Accept
 
 
-@dataclass(frozen=True)
-class Signature:
+class Signature(NamedTuple):
     """What a call site can bind, and the callee's words for the messages.
 
     ``text``: the signature shown ('linear(k, rest=0, deadband=0)'); ``callee``: who takes the
@@ -89,7 +87,7 @@ def bind(report: Report, typer, sig: Signature, args: tuple[n.Arg, ...], scope: 
         if p.name not in given:
             if p.default is None:
                 if p.words is not None:
-                    report.error("E205", f"{sig.needer} needs argument '{p.name}' ({p.words}): {sig.text}",
+                    report.error("E205", f"{sig.needer} needs argument '{p.name}' ({p.words()}): {sig.text}",
                                  sig.needed_at)
                 ok = False
                 continue

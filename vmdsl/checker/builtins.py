@@ -9,8 +9,7 @@ names are what :mod:`vmdsl.evaluate` and the lowering must implement).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 from .. import ir
 from .. import nodes as n
@@ -25,8 +24,7 @@ if TYPE_CHECKING:
 Rule = Callable[["Typer", n.Call, list[ir.E]], ir.E]
 
 
-@dataclass(frozen=True)
-class Takes:
+class Takes(NamedTuple):
     """What an argument position accepts (type kinds) and, when it gets something else, the
     message after ``f() `` and a hint by the wrong kind."""
 
@@ -35,8 +33,7 @@ class Takes:
     hints: tuple[tuple[str, str], ...] = ()
 
 
-@dataclass(frozen=True)
-class Builtin:
+class Builtin(NamedTuple):
     """One builtin function. ``takes`` gives the argument kinds by position, the last one
     repeating (empty: the rule checks them); the ``rule`` then computes the result's type,
     dimension and variability (or reports E300/E301/E302/E303) from arguments of the right

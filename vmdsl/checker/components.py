@@ -133,20 +133,21 @@ def coordinate(ck: "Checker", sym: "Sym") -> tuple[ir.E, tuple[str, str] | None]
 def signature(ck: "Checker", node: n.ComponentDecl, spec, coord: ir.E) -> Signature:
     """The kind's arguments, their dimensions fixed by the coordinate's."""
     order = [a.name for a in spec.args]
-    params = tuple(Parameter(a.name, None if a.default is None else
-                             ir.Const(Type(SCALAR, a.dim(coord.type.dim)), Var.CONST, None, float(a.default)),
-                             describe(a.dim(coord.type.dim)), accepting(ck, node, a, coord))
-                   for a in spec.args)
-    return Signature(params, spec.signature, f"{node.kind}()", "argument",
+    params = []
+    for a in spec.args:
+        want = a.dim(coord.type.dim)
+        default = None if a.default is None else ir.Const(Type(SCALAR, want), Var.CONST, None, float(a.default))
+        params.append(Parameter(a.name, default, lambda want=want: describe(want), accepting(ck, node, a, coord, want)))
+    return Signature(tuple(params), spec.signature, f"{node.kind}()", "argument",
                      f"{node.kind}() takes at most {len(order)} arguments: {spec.signature}",
                      f"arguments: {spec.signature}", f"{node.category} '{node.name}'", node.kind_span)
 
 
-def accepting(ck: "Checker", node: n.ComponentDecl, a, coord: ir.E):
+def accepting(ck: "Checker", node: n.ComponentDecl, a, coord: ir.E, want):
     """How argument ``a`` (a vmdsl.components ArgSpec) accepts a value: a number (or a per-axis
-    vector) of the dimension its role gives on this coordinate, fixed during a tick, in range."""
+    vector) of the dimension ``want`` its role gives on this coordinate, fixed during a tick, in
+    range."""
     coord_dim = coord.type.dim
-    want = a.dim(coord_dim)
     kinds = (SCALAR, VECTOR) if (a.per_axis and coord.type.kind == VECTOR) else (SCALAR,)
 
     def accept(arg: n.Arg, e: ir.E) -> ir.E | None:

@@ -189,7 +189,8 @@ def signature(ck: "Checker", node: n.UseDecl, tmpl: n.TemplateDecl) -> Signature
     params = []
     for p in tmpl.params:
         typ, default = param_type(ck, p, empty)
-        params.append(Parameter(p.name, default, None if typ is None else type_words(typ), accepting(ck, tmpl, p, typ)))
+        words = None if typ is None else (lambda typ=typ: type_words(typ))
+        params.append(Parameter(p.name, default, words, accepting(ck, tmpl, p, typ)))
     sig = f"{tmpl.name}({', '.join(names)})"
     return Signature(tuple(params), sig, f"template '{tmpl.name}'", "parameter",
                      f"template '{tmpl.name}' takes {len(names)} arguments: {sig}", sig,

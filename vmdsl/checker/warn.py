@@ -54,6 +54,20 @@ def warn_unused(ck: "Checker") -> None:
         ck.error(d.code, d.message, d.span, hint=d.hint)
 
 
+class ParamValues(ConstEnv):
+    """An environment of the params at ``chosen`` values [SI] or their defaults; frames, points
+    and the robot are not known."""
+
+    def __init__(self, params: dict[str, ir.Param], chosen: dict):
+        self.params, self.chosen = params, chosen
+
+    def param(self, name):
+        if name not in self.params:
+            return super().param(name)
+        params, chosen = self.params, self.chosen
+        return lambda: chosen.get(name, params[name].default)
+
+
 def param_value(mech: ir.Mechanism, e: ir.E, values: dict | None = None):
     """The value of a constant or parameter-level expression, with the params at ``values``
     (SI, from vmdsl.overrides.resolve_params) or their defaults; None when it cannot be known
@@ -62,16 +76,8 @@ def param_value(mech: ir.Mechanism, e: ir.E, values: dict | None = None):
         return e.value
     if e.var > Var.PARAM or e.type.kind not in (SCALAR, VECTOR):
         return None
-    params, chosen = mech.params, values or {}
-
-    class Values(ConstEnv):
-        def param(self, name):
-            if name not in params:
-                return super().param(name)
-            return lambda: chosen.get(name, params[name].default)
-
     try:
-        value = compile_expr(e, Values())()
+        value = compile_expr(e, ParamValues(mech.params, values or {}))()
     except (EvalError, ArithmeticError, ValueError, TypeError, KeyError):
         return None
     return tuple(float(v) for v in value) if e.type.kind == VECTOR else float(value)
