@@ -52,6 +52,7 @@ class Builtin(NamedTuple):
 
 
 NUMBERS = Takes((SCALAR,), "takes numbers")
+POINTS_HINT = "the distance between points is norm(p - q)"
 A_VECTOR = Takes((VECTOR,), "takes a vector first")
 
 
@@ -258,8 +259,8 @@ TABLE: tuple[Builtin, ...] = (
             "two scalars of one dimension", "an angle [rad]"),
     Builtin("clamp", (3,), (NUMBERS,), clamp, ("max", "min"), ("clamp(x, lo, hi)",),
             "three scalars of one dimension", "that dimension"),
-    Builtin("norm", (1,), (Takes((VECTOR,), "takes a vector", ((POINT, "the distance between points is norm(p - q)"),)),),
-            length_of, ("norm",), ("norm(v)",), "a vector", "a scalar of its dimension"),
+    Builtin("norm", (1,), (Takes((VECTOR,), "takes a vector", ((POINT, POINTS_HINT),)),), length_of, ("norm",),
+            ("norm(v)",), "a vector", "a scalar of its dimension"),
     Builtin("dist", (2,), (Takes((POINT,), "takes a point first"), Takes((POINT,), "takes a point second")),
             distance, ("pdiff", "norm"), ("dist(p, q)",), "two points", "the distance between them [m]"),
     Builtin("dot", (2,), (A_VECTOR, Takes((VECTOR, AXIS), "takes a vector or an axis second")), dot_product,

@@ -17,7 +17,7 @@ from .params import unit_suffix
 
 if TYPE_CHECKING:
     from .core import Checker
-    from .scope import Scope, Sym
+    from .scope import Sym
 
 # How an argument's dimension follows the coordinate's (the roles of vmdsl.components.ROLE_DIMS).
 ROLE_RULES = {

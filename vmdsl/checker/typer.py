@@ -15,7 +15,7 @@ from .. import ir
 from .. import nodes as n
 from ..diagnostics import Reporter, did_you_mean
 from ..evaluate import EvalError, evaluate_const
-from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_BOOL, T_ERROR, T_FRAME,
+from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_ERROR, T_FRAME,
                   T_PLANE, T_POINT, TRANSFORM, VECTOR, Type, Var)
 from ..source import Span
 from ..units import LENGTH, NONE, TIME, Dim, UnitError, describe, format_dim, parse_unit
