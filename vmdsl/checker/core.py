@@ -15,7 +15,7 @@ from ..source import Source, Span
 from . import components, imports, masses, modes, params, places, templates, warn
 from .builtins import BUILTINS
 from .report import Report
-from .scope import BUILTIN_NAMES, Instance, Names, Scope, Sym
+from .scope import BUILTIN_NAMES, SYMBOL_KINDS, Instance, Names, Scope, Sym
 from .typer import Typer
 
 # the check of each kind of declaration: (checker, symbol) -> its checked value
@@ -24,10 +24,6 @@ DECLARATIONS = {
     "frame": places.check_frame, "point": places.check_point, "ref": places.check_ref,
     "mass": masses.check_mass, "component": components.check_component, "instance": templates.check_use,
     "tparam": lambda checker, sym: sym.bound,
-}
-STATEMENT_KINDS = {
-    n.FrameDecl: "frame", n.ParamDecl: "param", n.LetDecl: "let", n.PointDecl: "point",
-    n.RefDecl: "ref", n.MassDecl: "mass", n.ComponentDecl: "component", n.UseDecl: "instance",
 }
 
 
@@ -130,7 +126,7 @@ class Checker:
             elif isinstance(item, n.ParamSet):
                 self.declare(scope, item.name, Sym("paramset", item.name, item, scope), item.name_span)
             elif isinstance(item, n.NamedStmt):
-                kind = STATEMENT_KINDS[type(item)]
+                kind = SYMBOL_KINDS[type(item)]
                 self.declare(scope, item.name, Sym(kind, scope.prefix + item.name, item, scope), item.name_span)
         for cname, span in self.counter_spans.items():
             if cname in scope.symbols and scope.symbols[cname].kind != "counter":

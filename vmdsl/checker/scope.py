@@ -16,6 +16,11 @@ from .builtins import BUILTINS
 from .report import Report, error_value
 
 BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
+# the kind of symbol each named statement declares
+SYMBOL_KINDS = {
+    n.FrameDecl: "frame", n.ParamDecl: "param", n.LetDecl: "let", n.PointDecl: "point",
+    n.RefDecl: "ref", n.MassDecl: "mass", n.ComponentDecl: "component", n.UseDecl: "instance",
+}
 
 
 @dataclass(eq=False)

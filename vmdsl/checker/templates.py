@@ -14,7 +14,7 @@ from ..ir import (ANY, AXIS, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_BOOL,
 from ..units import NONE
 from .binder import Parameter, Signature, bind
 from .report import error_value
-from .scope import Instance, Scope, Sym
+from .scope import SYMBOL_KINDS, Instance, Scope, Sym
 
 if TYPE_CHECKING:
     from .core import Checker
@@ -23,8 +23,6 @@ TEMPLATE_TYPES = ("point", "frame", "axis", "plane", "scalar", "vector", "bool")
 TYPES = {"point": T_POINT, "frame": T_FRAME, "axis": T_AXIS, "plane": T_PLANE, "bool": T_BOOL,
          "scalar": Type(SCALAR, None), "vector": Type(VECTOR, None)}
 IN_TEMPLATE = (n.PointDecl, n.MassDecl, n.ComponentDecl, n.LetDecl, n.UseDecl, n.FrameDecl)
-BODY_KINDS = {n.FrameDecl: "frame", n.LetDecl: "let", n.PointDecl: "point", n.MassDecl: "mass",
-              n.ComponentDecl: "component", n.UseDecl: "instance"}
 # Template expansion is bounded (E606, docs/language.md "Templates"): nested uses multiply, so a
 # small file could otherwise expand to millions of declarations. Counted over the whole check,
 # unused templates' checks included.
@@ -129,7 +127,7 @@ def collect_body(ck: "Checker", tmpl: n.TemplateDecl, scope: Scope) -> None:
         if item.name in scope.symbols and scope.symbols[item.name].kind == "tparam":
             ck.error("E201", f"'{item.name}' is a parameter of template '{tmpl.name}'", item.name_span)
             continue
-        ck.declare(scope, item.name, Sym(BODY_KINDS[type(item)], scope.prefix + item.name, item, scope),
+        ck.declare(scope, item.name, Sym(SYMBOL_KINDS[type(item)], scope.prefix + item.name, item, scope),
                    item.name_span)
 
 
