@@ -89,12 +89,13 @@ def test_nan_from_a_parameter_override_stops_safely(tmp_path):
 
 
 def test_rock_chop_without_a_board_stops_at_the_velocity_limit(tmp_path):
-    """The paper's fast set (tau = 15 ms) with nothing to cut into: the arm speeds up towards
-    the cut reference under the missing board until a joint passes 90% of its speed limit; the
-    loop stops it, keeps the log, and says so. (The default set, tau = 0.1 s, with issue 10's
-    geometry stays below that for 10 s without a board.)"""
+    """The paper's fast set with a 5 ms follower and nothing to cut into: the arm speeds up
+    towards the cut reference under the missing board until a joint passes 90% of its speed
+    limit (joint 3 at ~0.9 s); the loop stops it, keeps the log, and says so. (The fast set's own
+    tau = 15 ms peaks at 87-90% of a limit, too close to the threshold for a reliable test; the
+    default set, tau = 0.1 s, stays well below it without a board.)"""
     r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "4s",
-                "--params", "fast", "--out", str(tmp_path))
+                "--params", "fast", "--set", "tau=5 ms", "--out", str(tmp_path))
     assert r.returncode == 23 and "joint_velocity_limit" in r.stderr, r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
     assert 500 < len(log) < 4000 and (tmp_path / "recording.rrd").exists()
