@@ -29,7 +29,9 @@ from vmdsl.record import (
     RecordError,
     ReplayError,
     decimation_indices,
+    energy_panels,
     energy_term_unit,
+    energy_terms,
     entity_path,
     event_text,
     poincare_crossings,
@@ -650,7 +652,7 @@ def test_energy_terms_take_their_unit_from_their_name(term, unit):
 def test_energy_and_power_in_separate_panels(run, recording):
     log, _, _, _ = run
     views = blueprint_views(recording)
-    panels = {title: entity for _, entity, title in ENERGY_PANELS}
+    panels = {title: entity for _, group, entity, title in ENERGY_PANELS if not group}
     assert panels == {"energy [J]": "/series/energy", "power [W]": "/series/power"}
     for title, entity in panels.items():
         assert views[title]["origin"] == entity and views[title]["kind"] == "TimeSeries"
@@ -659,6 +661,27 @@ def test_energy_and_power_in_separate_panels(run, recording):
     assert static_strings(recording, "/series/power", "SeriesLines:names") == ["dissipation_power"]
     rows = store_rows(read_store(recording))
     assert rows["/series/power"]["rows"] == len(decimation_indices(log["t"], 250.0))
+
+
+@pytest.mark.parametrize("terms, panels", [
+    # the mechanism's totals alone (a hardware run): one energy and one power panel
+    (["stored", "virtual_kinetic", "dissipated", "injected", "dissipation_power"],
+     {"/series/energy": ["stored", "virtual_kinetic", "dissipated", "injected"],
+      "/series/power": ["dissipation_power"]}),
+    # with the simulation's split: the totals (followers included) give way to what acts on the
+    # robot, and the followers' reference transition gets panels of its own
+    (["stored", "virtual_kinetic", "dissipated", "injected", "dissipation_power", "acting_stored",
+      "acting_dissipated", "port_work", "follower_stored", "follower_dissipated",
+      "acting_dissipation_power", "port_power", "follower_dissipation_power"],
+     {"/series/energy": ["virtual_kinetic", "acting_stored", "acting_dissipated", "port_work"],
+      "/series/power": ["acting_dissipation_power", "port_power"],
+      "/series/follower/energy": ["follower_stored", "follower_dissipated"],
+      "/series/follower/power": ["follower_dissipation_power"]}),
+])
+def test_energy_panels_keep_the_followers_apart(terms, panels):
+    assert {entity: group for entity, _, group in energy_panels(terms)} == panels
+    assert energy_terms([f"energy/{t}" for t in terms], after_run=False) == [
+        t for t in terms if not t.startswith(("acting_", "port_", "follower_"))]
 
 
 def test_blueprint_without_power_terms_has_no_power_panel(tmp_path, run):

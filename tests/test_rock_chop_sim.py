@@ -339,6 +339,32 @@ def test_energy_ledger_balances_and_separates_the_follower():
     assert result.metrics.energy and result.metrics.energy[0]["injected"] == ledger[0].injected
 
 
+def test_energy_split_per_tick_balances_and_keeps_the_follower_apart():
+    """The per-tick split the recording plots: over the run, injected = acting + follower
+    dissipation + port work + the change of stored and virtual kinetic energy (the ledger's
+    balance, to the same 0.5 %); the dampers acting on the robot dissipate a few joules a cycle,
+    the follower its ~0.7 kJ a switch; the stored energy acting on the robot stays small."""
+    result, scene = _run(duration=4.0)
+    log = result.log
+    col = lambda term: log[f"energy/{term}"]  # noqa: E731
+    injected = col("injected")[-1] - col("injected")[0]
+    total = (col("acting_dissipated")[-1] + col("follower_dissipated")[-1] + col("port_work")[-1]
+             + (col("stored")[-1] - col("stored")[0]) + (col("virtual_kinetic")[-1] - col("virtual_kinetic")[0]))
+    assert injected > 1000
+    assert abs(injected - total) <= 0.005 * injected, (injected, total)
+    assert np.allclose(col("acting_stored") + col("follower_stored"), col("stored"), atol=1e-9)
+    cycles = result.metrics.n_cycles
+    assert 0 < col("acting_dissipated")[-1] < 20 * cycles
+    follower_left = col("follower_stored")[-1] - col("follower_stored")[0]  # the last switch's, not yet spent
+    assert col("follower_dissipated")[-1] + follower_left > 0.97 * (injected - 5 * cycles)
+    assert col("acting_stored").max() < 10 < col("follower_stored").max()
+    ledger = result.metrics.energy
+    a, b = ledger[0]["t_start"], ledger[-1]["t_end"]
+    rows = np.searchsorted(log["t"], [a - 1e-9, b - 1e-9]) - 1
+    port = col("port_work")[rows[1]] - col("port_work")[rows[0]]
+    assert port == pytest.approx(sum(c["port_work"] for c in ledger), rel=1e-6)
+
+
 def test_robot_energy_leaves_out_the_follower():
     """Right after a switch the follower holds ~0.7 kJ; the energy that can do work on the
     robot (what the hardware energy bound limits) does not include it."""

@@ -152,7 +152,10 @@ def _run(mech, scene, duration, seed, progress, live, stop) -> SimResult:
 
 
 def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta) -> None:
-    """The run's metadata and (with a cutting mode) its metrics."""
+    """The run's metadata, its energy split and (with a cutting mode) its metrics."""
+    from .sim.energy import fill_split
+
+    fill_split(result.log, mech)
     cut = cut_mode or ("cut" if "cut" in mech.mode_names else None)
     result.log.meta.update(meta or {})
     result.log.meta.update({"duration": duration, "seed": seed, "status": result.status, "reason": result.reason,
@@ -193,6 +196,9 @@ def log_groups(mech, with_plant: bool) -> dict[str, int]:
     else:
         groups.update({"x_virtual": mech.program.nv, "v_virtual": mech.program.nv})
     groups.update(mech.log_groups())
+    from .sim.energy import split_groups
+
+    groups.update(split_groups(with_plant))
     if with_plant:
         groups.update({"wrench_fresh": 1, "wrist_pos": 3, "wrist_vel": 3, "knife_tip": 3, "knife_heel": 3})
         groups.update(CONTACT_GROUPS)

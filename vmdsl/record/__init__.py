@@ -19,6 +19,7 @@ from vmdsl.record.layout import (
     MechanismLayout,
     PointSpec,
     energy_panels,
+    energy_terms,
     energy_term_unit,
     entity_path,
 )
@@ -70,6 +71,7 @@ __all__ = [
     "cut_frequency",
     "decimation_indices",
     "energy_panels",
+    "energy_terms",
     "energy_term_unit",
     "entity_path",
     "event_text",

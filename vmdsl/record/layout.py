@@ -23,8 +23,19 @@ ELEMENT_QUANTITIES = ("extension", "rate", "force", "power", "energy")
 """Scalar quantities a RunLog may hold per element (``element/<name>/<quantity>``)."""
 
 
-ENERGY_PANELS = (("J", "/series/energy", "energy [J]"), ("W", "/series/power", "power [W]"))
-"""(unit, entity, panel title) of the run's energy terms, one panel per unit, in this order."""
+ENERGY_PANELS = (
+    ("J", "", "/series/energy", "energy [J]"),
+    ("W", "", "/series/power", "power [W]"),
+    ("J", "follower_", "/series/follower/energy", "reference transition (followers) energy [J]"),
+    ("W", "follower_", "/series/follower/power", "reference transition (followers) power [W]"),
+)
+"""(unit, group, entity, panel title) of the run's energy terms, one panel per unit and group, in
+this order. Group ``follower_``: the followers' bookkeeping of the reference transition
+(vmdsl.sim.energy.SPLIT_TERMS), kept apart from what acts on the robot."""
+
+TOTAL_TERMS = ("stored", "dissipated", "injected", "dissipation_power")
+"""The mechanism's totals (followers included); not plotted when the run log holds the split
+(``acting_stored`` and the rest), which says the same without the followers' kilojoules."""
 
 
 def energy_term_unit(term: str) -> str:
@@ -34,17 +45,32 @@ def energy_term_unit(term: str) -> str:
     return "W" if term.endswith("_power") else "J"
 
 
-def energy_terms(columns) -> list[str]:
-    """The terms of a RunLog's ``energy/<term>`` column groups (``columns``: group names)."""
-    return [c.split("/", 1)[1] for c in columns if c.startswith("energy/")]
+def energy_term_group(term: str) -> str:
+    """``follower_`` for the followers' terms, else "" (the panels of what acts on the robot)."""
+    return "follower_" if term.startswith("follower_") else ""
+
+
+AFTER_RUN_PREFIXES = ("acting_", "port_", "follower_")
+"""Energy terms computed after a run (the split of vmdsl.sim.energy): a live stream, which sends
+rows as they are logged, leaves them out."""
+
+
+def energy_terms(columns, *, after_run: bool = True) -> list[str]:
+    """The terms of a RunLog's ``energy/<term>`` column groups (``columns``: group names);
+    ``after_run=False`` leaves out the terms filled after the run (:data:`AFTER_RUN_PREFIXES`)."""
+    terms = [c.split("/", 1)[1] for c in columns if c.startswith("energy/")]
+    return terms if after_run else [t for t in terms if not t.startswith(AFTER_RUN_PREFIXES)]
 
 
 def energy_panels(terms) -> list[tuple[str, str, list[str]]]:
     """(entity, panel title, terms) for each unit of :data:`ENERGY_PANELS` that ``terms``
     (names after ``energy/``, in log order) use; units without a term are left out."""
+    terms = list(terms)
+    if "acting_stored" in terms:
+        terms = [t for t in terms if t not in TOTAL_TERMS]
     panels = []
-    for unit, entity, title in ENERGY_PANELS:
-        group = [t for t in terms if energy_term_unit(t) == unit]
+    for unit, prefix, entity, title in ENERGY_PANELS:
+        group = [t for t in terms if energy_term_unit(t) == unit and energy_term_group(t) == prefix]
         if group:
             panels.append((entity, title, group))
     return panels

@@ -271,7 +271,7 @@ class _Sender:
         self.profile = profile
         self.rec = rr.RecordingStream(config.application_id,
                                       recording_id=config.recording_id or None)
-        bp = default_blueprint(config.layout, energy_terms=energy_terms(config.groups),
+        bp = default_blueprint(config.layout, energy_terms=energy_terms(config.groups, after_run=False),
                                has_cycles=False, has_crossings=False)
         kind, arg = config.sink
         self.memory = None
@@ -287,7 +287,7 @@ class _Sender:
         self.opts = R.RecordOptions(decimate_3d=None, scalar_rate=None,
                                     robot_meshes=config.robot_meshes if profile else "none",
                                     quantities=config.quantities, joint_series=False,
-                                    arrows=False)
+                                    arrows=False, after_run_energy=False)
         self.fmax = 0.0
         empty = RunLog(config.groups, capacity=1)
         writer = self._writer(empty, statics=True)

@@ -1086,7 +1086,8 @@ class RecordOptions:
     poincare_projection: joint index whose (q, dq) places each crossing in the 2D section
     view (None: joint 2, or joint 1 if the section is on joint 2);
     quantities: element quantities plotted (from :data:`ELEMENT_QUANTITIES`);
-    joint_series: plot ``q``, ``dq``, ``tau``; arrows: draw force arrows at robot points.
+    joint_series: plot ``q``, ``dq``, ``tau``; arrows: draw force arrows at robot points;
+    after_run_energy: plot the energy terms filled after the run (False for a live stream).
     """
 
     decimate_3d: float | None = 100.0
@@ -1099,6 +1100,7 @@ class RecordOptions:
     joint_series: bool = True
     arrows: bool = True
     hidden_links: tuple[str, ...] = ()
+    after_run_energy: bool = True
 
 
 def write_recording(
@@ -1486,7 +1488,8 @@ class _Writer:
                 entity = "/series/elements/" + "/".join(
                     self.rr.escape_entity_path_part(p) for p in (quantity, category))
                 self._series(entity, values, [e.name for e in present])
-        for entity, _title, group in energy_panels(energy_terms(self.log.groups)):
+        terms = energy_terms(self.log.groups, after_run=self.opts.after_run_energy)
+        for entity, _title, group in energy_panels(terms):
             self._series(entity, self._columns_at(rows, [f"energy/{t}" for t in group]), group)
         if "wrench" in self.log:
             w = self.block("wrench")[rows]

@@ -145,6 +145,64 @@ def energy_ledger(log, mech, cut_mode: int = 0) -> list[CycleEnergy]:
     return out
 
 
+#: The per-tick energy split that `vmdsl simulate` adds to its log as ``energy/<term>`` and the
+#: recording plots (vmdsl.record.layout.energy_panel): the springs and dampers that act on the
+#: robot (``acting_*``), the work of the virtual torques on the arm (``port_*``), and the
+#: followers' bookkeeping of the reference transition (``follower_*``), apart. Cumulative
+#: terms [J] start at 0 at the first row; ``*_power`` terms [W].
+SPLIT_TERMS = ("acting_stored", "acting_dissipated", "port_work", "follower_stored", "follower_dissipated",
+               "acting_dissipation_power", "port_power", "follower_dissipation_power")
+
+
+def split_groups(with_robot: bool) -> dict[str, int]:
+    """The RunLog column groups of :data:`SPLIT_TERMS` (no port terms without a robot)."""
+    return {f"energy/{t}": 1 for t in SPLIT_TERMS if with_robot or not t.startswith("port_")}
+
+
+def fill_split(log, mech) -> None:
+    """Fill the :func:`split_groups` columns of ``log`` from its element and joint columns.
+
+    Per component c: dissipation power = power_c - (continuous) d energy_c / dt, where the
+    continuous change leaves out the switch jumps (:func:`component_jumps`); the cumulative
+    dissipation is its trapezoidal integral, so that over any interval
+    injected = acting_dissipated + follower_dissipated + port_work + change of stored and
+    virtual kinetic energy (the ledger's balance, per tick)."""
+    n = len(log)
+    if n == 0:
+        return
+    t = _column(log, "t")
+    dt = float(t[1] - t[0]) if n > 1 else 0.0
+    followers, others = _components(mech)
+    jumps = component_jumps(log, mech)
+
+    def part(names):
+        stored, dissipation = np.zeros(n), np.zeros(n)
+        for c in names:
+            e, p = _column(log, f"element/{c}/energy"), _column(log, f"element/{c}/power")
+            stored += e
+            if n > 1:
+                continuous = np.diff(e) - jumps[c][1:]
+                # the rate over a tick is the trapezoid's: d_k = mean(p) - dE_cont/dt
+                dissipation[1:] += 0.5 * (p[1:] + p[:-1]) - continuous / dt
+        return stored, dissipation
+
+    def write(term, values):
+        if f"energy/{term}" in log:
+            log.data[:n, log.slices[f"energy/{term}"].start] = values
+
+    for prefix, names in (("acting", others), ("follower", followers)):
+        stored, power = part(names)
+        write(f"{prefix}_stored", stored)
+        write(f"{prefix}_dissipation_power", power)
+        write(f"{prefix}_dissipated", np.cumsum(power) * dt)
+    if "tau" in log and "dq" in log:
+        port = np.einsum("ij,ij->i", np.asarray(log["tau"], dtype=float), np.asarray(log["dq"], dtype=float))
+        write("port_power", port)
+        cumulative = np.zeros(n)
+        cumulative[1:] = np.cumsum(0.5 * (port[1:] + port[:-1])) * dt
+        write("port_work", cumulative)
+
+
 def _board_power(log) -> np.ndarray | None:
     """Power [W] of the board's contact force on the blade: f . v of the contact point, here
     f . (v of the knife's wrist point + w x r) approximated by the contact point's finite
