@@ -1,14 +1,23 @@
-"""Reference implementations of the primitive force laws, in numpy.
+"""The primitive force laws: one row each in :data:`LAWS` (code, parameters, reference), and
+their reference implementations in numpy.
 
-The runtime evaluates the same laws in C (``vmdsl/_kernel.c``); these are the specification
-and the independent check the tests compare the kernel against. Each returns the generalised
-force F conjugate to the coordinate z (the force *resisting* extension: the element pushes
-the coordinate back with -F), its derivatives, and the stored energy V.
+The kernel evaluates the same laws in C (``vmdsl/kernel/laws.h``, one function
+``law_<name>`` per row, dispatched through the generated ``VM_LAWS`` list); these are the
+specification and the independent check the tests compare the kernel against
+(``tests/test_laws.py`` runs every row). Each returns the generalised force F conjugate to the
+coordinate z (the force *resisting* extension: the element pushes the coordinate back with
+-F), its derivatives, and the stored energy V.
+
+A new law is a row here with its reference, its C function, and its test cases; then
+``python -m vmdsl.table --write`` regenerates the kernel's table.
 
 Units for a coordinate in [m]: z [m], F [N], V [J]; k [N/m], sigma [N], c [N*s/m].
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -71,3 +80,53 @@ def linear_damper(zdot, c):
     C = np.diag(np.broadcast_to(np.asarray(c, dtype=float), zdot.shape).astype(float))
     F = C @ zdot
     return F, C, float(F @ zdot)
+
+
+# ---------------------------------------------------------------- the rows
+
+
+@dataclass(frozen=True)
+class LawParam:
+    """A parameter of a law. per_axis: three values on a vector coordinate (world axes; a
+    scalar is repeated), one otherwise."""
+
+    name: str
+    per_axis: bool = False
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """One primitive law. code: its number in programs (never reused); params: in the order
+    the C function reads them; dissipative: a damper (its power is dissipation, it stores no
+    energy); reference(z, zdot, *params) -> (F, dF/dz, dF/dzdot, V), numpy, with per-axis
+    parameters as given (scalar or 3 values)."""
+
+    name: str
+    code: int
+    params: tuple[LawParam, ...]
+    dissipative: bool
+    reference: Callable
+    doc: str
+
+
+def _spring(law):
+    def ref(z, zdot, *params):
+        F, K, V = law(z, *params)
+        return F, K, np.zeros_like(K), V
+
+    return ref
+
+
+def _damper(z, zdot, c):
+    F, D, _ = linear_damper(zdot, c)
+    return F, np.zeros_like(D), D, 0.0
+
+
+LAWS: tuple[LawSpec, ...] = (
+    LawSpec("linear_spring", 1, (LawParam("k", per_axis=True), LawParam("rest"), LawParam("deadband")), False,
+            _spring(linear_spring), "F = k e along z, e = |z| - rest shrunk by the dead band; per axis k_i z_i"),
+    LawSpec("tanh_spring", 2, (LawParam("k"), LawParam("sigma")), False, _spring(tanh_spring),
+            "F = sigma tanh(k |z| / sigma) z / |z|, V = (sigma^2 / k) ln cosh(k |z| / sigma)"),
+    LawSpec("linear_damper", 3, (LawParam("c", per_axis=True),), True, _damper, "F = c dz/dt"),
+)
+LAW = {law.name: law for law in LAWS}

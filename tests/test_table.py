@@ -1,0 +1,33 @@
+"""vmdsl/table.py, the one table of operations, laws and program records: codes are unique,
+every operation says how it is evaluated, and the C header generated from it is current."""
+
+from __future__ import annotations
+
+from vmdsl import table
+from vmdsl.components.laws import LAWS
+
+
+def test_header_is_generated_from_the_table():
+    assert table.HEADER.read_text(encoding="utf-8") == table.render_header(), \
+        "vmdsl/kernel/vm_table.h is stale: run python -m vmdsl.table --write (and rebuild the kernel)"
+    assert table.main([]) == 0
+
+
+def test_codes_are_unique_and_complete():
+    for rows in (table.OPS, LAWS):
+        assert len({r.code for r in rows}) == len(rows) and len({r.name for r in rows}) == len(rows)
+        assert all(r.code > 0 for r in rows)
+    for op in table.OPS:
+        ins, out = op.shape.split(">")
+        assert set(ins + out) <= set(table.WIDTH), op.name
+        assert op.state or op.param, op.name
+        assert (op.reference is not None) == op.param, f"{op.name}: a parameter instruction needs its reference"
+        if op.state and op.a == table.NODE:
+            assert len(ins) >= 1 + (op.b == table.NODE), op.name
+    for law in LAWS:
+        assert 0 < len(law.params) <= table.MAX_LAW_PARAMS
+
+
+def test_aliases_name_operations():
+    assert set(table.ALIASES.values()) <= set(table.OP)
+    assert table.reference("pdiff")((1.0, 2.0, 3.0), (0.5, 0.5, 0.5)) == (0.5, 1.5, 2.5)
