@@ -5,8 +5,11 @@ setup(
     ext_modules=[
         Extension(
             "vmdsl._kernel",
-            sources=["vmdsl/_kernel.c"],
-            extra_compile_args=["-O3", "-std=c99"],
+            sources=["vmdsl/_kernel.c", "vmdsl/kernel/vm.c"],
+            depends=["vmdsl/kernel/vm.h", "vmdsl/kernel/vm_table.h", "vmdsl/kernel/laws.h"],
+            include_dirs=["vmdsl"],
+            # -ffp-contract=off: no fused multiply-adds, so every build (and a host's) computes the same bits
+            extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
         )
     ]
 )

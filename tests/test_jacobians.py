@@ -8,11 +8,10 @@ import pytest
 
 import vmdsl
 from conftest import FIXTURES
-from vmdsl.lower import OP_CODE
+from vmdsl.table import OPS
 
 FIXTURE = FIXTURES / "compile" / "coordinates.vm"
-DIFFERENTIABLE = {op for op in OP_CODE if op not in (
-    "const", "rate", "lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not", "time", "mode_time", "counter")}
+DIFFERENTIABLE = {op.name for op in OPS if op.state and op.jacobian}  # every kernel node with a Jacobian rule
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,7 @@ def rock_chop():
 
 
 def same_context(a, b) -> bool:
-    return (np.array_equal(a.buf, b.buf, equal_nan=True) and a.params == b.params and a.shifts == b.shifts
-            and a.initial == b.initial and a.events == b.events)
+    return np.array_equal(a.buf, b.buf, equal_nan=True) and a.events == b.events  # the buffer holds everything
 
 
 def torques(mech, ctx, t, q, dq):

@@ -31,3 +31,10 @@ def test_codes_are_unique_and_complete():
 def test_aliases_name_operations():
     assert set(table.ALIASES.values()) <= set(table.OP)
     assert table.reference("pdiff")((1.0, 2.0, 3.0), (0.5, 0.5, 0.5)) == (0.5, 1.5, 2.5)
+
+
+def test_docs_tables_are_generated_from_the_table():
+    text = table.DOCS.read_text(encoding="utf-8")
+    assert text == table.render_docs(text), "docs/program.md's tables are stale: run python -m vmdsl.table --write"
+    for op in table.OPS:
+        assert f"| `{op.name}` | {op.code} |" in text

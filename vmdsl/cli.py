@@ -71,7 +71,8 @@ def compile_or_report(args):
 
     try:
         return vmdsl.compile(args.file, robot=getattr(args, "robot", None), params=getattr(args, "params", None),
-                             overrides=getattr(args, "set", None) or None)
+                             overrides=getattr(args, "set", None) or None,
+                             control_rate=getattr(args, "control_rate", None))
     except vmdsl.CompileError as exc:
         if exc.diagnostics:
             print(render_all(exc.diagnostics, "text", color=_color(sys.stderr)), file=sys.stderr)
@@ -87,6 +88,26 @@ def cmd_graph(args) -> int:
     if mech is None:
         return EXIT_INPUT
     print(to_dot(mech.program) if args.format == "dot" else to_text(mech.program), end="")
+    return EXIT_OK
+
+
+def cmd_compile(args) -> int:
+    """Write the compiled program (a .vmp, docs/program.md) that the C kernel runs on its own."""
+    from .outputs import OutputError
+
+    mech = compile_or_report(args)
+    if mech is None:
+        return EXIT_INPUT
+    out = Path(args.output) if args.output else Path(Path(args.file).stem + ".vmp")
+    try:
+        mech.save(out)
+    except OSError as exc:
+        raise OutputError(f"cannot write {out}: {exc.strerror or exc}") from None
+    p = mech.program
+    robot = f"{mech.profile.name} ({p.nq} joints, {len(p.hosts)} host joints)" if mech.profile else "no robot"
+    print(f"wrote {out} ({len(mech.image)} bytes): {robot}, {len(p.nodes)} nodes, {len(p.laws)} laws, "
+          f"{p.nv} virtual DoFs, {len(p.switches)} switch rules, {len(p.instrs)} parameter instructions, "
+          f"{1.0 / mech.control_period:g} Hz")
     return EXIT_OK
 
 
@@ -111,16 +132,26 @@ def parse_duration(text: str) -> float:
     return seconds
 
 
-def parse_energy(text: str) -> float:
-    """An energy bound [J]: a finite number >= 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0 <= value < math.inf:
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not an energy bound: a finite number of joules >= 0, e.g. --max-energy 50")
-    return value
+def finite_number(positive: bool, expected: str):
+    """An argparse type: a finite number > 0 (positive) or >= 0; ``expected`` ends the message
+    ``'x' is not ...``."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not ((0 < value) if positive else (0 <= value)) or not value < math.inf:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {expected}")
+        return value
+
+    return parse
+
+
+#: An energy bound [J].
+parse_energy = finite_number(False, "an energy bound: a finite number of joules >= 0, e.g. --max-energy 50")
+#: A control rate [Hz].
+parse_rate = finite_number(True, "a control rate: a finite number of Hz > 0, e.g. 1000")
 
 
 def parse_seed(text: str) -> int:
@@ -314,6 +345,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mechanism_args(p)
     p.add_argument("--format", choices=("text", "dot"), default="text")
     p.set_defaults(func=cmd_graph)
+
+    p = sub.add_parser("compile", help="write the compiled program (.vmp) a C/C++ host runs with vmdsl/kernel")
+    _add_mechanism_args(p)
+    p.add_argument("-o", "--output", metavar="PROG.vmp", help="the program file (default: FILE's name with .vmp)")
+    p.add_argument("--control-rate", type=parse_rate, metavar="HZ",
+                   help="ticks per second the host runs it at (default: the robot profile's, else 1000)")
+    p.set_defaults(func=cmd_compile)
 
     p = sub.add_parser("simulate", help="simulate a mechanism in MuJoCo and compute the cutting metrics")
     _add_mechanism_args(p)

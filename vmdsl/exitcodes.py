@@ -38,7 +38,7 @@ TABLE: tuple[ExitCode, ...] = (
              "a command-line option is missing, malformed or outside its range"),
     ExitCode(3, "internal_error", "error", "all",
              "a bug in vmdsl (VMDSL_DEBUG=1 shows the traceback; run: traceback.txt)"),
-    ExitCode(4, "output_error", "error", "simulate, run",
+    ExitCode(4, "output_error", "error", "compile, simulate, run",
              "the output folder cannot be used, or a file of the run could not be written"),
     ExitCode(5, "output_locked", "error", "simulate, run",
              "another run is writing into the output folder"),

@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-from .lower import BINARY, OUT_FIELDS, Program
-
-_LAW_NAMES = {1: "linear spring", 2: "tanh spring", 3: "linear damper"}
+from .lower import Program
+from .table import NODE, OP, OUT_FIELDS
 
 
 def _operands(program: Program, i: int) -> list[int]:
     nd = program.nodes[i]
     if nd.op == "select":
         return program.select[nd.a:nd.a + len(program.mode_names)]
-    if nd.op in ("const", "robot_point", "robot_axis", "vpoint", "time", "mode_time", "counter"):
-        return []
-    return [nd.a, nd.b] if nd.op in BINARY else [nd.a]
+    spec = OP[nd.op]
+    return [x for x, kind in ((nd.a, spec.a), (nd.b, spec.b)) if kind == NODE]
 
 
 def _describe(program: Program, i: int) -> str:
@@ -23,9 +21,9 @@ def _describe(program: Program, i: int) -> str:
     if nd.op == "robot_axis":
         return f"robot axis on joint {program.hosts[nd.a].name}"
     if nd.op == "vpoint":
-        dof, ndof, *axes = program.masses[nd.a][:5]
-        free = "".join("xyz"[a] for a in axes[:ndof])
-        return f"virtual mass, free {free} (DoF {program.nq + dof}..{program.nq + dof + ndof - 1})"
+        m = program.masses[nd.a]
+        free = "".join("xyz"[a] for a in m.axis[:m.ndof])
+        return f"virtual mass, free {free} (DoF {program.nq + m.dof}..{program.nq + m.dof + m.ndof - 1})"
     if nd.op == "select":
         cands = _operands(program, i)
         return "ref: " + ", ".join(f"{m} -> #{c}" for m, c in zip(program.mode_names, cands))
@@ -51,10 +49,11 @@ def to_text(program: Program) -> str:
     lines.append("")
     lines.append("components (force on the coordinate; torque = -J^T F)")
     for ci, comp in enumerate(program.components):
-        laws = [program.laws[k] for k in range(program.comp_rows[ci][2], program.comp_rows[ci][2] + program.comp_rows[ci][3])]
+        row = program.comps[ci]
+        laws = program.laws[row.law0:row.law0 + row.nlaws]
         ends = f"from {comp.ends[0]} to {comp.ends[1]}" if comp.ends else "on a coordinate"
         lines.append(f"  {comp.name:<18} {comp.category + '/' + comp.kind:<16} {ends:<32} "
-                     f"coordinate #{laws[0][2]}: " + " + ".join(_LAW_NAMES[law[0]] for law in laws))
+                     f"coordinate #{laws[0].node}: " + " + ".join(law.name.replace("_", " ") for law in laws))
     if program.mass_names:
         lines.append("")
         lines.append("virtual masses")
@@ -67,7 +66,7 @@ def to_text(program: Program) -> str:
     for k, sw in enumerate(program.switches):
         dwell = " after its dwell time" if sw.dwell is not None else ""
         acts = "; ".join(f"{a.kind} {a.target}" for a in sw.actions)
-        lines.append(f"  {k}. {sw.text:<18} when {sw.guard_text} (guard #{program.switch_rows[k][2]}){dwell}"
+        lines.append(f"  {k}. {sw.text:<18} when {sw.guard_text} (guard #{program.switch_rows[k].guard}){dwell}"
                      + (f" then {acts}" if acts else ""))
     lines.append("")
     lines.append(f"each tick: kinematics (pinocchio), nodes #0..#{len(program.nodes) - 1}, switch rules in the order "
@@ -89,11 +88,11 @@ def to_dot(program: Program) -> str:
         for o in _operands(program, i):
             out.append(f"  n{o} -> n{i};")
     for ci, comp in enumerate(program.components):
-        node = program.laws[program.comp_rows[ci][2]][2]
+        node = program.laws[program.comps[ci].law0].node
         out.append(f"  c{ci} [label={q(comp.category + ' ' + comp.name)}, shape=ellipse, style=filled, fillcolor=palegreen];")
         out.append(f"  n{node} -> c{ci};")
     for k, sw in enumerate(program.switches):
         out.append(f"  s{k} [label={q('switch ' + sw.text)}, shape=diamond];")
-        out.append(f"  n{program.switch_rows[k][2]} -> s{k};")
+        out.append(f"  n{program.switch_rows[k].guard} -> s{k};")
     out.append("}")
     return "\n".join(out) + "\n"

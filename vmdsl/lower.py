@@ -1,47 +1,37 @@
-"""Checked mechanism + robot -> evaluation program (the tables the C kernel runs).
+"""Checked mechanism + robot -> program: the tables the C kernel runs (docs/program.md).
 
-Lowering splits every expression by variability: maximal PARAM-level sub-expressions become
-*slots* (values in the context's parameter block, recomputed in Python by closures whenever a
-parameter is set or a frame shifted); STATE-level operations become kernel nodes in
-topological order. Robot points become (host joint, offset in the joint frame); virtual masses
-become (frame origin, rotation, fixed coordinates, free axes) over the virtual DoF vector.
+Lowering splits every expression by variability. PARAM-level expressions become *parameter
+instructions* over the parameter block P of a context (parameter values, frame shifts, then
+computed values), evaluated by the kernel when a context starts, when parameters are set and
+after a switch's actions; the values the rest of the program reads from P are its *slots*.
+STATE-level operations become kernel nodes in topological order with structural sharing.
+Robot points become (host joint, offset in the joint frame); virtual masses become (frame
+origin, rotation, fixed coordinates, free axes) over the virtual DoF vector; a switch's
+actions become records with instructions for their values. Every table is a list of named
+rows whose fields are the records' (:data:`vmdsl.table.RECORDS`); :meth:`Program.file` turns
+them into a :class:`vmdsl.program.ProgramFile`.
 """
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import evaluate as ev
 from . import ir
 from .components import Law
-
-# kernel op codes (must match _kernel.c)
-OPS = [
-    "const", "robot_point", "robot_axis", "vpoint", "select",
-    "add", "sub", "neg", "scale", "mul", "div", "vdiv", "comp",
-    "norm", "dot", "abs", "min", "max", "sqrt", "sin", "cos", "tan",
-    "exp", "log", "tanh", "atan2", "pow", "proj_axis", "proj_plane", "rate",
-    "lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not",
-    "time", "mode_time", "counter",
-]
-OP_CODE = {name: i + 1 for i, name in enumerate(OPS)}
-BINARY = {"add", "sub", "scale", "mul", "div", "vdiv", "dot", "min", "max", "atan2", "proj_axis", "proj_plane",
-          "lt", "le", "gt", "ge", "eq", "ne", "and", "or"}
-LAW_CODE = {"linear_spring": 1, "tanh_spring": 2, "linear_damper": 3}
-LAYOUT = ["nq", "nv", "nnode", "nlaw", "nmass", "nsw", "ncomp", "nhost", "nmode",
-          "t", "tlast", "mode", "mode_t0", "started",
-          "x", "v", "enabled", "counters", "energy", "params", "tau", "out", "val", "jac", "A", "b", "size"]
-OUT_FIELDS = ("extension", "rate", "force", "power", "energy")
-OUTW = 8
-ENERGY_FIELDS = ("stored", "virtual_kinetic", "dissipated", "injected", "dissipation_power")
-IR_TO_OP = {"pdiff": "sub", "padd": "add", "psub": "sub"}
+from .components.laws import LAW
+from .table import (ACTIONS, ALIASES, CHECKS, ENERGY_FIELDS, EVENT_WIDTH, IDENTITY, MAX_LAW_PARAMS, NODE, OP,
+                    OP_CODE, OUT_WIDTH, STATUS_WIDTH, WIDTH, EvalError, compose, rpy)
 
 
 class LoweringError(Exception):
     """Something a checked mechanism asks for that this robot cannot give (a frame missing from
     the pinocchio model); the message says what."""
+
+
+# ---------------------------------------------------------------- rows (fields as in RECORDS)
 
 
 @dataclass
@@ -50,21 +40,92 @@ class Node:
     dim: int
     a: int = 0
     b: int = 0
-    c: int = 0
     label: str = ""
     val: int = 0
     jac: int = -1
     needs_jac: bool = False
-    cols: tuple[int, int, int, int] = (0, 0, 0, 0)  # nonzero Jacobian columns: robot [r0, r1), virtual [v0, v1)
+    r0: int = 0  # nonzero Jacobian columns: robot [r0, r1), virtual [v0, v1)
+    r1: int = 0
+    v0: int = 0
+    v1: int = 0
+
+    @property
+    def cols(self) -> tuple[int, int, int, int]:
+        return self.r0, self.r1, self.v0, self.v1
 
 
 @dataclass
-class Slot:
+class LawRow:
+    law: int  # code
+    comp: int
+    node: int
+    dim: int
+    p: tuple[int, ...]  # P offsets of its parameters
+    name: str = ""
+
+
+@dataclass
+class MassRow:
+    dof: int
+    ndof: int
+    axis: tuple[int, int, int]
+    mass: int  # P offsets
+    origin: int
+    rot: int
+    fixed: int
+
+
+@dataclass
+class CompRow:
+    out: int
+    law0: int
+    nlaws: int
+
+
+@dataclass
+class SwitchRow:
+    source: int
+    target: int
+    guard: int  # node
+    dwell: int  # P offset, -1: none
+    action0: int
+    nactions: int
+    probe0: int
+    nprobes: int
+
+
+@dataclass
+class ActionRow:
+    kind: int
+    target: int
+    size: int
+    value: int  # P offset, -1: none
+    instr0: int
+    ninstr: int
+
+
+@dataclass
+class Instr:
+    op: str
+    dim: int
+    out: int
+    a: int = -1
+    b: int = -1
+    c: int = -1
+    da: int = 0
+    db: int = 0
+    dc: int = 0
+    index: int = 0
+    label: int = -1
+
+
+@dataclass
+class ParamRow:
+    name: str
     offset: int
     size: int
-    compute: object  # closure -> float | 3-tuple | 9-tuple
-    label: str
-    span: object = None  # vmdsl.source.Span of the expression or declaration it comes from
+    lower: float | None
+    upper: float | None
 
 
 @dataclass
@@ -73,95 +134,279 @@ class Host:
     name: str
 
 
+@dataclass(frozen=True)
+class Ref:
+    """A value in the parameter block: its P offset and width (1, 3 or 12)."""
+
+    offset: int
+    width: int
+
+
 @dataclass
 class Program:
+    """The lowering of a checked mechanism for one robot. Offsets of parameter-level values
+    are into the parameter block P; every list holds the rows of one record table."""
+
     mech: ir.Mechanism
     profile: object | None  # robots.RobotProfile
     nq: int
     nv: int
     nodes: list[Node]
-    laws: list[tuple]  # (law code, component, node, dim, kdim, p0, p1, p2)
-    masses: list[tuple]  # (dof, ndof, ax0, ax1, ax2, mass, origin, R, fixed)
+    laws: list[LawRow]
+    masses: list[MassRow]
     mass_names: list[str]
-    switches: list[ir.SwitchDef]
-    switch_rows: list[tuple]  # (source, target, guard node, dwell slot)
     components: list[ir.ComponentDef]
-    comp_rows: list[tuple]  # (enabled index, out offset, first law, law count)
+    comps: list[CompRow]
+    switches: list[ir.SwitchDef]
+    switch_rows: list[SwitchRow]
+    actions: list[ActionRow]
+    mode_toggles: list[list[tuple[int, int]]]  # per mode: (component, on)
+    probes: list[list[tuple[str, int]]]  # per switch: (text, node)
     select: list[int]
     hosts: list[Host]
     support: np.ndarray  # (hosts, nq) int32
-    slots: list[Slot]
-    nparams: int
+    params: list[ParamRow]
+    shifts: dict[str, int]  # shifted frame -> P offset of its shift
+    instrs: list[Instr]
+    nrefresh: int  # instructions [0, nrefresh) are evaluated on refresh
+    checks: list[tuple[int, int, int, int]]  # (kind, P offset, size, label)
+    slots: list[tuple[int, int, int]]  # (P offset, size, label)
+    labels: list[tuple[str, object]]  # (text, span) for messages
+    consts: list[tuple[int, float]]  # (P offset, value)
+    np: int  # size of P
+    pshift: int  # where the shifts start in P (the parameter values start at 0)
+    pderived: int  # where the computed values start
     mode_names: list[str]
     initial_mode: int
     points: dict[str, int]  # point name -> node
-    probes: list[list[tuple[str, int]]]  # per switch: (text, node)
-    initials: list[tuple[int, int]]  # (key, node) frozen at context creation
+    initials: list[tuple[int, int]]  # (node of the argument, P offset) frozen at context creation
     nears: list[tuple[int, int]]  # (mass index, node of its near point)
-    env: "ParamEnv"
+    counters: list[str]
     layout: dict[str, int] = field(default_factory=dict)
 
+    def file(self, values: dict[str, object], control_period: float):
+        """The :class:`vmdsl.program.ProgramFile` of this program with parameter values
+        ``values`` (SI) and the control period [s]."""
+        from .program import ProgramFile, records
 
-class ParamEnv:
-    """Closures over the context being refreshed: ``cur`` is set before each refresh."""
+        layout = dict(self.layout, h=float(control_period))
+        params = []
+        for p in self.params:
+            v = values[p.name]
+            value = tuple(float(x) for x in v) if isinstance(v, tuple) else (float(v), 0.0, 0.0)
+            bounded = p.lower is not None
+            params.append({"offset": p.offset, "size": p.size, "bounded": int(bounded), "pad": 0,
+                           "lower": p.lower if bounded else 0.0, "upper": p.upper if bounded else 0.0,
+                           "value": value})
+        modes, toggles = [], []
+        for row in self.mode_toggles:
+            modes.append({"toggle0": len(toggles), "ntoggles": len(row)})
+            toggles += [{"comp": c, "on": on} for c, on in row]
+        probes = [{"node": node} for row in self.probes for _, node in row]
+        instrs = [dict(vars(i), op=OP_CODE[i.op]) for i in self.instrs]
+        nodes = [dict(vars(n), op=OP_CODE[n.op]) for n in self.nodes]
+        laws = [dict(vars(lw), p=tuple(lw.p) + (0,) * (MAX_LAW_PARAMS - len(lw.p))) for lw in self.laws]
+        tables = {
+            "node": records("node", nodes), "law": records("law", laws), "mass": records("mass", self.masses),
+            "comp": records("comp", self.comps), "switch": records("switch", self.switch_rows),
+            "action": records("action", self.actions), "mode": records("mode", modes),
+            "toggle": records("toggle", toggles), "probe": records("probe", probes),
+            "param": records("param", params), "pinstr": records("pinstr", instrs),
+            "check": records("check", [dict(zip(("kind", "value", "size", "label"), c)) for c in self.checks]),
+            "slot": records("slot", [dict(zip(("offset", "size", "label"), s)) for s in self.slots]),
+            "initial": records("initial", [{"node": n, "offset": o} for n, o in self.initials]),
+            "near": records("near", [{"mass": m, "node": n} for m, n in self.nears]),
+            "host": records("host", self.hosts),
+            "support": records("support", [{"moves": int(v)} for v in self.support.reshape(-1)]),
+            "select": records("select", [{"node": n} for n in self.select]),
+            "const": records("const", [{"offset": o, "pad": 0, "value": v} for o, v in self.consts]),
+        }
+        return ProgramFile(layout, tables, self.meta(control_period))
 
-    def __init__(self, mech: ir.Mechanism):
-        self.mech = mech
-        self.cur = None  # the runtime Context
-        self._frames: dict[str, object] = {}
-        self._points: dict[str, object] = {}
+    def meta(self, control_period: float) -> dict:
+        """The names of everything, for hosts and tools (the ``meta`` section)."""
+        from . import __version__
+        from .units import format_dim
 
-    def param(self, name):
-        return lambda: self.cur.params[name]
+        mech = self.mech
+        model = self.profile.pin_model() if self.profile is not None else None
+        joints = [] if model is None else [model.names[j] for j in range(1, model.njoints)
+                                           for _ in range(model.joints[j].nv)]
+        return {
+            "format": "vmdsl program", "vmdsl": __version__, "source": str(mech.path),
+            "robot": self.profile.name if self.profile is not None else None,
+            "control_rate": 1.0 / control_period, "joints": joints,
+            "hosts": [{"joint": h.name, "id": h.joint} for h in self.hosts],
+            "params": [{"name": p.name, "offset": p.offset, "size": p.size,
+                        "unit": format_dim(mech.params[p.name].type.dim), "lower": p.lower, "upper": p.upper}
+                       for p in self.params],
+            "shifts": [{"frame": name, "offset": off} for name, off in self.shifts.items()],
+            "points": [{"name": n, "node": i, "kind": mech.point_kind(n)} for n, i in self.points.items()],
+            "masses": list(self.mass_names),
+            "components": [{"name": c.name, "category": c.category, "kind": c.kind,
+                            "ends": list(c.ends) if c.ends else None, "vector": c.coord.type.kind == ir.VECTOR}
+                           for c in self.components],
+            "modes": list(self.mode_names), "initial_mode": self.mode_names[self.initial_mode],
+            "switches": [{"rule": sw.text, "from": sw.source, "to": sw.target,
+                          "probes": [text for text, _ in probes]} for sw, probes in zip(self.switches, self.probes)],
+            "counters": list(self.counters),
+            "labels": [{"text": text, "at": _where(span)} for text, span in self.labels],
+            "outputs": {"element": ["extension", "rate", "force", "power", "energy", "force_vec"],
+                        "energy": list(ENERGY_FIELDS)},
+        }
 
-    def frame(self, name):
-        if name in self._frames:
-            return self._frames[name]
-        fdef = self.mech.frames[name]
-        base = ev.compile_expr(fdef.expr, self)
-        if name in self.mech.shifted_frames:
-            def shifted():
-                R, p = base()
-                s = self.cur.shifts[name]
-                return R, (p[0] + s[0], p[1] + s[1], p[2] + s[2])
 
-            f = shifted
-        else:
-            f = base
-        self._frames[name] = f
-        return f
-
-    def point(self, name):
-        if name not in self._points:
-            self._points[name] = ev.compile_expr(self.mech.points[name].expr, self)
-        return self._points[name]
-
-    def robot_frame(self, e):
-        raise ev.EvalError(f"robot frame '{e.frame}' is not fixed")
-
-    def initial(self, e):
-        key = id(e)
-        return lambda: self.cur.initial[key]
+def _where(span) -> str | None:
+    if span is None:
+        return None
+    return f"{span.source.name}:{span.line}:{span.col}"
 
 
 def lower(mech: ir.Mechanism, profile=None) -> Program:
     return _Lowering(mech, profile).run()
 
 
+# ---------------------------------------------------------------- parameter-level values
+
+
+class ParamBlock:
+    """Allocates the parameter block P and compiles parameter-level expressions into
+    instructions over it (the reference semantics are :data:`vmdsl.table.OPS`'). P holds the
+    parameter values, the frame shifts, then constants, initial() points and instruction
+    outputs in the order they are needed. ``label`` is the label index given to the
+    instructions being made (what a failure to compute them is reported as)."""
+
+    def __init__(self, mech: ir.Mechanism):
+        self.mech = mech
+        self.size = 0
+        self.params: list[ParamRow] = []
+        self.param_refs: dict[str, Ref] = {}
+        for name, p in mech.params.items():
+            width = 3 if p.type.kind == ir.VECTOR else 1
+            ref = self.take(width)
+            self.params.append(ParamRow(name, ref.offset, width, p.lower, p.upper))
+            self.param_refs[name] = ref
+        self.pshift = self.size
+        self.shifts = {name: self.take(3).offset for name in mech.shifted_frames}
+        self.derived = self.size
+        self.consts: list[tuple[int, float]] = []
+        self.const_refs: dict[bytes, Ref] = {}
+        self.initials: list[tuple[ir.Op, int]] = []  # (the initial() expression, P offset)
+        self.initial_refs: dict[int, Ref] = {}
+        self.label = -1
+
+    def take(self, width: int) -> Ref:
+        ref = Ref(self.size, width)
+        self.size += width
+        return ref
+
+    def const(self, values) -> Ref:
+        values = tuple(float(v) for v in values)
+        key = struct.pack(f"<{len(values)}d", *values)  # bit-exact: -0.0 is not 0.0
+        if key not in self.const_refs:
+            ref = self.take(len(values))
+            self.consts += [(ref.offset + k, v) for k, v in enumerate(values)]
+            self.const_refs[key] = ref
+        return self.const_refs[key]
+
+    def initial(self, e: ir.Op) -> Ref:
+        if id(e) not in self.initial_refs:
+            ref = self.take(3)
+            self.initials.append((e, ref.offset))
+            self.initial_refs[id(e)] = ref
+        return self.initial_refs[id(e)]
+
+
+class Compiler:
+    """Compiles expressions into instructions appended to ``instrs``, sharing structurally
+    equal sub-expressions within one memo (a switch action gets its own: it must read the
+    parameters as they are when it runs)."""
+
+    def __init__(self, block: ParamBlock, instrs: list[Instr]):
+        self.block = block
+        self.instrs = instrs
+        self.memo: dict[object, Ref] = {}
+
+    def emit(self, op: str, width: int, *args: Ref, index: int = 0) -> Ref:
+        key = (op, index) + tuple(args)
+        if key in self.memo:
+            return self.memo[key]
+        out = self.block.take(width)
+        ins = Instr(op, width, out.offset, index=index, label=self.block.label)
+        for name, ref in zip("abc", args):
+            setattr(ins, name, ref.offset)
+            setattr(ins, "d" + name, ref.width)
+        self.instrs.append(ins)
+        self.memo[key] = out
+        return out
+
+    def value(self, e: ir.E) -> Ref:
+        key = structural_key(e)
+        if key not in self.memo:
+            self.memo[key] = self._value(e)
+        return self.memo[key]
+
+    def _value(self, e: ir.E) -> Ref:
+        mech, block = self.block.mech, self.block
+        if isinstance(e, ir.Const):
+            return block.const(e.value if isinstance(e.value, tuple) else (e.value,))
+        if isinstance(e, ir.ParamRef):
+            return block.param_refs[e.name]
+        if isinstance(e, ir.PointRef):
+            if e.name not in mech.points:
+                raise EvalError(f"'{e.name}' moves: it cannot be a parameter-level value")
+            return self.value(mech.points[e.name].expr)
+        if isinstance(e, ir.FrameRef):
+            frame = self.value(mech.frames[e.name].expr)
+            if e.name in block.shifts:
+                return self.emit("shift", 12, frame, Ref(block.shifts[e.name], 3))
+            return frame
+        if isinstance(e, ir.World):
+            return block.const(IDENTITY[0] + IDENTITY[1])
+        if isinstance(e, ir.RobotFrame):
+            raise EvalError(f"robot frame '{e.frame}' is not fixed")
+        if not isinstance(e, ir.Op):
+            raise EvalError(f"{type(e).__name__} cannot be evaluated before the robot moves")
+        if e.op == "initial":
+            return block.initial(e)
+        args = [self.value(a) for a in e.args]
+        if e.op == "scale" and args[0].width != 1:
+            args.reverse()  # (scalar, vector)
+        if e.op == "origin":
+            return Ref(args[0].offset + 9, 3)
+        name = ALIASES.get(e.op, e.op)
+        op = OP.get(name)
+        if op is None or not op.param:
+            raise EvalError(f"'{e.op}' cannot be evaluated before the robot moves")
+        out = op.shape.split(">")[1]
+        width = args[0].width if out == "e" else WIDTH[out]
+        return self.emit(name, width, *args, index=max(e.index, 0))
+
+    def widened(self, ref: Ref, width: int) -> Ref:
+        """``ref`` as ``width`` values: a scalar repeated for a per-axis parameter."""
+        if ref.width == width:
+            return ref
+        return self.emit("splat", 3, ref)
+
+
+# ---------------------------------------------------------------- the lowering
+
+
 class _Lowering:
     def __init__(self, mech: ir.Mechanism, profile):
         self.mech = mech
         self.profile = profile
-        self.env = ParamEnv(mech)
         self.nodes: list[Node] = []
-        self.memo: dict[int, int] = {}
+        self.memo: dict[object, int] = {}
         self.point_nodes: dict[str, int] = {}
-        self.slots: list[Slot] = []
-        self.nparams = 0
+        self.block = ParamBlock(mech)
+        self.refresh: list[Instr] = []
+        self.params = Compiler(self.block, self.refresh)
+        self.slots: list[tuple[int, int, int]] = []
+        self.labels: list[tuple[str, object]] = []
         self.hosts: list[Host] = []
         self.host_of_joint: dict[int, int] = {}
         self.select: list[int] = []
-        self.initials: list[tuple[int, int]] = []
         self.where = None  # the span of the declaration being lowered: where its slots come from
         if profile is not None:
             self.model = profile.pin_model()
@@ -182,19 +427,23 @@ class _Lowering:
 
     # ------------------------------------------------------------ slots
 
-    def slot(self, size: int, compute, label: str, span=None) -> int:
-        off = self.nparams
-        self.slots.append(Slot(off, size, compute, label, span or self.where))
-        self.nparams += size
-        return off
+    def new_label(self, text: str, span=None) -> int:
+        self.labels.append((text, span or self.where))
+        return len(self.labels) - 1
 
-    def const_slot(self, value, label: str) -> int:
-        v = value
-        size = 1 if not isinstance(value, tuple) else len(value)
-        return self.slot(size, lambda: v, label)
+    def slot(self, make, size: int, label: str, span=None) -> int:
+        """The P offset of a slot of ``size`` values computed by ``make()`` (a Ref); its
+        instructions and its finiteness are reported as ``label``."""
+        self.block.label = self.new_label(label, span)
+        try:
+            ref = self.params.widened(make(), size)
+        except EvalError as exc:
+            raise LoweringError(f"cannot lower {label}: {exc}") from None
+        self.slots.append((ref.offset, size, self.block.label))
+        return ref.offset
 
     def expr_slot(self, e: ir.E, size: int, label: str) -> int:
-        return self.slot(size, ev.compile_expr(e, self.env), label, e.span)
+        return self.slot(lambda: self.params.value(e), size, label, e.span)
 
     # ------------------------------------------------------------ nodes
 
@@ -232,27 +481,17 @@ class _Lowering:
         if not isinstance(e, ir.Op):
             raise LoweringError(f"cannot lower {type(e).__name__}")
         op = e.op
-        if op == "point_in":
-            frame, coords = e.args
-            host, local = self.moving_frame(frame)
-            coords_f = ev.compile_expr(coords, self.env)
-
-            def offset(local=local, coords_f=coords_f):
-                R, p = local()
-                q = ev.matvec(R, coords_f())
-                return (q[0] + p[0], q[1] + p[1], q[2] + p[2])
-
-            off = self.slot(3, offset, f"'{self.label(e)}'")
-            return self.add(Node("robot_point", 3, host, off, label=self.label(e)))
-        if op == "origin":
+        if op in ("point_in", "origin", "axis", "plane"):
             host, local = self.moving_frame(e.args[0])
-            off = self.slot(3, lambda local=local: local()[1], f"'{self.label(e)}'")
-            return self.add(Node("robot_point", 3, host, off, label=self.label(e)))
-        if op in ("axis", "plane"):
-            host, local = self.moving_frame(e.args[0])
-            i = e.index
-            off = self.slot(3, lambda local=local: ev.column(local()[0], i), f"'{self.label(e)}'")
-            return self.add(Node("robot_axis", 3, host, off, label=self.label(e)))
+            if op == "point_in":
+                make = lambda: self.params.emit("point_in", 3, local(), self.params.value(e.args[1]))  # noqa: E731
+            elif op == "origin":
+                make = lambda: Ref(local().offset + 9, 3)  # noqa: E731
+            else:
+                make = lambda: self.params.emit(op, 3, local(), index=e.index)  # noqa: E731
+            off = self.slot(make, 3, f"'{self.label(e)}'")
+            kind = "robot_axis" if op in ("axis", "plane") else "robot_point"
+            return self.add(Node(kind, 3, host, off, label=self.label(e)))
         if op == "comp":
             a = self.node(e.args[0])
             return self.add(Node("comp", 1, a, e.index, label=self.label(e)))
@@ -267,13 +506,11 @@ class _Lowering:
             return self.add(Node("scale", 3, self.node(s), self.node(v), label=self.label(e)))
         if op == "initial":
             raise LoweringError("initial() of a moving point is a slot, not a node")
-        name = IR_TO_OP.get(op, op)
-        if name not in OP_CODE:
+        name = ALIASES.get(op, op)
+        if name not in OP or not OP[name].state or OP[name].a != NODE:
             raise LoweringError(f"'{op}' is not available while the robot moves")
         args = [self.node(a) for a in e.args]
-        if len(args) == 1:
-            return self.add(Node(name, dim, args[0], label=self.label(e)))
-        return self.add(Node(name, dim, args[0], args[1], label=self.label(e)))
+        return self.add(Node(name, dim, *args[:2], label=self.label(e)))
 
     def named_point(self, name: str) -> int:
         if name in self.point_nodes:
@@ -297,7 +534,8 @@ class _Lowering:
         return idx
 
     def moving_frame(self, e: ir.E):
-        """(host index, closure of the placement relative to the host joint) of a moving frame."""
+        """(host index, a function making the Ref of the placement relative to the host joint)
+        of a moving frame."""
         if isinstance(e, ir.FrameRef):
             return self.moving_frame(self.mech.frames[e.name].expr)
         if isinstance(e, ir.RobotFrame):
@@ -310,85 +548,149 @@ class _Lowering:
             M = frame.placement
             R0 = tuple(float(v) for v in np.asarray(M.rotation).reshape(-1))
             p0 = tuple(float(v) for v in np.asarray(M.translation))
-            base = ev.compose((R0, p0), (ev.rpy(*e.rpy), tuple(e.xyz)))
+            R, p = compose((R0, p0), (rpy(*e.rpy), tuple(e.xyz)))
             if joint not in self.host_of_joint:
                 self.host_of_joint[joint] = len(self.hosts)
                 self.hosts.append(Host(joint, self.model.names[joint]))
-            return self.host_of_joint[joint], (lambda base=base: base)
+            return self.host_of_joint[joint], (lambda: self.block.const(R + p))
         if isinstance(e, ir.Op) and e.op == "compose":
             host, inner = self.moving_frame(e.args[0])
-            tf = ev.compile_expr(e.args[1], self.env)
-            return host, (lambda inner=inner, tf=tf: ev.compose(inner(), tf()))
+            return host, (lambda: self.params.emit("compose", 12, inner(), self.params.value(e.args[1])))
         raise LoweringError("this frame cannot move with the robot")
 
     # ------------------------------------------------------------ the program
 
     def run(self) -> Program:
         mech = self.mech
-        # masses
-        masses = []
-        for i, name in enumerate(self.mass_names):
-            m = mech.masses[name]
-            self.where = m.span
-            frame = ev.IDENTITY if m.frame == "world" else None
-            ff = (lambda: ev.IDENTITY) if frame else self.env.frame(m.frame)
-            mass_off = self.expr_slot(m.mass, 1, f"the mass of '{name}'")
-            origin_off = self.slot(3, lambda ff=ff: ff()[1], f"the origin of the frame of mass '{name}'")
-            rot_off = self.slot(9, lambda ff=ff: ff()[0], f"the rotation of the frame of mass '{name}'")
-            fixed_f = [ev.compile_expr(c, self.env) if c is not None else (lambda: 0.0) for c in m.fixed]
-            fixed_off = self.slot(3, lambda fixed_f=fixed_f: tuple(float(f()) for f in fixed_f),
-                                  f"the fixed coordinates of mass '{name}'")
-            axes = list(m.free) + [0] * (3 - len(m.free))
-            masses.append((self.dof_of[i], len(m.free), *axes, mass_off, origin_off, rot_off, fixed_off))
+        masses = [self.mass_row(i, name) for i, name in enumerate(self.mass_names)]
         # every named point gets a node (for logging and drawing)
         for name in list(mech.points) + list(mech.masses) + list(mech.refs):
             decl = mech.points.get(name) or mech.masses.get(name) or mech.refs.get(name)
             self.where = decl.span
             self.named_point(name)
-        # components and their laws
-        comps, comp_rows, laws = [], [], []
-        roots = []
-        for ci, comp in enumerate(mech.components.values()):
-            self.where = comp.span
-            coord = self.node(comp.coord)
-            roots.append(coord)
-            mass = mech.masses[comp.ends[0]].mass if comp.spec.first_end_mass and comp.ends else None
-            spec_laws: list[Law] = comp.spec.lower(comp.args, comp.coord, mass)
-            first = len(laws)
-            for law in spec_laws:
-                laws.append(self.law_row(law, ci, coord, comp))
-            comps.append(comp)
-            comp_rows.append((ci, OUTW * ci, first, len(spec_laws)))
-        # switches
+        comps, laws, roots = self.components()
         sw_rows, probes = [], []
         for sw in mech.switches:
             self.where = sw.span
             guard = self.node(sw.guard)
             dwell = self.expr_slot(sw.dwell, 1, f"the dwell of switch '{sw.text}'") if sw.dwell is not None else -1
-            sw_rows.append((self.mode_names.index(sw.source), self.mode_names.index(sw.target), guard, dwell))
+            sw_rows.append(SwitchRow(self.mode_names.index(sw.source), self.mode_names.index(sw.target), guard,
+                                     dwell, 0, len(sw.actions), sum(len(p) for p in probes), len(sw.probes)))
             probes.append([(text, self.node(e)) for text, e in sw.probes])
         self.where = None
-        # initial() points: slots frozen at context creation from the value of their argument
-        initials = []
-        for e in list(self.memo_initials()):
-            initials.append((id(e), self.node(e.args[0])))
+        checks = self.argument_checks()
+        nrefresh = len(self.refresh)
+        actions = self.switch_actions(sw_rows)
+        # initial() points: frozen at context creation from the value of their argument
+        initials = [(self.node(e.args[0]), off) for e, off in self.block.initials]
         nears = [(self.mass_index[name], self.node(m.near)) for name, m in mech.masses.items() if m.near is not None]
         # Jacobians: needed by component coordinates and rate() arguments, and by what they use
-        for i, nd in enumerate(self.nodes):
-            if nd.op == "rate":
-                roots.append(nd.a)
+        roots += [nd.a for nd in self.nodes if nd.op == "rate"]
         self.mark_jacobians(roots)
         program = Program(
-            mech=mech, profile=self.profile, nq=self.nq, nv=self.nv, nodes=self.nodes, laws=laws,
-            masses=masses, mass_names=self.mass_names, switches=list(mech.switches), switch_rows=sw_rows,
-            components=comps, comp_rows=comp_rows, select=self.select, hosts=self.hosts,
-            support=self.support(), slots=self.slots, nparams=self.nparams, mode_names=self.mode_names,
-            initial_mode=self.mode_names.index(mech.initial_mode), points=dict(self.point_nodes),
-            probes=probes, initials=initials, nears=nears, env=self.env,
+            mech=mech, profile=self.profile, nq=self.nq, nv=self.nv, nodes=self.nodes, laws=laws, masses=masses,
+            mass_names=self.mass_names, components=list(mech.components.values()), comps=comps,
+            switches=list(mech.switches), switch_rows=sw_rows, actions=actions,
+            mode_toggles=[[(list(mech.components).index(c), int(on)) for c, on in m.toggles] for m in mech.modes.values()],
+            probes=probes, select=self.select, hosts=self.hosts, support=self.support(), params=self.block.params,
+            shifts=dict(self.block.shifts), instrs=self.refresh, nrefresh=nrefresh, checks=checks, slots=self.slots,
+            labels=self.labels, consts=self.block.consts, np=self.block.size, pshift=self.block.pshift,
+            pderived=self.block.derived,
+            mode_names=self.mode_names, initial_mode=self.mode_names.index(mech.initial_mode),
+            points=dict(self.point_nodes), initials=initials, nears=nears, counters=list(mech.counters),
         )
         self.column_ranges(program)
         program.layout = self.layout(program)
         return program
+
+    def mass_row(self, i: int, name: str) -> MassRow:
+        m = self.mech.masses[name]
+        self.where = m.span
+        frame = ir.World(ir.T_FRAME, ir.Var.CONST, None) if m.frame == "world" else \
+            ir.FrameRef(ir.T_FRAME, ir.Var.PARAM, None, m.frame)
+        mass = self.expr_slot(m.mass, 1, f"the mass of '{name}'")
+        origin = self.slot(lambda: Ref(self.params.value(frame).offset + 9, 3), 3,
+                           f"the origin of the frame of mass '{name}'")
+        rot = self.slot(lambda: Ref(self.params.value(frame).offset, 9), 9, f"the rotation of the frame of mass '{name}'")
+        zero = ir.Const(ir.Type(ir.SCALAR, ir.ANY), ir.Var.CONST, None, 0.0)
+        fixed = self.slot(lambda: self.params.emit("vector", 3, *[self.params.value(zero if c is None else c)
+                                                                  for c in m.fixed]),
+                          3, f"the fixed coordinates of mass '{name}'")
+        axes = tuple(m.free) + (0,) * (3 - len(m.free))
+        return MassRow(self.dof_of[i], len(m.free), axes, mass, origin, rot, fixed)
+
+    def components(self):
+        comps, laws, roots = [], [], []
+        for ci, comp in enumerate(self.mech.components.values()):
+            self.where = comp.span
+            coord = self.node(comp.coord)
+            roots.append(coord)
+            mass = self.mech.masses[comp.ends[0]].mass if comp.spec.first_end_mass and comp.ends else None
+            spec_laws: list[Law] = comp.spec.lower(comp.args, comp.coord, mass)
+            first = len(laws)
+            laws += [self.law_row(law, ci, coord, comp) for law in spec_laws]
+            comps.append(CompRow(OUT_WIDTH * ci, first, len(spec_laws)))
+        return comps, laws, roots
+
+    def law_row(self, law: Law, ci: int, coord: int, comp: ir.ComponentDef) -> LawRow:
+        spec = LAW[law.law]
+        label = f"{comp.category} '{comp.name}': the {law.law.replace('_', ' ')}'s"
+        offsets = tuple(self.expr_slot(law.params[p.name], 3 if p.per_axis else 1, f"{label} {p.name}")
+                        for p in spec.params)
+        return LawRow(spec.code, ci, coord, self.nodes[coord].dim, offsets, spec.name)
+
+    def argument_checks(self) -> list[tuple[int, int, int, int]]:
+        """Component arguments and masses that must be positive or not negative, checked after
+        every evaluation."""
+        checks = []
+
+        def check(e: ir.E, minimum: str, label: str, span) -> None:
+            self.block.label = self.new_label(label, span)
+            try:
+                ref = self.params.value(e)
+            except EvalError as exc:
+                raise LoweringError(f"cannot lower {label}: {exc}") from None
+            checks.append((CHECKS.index(minimum) + 1, ref.offset, ref.width, self.block.label))
+
+        for comp in self.mech.components.values():
+            for spec in comp.spec.args:
+                if spec.minimum == "any" or spec.name not in comp.args:
+                    continue
+                arg = comp.args[spec.name]
+                check(arg, spec.minimum, f"{comp.category} '{comp.name}': {spec.name}", arg.span or comp.span)
+        for name, m in self.mech.masses.items():
+            check(m.mass, "positive", f"mass of '{name}'", m.mass.span or m.span)
+        return checks
+
+    def switch_actions(self, sw_rows: list[SwitchRow]) -> list[ActionRow]:
+        """The actions of every rule, their values compiled after the refresh instructions,
+        each from the parameters as they are when it runs."""
+        rows: list[ActionRow] = []
+        names = list(self.mech.components)
+        for sw, row in zip(self.mech.switches, sw_rows):
+            row.action0 = len(rows)
+            for a in sw.actions:
+                instr0 = len(self.refresh)
+                kind = ACTIONS.index(a.kind) + 1
+                value, size = -1, 0
+                if a.kind in ("shift", "set"):
+                    self.block.label = self.new_label(f"the value of '{a.kind} {a.target}' in switch '{sw.text}'",
+                                                      a.span)
+                    try:
+                        ref = Compiler(self.block, self.refresh).value(a.value)
+                    except EvalError as exc:
+                        raise LoweringError(f"cannot lower {a.kind} {a.target}: {exc}") from None
+                    value, size = ref.offset, ref.width
+                if a.kind == "shift":
+                    target = self.block.shifts[a.target]
+                elif a.kind == "set":
+                    target = list(self.mech.params).index(a.target)
+                elif a.kind == "count":
+                    target = self.mech.counters.index(a.target)
+                else:
+                    target = names.index(a.target)
+                rows.append(ActionRow(kind, target, size, value, instr0, len(self.refresh) - instr0))
+        return rows
 
     def column_ranges(self, prog: Program) -> None:
         """The Jacobian columns each node can depend on (the kernel skips the others)."""
@@ -404,67 +706,25 @@ class _Lowering:
                 v = (nq, nq)
             return r + v
 
-        for i, nd in enumerate(prog.nodes):
+        for nd in prog.nodes:
+            spec = OP[nd.op]
             if nd.op in ("robot_point", "robot_axis"):
                 cols = [k for k in range(nq) if prog.support[nd.a, k]]
-                nd.cols = (min(cols), max(cols) + 1, nq, nq) if cols else empty
+                c = (min(cols), max(cols) + 1, nq, nq) if cols else empty
             elif nd.op == "vpoint":
-                dof, ndof = prog.masses[nd.a][0], prog.masses[nd.a][1]
-                nd.cols = (0, 0, nq + dof, nq + dof + ndof)
+                m = prog.masses[nd.a]
+                c = (0, 0, nq + m.dof, nq + m.dof + m.ndof)
             elif nd.op == "select":
                 c = empty
                 for cand in prog.select[nd.a:nd.a + len(prog.mode_names)]:
                     c = union(c, prog.nodes[cand].cols)
-                nd.cols = c
-            elif nd.op in ("const", "time", "mode_time", "counter", "rate") or nd.op in (
-                    "lt", "le", "gt", "ge", "eq", "ne", "and", "or", "not"):
-                nd.cols = empty
+            elif not spec.jacobian:
+                c = empty
             else:
                 c = prog.nodes[nd.a].cols
-                if nd.op in BINARY:
+                if spec.b == NODE:
                     c = union(c, prog.nodes[nd.b].cols)
-                nd.cols = c
-
-    def memo_initials(self):
-        seen = set()
-        for comp in self.mech.components.values():
-            yield from self._initials(comp.coord, seen)
-        for p in self.mech.points.values():
-            yield from self._initials(p.expr, seen)
-
-    def _initials(self, e, seen):
-        for sub in ir.walk(e):
-            if isinstance(sub, ir.Op) and sub.op == "initial" and id(sub) not in seen:
-                seen.add(id(sub))
-                yield sub
-            if isinstance(sub, ir.PointRef) and sub.name in self.mech.points and sub.name not in seen:
-                seen.add(sub.name)
-                yield from self._initials(self.mech.points[sub.name].expr, seen)
-
-    def law_row(self, law: Law, ci: int, coord: int, comp: ir.ComponentDef) -> tuple:
-        code = LAW_CODE[law.law]
-        dim = self.nodes[coord].dim
-        p = law.params
-        label = f"{comp.category} '{comp.name}': the {law.law.replace('_', ' ')}'s".replace("'s'", "'")
-        if law.law == "linear_damper":
-            kdim = 3 if _is_vector(p["c"]) else 1
-            return (code, ci, coord, dim, kdim, self.value_slot(p["c"], kdim, label + " c"), 0, 0)
-        if law.law == "linear_spring":
-            kdim = 3 if _is_vector(p["k"]) else 1
-            return (code, ci, coord, dim, kdim, self.value_slot(p["k"], kdim, label + " k"),
-                    self.value_slot(p["rest"], 1, label + " rest"), self.value_slot(p["deadband"], 1, label + " deadband"))
-        return (code, ci, coord, dim, 1, self.value_slot(p["k"], 1, label + " k"),
-                self.value_slot(p["sigma"], 1, label + " sigma"), 0)
-
-    def value_slot(self, e: ir.E, size: int, label: str) -> int:
-        f = ev.compile_expr(e, self.env)
-        if size == 3:
-            def vec(f=f):
-                v = f()
-                return tuple(v) if isinstance(v, tuple) else (v, v, v)
-
-            return self.slot(3, vec, label, e.span)
-        return self.slot(1, f, label, e.span)
+            nd.r0, nd.r1, nd.v0, nd.v1 = c
 
     def mark_jacobians(self, roots) -> None:
         need = set(roots)
@@ -473,14 +733,12 @@ class _Lowering:
             if i not in need or nd.op == "const":  # operands come first: one reverse pass suffices
                 continue
             nd.needs_jac = True
+            spec = OP[nd.op]
             if nd.op == "select":
-                modes = len(self.mode_names)
-                need.update(self.select[nd.a:nd.a + modes])
-            elif nd.op in ("robot_point", "robot_axis", "vpoint", "time", "mode_time", "counter", "rate"):
-                pass
-            else:
+                need.update(self.select[nd.a:nd.a + len(self.mode_names)])
+            elif spec.jacobian and spec.a == NODE:
                 need.add(nd.a)
-                if nd.op in BINARY:
+                if spec.b == NODE:
                     need.add(nd.b)
 
     def support(self) -> np.ndarray:
@@ -496,6 +754,7 @@ class _Lowering:
         return sup
 
     def layout(self, prog: Program) -> dict[str, int]:
+        """Sizes and the offsets of the context buffer's blocks (the layout record, without h)."""
         N = prog.nq + prog.nv
         val = jac = 0
         for nd in prog.nodes:
@@ -506,40 +765,35 @@ class _Lowering:
                 jac += nd.dim * N
             else:
                 nd.jac = -1
+        ncomp, nv = len(prog.components), prog.nv
         lay = {
-            "nq": prog.nq, "nv": prog.nv, "nnode": len(prog.nodes), "nlaw": len(prog.laws),
-            "nmass": len(prog.masses), "nsw": len(prog.switch_rows), "ncomp": len(prog.components),
-            "nhost": len(prog.hosts), "nmode": len(prog.mode_names),
+            "nq": prog.nq, "nv": nv, "nnode": len(prog.nodes), "nlaw": len(prog.laws), "nmass": len(prog.masses),
+            "nswitch": len(prog.switch_rows), "ncomp": ncomp, "nmode": len(prog.mode_names),
+            "nhost": len(prog.hosts), "ncounter": len(prog.counters), "nparam": len(prog.params),
+            "nconst": len(prog.consts), "npinstr": len(prog.instrs), "nrefresh": prog.nrefresh,
+            "ncheck": len(prog.checks), "nslot": len(prog.slots), "naction": len(prog.actions),
+            "ntoggle": sum(len(t) for t in prog.mode_toggles), "nprobe": sum(len(p) for p in prog.probes),
+            "ninitial": len(prog.initials), "nnear": len(prog.nears), "nselect": len(prog.select),
+            "initial_mode": prog.initial_mode, "maxprobe": max((len(p) for p in prog.probes), default=0),
+            "nval": val, "njac": jac, "pvalue": 0, "pshift": prog.pshift, "pderived": prog.pderived, "np": prog.np,
         }
         off = 0
-
-        def take(name, size):
-            nonlocal off
+        for name, size in (("t", 1), ("tlast", 1), ("mode", 1), ("mode_t0", 1), ("status", STATUS_WIDTH),
+                           ("event", EVENT_WIDTH), ("probes", lay["maxprobe"]), ("x", nv), ("v", nv),
+                           ("enabled", ncomp), ("counters", len(prog.counters)), ("energy", len(ENERGY_FIELDS)),
+                           ("params", prog.np), ("out", OUT_WIDTH * ncomp), ("tau", prog.nq), ("val", val),
+                           ("jac", jac), ("A", nv * nv), ("b", nv), ("g", nv), ("d", nv)):
             lay[name] = off
             off += size
-
-        for name in ("t", "tlast", "mode", "mode_t0", "started"):
-            take(name, 1)
-        take("x", prog.nv)
-        take("v", prog.nv)
-        take("enabled", len(prog.components))
-        take("counters", len(self.mech.counters))
-        take("energy", len(ENERGY_FIELDS))
-        take("params", prog.nparams)
-        take("out", OUTW * len(prog.components))
-        take("tau", prog.nq)
-        take("val", val)
-        take("jac", jac)
-        take("A", prog.nv * prog.nv)
-        take("b", prog.nv)
         lay["size"] = off
         return lay
 
 
 def structural_key(e: ir.E):
-    """A hashable key equal for expressions that compute the same value."""
+    """A hashable key equal for expressions that compute the same value (constants bit-exact)."""
     if isinstance(e, ir.Const):
-        return ("const", e.type.kind, e.value)
+        v = e.value if isinstance(e.value, tuple) else (e.value,)
+        return ("const", e.type.kind, struct.pack(f"<{len(v)}d", *(float(x) for x in v)))
     if isinstance(e, (ir.ParamRef, ir.PointRef, ir.FrameRef, ir.CounterRef, ir.Builtin)):
         return (type(e).__name__, e.name)
     if isinstance(e, ir.World):
@@ -553,11 +807,3 @@ def structural_key(e: ir.E):
     return ("object", id(e))
 
 
-def _is_vector(e: ir.E) -> bool:
-    if isinstance(e, ir.Const):
-        return isinstance(e.value, tuple)
-    if e.type.kind == ir.VECTOR:
-        return True
-    if isinstance(e, ir.Op):
-        return any(_is_vector(a) for a in e.args)
-    return False

@@ -1,8 +1,10 @@
 """The compiled mechanism: joint torques from joint positions and velocities, once per tick.
 
-All mutable state lives in a :class:`Context` (one float64 buffer plus parameter values,
-frame shifts and the switch log), so a context can be reset, copied (for Poincare
-perturbations) and logged; the :class:`Mechanism` itself is immutable after compilation.
+All mutable state lives in a :class:`Context` (one float64 buffer: the kernel's context, with
+the parameter values and frame shifts; plus the switch log), so a context can be reset, copied
+(for Poincare perturbations) and logged; the :class:`Mechanism` itself is immutable after
+compilation. Everything a tick computes, switch actions and parameter evaluation included,
+runs in the C kernel from the program's tables (docs/program.md).
 
 Sign convention (docs/semantics.md): a component acting on a coordinate z with force F
 (the force *resisting* extension) applies the generalised force -J_z^T F, so
@@ -16,8 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import ir
-from .lower import ENERGY_FIELDS, LAYOUT, OP_CODE, OUT_FIELDS, OUTW, Program
+from . import _kernel, ir
+from .lower import Program
+from .table import ENERGY_FIELDS, EVAL_ERRORS, OUT_FIELDS, OUT_WIDTH, STATUS, STATUS_WIDTH, check_kernel
+
+check_kernel(_kernel)  # the kernel was built from this vmdsl/table.py
 
 
 class ParameterError(ValueError):
@@ -110,18 +115,16 @@ class SwitchEvent:
 
 @dataclass
 class Context:
-    """Everything that changes while a mechanism runs."""
+    """Everything that changes while a mechanism runs: one float64 buffer (the kernel's
+    context, docs/program.md: state, parameter values, frame shifts, everything computed from
+    them) and the switch log."""
 
     buf: np.ndarray
-    params: dict[str, object]
-    shifts: dict[str, tuple]
-    initial: dict[int, tuple] = field(default_factory=dict)
     events: list[SwitchEvent] = field(default_factory=list)
     mechanism: "Mechanism | None" = field(default=None, repr=False)
 
     def copy(self) -> "Context":
-        return Context(self.buf.copy(), dict(self.params), dict(self.shifts), dict(self.initial),
-                       list(self.events), self.mechanism)
+        return Context(self.buf.copy(), list(self.events), self.mechanism)
 
     # convenient read-only views
     @property
@@ -149,16 +152,36 @@ class Context:
     @property
     def counters(self) -> dict[str, int]:
         lay = self.mechanism.lay
-        names = self.mechanism.program.mech.counters
+        names = self.mechanism.program.counters
         return {n: int(self.buf[lay["counters"] + i]) for i, n in enumerate(names)}
+
+    @property
+    def params(self) -> dict[str, object]:
+        """Parameter values [SI]: floats, or 3-tuples for vectors."""
+        P = self.buf[self.mechanism.lay["params"]:]
+        return {p.name: _value(P, p.offset, p.size) for p in self.mechanism.program.params}
+
+    @property
+    def shifts(self) -> dict[str, tuple]:
+        """How far each shifted frame has moved [m]."""
+        P = self.buf[self.mechanism.lay["params"]:]
+        return {name: _value(P, off, 3) for name, off in self.mechanism.program.shifts.items()}
+
+
+def _value(P: np.ndarray, offset: int, size: int):
+    return float(P[offset]) if size == 1 else tuple(float(x) for x in P[offset:offset + size])
+
+
+_ERRORS = {code: (name, message) for name, (code, message) in EVAL_ERRORS.items()}
 
 
 class Mechanism:
-    """A .vm file compiled against a robot. Build one with :func:`vmdsl.compile`."""
+    """A .vm file compiled against a robot. Build one with :func:`vmdsl.compile`.
+
+    It runs its program (``image``, the bytes of the .vmp ``vmdsl compile`` writes) in the C
+    kernel; pinocchio supplies the kinematics (docs/program.md, "Kinematics")."""
 
     def __init__(self, program: Program, params: dict[str, object], control_rate: float | None = None):
-        from . import _kernel
-
         self.program = program
         self.mech = program.mech
         self.profile = program.profile
@@ -166,6 +189,7 @@ class Mechanism:
         self.defaults = dict(params)
         rate = control_rate or (self.profile.control_rate if self.profile else 1000.0)
         self.control_period = 1.0 / rate  # [s] the virtual masses advance by this each tick
+        self.image = program.file(self.defaults, self.control_period).to_bytes()
         if program.nq:
             import pinocchio as pin
 
@@ -178,8 +202,7 @@ class Mechanism:
         else:
             self.model = self.data = self._cjj = None
             J, host_R, host_t = np.zeros((6, 1)), [], []
-        tables = self._tables()
-        self.kernel = _kernel.Kernel(*tables, self.control_period, J, host_R, host_t)
+        self.kernel = _kernel.Kernel(self.image, J, host_R, host_t)
         self._kstep = self.kernel.step
         self._no_dq = np.zeros(max(program.nq, 1))
         lay = self.lay
@@ -188,47 +211,15 @@ class Mechanism:
         self.point_names = list(program.points)
         self.component_names = [c.name for c in program.components]
         self.mode_names = list(program.mode_names)
-        self._checks = self._argument_checks()
-        self._actions = self._compile_actions()
+        self._params = {p.name: p for p in program.params}
         self._log_plans: dict[int, tuple] = {}
 
-    # ------------------------------------------------------------ construction
+    def save(self, path) -> None:
+        """Write the compiled program (a .vmp, docs/program.md) to ``path``, atomically."""
+        from .outputs import atomic_file
 
-    def _tables(self):
-        p = self.program
-        lay = np.array([self.lay[k] for k in LAYOUT], dtype=np.int32)
-        nodes = np.array([[OP_CODE[n.op], n.dim, n.a, n.b, n.c, n.val, n.jac, 0, *n.cols] for n in p.nodes],
-                         dtype=np.int32).reshape(-1)
-        laws = np.array(p.laws, dtype=np.int32).reshape(-1)
-        masses = np.array(p.masses, dtype=np.int32).reshape(-1)
-        sw = np.array(p.switch_rows, dtype=np.int32).reshape(-1)
-        comps = np.array(p.comp_rows, dtype=np.int32).reshape(-1)
-        select = np.array(p.select, dtype=np.int32)
-        support = np.ascontiguousarray(p.support, dtype=np.int32).reshape(-1)
-        return lay, nodes, laws, masses, sw, comps, select, support
-
-    def _compile_actions(self):
-        """Per switch rule: its actions as (kind, target, value closure or None)."""
-        from .evaluate import compile_expr
-
-        return [[(a.kind, a.target, compile_expr(a.value, self.program.env) if a.value is not None else None)
-                 for a in sw.actions] for sw in self.program.switches]
-
-    def _argument_checks(self):
-        """Closures validating component arguments and masses whenever parameters change."""
-        from .evaluate import compile_expr
-
-        checks = []
-        for comp in self.program.components:
-            for spec in comp.spec.args:
-                if spec.minimum == "any" or spec.name not in comp.args:
-                    continue
-                arg = comp.args[spec.name]
-                checks.append((f"{comp.category} '{comp.name}': {spec.name}", spec.minimum,
-                               compile_expr(arg, self.program.env), arg.span or comp.span))
-        for name, m in self.mech.masses.items():
-            checks.append((f"mass of '{name}'", "positive", compile_expr(m.mass, self.program.env), m.mass.span or m.span))
-        return checks
+        with atomic_file(path) as tmp:
+            tmp.write_bytes(self.image)
 
     # ------------------------------------------------------------ contexts
 
@@ -236,46 +227,23 @@ class Mechanism:
         """A fresh context at configuration ``q0`` [rad] and time ``t0`` [s]: initial mode,
         ``initial()`` points frozen at q0, virtual masses at the projections of their
         ``near`` points and at rest."""
-        p = self.program
-        lay = self.lay
-        ctx = Context(np.zeros(lay["size"]), dict(self.defaults), {f: (0.0, 0.0, 0.0) for f in self.mech.shifted_frames},
-                      mechanism=self)
+        ctx = Context(np.zeros(self.lay["size"]), mechanism=self)
+        self.kernel.reset(ctx.buf)
         if params:
             self.set_params(ctx, params, refresh=False)
-        buf = ctx.buf
-        buf[lay["t"]] = buf[lay["tlast"]] = buf[lay["mode_t0"]] = t0
-        buf[lay["mode"]] = p.initial_mode
-        buf[lay["enabled"]:lay["enabled"] + len(p.components)] = 1.0
-        self._enter_mode(ctx, p.initial_mode)
         q0 = self._q(q0)
-        dq0 = self._no_dq
-        if p.nq:
+        if self._cjj is not None:
             self._cjj(self.model, self.data, q0)
-        ctx.initial = {key: (0.0, 0.0, 0.0) for key, _ in p.initials}
-        self.refresh(ctx)
-        self.kernel.evaluate(buf, dq0)
-        if p.initials:
-            for key, node in p.initials:
-                ctx.initial[key] = tuple(self._node_value(ctx, node))
-            self.refresh(ctx)
-            self.kernel.evaluate(buf, dq0)
-        if p.nears:
-            P = buf[lay["params"]:]
-            for mi, node in p.nears:
-                dof, ndof, a0, a1, a2, _m, o_off, r_off, _f = p.masses[mi]
-                R = P[r_off:r_off + 9].reshape(3, 3)
-                local = R.T @ (self._node_value(ctx, node) - P[o_off:o_off + 3])
-                for k, ax in enumerate((a0, a1, a2)[:ndof]):
-                    buf[lay["x"] + dof + k] = local[ax]
-            self.kernel.evaluate(buf, dq0)
-        buf[lay["energy"]] = self.kernel.stored_energy(buf)
+        status = self.kernel.init(ctx.buf, finite_time(t0))
+        if status != STATUS["OK"]:
+            raise self._parameter_error(ctx)
         return ctx
 
     def reset(self, ctx: Context, q0=None, t0: float = 0.0) -> Context:
         """Reset ``ctx`` in place to a fresh context, keeping its parameter values."""
         fresh = self.new_context(q0, t0, params=ctx.params)
         ctx.buf[:] = fresh.buf
-        ctx.params, ctx.shifts, ctx.initial, ctx.events = fresh.params, fresh.shifts, fresh.initial, []
+        ctx.events = []
         return ctx
 
     def _q(self, q0) -> np.ndarray:
@@ -286,37 +254,9 @@ class Mechanism:
         return joint_vector("q0", q0, self.program.nq, "joint positions [rad]")
 
     def refresh(self, ctx: Context) -> None:
-        """Recompute every parameter-level slot (gains, fixed points, frames) for ``ctx``."""
-        p = self.program
-        p.env.cur = ctx
-        P = ctx.buf[self.lay["params"]:self.lay["params"] + p.nparams]
-        span = None
-        try:
-            for slot in p.slots:
-                span = slot.span
-                value = slot.compute()
-                if slot.size == 1:
-                    P[slot.offset] = value
-                else:
-                    P[slot.offset:slot.offset + slot.size] = value
-            for label, minimum, f, span in self._checks:
-                v = f()
-                values = v if isinstance(v, tuple) else (v,)
-                if any(not math.isfinite(x) for x in values):
-                    raise ParameterError(f"{label} is not finite ({v})", span)
-                if minimum == "positive" and any(x <= 0 for x in values):
-                    raise ParameterError(f"{label} must be positive, got {v}", span)
-                if minimum == "nonnegative" and any(x < 0 for x in values):
-                    raise ParameterError(f"{label} must not be negative, got {v}", span)
-        except (ArithmeticError, ValueError) as exc:
-            if isinstance(exc, ParameterError):
-                raise
-            raise ParameterError(f"cannot compute {slot.label}: {exc}", span) from None
-        finally:
-            p.env.cur = None
-        if not np.all(np.isfinite(P)):
-            bad = next(s for s in p.slots if not np.all(np.isfinite(P[s.offset:s.offset + s.size])))
-            raise ParameterError(f"{bad.label} is not finite with these parameters", bad.span)
+        """Recompute every parameter-level value (gains, fixed points, frames) for ``ctx``."""
+        if self.kernel.refresh(ctx.buf) != STATUS["OK"]:
+            raise self._parameter_error(ctx)
 
     def set_params(self, ctx: Context, values: dict[str, object], refresh: bool = True) -> None:
         """Set parameters of a context: numbers in SI units or strings with units (``"150 N/m"``)."""
@@ -327,10 +267,28 @@ class Mechanism:
         errors = [d for d in diags if d.severity == "error"]
         if errors:
             raise ParameterError(render_all(errors))
+        P = self.lay["params"]
         for name in values:
-            ctx.params[name] = resolved[name]
+            p = self._params[name]
+            ctx.buf[P + p.offset:P + p.offset + p.size] = resolved[name]
         if refresh:
             self.refresh(ctx)
+
+    def _parameter_error(self, ctx: Context) -> ParameterError:
+        """The error the kernel left in the status block: which value, and why."""
+        p = self.program
+        st = ctx.buf[self.lay["status"]:self.lay["status"] + STATUS_WIDTH]
+        name, message = _ERRORS.get(int(st[1]), ("", "a value cannot be computed"))
+        index, values = int(st[2]), st[3:6]
+        if name.startswith("CHECK_"):
+            kind, _, size, label = p.checks[index]
+            text, span = p.labels[label]
+            return ParameterError(message.format(label=text, v=_value(values, 0, size)), span)
+        if name == "SLOT_NOT_FINITE":
+            text, span = p.labels[p.slots[index][2]]
+            return ParameterError(message.format(label=text), span)
+        text, span = p.labels[p.instrs[index].label]
+        return ParameterError(f"cannot compute {text}: {message.format(v=float(values[0]))}", span)
 
     # ------------------------------------------------------------ the tick
 
@@ -348,15 +306,12 @@ class Mechanism:
                 return self._step_checked(ctx, t, q, dq)
         else:
             dq = self._no_dq
-        k = self._kstep(ctx.buf, t, dq)  # checks t, dq and the kinematics of q before any change
-        if k == -1:
+        status = self._kstep(ctx.buf, t, dq)  # checks t, dq and the kinematics of q before any change
+        if status == 0:
             return ctx.buf[self._tau]
-        if k == -2:  # an input the kernel cannot use as it is: convert it, or say why not
+        if status == STATUS["BAD_INPUT"]:  # an input the kernel cannot use as it is: convert it, or say why not
             return self._step_checked(ctx, t, q, dq)
-        if k == -3:
-            raise self._unstable(ctx, t)
-        self._switch(ctx, k, t, dq)
-        return ctx.buf[self._tau]
+        return self._after(ctx, status)
 
     def _step_checked(self, ctx: Context, t, q, dq) -> np.ndarray:
         """The step on converted inputs (lists, integer or float32 arrays, non-contiguous
@@ -368,66 +323,37 @@ class Mechanism:
             self._cjj(self.model, self.data, q)
         else:
             dq = self._no_dq
-        k = self._kstep(ctx.buf, t, dq)
-        if k == -2:  # finite inputs, and still non-finite kinematics
+        status = self._kstep(ctx.buf, t, dq)
+        if status == STATUS["BAD_INPUT"]:  # finite inputs, and still non-finite kinematics
             raise StateError("q", "joint positions with finite kinematics", f"non-finite Jacobians at q = {q}")
-        if k == -3:
-            raise self._unstable(ctx, t)
-        if k >= 0:
-            self._switch(ctx, k, t, dq)
-        return ctx.buf[self._tau]
+        return self._after(ctx, status)
 
-    def _switch(self, ctx: Context, k: int, t: float, dq) -> None:
-        p = self.program
-        lay = self.lay
-        buf = ctx.buf
-        sw = p.switches[k]
-        guards = {text: float(self._node_value(ctx, node)[0]) for text, node in p.probes[k]}
-        before = self.kernel.stored_energy(buf)
-        target = p.mode_names.index(sw.target)
-        buf[lay["mode"]] = target
-        buf[lay["mode_t0"]] = t
-        self._enter_mode(ctx, target)
-        changed = False
-        p.env.cur = ctx
-        for kind, target, value in self._actions[k]:
-            if kind == "shift":
-                d = value()
-                s = ctx.shifts[target]
-                ctx.shifts[target] = (s[0] + d[0], s[1] + d[1], s[2] + d[2])
-                changed = True
-            elif kind == "set":
-                v = value()
-                param = self.mech.params[target]
-                if param.lower is not None:
-                    v = min(max(v, param.lower), param.upper)
-                ctx.params[target] = v
-                changed = True
-            elif kind in ("enable", "disable"):
-                buf[lay["enabled"] + self.component_names.index(target)] = 1.0 if kind == "enable" else 0.0
-            elif kind == "count":
-                buf[lay["counters"] + self.mech.counters.index(target)] += 1
-        p.env.cur = None
-        if changed:
-            self.refresh(ctx)
-        self.kernel.evaluate(buf, dq)
-        after = self.kernel.stored_energy(buf)
-        buf[lay["energy"] + ENERGY_FIELDS.index("injected")] += after - before
-        ctx.events.append(SwitchEvent(t, sw.text, sw.source, sw.target, guards, after - before, k))
-        if self.kernel.finish(buf, dq):
+    def _after(self, ctx: Context, status: int) -> np.ndarray:
+        """Log a switch the kernel made; raise for a refused step or a value it could not compute."""
+        buf, lay = ctx.buf, self.lay
+        k = int(buf[lay["event"]])
+        t = float(buf[lay["t"]])
+        if k >= 0 and status != STATUS["PARAM_ERROR"]:
+            p = self.program
+            sw = p.switches[k]
+            guards = {text: float(buf[lay["probes"] + i]) for i, (text, _) in enumerate(p.probes[k])}
+            ctx.events.append(SwitchEvent(t, sw.text, sw.source, sw.target, guards, float(buf[lay["event"] + 1]), k))
+        if status == STATUS["UNSTABLE"]:
             raise self._unstable(ctx, t)
+        if status == STATUS["PARAM_ERROR"]:
+            raise self._parameter_error(ctx)
+        return buf[self._tau]
 
     def _unstable(self, ctx: Context, t: float) -> UnstableError:
         """The fault of a refused virtual step, from the bounds the kernel left in the context:
         per virtual DoF i, g_i = sum_j |K_ij| / m_i (a bound of the squared angular frequencies
-        [1/s^2]) in the rhs block and d_i = sum_j |D_ij| / m_i (of the damping rates [1/s]) in
-        the first row of the matrix block; an infinite g_i marks a state that would not be
-        finite."""
+        [1/s^2]) and d_i = sum_j |D_ij| / m_i (of the damping rates [1/s]); an infinite g_i
+        marks a state that would not be finite."""
         lay, h, nv = self.lay, self.control_period, self.program.nv
-        g = ctx.buf[lay["b"]:lay["b"] + nv]
-        d = ctx.buf[lay["A"]:lay["A"] + nv]
+        g = ctx.buf[lay["g"]:lay["g"] + nv]
+        d = ctx.buf[lay["d"]:lay["d"] + nv]
         names = list(self.mech.masses)
-        owner = [names[i] for i, row in enumerate(self.program.masses) for _ in range(row[1])]
+        owner = [names[i] for i, row in enumerate(self.program.masses) for _ in range(row.ndof)]
         rate = 1.0 / h
         if not np.all(np.isfinite(g)):
             i = int(np.flatnonzero(~np.isfinite(g))[0])
@@ -449,11 +375,6 @@ class Mechanism:
             f"{limit:.3g} 1/s, what the {rate:g} Hz control rate can integrate explicitly (a negative tangent "
             f"stiffness made the implicit step unsolvable)", mass=owner[i], kind="damping", ratio=float(d[i]),
             limit=limit, t=t)
-
-    def _enter_mode(self, ctx: Context, mode: int) -> None:
-        mdef = self.mech.modes[self.program.mode_names[mode]]
-        for name, on in mdef.toggles:
-            ctx.buf[self.lay["enabled"] + self.component_names.index(name)] = 1.0 if on else 0.0
 
     # ------------------------------------------------------------ reading a context
 
@@ -480,8 +401,8 @@ class Mechanism:
         if name not in self.component_names:
             raise KeyError(f"no component '{name}'; components: {', '.join(self.component_names)}")
         i = self.component_names.index(name)
-        base = self.lay["out"] + OUTW * i
-        out = ctx.buf[base:base + OUTW]
+        base = self.lay["out"] + OUT_WIDTH * i
+        out = ctx.buf[base:base + OUT_WIDTH]
         values: dict = {f: float(out[j]) for j, f in enumerate(OUT_FIELDS)}
         values["force_vec"] = out[5:8].copy()
         values["enabled"] = bool(ctx.buf[self.lay["enabled"] + i])
@@ -519,7 +440,7 @@ class Mechanism:
             nd = self.program.nodes[self.program.points[name]]
             idx += [self._val + nd.val + r for r in range(3)]
         for i, comp in enumerate(self.program.components):
-            base = self.lay["out"] + OUTW * i
+            base = self.lay["out"] + OUT_WIDTH * i
             idx += [base + j for j in range(len(OUT_FIELDS))]
             if comp.coord.type.kind == ir.VECTOR:
                 idx += [base + 5, base + 6, base + 7]

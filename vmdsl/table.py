@@ -377,7 +377,7 @@ FIELD_DOCS = {
     "slot": "a parameter-level value the nodes, laws or masses read: P offset, size, label",
     "initial": "a point frozen at context creation: the node of its argument, its P offset",
     "near": "a mass placed at the projection of a node at context creation",
-    "host": "a host joint: its index in the kinematics the host supplies (pinocchio joint id)",
+    "host": "a host joint, in the order the host supplies placements: its pinocchio joint id (meta: its name)",
     "support": "per host and robot velocity column: 1 when the column moves the host joint",
     "select": "per ref and mode: the node the ref is bound to",
     "const": "a constant of the parameter block: its P offset and value",
@@ -419,8 +419,8 @@ def _header_body() -> str:
     lines += [f"    VM_OP_{_c_ident(op.name)} = {op.code}," for op in OPS]
     lines += [f"    VM_OP_COUNT = {max(op.code for op in OPS) + 1}", "};", ""]
     lines += [
-        "/* per op: VM_A_NODE / VM_B_NODE (node operands), VM_STATE (a kernel node), VM_PARAM (a parameter",
-        " * instruction), VM_JAC (the node has a Jacobian rule), VM_INDEXED (uses the instruction's index) */",
+        "/* per op: VM_A_NODE / VM_B_NODE (node operands), VM_STATE (a kernel node), VM_PARAM (an instruction) */",
+        "/* VM_JAC (the node has a Jacobian rule), VM_INDEXED (uses the instruction's index) */",
         "#define VM_A_NODE 1", "#define VM_B_NODE 2", "#define VM_STATE 4", "#define VM_PARAM 8",
         "#define VM_JAC 16", "#define VM_INDEXED 32",
         "static const unsigned char VM_OP_FLAGS[VM_OP_COUNT] = {",
@@ -475,8 +475,10 @@ def _header_body() -> str:
 
 
 def schema_hash() -> int:
-    """CRC-32 of the generated header without its hash: equal for an equal contract."""
-    return zlib.crc32(_header_body().encode())
+    """CRC-32 of the generated header without its hash and its comments: equal for an equal
+    contract (codes, shapes, laws, records)."""
+    lines = [line for line in _header_body().splitlines() if not line.lstrip().startswith("/*")]
+    return zlib.crc32("\n".join(lines).encode())
 
 
 def check_kernel(kernel) -> None:
@@ -488,23 +490,63 @@ def check_kernel(kernel) -> None:
             f"table 0x{schema_hash():08x}): rebuild it with `pip install -e .`")
 
 
+# ---------------------------------------------------------------- the generated docs tables
+
+DOCS = Path(__file__).parent.parent / "docs" / "program.md"
+
+
+def docs_tables() -> dict[str, str]:
+    """The tables of docs/program.md made from this module, by marker name."""
+    ops = ["| op | code | operands > value | runs as | Jacobian | |", "|---|---:|---|---|---|---|"]
+    for op in OPS:
+        where = " and ".join(w for w, on in (("node", op.state), ("instruction", op.param)) if on)
+        ops.append(f"| `{op.name}` | {op.code} | `{op.shape}` | {where} | {_cell(op.jacobian or '-')} | {_cell(op.doc)} |")
+    law_rows = ["| law | code | parameters | dissipative | |", "|---|---:|---|---|---|"]
+    for law in laws():
+        params = ", ".join(p.name + (" (per axis)" if p.per_axis else "") for p in law.params)
+        law_rows.append(f"| `{law.name}` | {law.code} | {params} | {'yes' if law.dissipative else 'no'} | {law.doc} |")
+    recs = ["| section | fields | what |", "|---|---|---|"]
+    for name, fields in RECORDS.items():
+        names = ", ".join((f"{f}[{n}]" if n > 1 else f) + (" (f8)" if t == F8 else "")
+                          for f, t, n in fields if not f.startswith("pad"))
+        recs.append(f"| `{name}` | {names} | {FIELD_DOCS[name]} |")
+    return {"ops": "\n".join(ops), "laws": "\n".join(law_rows), "records": "\n".join(recs)}
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def render_docs(text: str) -> str:
+    """``text`` (docs/program.md) with every ``<!-- table:NAME -->`` block made anew."""
+    for name, block in docs_tables().items():
+        start = f"<!-- table:{name} -->\n"
+        i = text.index(start) + len(start)
+        j = text.index("<!-- end -->", i)
+        text = text[:i] + block + "\n" + text[j:]
+    return text
+
+
 def main(argv=None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m vmdsl.table", description="write or check vmdsl/kernel/vm_table.h")
-    ap.add_argument("--write", action="store_true", help="write the header (default: check it is up to date)")
+    ap = argparse.ArgumentParser(prog="python -m vmdsl.table",
+                                 description="write or check vmdsl/kernel/vm_table.h and docs/program.md's tables")
+    ap.add_argument("--write", action="store_true", help="write them (default: check they are up to date)")
     args = ap.parse_args(argv)
-    text = render_header()
-    if args.write:
-        HEADER.write_text(text, encoding="utf-8")
-        print(f"wrote {HEADER}")
-        return 0
-    current = HEADER.read_text(encoding="utf-8") if HEADER.exists() else ""
-    if current != text:
-        print(f"{HEADER} is stale: run python -m vmdsl.table --write")
-        return 1
-    print(f"{HEADER} is up to date")
-    return 0
+    outputs = [(HEADER, render_header())]
+    if DOCS.exists():
+        outputs.append((DOCS, render_docs(DOCS.read_text(encoding="utf-8"))))
+    stale = 0
+    for path, text in outputs:
+        current = path.read_text(encoding="utf-8") if path.exists() else ""
+        if args.write and current != text:
+            path.write_text(text, encoding="utf-8")
+            print(f"wrote {path}")
+        elif current != text:
+            print(f"{path} is stale: run python -m vmdsl.table --write")
+            stale += 1
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@
 #include <stdint.h>
 
 #define VM_FORMAT_VERSION 1
-#define VM_SCHEMA_HASH 0x60ca9ddfu
+#define VM_SCHEMA_HASH 0x3ded741bu
 #define VM_MAX_LAW_PARAMS 4
 #define VM_OUT_WIDTH 8
 #define VM_STATUS_WIDTH 6
@@ -69,8 +69,8 @@ enum vm_op {
     VM_OP_COUNT = 55
 };
 
-/* per op: VM_A_NODE / VM_B_NODE (node operands), VM_STATE (a kernel node), VM_PARAM (a parameter
- * instruction), VM_JAC (the node has a Jacobian rule), VM_INDEXED (uses the instruction's index) */
+/* per op: VM_A_NODE / VM_B_NODE (node operands), VM_STATE (a kernel node), VM_PARAM (an instruction) */
+/* VM_JAC (the node has a Jacobian rule), VM_INDEXED (uses the instruction's index) */
 #define VM_A_NODE 1
 #define VM_B_NODE 2
 #define VM_STATE 4
@@ -425,7 +425,7 @@ typedef struct vm_near {
     int32_t mass;
     int32_t node;
 } vm_near;
-/* host: a host joint: its index in the kinematics the host supplies (pinocchio joint id) */
+/* host: a host joint, in the order the host supplies placements: its pinocchio joint id (meta: its name) */
 typedef struct vm_host {
     int32_t joint;
 } vm_host;
