@@ -132,7 +132,7 @@ def test_mutated_programs_are_refused_or_run(one_dof):
     rng = np.random.default_rng(5)
     image = bytearray(one_dof.image)
     start = 24 + 32 * 21  # after the header and the directory
-    meta = one_dof.image.index(b'{\n "components"')
+    meta = one_dof.image.index(b'{"components"')
     outcomes = {"refused": 0, "ran": 0}
     for _ in range(400):
         bad = bytearray(image)

@@ -44,11 +44,8 @@ def records(name: str, rows) -> np.ndarray:
     """A record array of section ``name`` from objects (or mappings) with its fields as
     attributes (or keys)."""
     dt = dtype(name)
-    out = np.zeros(len(rows), dtype=dt)
-    for i, row in enumerate(rows):
-        for field in dt.names:
-            out[i][field] = row[field] if isinstance(row, dict) else getattr(row, field)
-    return out
+    get = (lambda row, f: row[f]) if rows and isinstance(rows[0], dict) else getattr
+    return np.array([tuple(get(row, f) for f in dt.names) for row in rows], dtype=dt)
 
 
 @dataclass
@@ -63,7 +60,7 @@ class ProgramFile:
     def to_bytes(self) -> bytes:
         layout = records("layout", [self.layout])
         sections = [("layout", layout)] + [(name, self.tables[name]) for name in RECORDS if name != "layout"]
-        meta = json.dumps(self.meta, indent=1, sort_keys=True).encode("utf-8")
+        meta = json.dumps(self.meta, sort_keys=True, separators=(",", ":")).encode("utf-8")
         blobs = [(name, arr.dtype.itemsize, len(arr), arr.tobytes()) for name, arr in sections]
         blobs.append(("meta", 1, len(meta), meta))
         offset = _pad(_HEADER.size + _ENTRY.size * len(blobs))

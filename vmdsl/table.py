@@ -24,6 +24,7 @@ computed; the C parameter evaluation reports the same cases with the codes of
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from dataclasses import dataclass
@@ -474,6 +475,7 @@ def _header_body() -> str:
     return "\n".join(lines)
 
 
+@functools.lru_cache(maxsize=None)
 def schema_hash() -> int:
     """CRC-32 of the generated header without its hash and its comments: equal for an equal
     contract (codes, shapes, laws, records)."""
