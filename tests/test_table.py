@@ -30,7 +30,7 @@ def test_codes_are_unique_and_complete():
 
 def test_aliases_name_operations():
     assert set(table.ALIASES.values()) <= set(table.OP)
-    assert table.reference("pdiff")((1.0, 2.0, 3.0), (0.5, 0.5, 0.5)) == (0.5, 1.5, 2.5)
+    assert table.OP[table.ALIASES["pdiff"]].reference((1.0, 2.0, 3.0), (0.5, 0.5, 0.5)) == (0.5, 1.5, 2.5)
 
 
 def test_docs_tables_are_generated_from_the_table():

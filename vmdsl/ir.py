@@ -245,8 +245,10 @@ class RobotBinding:
 
 
 @dataclass(eq=False)
-class Mechanism:
-    """A checked .vm file with its imports and template uses flattened."""
+class CheckedMechanism:
+    """A checked .vm file with its imports and template uses flattened (what the checker
+    returns and the lowering reads; the compiled, runnable one is
+    :class:`vmdsl.runtime.Mechanism`)."""
 
     path: str
     robot: RobotBinding | None
@@ -271,3 +273,8 @@ class Mechanism:
         if name in self.refs:
             return "reference"
         return "robot" if self.points[name].expr.var == Var.STATE else "fixed"
+
+
+#: The former name, still used by the checker and overrides.py: remove it once they say
+#: CheckedMechanism (issue 11: two classes were called Mechanism).
+Mechanism = CheckedMechanism

@@ -147,7 +147,7 @@ class Program:
     """The lowering of a checked mechanism for one robot. Offsets of parameter-level values
     are into the parameter block P; every list holds the rows of one record table."""
 
-    mech: ir.Mechanism
+    mech: ir.CheckedMechanism
     profile: object | None  # robots.RobotProfile
     nq: int
     nv: int
@@ -262,7 +262,7 @@ def _where(span) -> str | None:
     return f"{span.source.name}:{span.line}:{span.col}"
 
 
-def lower(mech: ir.Mechanism, profile=None) -> Program:
+def lower(mech: ir.CheckedMechanism, profile=None) -> Program:
     return _Lowering(mech, profile).run()
 
 
@@ -276,7 +276,7 @@ class ParamBlock:
     outputs in the order they are needed. ``label`` is the label index given to the
     instructions being made (what a failure to compute them is reported as)."""
 
-    def __init__(self, mech: ir.Mechanism):
+    def __init__(self, mech: ir.CheckedMechanism):
         self.mech = mech
         self.size = 0
         self.params: list[ParamRow] = []
@@ -393,7 +393,7 @@ class Compiler:
 
 
 class _Lowering:
-    def __init__(self, mech: ir.Mechanism, profile):
+    def __init__(self, mech: ir.CheckedMechanism, profile):
         self.mech = mech
         self.profile = profile
         self.nodes: list[Node] = []

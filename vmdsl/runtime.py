@@ -392,9 +392,6 @@ class Mechanism:
             raise KeyError(f"no point '{name}'; points: {', '.join(self.point_names)}")
         return self._node_value(ctx, self.program.points[name]).copy()
 
-    def points(self, ctx: Context) -> np.ndarray:
-        return np.array([self._node_value(ctx, i) for i in self.program.points.values()])
-
     def element(self, ctx: Context, name: str) -> dict[str, float | np.ndarray]:
         """extension [m], rate [m/s], force [N], power [W] and stored energy [J] of a component
         (SI units of its coordinate), and force_vec: the force on its first end [N]."""

@@ -265,18 +265,6 @@ OP = {op.name: op for op in OPS}
 OP_CODE = {op.name: op.code for op in OPS}
 #: IR operations that are another operation at run time (points are vectors to the kernel).
 ALIASES = {"pdiff": "sub", "padd": "add", "psub": "sub"}
-#: State nodes whose field ``b`` is a node operand.
-BINARY = frozenset(op.name for op in OPS if op.b == NODE)
-#: State nodes whose Jacobian propagates from their operands (the others start a Jacobian or have none).
-DIFFERENTIABLE = frozenset(op.name for op in OPS if op.state and op.jacobian and op.a == NODE)
-#: State nodes with no node operand and a Jacobian of their own.
-SOURCES = frozenset(op.name for op in OPS if op.state and op.a != NODE and op.jacobian)
-
-
-def reference(name: str) -> Callable:
-    """The Python reference implementation of an operation (or alias)."""
-    return OP[ALIASES.get(name, name)].reference
-
 
 # ---------------------------------------------------------------- force laws
 
