@@ -315,3 +315,39 @@ def test_docs_example_is_what_compile_prints(tmp_path, capsys, monkeypatch):
     (tmp_path / "mechanisms").symlink_to(MECHANISMS)
     assert main(command[1:]) == 0
     assert capsys.readouterr().out.strip() == printed
+
+
+# ---------------------------------------------------------------- adding a component kind
+
+
+def test_a_new_kind_is_its_class_and_a_registry_line(tmp_path, monkeypatch):
+    """A test-only kind, ``spring NAME = viscoelastic(k, c)`` (a linear spring and damper on one
+    coordinate), registered with one line: the checker, the lowering and the kernel take it
+    with no other change, and it gives the torques of the same spring and damper written out."""
+    from vmdsl.components import REGISTRY, ArgSpec, ComponentKind, Law, const
+
+    class Viscoelastic(ComponentKind):
+        category, kind = "spring", "viscoelastic"
+        doc = "a linear spring and a linear damper on one coordinate"
+        args = (ArgSpec("k", "stiffness"), ArgSpec("c", "damping"))
+
+        def lower(self, args, coord, mass):
+            return [Law("linear_spring", {"k": args["k"], "rest": const(0.0), "deadband": const(0.0)}),
+                    Law("linear_damper", {"c": args["c"]})]
+
+    monkeypatch.setitem(REGISTRY, ("spring", "viscoelastic"), Viscoelastic())
+    head = "robot arm = fr3\npoint tip = arm.flange(0, 0, 0.1) m\npoint home = initial(tip)\n"
+    one = tmp_path / "one.vm"
+    one.write_text(head + "spring ve = viscoelastic(80 N/m, 3 N*s/m) from tip to home\n", encoding="utf-8")
+    two = tmp_path / "two.vm"
+    two.write_text(head + "spring s = linear(80 N/m) from tip to home\ndamper d = linear(3 N*s/m) from tip to home\n",
+                   encoding="utf-8")
+    a, b = vmdsl.compile(one), vmdsl.compile(two)
+    rng = np.random.default_rng(4)
+    q0 = np.array(a.profile.q_start)
+    for _ in range(10):
+        q, dq = q0 + rng.normal(0, 0.2, 7), rng.normal(0, 1, 7)
+        ta = a.step(a.new_context(q0), 0.0, q, dq).copy()
+        tb = b.step(b.new_context(q0), 0.0, q, dq).copy()
+        np.testing.assert_allclose(ta, tb, rtol=0, atol=1e-12)
+        assert np.abs(ta).max() > 0.1
