@@ -71,6 +71,9 @@ def test_compile_bakes_parameter_sets_and_overrides(tmp_path, capsys):
     assert main(["compile", str(MECHANISMS / "rock_chop.vm"), "--set", "k2=150 s", "-o", str(out)]) == 1
     assert "error[E301]: --set k2: 'k2' is a stiffness [N/m], got a time [s]" in capsys.readouterr().err
     assert read(out).layout["h"] == 1 / 500  # and the earlier file is untouched
+    assert main(["compile", str(MECHANISMS / "reach.vm"), "-o", str(tmp_path)]) == 4  # output_error
+    assert f"vmdsl compile: error: cannot write {tmp_path}: Is a directory" in capsys.readouterr().err
+    assert not list(tmp_path.glob(".tmp-*"))
 
 
 # ---------------------------------------------------------------- the loader

@@ -4,6 +4,7 @@
     mech = vmdsl.compile("mechanisms/rock_chop.vm", params="sim", overrides={"k2": "150 N/m"})
     ctx = mech.new_context(q0)
     tau = mech.step(ctx, t, q, dq)
+    mech.save("rock_chop.vmp")   # the program a C/C++ host runs with vmdsl/kernel (docs/program.md)
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ def check(path, robot: str | None = None, import_path=()):
 
 def compile(path, *, robot: str | None = None, params: str | None = None, overrides=None,  # noqa: A001
             control_rate: float | None = None, import_path=()):
-    """Compile a .vm file into a :class:`vmdsl.runtime.Mechanism`.
+    """Compile a .vm file into a :class:`vmdsl.runtime.Mechanism` (whose ``image`` is the
+    program the C kernel runs, ``save(path)`` writes it as a .vmp).
 
     robot: another robot profile than the file's (name or path); params: a named parameter
     set; overrides: ``{"k2": "150 N/m"}`` or SI numbers, or ``["k2=150N/m"]``;

@@ -475,9 +475,10 @@ def check_kernel(kernel) -> None:
     """Raise ImportError when the compiled kernel was built from another table."""
     built = getattr(kernel, "SCHEMA_HASH", None)
     if built != schema_hash():
+        shown = f"0x{built:08x}" if isinstance(built, int) else "none"
         raise ImportError(
-            f"vmdsl/_kernel was built from another version of vmdsl/table.py (schema {built!r:}, this "
-            f"table 0x{schema_hash():08x}): rebuild it with `pip install -e .`")
+            f"vmdsl/_kernel was built from another version of vmdsl/table.py (schema {shown}, this table "
+            f"0x{schema_hash():08x}): run `python -m vmdsl.table --write`, then rebuild it with `pip install -e .`")
 
 
 # ---------------------------------------------------------------- the generated docs tables

@@ -1089,10 +1089,12 @@ int vm_init(const vm_program *pr, double *buf, double t0, const vm_kinematics *k
     return VM_OK;
 }
 
-/* 1 when t, dq and the kinematics are finite */
-static int inputs_finite(const vm_program *pr, double t, const double *dq, const vm_kinematics *kin) {
+/* 1 when t, dq and the kinematics are finite (and the context's mode is one of the program's) */
+static int inputs_finite(const vm_program *pr, const double *buf, double t, const double *dq,
+                         const vm_kinematics *kin) {
     const int nq = pr->L->nq, nhost = pr->L->nhost;
-    int ok = isfinite(t) != 0;
+    const double mode = buf[pr->L->mode];
+    int ok = isfinite(t) && mode >= 0 && mode < pr->L->nmode && mode == floor(mode);
     if (nq == 0) return ok;
     if (!dq || !kin || !kin->J || (nhost && (!kin->host_R || !kin->host_t))) return 0;
     for (int i = 0; i < nq; i++) ok &= isfinite(dq[i]) != 0;
@@ -1153,7 +1155,7 @@ static int apply_switch(const vm_program *pr, double *buf, int s, double t, cons
 
 int vm_step(const vm_program *pr, double *buf, double t, const double *dq, const vm_kinematics *kin) {
     const vm_layout *L = pr->L;
-    if (!inputs_finite(pr, t, dq, kin)) return VM_BAD_INPUT;
+    if (!inputs_finite(pr, buf, t, dq, kin)) return VM_BAD_INPUT;
     buf[L->t] = t;
     buf[L->event] = -1.0;
     eval_nodes(pr, buf, dq, kin);
