@@ -120,6 +120,58 @@ class Instr:
 
 
 @dataclass
+class CheckRow:
+    kind: int  # 1 + the index in table.CHECKS
+    value: int  # P offset
+    size: int
+    label: int
+
+
+@dataclass
+class SlotRow:
+    offset: int  # P offset
+    size: int
+    label: int
+
+
+@dataclass
+class ConstRow:
+    offset: int  # P offset
+    value: float
+    pad: int = 0
+
+
+@dataclass
+class InitialRow:
+    node: int  # the argument of initial()
+    offset: int  # P offset of the frozen point
+
+
+@dataclass
+class NearRow:
+    mass: int
+    node: int  # the point the mass starts at the projection of
+
+
+@dataclass
+class ToggleRow:
+    comp: int
+    on: int
+
+
+@dataclass
+class Probe:
+    text: str  # the guard operand's text
+    node: int
+
+
+@dataclass
+class Label:
+    text: str  # what a value is called in messages
+    span: object  # vmdsl.source.Span of its declaration or expression, or None
+
+
+@dataclass
 class ParamRow:
     name: str
     offset: int
@@ -160,8 +212,8 @@ class Program:
     switches: list[ir.SwitchDef]
     switch_rows: list[SwitchRow]
     actions: list[ActionRow]
-    mode_toggles: list[list[tuple[int, int]]]  # per mode: (component, on)
-    probes: list[list[tuple[str, int]]]  # per switch: (text, node)
+    mode_toggles: list[list[ToggleRow]]  # per mode
+    probes: list[list[Probe]]  # per switch
     select: list[int]
     hosts: list[Host]
     support: np.ndarray  # (hosts, nq) int32
@@ -169,18 +221,18 @@ class Program:
     shifts: dict[str, int]  # shifted frame -> P offset of its shift
     instrs: list[Instr]
     nrefresh: int  # instructions [0, nrefresh) are evaluated on refresh
-    checks: list[tuple[int, int, int, int]]  # (kind, P offset, size, label)
-    slots: list[tuple[int, int, int]]  # (P offset, size, label)
-    labels: list[tuple[str, object]]  # (text, span) for messages
-    consts: list[tuple[int, float]]  # (P offset, value)
+    checks: list[CheckRow]
+    slots: list[SlotRow]
+    labels: list[Label]  # for messages
+    consts: list[ConstRow]
     np: int  # size of P
     pshift: int  # where the shifts start in P (the parameter values start at 0)
     pderived: int  # where the computed values start
     mode_names: list[str]
     initial_mode: int
     points: dict[str, int]  # point name -> node
-    initials: list[tuple[int, int]]  # (node of the argument, P offset) frozen at context creation
-    nears: list[tuple[int, int]]  # (mass index, node of its near point)
+    initials: list[InitialRow]  # frozen at context creation
+    nears: list[NearRow]
     counters: list[str]
     layout: dict[str, int] = field(default_factory=dict)
 
@@ -201,8 +253,8 @@ class Program:
         modes, toggles = [], []
         for row in self.mode_toggles:
             modes.append({"toggle0": len(toggles), "ntoggles": len(row)})
-            toggles += [{"comp": c, "on": on} for c, on in row]
-        probes = [{"node": node} for row in self.probes for _, node in row]
+            toggles += row
+        probes = [p for row in self.probes for p in row]
         instrs = [dict(vars(i), op=OP_CODE[i.op]) for i in self.instrs]
         nodes = [dict(vars(n), op=OP_CODE[n.op]) for n in self.nodes]
         laws = [dict(vars(lw), p=tuple(lw.p) + (0,) * (MAX_LAW_PARAMS - len(lw.p))) for lw in self.laws]
@@ -212,14 +264,12 @@ class Program:
             "action": records("action", self.actions), "mode": records("mode", modes),
             "toggle": records("toggle", toggles), "probe": records("probe", probes),
             "param": records("param", params), "pinstr": records("pinstr", instrs),
-            "check": records("check", [dict(zip(("kind", "value", "size", "label"), c)) for c in self.checks]),
-            "slot": records("slot", [dict(zip(("offset", "size", "label"), s)) for s in self.slots]),
-            "initial": records("initial", [{"node": n, "offset": o} for n, o in self.initials]),
-            "near": records("near", [{"mass": m, "node": n} for m, n in self.nears]),
+            "check": records("check", self.checks), "slot": records("slot", self.slots),
+            "initial": records("initial", self.initials), "near": records("near", self.nears),
             "host": records("host", self.hosts),
             "support": records("support", [{"moves": int(v)} for v in self.support.reshape(-1)]),
             "select": records("select", [{"node": n} for n in self.select]),
-            "const": records("const", [{"offset": o, "pad": 0, "value": v} for o, v in self.consts]),
+            "const": records("const", self.consts),
         }
         return ProgramFile(layout, tables, self.meta(control_period))
 
@@ -248,9 +298,9 @@ class Program:
                            for c in self.components],
             "modes": list(self.mode_names), "initial_mode": self.mode_names[self.initial_mode],
             "switches": [{"rule": sw.text, "from": sw.source, "to": sw.target,
-                          "probes": [text for text, _ in probes]} for sw, probes in zip(self.switches, self.probes)],
+                          "probes": [p.text for p in probes]} for sw, probes in zip(self.switches, self.probes)],
             "counters": list(self.counters),
-            "labels": [{"text": text, "at": _where(span)} for text, span in self.labels],
+            "labels": [{"text": label.text, "at": _where(label.span)} for label in self.labels],
             "outputs": {"element": ["extension", "rate", "force", "power", "energy", "force_vec"],
                         "energy": list(ENERGY_FIELDS)},
         }
@@ -289,7 +339,7 @@ class ParamBlock:
         self.pshift = self.size
         self.shifts = {name: self.take(3).offset for name in mech.shifted_frames}
         self.derived = self.size
-        self.consts: list[tuple[int, float]] = []
+        self.consts: list[ConstRow] = []
         self.const_refs: dict[bytes, Ref] = {}
         self.initials: list[tuple[ir.Op, int]] = []  # (the initial() expression, P offset)
         self.initial_refs: dict[int, Ref] = {}
@@ -305,7 +355,7 @@ class ParamBlock:
         key = struct.pack(f"<{len(values)}d", *values)  # bit-exact: -0.0 is not 0.0
         if key not in self.const_refs:
             ref = self.take(len(values))
-            self.consts += [(ref.offset + k, v) for k, v in enumerate(values)]
+            self.consts += [ConstRow(ref.offset + k, v) for k, v in enumerate(values)]
             self.const_refs[key] = ref
         return self.const_refs[key]
 
@@ -402,8 +452,8 @@ class _Lowering:
         self.block = ParamBlock(mech)
         self.refresh: list[Instr] = []
         self.params = Compiler(self.block, self.refresh)
-        self.slots: list[tuple[int, int, int]] = []
-        self.labels: list[tuple[str, object]] = []
+        self.slots: list[SlotRow] = []
+        self.labels: list[Label] = []
         self.hosts: list[Host] = []
         self.host_of_joint: dict[int, int] = {}
         self.select: list[int] = []
@@ -428,7 +478,7 @@ class _Lowering:
     # ------------------------------------------------------------ slots
 
     def new_label(self, text: str, span=None) -> int:
-        self.labels.append((text, span or self.where))
+        self.labels.append(Label(text, span or self.where))
         return len(self.labels) - 1
 
     def slot(self, make, size: int, label: str, span=None) -> int:
@@ -439,7 +489,7 @@ class _Lowering:
             ref = self.params.widened(make(), size)
         except EvalError as exc:
             raise LoweringError(f"cannot lower {label}: {exc}") from None
-        self.slots.append((ref.offset, size, self.block.label))
+        self.slots.append(SlotRow(ref.offset, size, self.block.label))
         return ref.offset
 
     def expr_slot(self, e: ir.E, size: int, label: str) -> int:
@@ -576,14 +626,15 @@ class _Lowering:
             dwell = self.expr_slot(sw.dwell, 1, f"the dwell of switch '{sw.text}'") if sw.dwell is not None else -1
             sw_rows.append(SwitchRow(self.mode_names.index(sw.source), self.mode_names.index(sw.target), guard,
                                      dwell, 0, len(sw.actions), sum(len(p) for p in probes), len(sw.probes)))
-            probes.append([(text, self.node(e)) for text, e in sw.probes])
+            probes.append([Probe(text, self.node(e)) for text, e in sw.probes])
         self.where = None
         checks = self.argument_checks()
         nrefresh = len(self.refresh)
         actions = self.switch_actions(sw_rows)
         # initial() points: frozen at context creation from the value of their argument
-        initials = [(self.node(e.args[0]), off) for e, off in self.block.initials]
-        nears = [(self.mass_index[name], self.node(m.near)) for name, m in mech.masses.items() if m.near is not None]
+        initials = [InitialRow(self.node(e.args[0]), off) for e, off in self.block.initials]
+        nears = [NearRow(self.mass_index[name], self.node(m.near)) for name, m in mech.masses.items()
+                 if m.near is not None]
         # Jacobians: needed by component coordinates and rate() arguments, and by what they use
         roots += [nd.a for nd in self.nodes if nd.op == "rate"]
         self.mark_jacobians(roots)
@@ -591,7 +642,8 @@ class _Lowering:
             mech=mech, profile=self.profile, nq=self.nq, nv=self.nv, nodes=self.nodes, laws=laws, masses=masses,
             mass_names=self.mass_names, components=list(mech.components.values()), comps=comps,
             switches=list(mech.switches), switch_rows=sw_rows, actions=actions,
-            mode_toggles=[[(list(mech.components).index(c), int(on)) for c, on in m.toggles] for m in mech.modes.values()],
+            mode_toggles=[[ToggleRow(list(mech.components).index(c), int(on)) for c, on in m.toggles]
+                          for m in mech.modes.values()],
             probes=probes, select=self.select, hosts=self.hosts, support=self.support(), params=self.block.params,
             shifts=dict(self.block.shifts), instrs=self.refresh, nrefresh=nrefresh, checks=checks, slots=self.slots,
             labels=self.labels, consts=self.block.consts, np=self.block.size, pshift=self.block.pshift,
@@ -639,7 +691,7 @@ class _Lowering:
                         for p in spec.params)
         return LawRow(spec.code, ci, coord, self.nodes[coord].dim, offsets, spec.name)
 
-    def argument_checks(self) -> list[tuple[int, int, int, int]]:
+    def argument_checks(self) -> list[CheckRow]:
         """Component arguments and masses that must be positive or not negative, checked after
         every evaluation."""
         checks = []
@@ -650,7 +702,7 @@ class _Lowering:
                 ref = self.params.value(e)
             except EvalError as exc:
                 raise LoweringError(f"cannot lower {label}: {exc}") from None
-            checks.append((CHECKS.index(minimum) + 1, ref.offset, ref.width, self.block.label))
+            checks.append(CheckRow(CHECKS.index(minimum) + 1, ref.offset, ref.width, self.block.label))
 
         for comp in self.mech.components.values():
             for spec in comp.spec.args:

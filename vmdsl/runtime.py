@@ -281,14 +281,14 @@ class Mechanism:
         name, message = _ERRORS.get(int(st[1]), ("", "a value cannot be computed"))
         index, values = int(st[2]), st[3:6]
         if name.startswith("CHECK_"):
-            kind, _, size, label = p.checks[index]
-            text, span = p.labels[label]
-            return ParameterError(message.format(label=text, v=_value(values, 0, size)), span)
+            check = p.checks[index]
+            label = p.labels[check.label]
+            return ParameterError(message.format(label=label.text, v=_value(values, 0, check.size)), label.span)
         if name == "SLOT_NOT_FINITE":
-            text, span = p.labels[p.slots[index][2]]
-            return ParameterError(message.format(label=text), span)
-        text, span = p.labels[p.instrs[index].label]
-        return ParameterError(f"cannot compute {text}: {message.format(v=float(values[0]))}", span)
+            label = p.labels[p.slots[index].label]
+            return ParameterError(message.format(label=label.text), label.span)
+        label = p.labels[p.instrs[index].label]
+        return ParameterError(f"cannot compute {label.text}: {message.format(v=float(values[0]))}", label.span)
 
     # ------------------------------------------------------------ the tick
 
@@ -336,7 +336,7 @@ class Mechanism:
         if k >= 0 and status != STATUS["PARAM_ERROR"]:
             p = self.program
             sw = p.switches[k]
-            guards = {text: float(buf[lay["probes"] + i]) for i, (text, _) in enumerate(p.probes[k])}
+            guards = {probe.text: float(buf[lay["probes"] + i]) for i, probe in enumerate(p.probes[k])}
             ctx.events.append(SwitchEvent(t, sw.text, sw.source, sw.target, guards, float(buf[lay["event"] + 1]), k))
         if status == STATUS["UNSTABLE"]:
             raise self._unstable(ctx, t)
