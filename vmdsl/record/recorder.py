@@ -15,6 +15,7 @@ joint, computed here from the URDF joint origins and axes.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -34,6 +35,8 @@ from vmdsl.record.layout import (
     Crossings,
     ElementSpec,
     MechanismLayout,
+    energy_panels,
+    energy_terms,
     entity_path,
 )
 from vmdsl.robots import RobotProfile, load_profile, rpy_matrix
@@ -63,6 +66,12 @@ FORCE_RAMP = np.array(
 
 ARROW_LENGTH = 0.15
 """Length of the longest force arrow of the run [m]."""
+
+CONTACT_ARROW = 0.004
+"""Length of the board's contact force arrow per newton [m/N] (25 N: 10 cm)."""
+
+CONTACT_PATH = 1.0
+"""The contact's path along the blade spans this much of the recent run [s]."""
 
 EVENT_LEVELS = {"switch": "INFO", "fault": "ERROR"}
 """TextLog level per event kind; other kinds are logged as DEBUG."""
@@ -164,6 +173,12 @@ def _spec(archetype: str, component: str):
     return _SPECS[key]
 
 
+@functools.cache
+def numpy_dtype(arrow_type: pa.DataType) -> np.dtype:
+    """The numpy dtype of a primitive arrow type (float32, uint32, ...), without pandas."""
+    return pa.array([], type=arrow_type).to_numpy().dtype
+
+
 def static_columns(archetype: str, **fields) -> list[_Column]:
     """One row of ``archetype`` components: lists of primitive values (strings, packed
     colours, radii, enum numbers) or (k, d) arrays for fixed-size vectors."""
@@ -172,7 +187,7 @@ def static_columns(archetype: str, **fields) -> list[_Column]:
         desc, typ = _spec(archetype, name)
         item = typ.value_type
         if pa.types.is_fixed_size_list(item):
-            arr = np.ascontiguousarray(values, dtype=item.value_type.to_pandas_dtype())
+            arr = np.ascontiguousarray(values, dtype=numpy_dtype(item.value_type))
             k = arr.shape[0]
             inner = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), type=item)
         else:
@@ -201,7 +216,7 @@ def fixed_column(archetype: str, component: str, values: np.ndarray) -> _Column:
     """One fixed-size vector per row: ``values`` (n, k), e.g. Points3D positions."""
     desc, typ = _spec(archetype, component)
     fsl = typ.value_type
-    values = np.ascontiguousarray(values, dtype=fsl.value_type.to_pandas_dtype())
+    values = np.ascontiguousarray(values, dtype=numpy_dtype(fsl.value_type))
     n = values.shape[0]
     inner = pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), type=fsl)
     return _Column(desc, pa.ListArray.from_arrays(_offsets(n), inner, type=typ))
@@ -213,7 +228,7 @@ def scalar_column(archetype: str, component: str, values: np.ndarray) -> _Column
     values = np.asarray(values)
     n = values.shape[0]
     per = 1 if values.ndim == 1 else values.shape[1]
-    dtype = typ.value_type.to_pandas_dtype()
+    dtype = numpy_dtype(typ.value_type)
     flat = pa.array(np.ascontiguousarray(values).reshape(-1).astype(dtype))
     return _Column(desc, pa.ListArray.from_arrays(_offsets(n, per), flat, type=typ))
 
@@ -236,6 +251,33 @@ def segment_column(a: np.ndarray, b: np.ndarray) -> _Column:
     inner = pa.FixedSizeListArray.from_arrays(pa.array(pts.reshape(-1)), type=strip_type.value_type)
     strips = pa.ListArray.from_arrays(_offsets(n, 2), inner, type=strip_type)
     return _Column(desc, pa.ListArray.from_arrays(_offsets(n), strips, type=typ))
+
+
+def ragged_column(archetype: str, component: str, values: np.ndarray, counts: np.ndarray) -> _Column:
+    """``counts[i]`` fixed-size vectors in row i (0 clears the entity there), taken in order
+    from ``values`` (sum(counts), k), e.g. Points3D positions present only on some rows."""
+    desc, typ = _spec(archetype, component)
+    fsl = typ.value_type
+    values = np.ascontiguousarray(values, dtype=numpy_dtype(fsl.value_type)).reshape(-1)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(values), type=fsl)
+    offsets = pa.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), pa.int32())
+    return _Column(desc, pa.ListArray.from_arrays(offsets, inner, type=typ))
+
+
+def strip_column(strips: Sequence[np.ndarray]) -> _Column:
+    """One line strip per row through the (k_i, 3) points ``strips[i]``; a row with fewer
+    than two points has none."""
+    desc, typ = _spec("LineStrips3D", "strips")
+    strip_type = typ.value_type
+    kept = [np.asarray(p, dtype=np.float32).reshape(-1, 3) for p in strips]
+    per_row = np.array([1 if len(p) >= 2 else 0 for p in kept])
+    points = [p for p in kept if len(p) >= 2]
+    flat = np.concatenate(points).reshape(-1) if points else np.zeros(0, np.float32)
+    inner = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=strip_type.value_type)
+    point_offsets = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int32)
+    lines = pa.ListArray.from_arrays(pa.array(point_offsets, pa.int32()), inner, type=strip_type)
+    row_offsets = np.concatenate([[0], np.cumsum(per_row)]).astype(np.int32)
+    return _Column(desc, pa.ListArray.from_arrays(pa.array(row_offsets, pa.int32()), lines, type=typ))
 
 
 def pack_rgba(rgba: np.ndarray) -> np.ndarray:
@@ -1127,6 +1169,7 @@ def write_recording(
     path.parent.mkdir(parents=True, exist_ok=True)
     blueprint = default_blueprint(
         layout,
+        energy_terms=energy_terms(log.groups),
         has_cycles=bool(cycles),
         has_crossings=cross is not None and len(cross) > 0,
         look_at=mechanism_centroid(log, layout),
@@ -1137,6 +1180,7 @@ def write_recording(
         writer = _Writer(rec, log, layout, profile, opts)
         writer.scene(shapes)
         writer.mechanism()
+        writer.contact()
         writer.series()
         writer.events()
         writer.cycles(cycles or [])
@@ -1339,6 +1383,43 @@ class _Writer:
                 if name in pos:
                     self._arrow(name, pos[name], vec)
 
+    def contact(self) -> None:
+        """The blade-board contact of a simulated run (``contact/*`` columns): the point on the
+        board (``/scene/contact/point``), the board's force on the blade as an arrow
+        (``/scene/contact/force``, :data:`CONTACT_ARROW`), both only while MuJoCo reports a
+        contact, and the point's path along the blade over the last :data:`CONTACT_PATH`
+        seconds, drawn in the knife link's frame so it moves with the blade
+        (``/scene/contact/path``)."""
+        if not all(f"contact/{c}" in self.log for c in ("found", "point", "force")) or not len(self.i3):
+            return
+        i3 = self.i3
+        found = self.block("contact/found")[i3, 0] > 0
+        point, force = self.block("contact/point")[i3], self.block("contact/force")[i3]
+        counts = found.astype(np.int64)
+        if self.statics:
+            self.static_cols("/scene/contact/point", static_columns(
+                "Points3D", colors=pack_rgba(np.array([(255, 40, 40, 255)])), radii=[0.005]),
+                self.frame())
+            self.static_cols("/scene/contact/force", static_columns(
+                "Arrows3D", colors=pack_rgba(np.array([(255, 120, 40, 255)])), radii=[0.0025]),
+                self.frame())
+        self.send("/scene/contact/point", [self.times3],
+                  [ragged_column("Points3D", "positions", point[found], counts)])
+        self.send("/scene/contact/force", [self.times3], [
+            ragged_column("Arrows3D", "origins", point[found], counts),
+            ragged_column("Arrows3D", "vectors", force[found] * CONTACT_ARROW, counts)])
+        link = self.log.meta.get("contact_link")
+        if "contact/point_link" not in self.log or not link:
+            return
+        on_blade = self.block("contact/point_link")[i3]
+        start = np.searchsorted(self.t[i3], self.t[i3] - CONTACT_PATH)
+        strips = [on_blade[a:b + 1][found[a:b + 1]] for b, a in enumerate(start)]
+        if self.statics:
+            self.static_cols("/scene/contact/path", static_columns(
+                "LineStrips3D", colors=pack_rgba(np.array([(255, 40, 40, 255)])), radii=[0.0015]),
+                self.frame(link))
+        self.send("/scene/contact/path", [self.times3], [strip_column(strips)])
+
     def _force_magnitude(self, e: ElementSpec, vecs: dict) -> np.ndarray | None:
         """|force| of ``e`` at the 3D samples [N]."""
         if e.name in vecs:
@@ -1405,16 +1486,17 @@ class _Writer:
                 entity = "/series/elements/" + "/".join(
                     self.rr.escape_entity_path_part(p) for p in (quantity, category))
                 self._series(entity, values, [e.name for e in present])
-        terms = self.log.names("energy/")
-        if terms:
-            self._series("/series/energy", self._columns_at(rows, terms),
-                         [t.split("/", 1)[1] for t in terms])
+        for entity, _title, group in energy_panels(energy_terms(self.log.groups)):
+            self._series(entity, self._columns_at(rows, [f"energy/{t}" for t in group]), group)
         if "wrench" in self.log:
             w = self.block("wrench")[rows]
             self._series("/series/wrench/force", w[:, :3], ["fx", "fy", "fz"])
             self._series("/series/wrench/force_norm", np.linalg.norm(w[:, :3], axis=1), ["|F|"])
             if w.shape[1] >= 6:
                 self._series("/series/wrench/torque", w[:, 3:6], ["tx", "ty", "tz"])
+            if "contact/normal_force" in self.log:  # the board's push, for comparison
+                self._series("/series/wrench/contact_normal",
+                             self.block("contact/normal_force")[rows, 0], ["board normal force"])
         else:
             self.missing.append("wrench")
         joints = list(self.profile.joint_names)
@@ -1507,21 +1589,9 @@ class _Writer:
             j = 1 if cross.joint != 1 else 0
         j = min(j, q.shape[1] - 1)
         xy = np.column_stack([q[:, j], dq[:, j]])
-        counts = np.arange(1, k + 1)
-        flat = np.concatenate([xy[: c] for c in counts])
-        offsets = pa.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32))
-        desc, typ = _spec("Points2D", "positions")
-        inner = pa.FixedSizeListArray.from_arrays(pa.array(flat.astype(np.float32).ravel()),
-                                                  type=typ.value_type)
-        positions = _Column(desc, pa.ListArray.from_arrays(offsets, inner, type=typ))
-        shade = np.concatenate([_crossing_colors(c) for c in counts])
-        cdesc, ctyp = _spec("Points2D", "colors")
-        colors = _Column(cdesc, pa.ListArray.from_arrays(
-            offsets, pa.array(shade, pa.uint32()), type=ctyp))
-        radii_flat = np.concatenate([np.where(np.arange(c) == c - 1, -6.0, -3.5) for c in counts])
-        rdesc, rtyp = _spec("Points2D", "radii")
-        radii = _Column(rdesc, pa.ListArray.from_arrays(
-            offsets, pa.array(radii_flat.astype(np.float32)), type=rtyp))
+        positions = fixed_column("Points2D", "positions", xy)
+        colors = scalar_column("Points2D", "colors", _crossing_colors(k))
+        radii = scalar_column("Points2D", "radii", np.where(np.arange(k) == k - 1, -6.0, -3.5))
         times = [cycle_numbers(np.arange(k)), sim_times(cross.t)]
         self.send("/poincare/section", times, [positions, colors, radii])
         joint_label = f"joint {j + 1}"
@@ -1610,7 +1680,7 @@ def _is_number(v: Any) -> bool:
 
 
 def _crossing_colors(count: int) -> np.ndarray:
-    """Older crossings grey-blue, the newest bright orange."""
+    """Earlier crossings grey-blue, the last one bright orange."""
     c = np.tile(np.array([[120, 140, 190, 200]]), (count, 1))
     c[-1] = (255, 150, 30, 255)
     return pack_rgba(c)

@@ -6,10 +6,12 @@ Semantics, matching the real arm's torque interface:
 - ``step(tau_user)`` takes the *user* torque [N*m] (gravity excluded), clips it to ``tau_max``,
   limits its rate to ``dtau_max`` [N*m/s] relative to the previously applied torque, holds it
   for one control period (1 ms) and advances the physics by that period.
-- Gravity of robot and knife is compensated inside MuJoCo (``body.gravcomp = 1`` on every
-  body): exact for the modelled masses, applied at the joints (so the wrist sensor still feels
-  the knife's weight), outside the user torque limits, and free of per-tick Python work. The
-  real arm does the same with its model plus the configured end-effector load.
+- Gravity of the robot's links is compensated inside MuJoCo (``body.gravcomp = 1``): exact for
+  the modelled masses, applied at the joints (so the wrist sensor still feels the knife's
+  weight), outside the user torque limits, and free of per-tick Python work. The real arm does
+  the same with its model plus the configured end-effector load. The tool (knife, adapter,
+  sensor) is compensated only with the scene's ``tool.gravity_compensated`` (the rock-chop
+  scenes leave its ~5 N weight acting, as an arm without that load configured does).
 - The wrist sensor outputs a sample every ``1 / sensor.rate`` s and holds it in between. With
   ``sensor.filter = "mean"`` (default) a sample is the mean of the wrench over the physics
   steps of its window, as the anti-aliasing decimation of a real F/T sensor delivers it;
@@ -59,15 +61,21 @@ class PlantFault(Exception):
     """The simulation left the robot's safe envelope, like a reflex on the real arm.
 
     reason: ``non_finite`` | ``bad_command`` | ``joint_position_limit`` |
-    ``joint_velocity_limit``; time: simulated time [s]; joint: joint name or None.
+    ``joint_velocity_limit`` | ``reflex`` (the arm's collision reflex: an external joint
+    torque or end-effector force component beyond the profile's ``[reflex]`` threshold);
+    time: simulated time [s]; joint: joint name (or, for a force reflex, the axis such as
+    ``"force z"``) or None; value, threshold: what tripped a reflex and its limit [N*m or N].
     """
 
-    def __init__(self, reason: str, message: str, time: float, joint: str | None = None):
+    def __init__(self, reason: str, message: str, time: float, joint: str | None = None,
+                 value: float | None = None, threshold: float | None = None):
         super().__init__(message)
         self.reason = reason
         self.message = message
         self.time = time
         self.joint = joint
+        self.value = value
+        self.threshold = threshold
 
 
 @dataclass(frozen=True)
@@ -206,9 +214,11 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
                        ("wrist_torque", mujoco.mjtSensor.mjSENS_TORQUE)):
         spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE,
                         objname="wrist")
+    _add_contact_sensor(spec)
+    tool = ("knife", "ft_sensor")  # compensated only when configured as a load
     for body in spec.bodies:
         if body.name != "world":
-            body.gravcomp = 1.0
+            body.gravcomp = 1.0 if scene.tool_gravity_compensated or body.name not in tool else 0.0
 
     opt = spec.option
     opt.timestep = scene.physics.timestep
@@ -219,6 +229,26 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
         # damping factorisation (1.5 us a step) buys nothing.
         opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     return spec
+
+
+#: The blade-board contact sensor's fields, in sensordata order: contacts found, their net
+#: force on the board (world axes [N]; the blade feels minus it) and its point (world [m]).
+CONTACT_FIELDS = ("found", "force", "pos")
+CONTACT_DIM = 7
+
+
+def _add_contact_sensor(spec: mujoco.MjSpec) -> None:
+    """MuJoCo's contact sensor between the blade's edge disk and the board: every physics step
+    it reduces all their contacts to one net force and point (``netforce``), in C."""
+    bits = 0
+    for name in CONTACT_FIELDS:
+        bits |= 1 << int(getattr(mujoco.mjtConDataField, f"mjCONDATA_{name.upper()}"))
+    sensor = spec.add_sensor(name="blade_board", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                             objtype=mujoco.mjtObj.mjOBJ_GEOM, objname="knife_edge",
+                             reftype=mujoco.mjtObj.mjOBJ_GEOM, refname="board_contact")
+    sensor.intprm[0] = bits
+    sensor.intprm[1] = 3  # reduce: net force over all contacts of the pair
+    sensor.intprm[2] = 1
 
 
 def _add_knife(spec: mujoco.MjSpec, scene: Scene, link_body) -> None:
@@ -333,6 +363,19 @@ class Plant:
         self._edge_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "knife_edge")
         self._board_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "board_contact")
         self._tool_mass = float(m.body_mass[self.knife_body])
+        #: bodies whose weight the arm does not compensate (tool.gravity_compensated false):
+        #: the arm's estimator sees it as an external load
+        self._unknown_load = () if scene.tool_gravity_compensated else tuple(
+            mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in ("knife", "ft_sensor"))
+        self._zero3 = np.zeros(3)
+        self._load_weight = None  # (weight [N], its centre of mass in the knife body's frame [m])
+        if self._unknown_load:
+            mujoco.mj_forward(m, self.data)
+            mass = sum(float(m.body_mass[b]) for b in self._unknown_load)
+            com = sum(m.body_mass[b] * self.data.xipos[b] for b in self._unknown_load) / mass
+            rot = self.data.xmat[self.knife_body].reshape(3, 3)
+            self._load_weight = (mass * np.array(m.opt.gravity),
+                                 (rot.T @ (com - self.data.xpos[self.knife_body])).tolist())
 
         p = self.profile
         # limits as contiguous float64, for the kernel's per-tick helpers
@@ -351,6 +394,14 @@ class Plant:
         self._sample_every = int(round(1.0 / (sensor.rate * self.dt)))
         adr = int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "wrist_force")])
         self._ft = self.data.sensordata[adr:adr + 6]  # view: force, torque (site axes)
+        adr = int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, "blade_board")])
+        #: view of the blade-board contact sensor (CONTACT_FIELDS) of the last physics step
+        self.contact_sensor = _readonly(self.data.sensordata[adr:adr + CONTACT_DIM])
+        self._contact = self.data.sensordata[adr:adr + CONTACT_DIM]
+        self._reflex_torque = p.reflex_torque if scene.reflex else None
+        self._reflex_force = p.reflex_force if scene.reflex else None
+        self._reflex_on = self._reflex_torque is not None or self._reflex_force is not None
+        self._k_site = self._site["knife_frame"]
         self._mean = sensor.filter == "mean"
         self._window_sum = np.zeros(6)
         self._window_steps = 0
@@ -481,6 +532,75 @@ class Plant:
             self._xfrc_set = False
         if self.check_faults:
             self.check()
+            if self._reflex_on and self._contact[0] > 0:  # (the tool's weight alone: < 5 N)
+                self._check_reflex()
+
+    def external_wrench(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the arm's own estimator would see as external load in the last physics step:
+        (tau_ext [N*m] per joint, f_ext [N] world force, m_ext [N*m] world moment about the
+        knife frame K's origin). The real FR3 estimates these from its joint torque sensors
+        against its model with the configured end-effector load (``tau_ext_hat_filtered``,
+        ``O_F_ext_hat_K``); here they are J^T f and (p - o_K) x f of MuJoCo's net contact
+        force f at its point p, plus, when the tool's weight is not compensated (an arm
+        without that load configured), the tool's weight at its centre of mass. Zeros without
+        either. Evaluated with the kinematics MuJoCo computed for that step, the state its
+        contact sensor saw (the pose 1 ms before :attr:`q`; a helper such as
+        :meth:`site_position` called since moves them to the current pose)."""
+        tau, wrench = self._external()
+        return tau, np.array(wrench[:3]), np.array(wrench[3:])
+
+    def _external(self) -> tuple[np.ndarray, list[float]]:
+        """:meth:`external_wrench` as (tau_ext, [f_ext, m_ext] floats): the reflex's per-tick
+        path (MuJoCo's mj_applyFT for J^T f, plain floats for the rest)."""
+        m, d = self.model, self.data
+        c = self._contact
+        tau = np.zeros(self.nq)
+        ox, oy, oz = d.site_xpos[self._k_site].tolist()
+        w = [0.0] * 6
+        loads = []
+        if self._load_weight is not None:  # the tool bodies are rigid on the knife body
+            weight, (cx, cy, cz) = self._load_weight
+            body = self.knife_body
+            r = d.xmat[body].tolist()
+            px, py, pz = d.xpos[body].tolist()
+            loads.append((np.array([px + r[0] * cx + r[1] * cy + r[2] * cz,
+                                    py + r[3] * cx + r[4] * cy + r[5] * cz,
+                                    pz + r[6] * cx + r[7] * cy + r[8] * cz]), weight))
+        if c[0] > 0:
+            loads.append((np.array(c[4:7]), -np.array(c[1:4])))  # board on blade
+        for point, force in loads:
+            mujoco.mj_applyFT(m, d, force, self._zero3, point, self.knife_body, tau)
+            x, y, z = point.tolist()
+            x, y, z = x - ox, y - oy, z - oz
+            fx, fy, fz = force.tolist()
+            w[0] += fx
+            w[1] += fy
+            w[2] += fz
+            w[3] += y * fz - z * fy
+            w[4] += z * fx - x * fz
+            w[5] += x * fy - y * fx
+        return tau, w
+
+    def _check_reflex(self) -> None:
+        tau, wrench = self._external()
+        torques = tau.tolist()
+        if self._reflex_torque is not None and max(map(abs, torques)) > self._reflex_torque:
+            i = max(range(len(torques)), key=lambda j: abs(torques[j]))
+            name = self.profile.joint_names[i]
+            self._reflex_fault(f"torque on {name} {torques[i]:+.1f} N*m beyond the threshold "
+                               f"{self._reflex_torque:g} N*m", name, torques[i], self._reflex_torque)
+        if self._reflex_force is not None and max(map(abs, wrench)) > self._reflex_force:
+            i = max(range(6), key=lambda j: abs(wrench[j]))
+            axis = ("force x", "force y", "force z", "torque x", "torque y", "torque z")[i]
+            self._reflex_fault(f"{axis} at the end effector {wrench[i]:+.1f} {'N' if i < 3 else 'N*m'} "
+                               f"beyond the threshold {self._reflex_force:g}", axis, wrench[i],
+                               self._reflex_force)
+
+    def _reflex_fault(self, what: str, where: str, value: float, threshold: float) -> None:
+        t = self.time
+        self._fault = PlantFault("reflex", f"reflex: external {what} at t = {t:.3f} s (blade on "
+                                 f"the board)", t, where, float(value), threshold)
+        raise self._fault
 
     def _bad_command(self, cmd) -> None:
         bad = [n for n, v in zip(self.profile.joint_names, cmd) if not math.isfinite(v)]
@@ -679,38 +799,35 @@ class Plant:
 
     def gravity_torque(self) -> np.ndarray:
         """The gravity compensation applied in the last step [N*m] (not part of
-        :attr:`applied_torque`)."""
+        :attr:`applied_torque`): the robot's links, and the tool's weight only with
+        ``tool.gravity_compensated``."""
         return self.data.qfrc_gravcomp.copy()
 
     def blade_contact(self) -> BladeContact:
-        """The blade-board contact found in the last physics step (position and force from
-        that step; ``point_knife`` uses the current knife pose, so it is off by at most one
-        step of motion, ~0.1 mm at 0.1 m/s)."""
-        m, d = self.model, self.data
-        best = None
-        for i in range(d.ncon):
-            con = d.contact[i]
-            if {int(con.geom[0]), int(con.geom[1])} == {self._edge_geom, self._board_geom}:
-                if best is None or con.dist < d.contact[best].dist:
-                    best = i
-        if best is None:
+        """The blade-board contact of the last physics step: MuJoCo's contact sensor (the net
+        force of all the pair's contacts, a cylinder on a plane makes one to three, and its
+        point), with the normal along the board's up axis; ``point_knife`` uses the current
+        knife pose (off by at most one step of motion, ~0.1 mm at 0.1 m/s); ``penetration``
+        is the deepest contact's."""
+        c = self._contact
+        if c[0] <= 0:
             z = np.zeros(3)
             return BladeContact(False, z, z.copy(), 0.0, z.copy(), 0.0)
-        con = d.contact[best]
-        res = np.zeros(6)
-        mujoco.mj_contactForce(m, d, best, res)
-        frame = con.frame.reshape(3, 3)  # rows: normal, tangent1, tangent2 (world)
-        sign = 1.0 if int(con.geom[1]) == self._edge_geom else -1.0  # force on geom[1]
-        f_world = frame.T @ res[:3] * sign
-        normal = frame[0] * sign
-        fn = float(f_world @ normal)
-        ft = f_world - fn * normal
-        point = con.pos.copy()
+        d = self.data
+        f_world = -np.array(c[1:4])  # the sensor gives the force on the board
+        fn = float(f_world[2])
+        ft = f_world - np.array([0.0, 0.0, fn])
+        point = np.array(c[4:7])
+        depth = 0.0
+        pair = {self._edge_geom, self._board_geom}
+        for i in range(d.ncon):
+            con = d.contact[i]
+            if {int(con.geom[0]), int(con.geom[1])} == pair:
+                depth = max(depth, -float(con.dist))
         self._update_kinematics()  # knife pose now; the contact is from the last step
-        rot = d.site_xmat[self._site["knife_frame"]].reshape(3, 3)
-        origin = d.site_xpos[self._site["knife_frame"]]
-        return BladeContact(True, point, rot.T @ (point - origin), abs(fn), ft,
-                            max(0.0, -float(con.dist)))
+        rot = d.site_xmat[self._k_site].reshape(3, 3)
+        origin = d.site_xpos[self._k_site]
+        return BladeContact(True, point, rot.T @ (point - origin), abs(fn), ft, depth)
 
     # --- geometry -------------------------------------------------------------------------
     def shapes(self) -> list[Shape]:
