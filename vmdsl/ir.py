@@ -273,8 +273,3 @@ class CheckedMechanism:
         if name in self.refs:
             return "reference"
         return "robot" if self.points[name].expr.var == Var.STATE else "fixed"
-
-
-#: The former name, still used by the checker and overrides.py: remove it once they say
-#: CheckedMechanism (issue 11: two classes were called Mechanism).
-Mechanism = CheckedMechanism

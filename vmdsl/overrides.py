@@ -11,7 +11,7 @@ from .diagnostics import Diagnostic, DiagnosticError, Reporter, did_you_mean
 from .parser import parse_expression
 
 
-def resolve_params(mech: ir.Mechanism, paramset: str | None = None,
+def resolve_params(mech: ir.CheckedMechanism, paramset: str | None = None,
                    sets: dict[str, object] | list[str] | None = None) -> tuple[dict[str, object], list[Diagnostic]]:
     """Parameter values by name. ``sets`` is a list of ``NAME=VALUE`` strings (the CLI) or a
     dict of name -> value, where a value is a number in SI units, a 3-sequence, or a string

@@ -38,7 +38,7 @@ __all__ = ["check", "CheckResult", "Checker", "control_rate", "param_value", "st
 
 @dataclass
 class CheckResult:
-    mechanism: ir.Mechanism | None
+    mechanism: ir.CheckedMechanism | None
     diagnostics: list[Diagnostic]
 
     @property

@@ -39,7 +39,7 @@ class Checker:
         self.error = self.report.error
         self.expr = self.typer.expr
         self.robot_override = robot_override
-        self.mech: ir.Mechanism | None = None
+        self.mech: ir.CheckedMechanism | None = None
         self.source: Source | None = None
         self.globals = self.names.globals
         self.done: dict[int, object] = {}  # id(sym) -> checked value
@@ -59,10 +59,10 @@ class Checker:
     def robot(self) -> ir.RobotBinding | None:
         return self.names.robot
 
-    def check_module(self, module: n.Module, path: str) -> ir.Mechanism:
+    def check_module(self, module: n.Module, path: str) -> ir.CheckedMechanism:
         """The checked mechanism of a parsed file (check everything, report every problem).
         Emits: E004."""
-        self.mech = ir.Mechanism(path=path, robot=None)
+        self.mech = ir.CheckedMechanism(path=path, robot=None)
         self.source = module.source
         if not module.items:
             self.error("E004", "the file declares nothing", module.source.span(0, len(module.source.text)),

@@ -68,7 +68,7 @@ def check_ref(ck: "Checker", sym: "Sym"):
     return ref
 
 
-def reached(mech: ir.Mechanism, e: ir.E, names: dict, seen: set | None = None) -> set[str]:
+def reached(mech: ir.CheckedMechanism, e: ir.E, names: dict, seen: set | None = None) -> set[str]:
     """The entries of ``names`` (the mechanism's refs, or its masses) whose points an expression
     depends on, directly or through named points."""
     seen = set() if seen is None else seen

@@ -68,7 +68,7 @@ class ParamValues(ConstEnv):
         return lambda: chosen.get(name, params[name].default)
 
 
-def param_value(mech: ir.Mechanism, e: ir.E, values: dict | None = None):
+def param_value(mech: ir.CheckedMechanism, e: ir.E, values: dict | None = None):
     """The value of a constant or parameter-level expression, with the params at ``values``
     (SI, from vmdsl.overrides.resolve_params) or their defaults; None when it cannot be known
     when checking (frames, points, robot state) or cannot be computed."""
@@ -83,7 +83,7 @@ def param_value(mech: ir.Mechanism, e: ir.E, values: dict | None = None):
     return tuple(float(v) for v in value) if e.type.kind == VECTOR else float(value)
 
 
-def control_rate(mech: ir.Mechanism) -> float:
+def control_rate(mech: ir.CheckedMechanism) -> float:
     """The control rate [Hz] of the mechanism's robot profile, or vmdsl.compile's default."""
     if mech.robot is None or mech.robot.profile is None:
         return DEFAULT_CONTROL_RATE
@@ -95,7 +95,7 @@ def control_rate(mech: ir.Mechanism) -> float:
         return DEFAULT_CONTROL_RATE
 
 
-def stiffness_warnings(mech: ir.Mechanism, values: dict | None = None,
+def stiffness_warnings(mech: ir.CheckedMechanism, values: dict | None = None,
                        rate: float = DEFAULT_CONTROL_RATE) -> list[Diagnostic]:
     """W102 where the springs on a virtual mass (their stiffness k summed: a tanh spring's
     tangent stiffness at zero extension, a follower's k or m/tau^2) give a stiffness/mass ratio
