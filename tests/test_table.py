@@ -38,3 +38,13 @@ def test_docs_tables_are_generated_from_the_table():
     assert text == table.render_docs(text), "docs/program.md's tables are stale: run python -m vmdsl.table --write"
     for op in table.OPS:
         assert f"| `{op.name}` | {op.code} |" in text
+
+
+def test_every_op_a_builtin_becomes_has_a_row():
+    """The front end's builtin registry names the IR ops its calls become; each is an operation
+    of this table (or an alias of one), so the lowering and the kernel can run it. initial() is
+    the one op lowered on its own: a point frozen when a context starts."""
+    from vmdsl.checker.builtins import BUILTINS
+
+    made = {op for b in BUILTINS.values() for op in b.ops}
+    assert made - set(table.OP) - set(table.ALIASES) == {"initial"}
