@@ -245,8 +245,10 @@ class RobotBinding:
 
 
 @dataclass(eq=False)
-class Mechanism:
-    """A checked .vm file with its imports and template uses flattened."""
+class CheckedMechanism:
+    """A checked .vm file with its imports and template uses flattened (what the checker
+    returns and the lowering reads; the compiled, runnable one is
+    :class:`vmdsl.runtime.Mechanism`)."""
 
     path: str
     robot: RobotBinding | None
