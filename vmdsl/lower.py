@@ -300,16 +300,38 @@ class Program:
             "switches": [{"rule": sw.text, "from": sw.source, "to": sw.target,
                           "probes": [p.text for p in probes]} for sw, probes in zip(self.switches, self.probes)],
             "counters": list(self.counters),
-            "labels": [{"text": label.text, "at": _where(label.span)} for label in self.labels],
+            "labels": [{"text": label.text, "at": _where(label.span, mech.path)} for label in self.labels],
             "outputs": {"element": ["extension", "rate", "force", "power", "energy", "force_vec"],
                         "energy": list(ENERGY_FIELDS)},
         }
 
 
-def _where(span) -> str | None:
+def _where(span, main) -> str | None:
+    """``file:line:col`` of a label in a program file: a file of the bundled library as
+    ``<vmdsl>/lib/plane.vm``, any other as the mechanism file names it (relative to the
+    mechanism's folder when it lies below it), so a program does not carry the paths of the
+    machine it was compiled on."""
     if span is None:
         return None
-    return f"{span.source.name}:{span.line}:{span.col}"
+    return f"{_display_path(span.source.name, main)}:{span.line}:{span.col}"
+
+
+def _display_path(name, main) -> str:
+    from pathlib import Path
+
+    from .loader import LIBRARY
+
+    path = Path(name)
+    resolved = path.resolve()
+    if resolved.is_relative_to(LIBRARY):
+        return "<vmdsl>/" + resolved.relative_to(LIBRARY).as_posix()
+    if not path.is_absolute():
+        return path.as_posix()
+    main_path = Path(str(main))
+    folder = main_path.resolve().parent
+    if resolved.is_relative_to(folder):
+        return (main_path.parent / resolved.relative_to(folder)).as_posix()
+    return path.as_posix()
 
 
 def lower(mech: ir.CheckedMechanism, profile=None) -> Program:
