@@ -186,7 +186,7 @@ def cmd_simulate(args) -> int:
     except SceneError as exc:
         print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    print(summary_table(result, mech))
+    print(summary_table(result, mech, cycles=args.cycles))
     if result.write_errors:
         from .outputs import OutputError
 
@@ -254,6 +254,21 @@ def cmd_replay(args) -> int:
         return EXIT_OK
     finally:
         viewer.stop()
+
+
+def cmd_summary(args) -> int:
+    """The summary of a run folder: outcome, metrics, trends over the cycles, result line."""
+    from .summary import Run, report
+
+    print(report(Run.load(args.run), cycles=args.cycles))
+    return EXIT_OK
+
+
+def _add_summary_parser(sub) -> None:
+    p = sub.add_parser("summary", help="the summary of a run folder: metrics, trends over cycles, warnings")
+    p.add_argument("run", metavar="RUN_DIR", help="a folder written by vmdsl simulate or vmdsl run")
+    p.add_argument("--cycles", action="store_true", help="print every cycle (period, forces, work)")
+    p.set_defaults(func=cmd_summary)
 
 
 def _check_only(args):
@@ -328,7 +343,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stream to a rerun viewer while running: spawn one, or connect to URL")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
     p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
+    p.add_argument("--cycles", action="store_true", help="print every cycle (period, forces, work)")
     p.set_defaults(func=cmd_simulate)
+
+    _add_summary_parser(sub)
 
     p = sub.add_parser("run", help="drive a Franka arm (libfranka protocol) with a mechanism at 1 kHz")
     _add_mechanism_args(p)

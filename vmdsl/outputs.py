@@ -384,6 +384,8 @@ def run_summary(log: RunLog, mech, metrics, result) -> dict:
         "duration": log.meta.get("duration"),
         "t_end": last_time(log),
         "switches": sum(1 for e in log.events if e.get("kind") == "switch"),
+        # name, category, end points: what vmdsl summary and compare call a spring's error
+        "elements": [[n, cat, list(ends) if ends else None] for n, cat, ends in mech.describe()["elements"]],
     }
     if result is not None and getattr(result, "wall", 0):
         summary["realtime_factor"] = result.realtime_factor

@@ -381,27 +381,9 @@ def _live_stream(mech, log, scene, live):
     return LiveStream(layout_of(mech), log.groups, profile=mech.profile, shapes=scene.shapes(), **where)
 
 
-def summary_table(result: SimResult, mech) -> str:
-    """The terminal summary: status, switches, and the metrics table."""
-    lines = [f"{result.status}: {result.message}"]
-    events = [e for e in result.log.events if e.get("kind") == "switch"]
-    rules: dict[str, int] = {}
-    for e in events:
-        rules[e["rule"]] = rules.get(e["rule"], 0) + 1
-    if rules:
-        lines.append("switches: " + ", ".join(f"{r} x{c}" for r, c in rules.items()))
-    if result.metrics is not None:
-        from .sim.metrics import format_summary
+def summary_table(result: SimResult, mech, *, cycles: bool = False) -> str:
+    """The terminal summary (:func:`vmdsl.summary.report`): status, switches, metrics, trends
+    over the cycles (``cycles``: every cycle), the result line, speed and files."""
+    from .summary import Run, report
 
-        lines.append(format_summary(result.metrics))
-    elif mech.profile is None and events:
-        ts = np.array([e["t"] for e in events if e["rule"] == events[-1]["rule"]])
-        if len(ts) > 2:
-            periods = np.diff(ts)
-            lines.append(f"period of '{events[-1]['rule']}': last {periods[-1]:.3f} s, "
-                         f"mean of the last half {periods[len(periods) // 2:].mean():.3f} s")
-    if result.wall > 0:
-        lines.append(f"simulated {result.duration:.2f} s in {result.wall:.2f} s ({result.realtime_factor:.1f}x real time)")
-    if result.files:
-        lines.append("wrote: " + ", ".join(str(p) for p in result.files.values()))
-    return "\n".join(lines)
+    return report(Run.from_result(result, mech), cycles=cycles)
