@@ -227,7 +227,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_replay(args) -> int:
-    from .record.replay import ReplayError, replay, screenshot
+    from .record.replay import NoDisplayError, ReplayError, replay, screenshot
 
     try:
         if args.screenshot:
@@ -235,6 +235,8 @@ def cmd_replay(args) -> int:
             print(screenshot(args.recording, args.screenshot, (w, h)))
             return EXIT_OK
         url, viewer = replay(args.recording, web=args.web, port=args.port, bind=args.bind)
+    except NoDisplayError as exc:
+        raise UserError(str(exc), exc.hint, outcome="no_display") from None
     except ReplayError as exc:
         print(f"vmdsl replay: error: {exc}", file=sys.stderr)
         return EXIT_INPUT

@@ -4,7 +4,7 @@ compares them).
 
 Ranges: 0 success; 1-9 errors before (or instead of) a run; 10-19 a run refused before its
 first torque; 20-39 a run stopped early or without a result; 130 interrupted. A new stop
-reason is one line in :data:`TABLE` (and one row in ``docs/cli.md``); free codes: 7-9, 16-19,
+reason is one line in :data:`TABLE` (and one row in ``docs/cli.md``); free codes: 8-9, 16-19,
 34-39.
 """
 
@@ -44,6 +44,8 @@ TABLE: tuple[ExitCode, ...] = (
              "another run is writing into the output folder"),
     ExitCode(6, "output_not_empty", "error", "simulate, run",
              "the output folder holds an earlier run (--force replaces it)"),
+    ExitCode(7, "no_display", "error", "replay",
+             "no display for the native viewer: use --web (a browser) or --screenshot PNG"),
     ExitCode(10, "bad_config", "refused", "run",
              "controller, backend or limits do not fit (joint count, log names, bad limits)"),
     ExitCode(11, "connect_failed", "refused", "run",

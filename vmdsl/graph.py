@@ -76,15 +76,21 @@ def to_text(program: Program) -> str:
     return "\n".join(lines) + "\n"
 
 
+def dot_string(text: str) -> str:
+    """``text`` as a quoted DOT string: backslashes and quotes escaped, each line break written
+    as DOT's centred line break ``\\n`` (so a label shows as lines, never as a literal ``\\n``)."""
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"')
+    return '"' + escaped.replace("\r\n", "\n").replace("\n", "\\n") + '"'
+
+
 def to_dot(program: Program) -> str:
-    def q(s: str) -> str:
-        return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    q = dot_string
 
     out = ["digraph mechanism {", "  rankdir=LR;", '  node [fontname="Helvetica", fontsize=10];']
     colors = {"robot_point": "lightblue", "robot_axis": "lightblue", "vpoint": "orange", "select": "gold",
               "const": "gray90"}
     for i, nd in enumerate(program.nodes):
-        label = f"#{i} {nd.label or nd.op}\\n{nd.op}"
+        label = f"#{i} {nd.label or nd.op}\n{nd.op}"
         out.append(f"  n{i} [label={q(label)}, shape=box, style=filled, fillcolor={colors.get(nd.op, 'white')}];")
         for o in _operands(program, i):
             out.append(f"  n{o} -> n{i};")

@@ -25,6 +25,32 @@ class ReplayError(Exception):
     """A recording cannot be replayed; the message says why (no traceback needed)."""
 
 
+class NoDisplayError(ReplayError):
+    """The native viewer has no display to open its window on (no X11 or Wayland)."""
+
+    hint = ("serve the viewer to a browser with --web (vmdsl replay FILE --web, then open the "
+            "address it prints), or render a picture with --screenshot PNG")
+
+
+#: What the viewer prints when it cannot open a window (winit's words, X11 and Wayland).
+NO_DISPLAY_SIGNS = ("neither WAYLAND_DISPLAY nor WAYLAND_SOCKET nor DISPLAY is set", "EventLoopError",
+                    "failed to open display", "cannot open display", "XOpenDisplay")
+#: How long [s] the native viewer is watched for a windowing error before replay returns.
+WINDOW_GRACE = 2.0
+
+
+def display_problem(environ=None, platform: str | None = None) -> str | None:
+    """Why a native window cannot open here (None if it can, as far as the environment tells):
+    on Linux and the BSDs the viewer needs ``DISPLAY`` (X11) or ``WAYLAND_DISPLAY``."""
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if platform.startswith(("win", "darwin")):
+        return None
+    if any(environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")):
+        return None
+    return "no display for the rerun viewer's window: neither DISPLAY nor WAYLAND_DISPLAY is set"
+
+
 def rerun_binary() -> str:
     """Path of the ``rerun`` viewer binary inside the installed rerun-sdk
     (``$RERUN_CLI_PATH`` overrides it, as for ``python -m rerun``)."""
@@ -153,8 +179,7 @@ def replay(
     rrd = check_recording(path)
     exe = rerun_binary()
     if not web:
-        proc = subprocess.Popen([exe, str(rrd)], stdin=subprocess.DEVNULL)
-        return Replay(None, ViewerProcess(proc))
+        return Replay(None, _native(exe, rrd, port))
     grpc = grpc_port if grpc_port is not None else free_port(bind)
     log_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"vmdsl-replay-{os.getpid()}-{port}.log"
     log_fh = open(log_path, "wb")
@@ -173,6 +198,37 @@ def replay(
     if not quiet:
         print(f"rerun web viewer for {rrd}: {url}", flush=True)
     return Replay(url, viewer)
+
+
+def _native(exe: str, rrd: Path, port: int) -> ViewerProcess:
+    """The native viewer on ``rrd``, watched for :data:`WINDOW_GRACE` [s]: a viewer that
+    cannot open its window is a :class:`NoDisplayError`, one that fails otherwise a
+    :class:`ReplayError` with what it printed. Its output goes to a log file (``output()``)."""
+    problem = display_problem()
+    if problem:
+        raise NoDisplayError(problem)
+    log_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"vmdsl-replay-{os.getpid()}-native.log"
+    with open(log_path, "wb") as log_fh:
+        proc = subprocess.Popen([exe, str(rrd)], stdin=subprocess.DEVNULL, stdout=log_fh, stderr=subprocess.STDOUT)
+    viewer = ViewerProcess(proc, log_path)
+    try:
+        code = proc.wait(WINDOW_GRACE)
+    except subprocess.TimeoutExpired:
+        return viewer  # the window is up (or coming): the viewer runs on
+    text = viewer.output()
+    if code != 0 and any(sign in text for sign in NO_DISPLAY_SIGNS):
+        last = next((line for line in reversed(text.splitlines()) if "Error" in line), text.strip()[-300:])
+        raise NoDisplayError(f"the rerun viewer cannot open a window: {_plain(last)}")
+    if code != 0:
+        raise ReplayError(f"the rerun viewer exited with {code}:\n{_plain(text)[-1500:]}")
+    return viewer
+
+
+def _plain(text: str) -> str:
+    """``text`` without terminal colour codes."""
+    import re
+
+    return re.sub(r"\x1b\[[0-9;]*m", "", text)
 
 
 def screenshot(
@@ -223,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
         url, proc = replay(args.recording, web=args.web, port=args.port, bind=args.bind)
     except ReplayError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        if isinstance(exc, NoDisplayError):
+            print(f"  hint: {exc.hint}", file=sys.stderr)
         return 2
     try:
         return proc.wait()
