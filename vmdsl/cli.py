@@ -151,6 +151,14 @@ def bounded_duration(low: float, high: float):
 
 
 def cmd_simulate(args) -> int:
+    from .simulate import Progress
+
+    with Progress(args.duration, sys.stderr) as bar, bar.above():  # on a terminal: what it does, from the start
+        bar.stage(f"checking {args.file}")
+        return _simulate(args, bar)
+
+
+def _simulate(args, bar) -> int:
     from .sim.scene import SceneError
     from .simulate import simulate, summary_table
     from .stopsignals import StopRequests
@@ -163,6 +171,7 @@ def cmd_simulate(args) -> int:
     if checked.robot is not None:
         from .sim.scene import load_scene
 
+        bar.stage(f"loading the scene {args.scene}")
         try:
             scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set), origin="--scene-set")
         except SceneError as exc:
@@ -173,6 +182,7 @@ def cmd_simulate(args) -> int:
         if "x0" in checked.params and not any(s.split("=")[0].strip() == "x0" for s in args.set):
             args.set = [f"x0={scene.slice_x0!r} m"] + list(args.set)
     args.robot = robot
+    bar.stage(f"compiling {args.file}" + (f" for {robot}" if robot else ""))
     mech = compile_or_report(args)
     if mech is None:
         return EXIT_INPUT
@@ -181,12 +191,15 @@ def cmd_simulate(args) -> int:
     try:
         with StopRequests(sys.stderr) as stop:  # Ctrl-C and SIGTERM stop the run, which saves what it has
             result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
-                              live=args.live, cut_mode=args.cut_mode, progress=sys.stderr, meta=meta,
+                              live=args.live, cut_mode=args.cut_mode, progress=bar, meta=meta,
                               force=args.force, stop=stop)
+            bar.stage("summarizing")
+            text = summary_table(result, mech, cycles=args.cycles)
     except SceneError as exc:
         print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    print(summary_table(result, mech, cycles=args.cycles))
+    bar.close()
+    print(text)
     if result.write_errors:
         from .outputs import OutputError
 

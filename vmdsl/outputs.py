@@ -318,9 +318,10 @@ class Outputs:
     """What :func:`write_outputs` wrote. files: name -> path of every complete file;
     errors: one line per file that could not be written (its final name left untouched)."""
 
-    def __init__(self) -> None:
+    def __init__(self, on_file=None) -> None:
         self.files: dict[str, Path] = {}
         self.errors: list[str] = []
+        self.on_file = on_file
 
     @property
     def ok(self) -> bool:
@@ -331,6 +332,8 @@ class Outputs:
 
     def attempt(self, key: str, path: Path, write) -> None:
         """Run ``write()`` (which writes ``path`` atomically); note a failure."""
+        if self.on_file is not None:
+            self.on_file(path.name)
         try:
             write()
             self.files[key] = path
@@ -339,15 +342,16 @@ class Outputs:
 
 
 def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record: bool = True, result=None,
-                  hidden_links=()) -> Outputs:
+                  hidden_links=(), on_file=None) -> Outputs:
     """Write the run's files into ``out_dir`` (a :class:`RunFolder` or a folder path, which
     must exist): the time series, the events, the recording (``record``) and last
     ``metrics.json``, each atomically. A file that fails is reported in the returned
-    :class:`Outputs` (and in ``metrics.json``) while the others are still written."""
+    :class:`Outputs` (and in ``metrics.json``) while the others are still written.
+    ``on_file(name)`` is called as each file starts (a progress display)."""
     if isinstance(out_dir, RunFolder):
         out_dir.written_to = True
     out = out_dir.path if isinstance(out_dir, RunFolder) else Path(out_dir)
-    done = Outputs()
+    done = Outputs(on_file)
     done.attempt("timeseries", out / TIMESERIES, lambda: save_log(log, out / TIMESERIES))
     done.attempt("events", out / EVENTS, lambda: write_text(
         out / EVENTS, json.dumps(log.events, indent=1, default=_json_default)))

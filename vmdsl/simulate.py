@@ -7,7 +7,10 @@ the whole system.
 
 from __future__ import annotations
 
+import sys
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -58,34 +61,155 @@ class SimResult:
 
 
 class Progress:
-    """A one-line progress bar on a terminal (or nothing, on a pipe)."""
+    """What a run is doing, on one terminal line redrawn in place (nothing at all on a pipe or a
+    file): the set-up stages with their elapsed time (``stage``), the bar while simulating
+    (``update``), then the write phase. Every redraw returns to the line's start and clears to
+    its end, so a shorter text never leaves the tail of a longer one; a background thread
+    redraws every ``interval`` [s] so that a long stage still shows its time passing.
 
-    def __init__(self, total: float, stream: TextIO | None):
-        self.total, self.stream = total, stream
+    total: the simulated duration the bar runs to [s]; stream: the terminal (stderr).
+    Use as a context manager, or call :meth:`close` (it clears the line)."""
+
+    def __init__(self, total: float = 0.0, stream: TextIO | None = None, *, interval: float = 0.2):
+        self.total, self.stream, self.interval = total, stream, interval
         self.enabled = stream is not None and hasattr(stream, "isatty") and stream.isatty()
-        self.start = time.perf_counter()
-        self.last = 0.0
+        self._text, self._since, self._t, self._extra = "", time.perf_counter(), None, ""
+        self._sim_start = None
+        self._drawn = False  # the progress line is on the screen
+        self._paused = False  # another writer left a line unfinished: do not draw over it
+        self._lock = threading.RLock()
+        self._done = threading.Event()
+        self._thread = None
+        if self.enabled:
+            self._thread = threading.Thread(target=self._tick, name="vmdsl-progress", daemon=True)
+            self._thread.start()
+
+    def stage(self, text: str) -> None:
+        """A new stage (``compiling rock_chop.vm``): shown at once, with its elapsed time."""
+        self._text, self._since, self._t = text, time.perf_counter(), None
+        self._draw()
 
     def update(self, t: float, extra: str = "") -> None:
-        now = time.perf_counter()
-        if not self.enabled or now - self.last < 0.2:
+        """The simulated time ``t`` [s] reached (and a note, e.g. the mode): the bar's state,
+        drawn by the next redraw (cheap enough for the simulation loop)."""
+        first = self._t is None
+        if first:
+            self._sim_start = time.perf_counter()
+        self._t, self._extra = t, extra
+        if first:  # the bar replaces the set-up stage at once
+            self._draw()
+
+    def println(self, text: str) -> None:
+        """A line that stays (``output: runs/...``) above the progress line."""
+        if self.stream is None:
             return
-        self.last = now
+        with self._lock:
+            self._clear()
+            self.stream.write(text + "\n")
+            self.stream.flush()
+        self._draw()
+
+    def _clear(self) -> None:
+        if self._drawn:
+            self.stream.write("\r\x1b[K")
+            self._drawn = False
+
+    @contextmanager
+    def above(self):
+        """While inside, anything printed to ``sys.stderr`` (an error, a note) appears on lines
+        of its own above the progress line, as :meth:`println` does."""
+        if not self.enabled:
+            yield self
+            return
+        real = sys.stderr
+        sys.stderr = _Above(self, real)
+        try:
+            yield self
+        finally:
+            sys.stderr = real
+
+    def line(self) -> str:
+        """The text of the progress line now."""
+        now = time.perf_counter()
+        if self._t is None:
+            return f"{self._text} ... {now - self._since:.1f} s"
+        t = self._t
         frac = min(t / self.total, 1.0) if self.total > 0 else 1.0
         bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
-        rtf = t / (now - self.start) if now > self.start else 0.0
-        self.stream.write(f"\rsimulating [{bar}] {t:6.2f}/{self.total:.2f} s  {rtf:5.1f}x real time {extra}")
-        self.stream.flush()
+        wall = now - (self._sim_start or now)
+        rtf = f"{t / wall:5.1f}x real time" if wall > 0.05 else " " * 14
+        return f"simulating [{bar}] {t:6.2f}/{self.total:.2f} s  {rtf}  {self._extra}".rstrip()
+
+    def _draw(self) -> None:
+        if not self.enabled or self._done.is_set():
+            return
+        import shutil
+
+        width = shutil.get_terminal_size((100, 24)).columns - 1  # never wrap: \r must reach the line's start
+        with self._lock:
+            if self._paused or (self._t is None and not self._text):
+                return
+            self.stream.write("\r" + self.line()[:width] + "\x1b[K")
+            self.stream.flush()
+            self._drawn = True
+
+    def _tick(self) -> None:
+        while not self._done.wait(self.interval):
+            try:
+                self._draw()
+            except (OSError, ValueError):  # the terminal went away: stop drawing
+                return
 
     def close(self) -> None:
+        """Stop redrawing and clear the line."""
+        if self._done.is_set():
+            return
+        self._done.set()
+        if self._thread is not None:
+            self._thread.join()
         if self.enabled:
-            self.stream.write("\r" + " " * 90 + "\r")
-            self.stream.flush()
+            with self._lock:
+                self._clear()
+                self.stream.flush()
+
+    def __enter__(self) -> "Progress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class _Above:
+    """``sys.stderr`` while a :class:`Progress` shows: each write first clears the progress
+    line; the line is drawn again once the text ends a line."""
+
+    def __init__(self, progress: Progress, real: TextIO):
+        self._progress, self._real = progress, real
+
+    def write(self, text: str) -> int:
+        p = self._progress
+        with p._lock:
+            p._clear()
+            n = self._real.write(text)
+            p._paused = not text.endswith("\n")
+        return n
+
+    def __getattr__(self, name):  # flush, isatty, encoding, fileno: the terminal's
+        return getattr(self._real, name)
+
+
+def as_progress(progress, total: float) -> tuple[Progress, bool]:
+    """``progress`` (a :class:`Progress`, a stream or None) as a Progress running to ``total``
+    [s], and whether it was made here (then the caller closes it)."""
+    if isinstance(progress, Progress):
+        progress.total = total
+        return progress, False
+    return Progress(total, progress), True
 
 
 def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir: Path | None = None,
              record: bool = True, live: bool | str = False, cut_mode: str | None = None,
-             progress: TextIO | None = None, meta: dict | None = None, force: bool = False,
+             progress: "Progress | TextIO | None" = None, meta: dict | None = None, force: bool = False,
              stop: StopRequests | None = None) -> SimResult:
     """Run ``mech`` (a compiled :class:`vmdsl.runtime.Mechanism`) for ``duration`` [s] on
     ``scene`` (a :class:`vmdsl.sim.scene.Scene`; ignored without a robot). ``cut_mode``
@@ -111,28 +235,34 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     width = sum(log_groups(mech, with_plant).values())
     rows = check_log_size(duration, rate, width, "--duration")
     check_seed(seed)
-    if with_plant:
-        from .sim.startpose import start_pose
-
-        start_pose(scene.profile, scene)  # no start pose: a SceneError now, not after the folder is taken
-    folder = result = None
-    if out_dir is not None:
-        from .outputs import RunFolder, estimate_bytes
-
-        folder = RunFolder.open(out_dir, force=force, need_bytes=estimate_bytes(rows, width, record),
-                                command=" ".join(["vmdsl", *(meta or {}).get("argv", ["simulate"])]))
-        if progress is not None:
-            print(folder.describe(), file=progress, flush=True)
+    bar, own_bar = as_progress(progress, duration)
     try:
-        result = _run(mech, scene, duration, seed, progress, live, stop)
-        if stop is not None:
-            stop.saving()
-        _finish(result, mech, scene, duration, seed, cut_mode, meta)
-        if folder is not None:
-            _write(result, folder, mech, scene, record)
+        if with_plant:
+            from .sim.startpose import start_pose
+
+            bar.stage("finding the start pose")
+            start_pose(scene.profile, scene)  # no start pose: a SceneError now, not after the folder is taken
+        folder = result = None
+        if out_dir is not None:
+            from .outputs import RunFolder, estimate_bytes
+
+            folder = RunFolder.open(out_dir, force=force, need_bytes=estimate_bytes(rows, width, record),
+                                    command=" ".join(["vmdsl", *(meta or {}).get("argv", ["simulate"])]))
+            bar.println(folder.describe())
+        try:
+            result = _run(mech, scene, duration, seed, bar, live, stop)
+            if stop is not None:
+                stop.saving()
+            bar.stage("computing the metrics")
+            _finish(result, mech, scene, duration, seed, cut_mode, meta)
+            if folder is not None:
+                _write(result, folder, mech, scene, record, bar)
+        finally:
+            if folder is not None:  # INCOMPLETE stays unless every file is in place
+                folder.close(complete=result is not None and bool(result.files) and not result.write_errors)
     finally:
-        if folder is not None:  # INCOMPLETE stays unless every file is in place
-            folder.close(complete=result is not None and bool(result.files) and not result.write_errors)
+        if own_bar:
+            bar.close()
     return result
 
 
@@ -169,14 +299,15 @@ def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta) -> N
             result.log.meta.update({"status": result.status, "reason": result.reason})
 
 
-def _write(result: SimResult, folder, mech, scene, record: bool) -> None:
+def _write(result: SimResult, folder, mech, scene, record: bool, bar: Progress | None = None) -> None:
     from .outputs import write_outputs
 
     with_scene = scene is not None and mech.profile is not None
     result.out_dir = folder.path
     written = write_outputs(folder, result.log, mech, shapes=scene.shapes() if with_scene else [],
                             metrics=result.metrics, record=record, result=result,
-                            hidden_links=scene.replaced_links() if with_scene else ())
+                            hidden_links=scene.replaced_links() if with_scene else (),
+                            on_file=(lambda name: bar.stage(f"writing {name}")) if bar is not None else None)
     result.files, result.write_errors = written.files, written.errors
 
 
@@ -224,6 +355,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     from .sim.plant import Plant, PlantFault
     from .sim.startpose import start_pose
 
+    stream.stage("building the MuJoCo plant")
     plant = Plant(scene, seed=seed)
     q0 = start_pose(plant.profile, scene)
     plant.reset(q0)
@@ -250,7 +382,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     q, dq = plant.q, plant.dq
     streamer = _live_stream(mech, log, scene, live) if live else None
     sent = 0
-    bar = Progress(duration, stream)
+    bar = stream  # a Progress (simulate makes one)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
     clock = time.perf_counter
     wall0 = clock()
@@ -288,7 +420,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
         status, message = "fault", f"stopped at t = {k * dt:.3f} s: {exc}"
     finally:
         log.n = k + 1  # rows 0..k are filled, also when the plant stopped at tick k
-        bar.close()
+        bar.stage("kinematics of the logged states")
         if streamer is not None:
             streamer.close()
     wall = clock() - wall0
@@ -337,7 +469,7 @@ def _simulate_virtual(mech, duration, stream, stop=None) -> SimResult:
     log = RunLog(log_groups(mech, False), capacity=n + 1, meta={"scene": None, "control_period": dt})
     sl = log.slices
     s_t, s_x, s_v = sl["t"].start, sl["x_virtual"], sl["v_virtual"]
-    bar = Progress(duration, stream)
+    bar = stream  # a Progress (simulate makes one)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
     wall0 = time.perf_counter()
     k = 0
@@ -365,7 +497,7 @@ def _simulate_virtual(mech, duration, stream, stop=None) -> SimResult:
             if stop is not None and stop.reason and k < n:
                 status, reason, message = "interrupted", "interrupted", f"interrupted by {stop.reason} at t = {t:.3f} s"
                 break
-    bar.close()
+    bar.stage("collecting the log")
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
         log.events.append({"t": k * dt, "kind": "fault", "reason": reason, "message": message})
