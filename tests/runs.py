@@ -74,3 +74,25 @@ def rock_seed1(tmp_path_factory) -> Path:
 def rock_stiffer(tmp_path_factory) -> Path:
     """The rock chop for 8 s with another parameter set: k2 = 160 N/m (default 130 N/m)."""
     return shared_run(tmp_path_factory, "rock_chop.vm", 8.0, overrides=["k2=160 N/m"])
+
+
+def assert_picture(path: Path, min_ink: float = 0.02) -> None:
+    """``path`` is a PNG with something drawn on it: at least ``min_ink`` of its pixels not
+    the background, in more than a handful of colours."""
+    import numpy as np
+    from matplotlib.image import imread
+
+    assert path.is_file() and path.stat().st_size > 5000, path
+    rgb = imread(path)[..., :3]
+    ink = np.any(np.abs(rgb - rgb[0, 0]) > 0.05, axis=-1).mean()
+    colours = len(np.unique((rgb * 255).astype(np.uint8).reshape(-1, 3), axis=0))
+    assert ink > min_ink and colours > 20, (path, ink, colours)
+
+
+def read_csv(path: Path) -> dict[str, list[float]]:
+    """A CSV written by vmdsl (header of names) as columns of floats (empty: NaN)."""
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    return {name: [float(r[i]) if r[i] else float("nan") for r in rows[1:]] for i, name in enumerate(rows[0])}

@@ -286,6 +286,72 @@ def _add_summary_parser(sub) -> None:
     p.set_defaults(func=cmd_summary)
 
 
+def cmd_plot(args) -> int:
+    """The figures of a run folder: matplotlib files, and their numbers as CSV (--csv)."""
+    from .plot import KINDS, data, figure, save
+    from .summary import Run
+
+    run = Run.load(args.run)
+    kinds = list(KINDS) if args.what == "all" else [args.what]
+    if len(kinds) > 1 and args.csv:
+        raise UsageError("--csv takes one figure's numbers: give --what KIND with it")
+    for kind in kinds:
+        out = _figure_path(args.output, run.name, kind, several=len(kinds) > 1)
+        print(save(figure(run, kind), out))
+        if args.csv:
+            print(data(run, kind).write_csv(args.csv))
+    return EXIT_OK
+
+
+def _figure_path(output: str | None, name: str, kind: str, several: bool) -> Path:
+    """-o FILE, or with several figures -o FOLDER; by default NAME-KIND.png here."""
+    default = f"{name}-{kind}.png"
+    if output is None:
+        return Path(default)
+    out = Path(output)
+    if several:
+        if out.suffix:
+            raise UsageError(f"--what all writes one file per figure: -o takes a folder, got {output!r}")
+        out.mkdir(parents=True, exist_ok=True)
+        return out / default
+    return out
+
+
+PLOT_KINDS = "cycles|phase|energy|return-map|all"  # vmdsl.plot.KINDS (a test checks), without importing it
+
+
+def _add_plot_parser(sub) -> None:
+    p = sub.add_parser("plot", help="the paper's figures from a run folder (matplotlib)")
+    p.add_argument("run", metavar="RUN_DIR", help="a folder written by vmdsl simulate or vmdsl run")
+    p.add_argument("--what", default="cycles", metavar=PLOT_KINDS,
+                   help="which figure (default cycles; all: each, into the folder -o)")
+    p.add_argument("-o", "--output", metavar="FILE", help="FILE.png, .svg or .pdf (default RUN-WHAT.png here)")
+    p.add_argument("--csv", metavar="FILE", help="also write the figure's numbers as CSV")
+    p.set_defaults(func=cmd_plot)
+
+
+def cmd_compare(args) -> int:
+    """Runs side by side: set-up differences, metrics and their differences, one figure."""
+    from .compare import compare, compare_figure
+    from .plot import save
+
+    table = compare(args.runs)
+    print(table.text())
+    if args.csv:
+        print(f"table: {table.write_csv(args.csv)}")
+    if args.output:
+        print(f"figure: {save(compare_figure(table.runs), args.output)}")
+    return EXIT_OK
+
+
+def _add_compare_parser(sub) -> None:
+    p = sub.add_parser("compare", help="runs side by side: metrics, differences, one overlaid figure")
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="two or more run folders (the first is the reference)")
+    p.add_argument("-o", "--output", metavar="FILE", help="the overlaid figure: FILE.png, .svg or .pdf")
+    p.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
+    p.set_defaults(func=cmd_compare)
+
+
 def _check_only(args):
     from .checker import check
     from .diagnostics import render_all
@@ -362,6 +428,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     _add_summary_parser(sub)
+    _add_plot_parser(sub)
+    _add_compare_parser(sub)
 
     p = sub.add_parser("run", help="drive a Franka arm (libfranka protocol) with a mechanism at 1 kHz")
     _add_mechanism_args(p)
