@@ -15,7 +15,9 @@ PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 REQUIREMENT = re.compile(r"^(?P<name>[A-Za-z0-9_.-]+)>=(?P<floor>[0-9][0-9.]*)(?:,<(?P<cap>[0-9][0-9.]*))?$")
 CAPPED = {"rerun-sdk": "0.47", "mujoco": "5", "pin": "5"}
 """Upper bounds: the next rerun minor (its blueprint API changed in 0.45), the next major of
-MuJoCo and pinocchio (4.0 of each moved APIs vmdsl uses)."""
+MuJoCo and pinocchio (4.0 of each moved APIs vmdsl uses). matplotlib has none: vmdsl.plot uses
+its long-stable Figure/Axes calls, matplotlib deprecates for two minors before it removes, and
+CI's newest stage runs the plot tests on the newest release."""
 
 
 def normalized(name: str) -> str:
@@ -62,6 +64,18 @@ def test_dev_extra_is_the_others():
     (dev,) = extras["dev"]
     assert re.fullmatch(r"vmdsl\[([a-z,]+)\]", dev)
     assert set(dev[6:-1].split(",")) == set(extras) - {"dev"}
+
+
+def test_matplotlib_is_a_core_dependency():
+    """vmdsl plot and compare are commands of every install: matplotlib comes with vmdsl, at the
+    first release built for NumPy 2 (the NumPy floor)."""
+    assert "matplotlib>=3.8.4" in PYPROJECT["project"]["dependencies"]
+
+
+def test_ci_installs_the_notebook_kernel():
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert 'PIP_CONSTRAINT="$repo/constraints.txt" .venv/bin/pip install -q nbclient ipykernel' in ci
+    assert ".venv-newest/bin/pip install -q --upgrade nbclient ipykernel" in ci
 
 
 def test_ci_runs_the_readme_commands():
