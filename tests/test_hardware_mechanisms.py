@@ -27,6 +27,7 @@ def test_reach_converges_to_its_target(tmp_path):
     r = run_cli("run", str(MECHANISMS / "reach.vm"), "--sim", "--duration", "4s", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert "loop timing" in r.stderr and "deadline misses" in r.stderr
+    assert "result at t = " in r.stdout and "tool -> target" in r.stdout  # the summary (vmdsl.summary)
     log = RunLog.load(tmp_path / "timeseries.parquet")
     dist = np.linalg.norm(log["point/tool"] - log["point/target"], axis=1)
     assert dist[0] > 0.05  # it had somewhere to go

@@ -236,6 +236,10 @@ def cmd_run(args) -> int:
     result = run_on_robot(mech, args.robot_ip, args.duration, out, sim=args.sim, realtime=args.realtime,
                           energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0,
                           force=args.force, connect_timeout=args.connect_timeout, state_timeout=args.state_timeout)
+    if (out / "metrics.json").is_file():  # the run's summary, as vmdsl summary prints it
+        from .summary import Run, report
+
+        print(report(Run.load(out)))
     return result.exit_code
 
 
