@@ -176,3 +176,22 @@ def test_simulate_prints_every_cycle_with_the_flag(tmp_path):
 def test_summary_of_a_folder_that_is_no_run(tmp_path, make, message):
     r = run_cli("summary", str(make(tmp_path)))
     assert r.returncode == 1 and message in r.stderr and "hint:" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_a_60s_run_shows_its_drift_or_its_absence_by_default(tmp_path):
+    """Issue 17's acceptance: no flag needed; the verdict of each trend is on its line, and a
+    drifting one is also a warning."""
+    r = run_cli("simulate", str(MECHANISMS / "rock_chop.vm"), "--duration", "60s", "--no-record",
+                "--out", str(tmp_path / "run"), timeout=600)
+    assert r.returncode in (0, 33), r.stderr
+    for label in ("period [s]", "F_peak [N]", "work E_C [J]"):
+        row = trend_row(r.stdout, label)
+        verdict = row.split()[-1]
+        assert verdict in ("steady", "drift"), row
+        name = label.split(" [")[0]
+        assert (verdict == "drift") == any(line.startswith("warning: ") and f"{name} drifts" in line
+                                           for line in r.stdout.splitlines()), r.stdout
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())["metrics"]
+    periods = [c["period"] for c in metrics["cycles"]][metrics["skip"]:]
+    assert trend_row(r.stdout, "period [s]").split()[-1] == trend(periods).verdict
