@@ -20,8 +20,9 @@ import time
 import mujoco
 import numpy as np
 
-from vmdsl.sim import Plant, load_scene, start_pose
-from vmdsl.sim.startpose import rest_surface, solve_ik, start_target, tilt_rotation, yaw_rotation
+from vmdsl.sim import Plant, load_scene, model_spec, start_pose
+from vmdsl.sim.model import rest_surface, start_target, tilt_rotation, yaw_rotation
+from vmdsl.sim.startpose import solve_ik
 
 
 def batches(fn, n: int, repeats: int) -> list[float]:
@@ -34,14 +35,13 @@ def batches(fn, n: int, repeats: int) -> list[float]:
     return out
 
 
-def pressed(plant: Plant, depth: float = 0.0005) -> np.ndarray:
+def pressed(plant: Plant, scene, depth: float = 0.0005) -> np.ndarray:
     """Put the blade on the board and return a constant torque pressing it with ~20 N at the
     edge's lowest point (no moment about the contact, so it stays put)."""
-    scene = plant.scene
-    rot, pos = start_target(scene)
-    pos = pos.copy()
+    target = start_target(scene)
+    rot, pos = target.rot, target.pos.copy()
     pos[2] -= rest_surface(scene) - scene.board.top + scene.start.clearance + depth
-    plant.reset(solve_ik(scene.profile, rot, pos, q_seed=start_pose(scene.profile, scene)))
+    plant.reset(solve_ik(scene.profile, rot, pos, q_seed=start_pose(plant.spec)))
     k_rot, k_pos = plant.knife_frame()
     edge = scene.knife.edge_points(400) + [0.0, 0.0, scene.spine_offset()]
     low = k_pos + edge[int(np.argmin((edge @ k_rot.T)[:, 2]))] @ k_rot.T
@@ -54,9 +54,9 @@ def pressed(plant: Plant, depth: float = 0.0005) -> np.ndarray:
     return tau
 
 
-def rolling_step_times(plant: Plant, seconds: float) -> list[float]:
+def rolling_step_times(plant: Plant, scene, seconds: float) -> list[float]:
     """Per-tick Plant.step times [us] while an impedance controller rolls the blade."""
-    scene, k = plant.scene, plant.scene.knife
+    k = scene.knife
     plant.reset()
     yc, zc = k.belly_center
     center_k = np.array([0.0, yc, zc + scene.spine_offset()])
@@ -110,13 +110,13 @@ def main() -> None:
         print(row("mj_step, knife in the air", batches(lambda: mujoco.mj_step(m, d), n, r)))
         plant.reset()
         print(row("Plant.step(0), knife in the air", batches(lambda: plant.step(zero), n, r)))
-        tau = pressed(plant)
+        tau = pressed(plant, scene)
         state = plant.get_state()
         print(row("mj_step, blade pressed on the board",
                   batches(lambda: mujoco.mj_step(m, d), n, r)))
         plant.set_state(state)
         print(row("Plant.step, blade pressed on the board", batches(lambda: plant.step(tau), n, r)))
-        roll = rolling_step_times(plant, 3.0)
+        roll = rolling_step_times(plant, scene, 3.0)
         print(row("Plant.step, blade rolling (per tick)",
                   [statistics.median(roll[i::r]) for i in range(r)]))
     scene = load_scene(args.scene, held)
@@ -126,7 +126,7 @@ def main() -> None:
               batches(lambda: (plant.step(zero), plant.wrist_state()), n, r)))
     print(row("Plant.step(0) alone, same plant", batches(lambda: plant.step(zero), n, r)))
     print(row("start_pose (IK) [us per solve]",
-              batches(lambda: start_pose(scene.profile, scene), 20, r)))
+              batches(lambda: start_pose(plant.spec), 20, r)))
     print(row("Plant(scene) construction [us]", batches(lambda: Plant(scene), 3, 5)))
 
 

@@ -71,9 +71,10 @@ def replay_mj_step(scene, log, contact: bool = True) -> float:
     blade-board contact sensor in the model (its evaluation every physics step)."""
     import mujoco
 
-    from vmdsl.sim.plant import build_spec
+    from vmdsl.sim.mjcf import build_spec
+    from vmdsl.sim.model import model_spec
 
-    spec = build_spec(scene)
+    spec = build_spec(model_spec(scene))
     if not contact:
         spec.delete(spec.sensor("blade_board"))
     model = spec.compile()
@@ -139,6 +140,7 @@ def main() -> None:
 
     try:
         from vmdsl.record import write_recording
+        from vmdsl.sim.model import model_spec
     except ImportError as exc:  # pragma: no cover - the recorder is part of the package
         print(f"recording: not available ({exc})")
         return
@@ -147,7 +149,7 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             a = time.perf_counter()
             write_recording(Path(tmp) / "run.rrd", runs[0].log, layout_of(mech), mech.profile.name,
-                            shapes=scene.shapes(), cycles=cycles_for_recording(runs[0].metrics))
+                            shapes=model_spec(scene).shapes(), cycles=cycles_for_recording(runs[0].metrics))
             times.append(time.perf_counter() - a)
     rec = statistics.median(times)
     print(f"recording: written in {rec:.2f} s = {rec / wall:.1%} of the simulation's wall time "

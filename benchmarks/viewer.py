@@ -40,9 +40,11 @@ def write_variant(run: Path, out: Path, *, meshes: str = "visual", scalars: bool
     """The run's recording as `vmdsl simulate` writes it, with these meshes (and without the
     time series columns when not ``scalars``)."""
     import vmdsl
-    from vmdsl.outputs import cycles_for_recording, layout_of, section_angle
+    from vmdsl.analysis import section_angle
+    from vmdsl.outputs import cycles_for_recording, layout_of
     from vmdsl.record import write_recording
     from vmdsl.runlog import RunLog
+    from vmdsl.sim.model import model_spec
     from vmdsl.sim.scene import load_scene
     from vmdsl.summary import Run, cutting_metrics_of
 
@@ -54,9 +56,9 @@ def write_variant(run: Path, out: Path, *, meshes: str = "visual", scalars: bool
     if not scalars:  # keep what the 3D view draws: time, joints, points, the mode
         keep = {"t", "q", "mode"} | {g for g in log.groups if g.startswith("point/")}
         log = _only(log, keep)
-    write_recording(out, log, layout_of(mech), mech.profile, shapes=scene.shapes(),
+    write_recording(out, log, layout_of(mech), mech.profile, shapes=model_spec(scene).shapes(),
                     cycles=cycles_for_recording(cutting_metrics_of(info)) if scalars else None,
-                    robot_meshes=meshes, hidden_links=scene.replaced_links(),
+                    robot_meshes=meshes, hidden_links=model_spec(scene).replaced_links,
                     poincare_angle=section_angle(log) if scalars else None)
     return out
 

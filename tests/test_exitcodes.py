@@ -62,11 +62,13 @@ def test_hardware_reasons_come_from_the_table():
 
 
 def test_every_simulation_fault_has_a_code():
-    """The plant's fault reasons (PlantFault("...")) and simulate's own reasons."""
+    """The plant's fault reasons (PlantFault("...")), simulate's own reasons and the analyses'."""
     plant = (ROOT / "vmdsl" / "sim" / "plant.py").read_text()
     simulate = (ROOT / "vmdsl" / "simulate.py").read_text()
     reasons = set(re.findall(r'PlantFault\(\s*"(\w+)"', plant))
     reasons |= set(re.findall(r'reason(?:, message)? = "\w+", "(\w+)"', simulate))
+    analyses = (ROOT / "vmdsl" / "analysis.py").read_text()  # a task analysis may end a run (no_cycles)
+    reasons |= set(re.findall(r'outcome = \("\w+", "(\w+)"', analyses))
     assert {"non_finite", "bad_command", "joint_position_limit", "joint_velocity_limit"} <= reasons
     assert {"interrupted", "no_cycles"} <= reasons
     sim_names = {e.name for e in for_command("simulate")}

@@ -137,7 +137,7 @@ def test_edge_contact_from_the_log_matches_the_plant():
     scene = load_scene("rock_chop")
     mech = _compile(scene)
     plant = Plant(scene, seed=0)
-    q0 = start_pose(plant.profile, scene)
+    q0 = start_pose(plant.spec)
     plant.reset(q0)
     ctx = mech.new_context(q0)
     found = []
@@ -282,7 +282,7 @@ def test_reflex_columns_are_what_the_arm_would_estimate():
     assert log["reflex/f_ext"][0] == pytest.approx(9.81 * sum(m.body_mass[b] for b in tool), rel=1e-6)
     # the plant's own estimate, each tick of a short run, against the logged column
     mech = _compile(scene)
-    q0 = start_pose(plant.profile, scene)
+    q0 = start_pose(plant.spec)
     plant.reset(q0)
     ctx = mech.new_context(q0)
     for k in range(300):
@@ -371,7 +371,7 @@ def test_robot_energy_leaves_out_the_follower():
     scene = load_scene("rock_chop", {"reflex.enabled": False})
     mech = _compile(scene)
     plant = Plant(scene, seed=0)
-    q0 = start_pose(plant.profile, scene)
+    q0 = start_pose(plant.spec)
     plant.reset(q0)
     ctx = mech.new_context(q0)
     assert mech.robot_energy(ctx) == pytest.approx(mech.stored_energy(ctx))

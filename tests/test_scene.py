@@ -21,11 +21,13 @@ from vmdsl.sim import (
     load_knife,
     load_scene,
     scene_keys,
+    model_spec,
     start_pose,
     start_target,
 )
 from vmdsl.sim.knife import belly_radius_range, box_mass, plate_mass
-from vmdsl.sim.startpose import LIMIT_MARGIN, tilt_rotation, yaw_rotation
+from vmdsl.sim.model import tilt_rotation, yaw_rotation
+from vmdsl.sim.startpose import LIMIT_MARGIN
 
 KNIVES = ["knife1", "knife2"]
 
@@ -180,7 +182,7 @@ def test_plate_inertia_matches_box():
 
 
 def test_shapes(scene):
-    shapes = scene.shapes()
+    shapes = model_spec(scene).shapes()
     names = [s.name for s in shapes]
     assert len(names) == len(set(names))
     assert {"board", "food_region", "knife/blade", "knife/edge_disk", "knife/handle",
@@ -190,7 +192,7 @@ def test_shapes(scene):
         assert s.rot.shape == (3, 3) and np.allclose(s.rot @ s.rot.T, np.eye(3))
         assert s.parent_link in (None, "fr3_link8")
         assert s.tags["role"] in ("visual", "collision", "food_region")
-    riser = load_scene("rock_chop", {"board.height_offset": 0.03}).shapes()
+    riser = model_spec(load_scene("rock_chop", {"board.height_offset": 0.03})).shapes()
     assert "board/riser" in [s.name for s in riser]
 
 
@@ -217,11 +219,11 @@ def test_shapes_match_mujoco_geoms(plant):
             assert np.allclose(np.sort(world, axis=0), np.sort(expect, axis=0), atol=1e-9)
 
 
-def test_hand_removed_and_knife_mass(plant):
+def test_hand_removed_and_knife_mass(scene, plant):
     names = [plant.model.body(i).name for i in range(plant.model.nbody)]
     assert "fr3_hand" not in names and "fr3_leftfinger" not in names
     assert plant.model.nq == 7 and plant.model.neq == 0
-    k = plant.scene.knife
+    k = scene.knife
     assert plant.model.body_mass[plant.knife_body] == pytest.approx(k.tool_mass().mass)
 
 
@@ -259,7 +261,7 @@ def test_pinocchio_plant_dynamics_match_mujoco(name, compensated):
     import mujoco
     import pinocchio as pin
 
-    from vmdsl.sim.plant import pinocchio_model
+    from vmdsl.sim.pinmodel import pinocchio_model
 
     scene = load_scene(name, {"tool.gravity_compensated": compensated})
     plant = Plant(scene)
@@ -545,7 +547,7 @@ def test_sensor_mean_filter_averages_the_window(scene):
     the window is spread over it, as on a real F/T sensor."""
     plant = Plant(load_scene("rock_chop", {**HELD, "sensor.force_noise": 0.0, "sensor.torque_noise": 0.0,
                                            "sensor.tare": "none"}))
-    assert plant.scene.sensor.filter == "mean"
+    assert plant.spec.sensor.filter == "mean"
     raw = []  # MuJoCo's wrist force of each physics step, sensor axes (link on knife)
     for _ in range(10):
         plant.apply_knife_wrench([0.0, 0.0, 2.0 + len(raw)])
@@ -647,10 +649,11 @@ def test_start_pose_converges(knife, offset, rest_on):
 
     scene = load_scene("rock_chop", {"knife": knife, "board.height_offset": offset, **rest_on})
     profile = scene.profile
-    q = start_pose(profile, scene)
+    q = start_pose(model_spec(scene))
     assert (q >= profile.q_lower + LIMIT_MARGIN - 1e-12).all()
     assert (q <= profile.q_upper - LIMIT_MARGIN + 1e-12).all()
-    rot_t, pos_t = start_target(scene)
+    target = start_target(scene)
+    rot_t, pos_t = target.rot, target.pos
     model, fid = knife_frame_model(profile)
     data = model.createData()
     pin.framesForwardKinematics(model, data, q)
@@ -660,7 +663,7 @@ def test_start_pose_converges(knife, offset, rest_on):
     plant = Plant(scene)
     plant.reset(q)
     edge = np.array([plant.site_position(s) for s in ("knife_tip", "knife_heel")])
-    lowest = min(edge[:, 2].min(), _lowest_edge_z(plant))
+    lowest = min(edge[:, 2].min(), _lowest_edge_z(plant, scene))
     surface = scene.board.top if scene.start.rest_on == "board" else scene.food.top
     assert lowest == pytest.approx(surface + scene.start.clearance, abs=1e-6)
     assert lowest > scene.board.top  # clear of the board
@@ -669,9 +672,9 @@ def test_start_pose_converges(knife, offset, rest_on):
     assert not plant.blade_contact().in_contact
 
 
-def _lowest_edge_z(plant):
+def _lowest_edge_z(plant, scene):
     rot, pos = plant.knife_frame()
-    pts = plant.scene.knife.edge_points(400) + [0.0, 0.0, plant.scene.spine_offset()]
+    pts = scene.knife.edge_points(400) + [0.0, 0.0, scene.spine_offset()]
     return float((pos + pts @ rot.T)[:, 2].min())
 
 
@@ -681,19 +684,19 @@ def _lowest_edge_z(plant):
 def test_start_pose_follows_the_food(x, y, offset, knife):
     scene = load_scene("rock_chop", {"food.center": [x, y], "slice.x0": x - 0.045,
                                      "board.height_offset": offset, "knife": knife})
-    q = start_pose(scene.profile, scene)
+    q = start_pose(model_spec(scene))
     plant = Plant(scene)
     plant.reset(q)
     rot, pos = plant.knife_frame()
     assert pos[0] == pytest.approx(x - 0.045, abs=1e-8)
-    assert np.allclose(rot, start_target(scene)[0], atol=1e-8)
+    assert np.allclose(rot, start_target(scene).rot, atol=1e-8)
 
 
 def test_unreachable_start_is_a_scene_error():
     scene = load_scene("rock_chop", {"board.center": [0.75, 0.55], "slice.x0": 0.85,
                                      "food.center": [0.84, 0.6]})
     with pytest.raises(SceneError, match="no start pose"):
-        start_pose(scene.profile, scene)
+        start_pose(model_spec(scene))
 
 
 def test_scene_values_are_json(scene):

@@ -209,9 +209,15 @@ def _simulate(args, bar) -> int:
             print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
             return EXIT_INPUT
         robot = robot or scene.profile.name
-        # the scene knows where the food is: its first slice goes to a param called x0
-        if "x0" in checked.params and not any(s.split("=")[0].strip() == "x0" for s in args.set):
-            args.set = [f"x0={scene.slice_x0!r} m"] + list(args.set)
+        from .sim.provides import scene_parameters
+
+        provided, clashes = scene_parameters(scene, checked.params, args.set)  # the scene's [provides]
+        if clashes:
+            from .diagnostics import render_all
+
+            print(render_all(clashes, color=_color(sys.stderr)), file=sys.stderr)
+            return EXIT_INPUT
+        args.set = provided + list(args.set)
     args.robot = robot
     bar.stage(f"compiling {args.file}" + (f" for {robot}" if robot else ""))
     mech = compile_or_report(args)
@@ -258,7 +264,7 @@ def cmd_run(args) -> int:
         from .sim.startpose import start_pose
 
         try:
-            q0 = start_pose(mech.profile, load_scene(args.scene))
+            q0 = start_pose(load_scene(args.scene, {"robot": str(mech.profile.source or mech.profile.name)}))
         except SceneError as exc:
             print(f"vmdsl run: error: {exc}", file=sys.stderr)
             return EXIT_INPUT

@@ -342,12 +342,14 @@ class Outputs:
 
 
 def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record: bool = True, result=None,
-                  hidden_links=(), on_file=None) -> Outputs:
+                  hidden_links=(), on_file=None, section: float | None = None) -> Outputs:
     """Write the run's files into ``out_dir`` (a :class:`RunFolder` or a folder path, which
     must exist): the time series, the events, the recording (``record``) and last
     ``metrics.json``, each atomically. A file that fails is reported in the returned
     :class:`Outputs` (and in ``metrics.json``) while the others are still written.
-    ``on_file(name)`` is called as each file starts (a progress display)."""
+    ``on_file(name)`` is called as each file starts (a progress display). ``metrics`` and
+    ``section`` (the recording's Poincare section [rad]) come from the run's analyses
+    (:mod:`vmdsl.analysis`)."""
     if isinstance(out_dir, RunFolder):
         out_dir.written_to = True
     out = out_dir.path if isinstance(out_dir, RunFolder) else Path(out_dir)
@@ -362,7 +364,7 @@ def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record
             with atomic_file(out / RECORDING) as tmp:
                 write_recording(tmp, log, layout_of(mech), mech.profile, shapes=shapes,
                                 cycles=cycles_for_recording(metrics), hidden_links=hidden_links,
-                                poincare_angle=section_angle(log))
+                                poincare_angle=section)
 
         done.attempt("recording", out / RECORDING, recording)
     summary = run_summary(log, mech, metrics, result)
@@ -408,19 +410,6 @@ def last_time(log: RunLog) -> float | None:
     t = log["t"]
     t = t[np.isfinite(t)]
     return float(t[-1]) if t.size else None
-
-
-def section_angle(log: RunLog) -> float | None:
-    """The Poincare section for the recording: joint 1 at its mean angle over the second half
-    of the run (a periodic motion crosses it upwards once a cycle), as in the paper's
-    Sigma = {q1 = qbar, dq1 > 0}."""
-    if "q" not in log or len(log) < 4:
-        return None
-    import numpy as np
-
-    q1 = log["q"][len(log) // 2:, 0]
-    q1 = q1[np.isfinite(q1)]
-    return float(q1.mean()) if q1.size else None
 
 
 def describe_error(exc: BaseException) -> str:

@@ -44,6 +44,7 @@ class SimResult:
     files: dict[str, Path] = field(default_factory=dict)
     timing: dict[str, float] = field(default_factory=dict)  # [s] e.g. "post": the kinematics after the loop
     write_errors: list[str] = field(default_factory=list)
+    section: float | None = None  # the Poincare section q1 [rad] of the analyses (vmdsl.analysis)
 
     @property
     def ok(self) -> bool:
@@ -210,10 +211,12 @@ def as_progress(progress, total: float) -> tuple[Progress, bool]:
 def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir: Path | None = None,
              record: bool = True, live: bool | str = False, cut_mode: str | None = None,
              progress: "Progress | TextIO | None" = None, meta: dict | None = None, force: bool = False,
-             stop: StopRequests | None = None) -> SimResult:
+             stop: StopRequests | None = None, analyses: tuple[str, ...] | None = None) -> SimResult:
     """Run ``mech`` (a compiled :class:`vmdsl.runtime.Mechanism`) for ``duration`` [s] on
     ``scene`` (a :class:`vmdsl.sim.scene.Scene`; ignored without a robot). ``cut_mode``
     names the cutting phase for the metrics (default: a mode called ``cut``, if any).
+    ``analyses``: the task analyses to run (names of :data:`vmdsl.analysis.ANALYSES`; None: the
+    scene's ``analyses``).
 
     out_dir: the run's folder, opened as a :class:`vmdsl.outputs.RunFolder` (checked, locked,
     marked) before the run; it must be new or empty, or hold an earlier run and ``force``. Bad
@@ -238,10 +241,11 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     bar, own_bar = as_progress(progress, duration)
     try:
         if with_plant:
+            from .sim.model import model_spec
             from .sim.startpose import start_pose
 
             bar.stage("finding the start pose")
-            start_pose(scene.profile, scene)  # no start pose: a SceneError now, not after the folder is taken
+            start_pose(model_spec(scene))  # no start pose: a SceneError now, not after the folder is taken
         folder = result = None
         if out_dir is not None:
             from .outputs import RunFolder, estimate_bytes
@@ -254,7 +258,7 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
             if stop is not None:
                 stop.saving()
             bar.stage("computing the metrics")
-            _finish(result, mech, scene, duration, seed, cut_mode, meta)
+            _finish(result, mech, scene, duration, seed, cut_mode, meta, analyses)
             if folder is not None:
                 _write(result, folder, mech, scene, record, bar)
         finally:
@@ -281,8 +285,10 @@ def _run(mech, scene, duration, seed, progress, live, stop) -> SimResult:
     return _simulate_plant(mech, scene, duration, seed, progress, live, stop)
 
 
-def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta) -> None:
-    """The run's metadata, its energy split and (with a cutting mode) its metrics."""
+def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta, analyses) -> None:
+    """The run's metadata, its energy split and its task analyses (:mod:`vmdsl.analysis`: the
+    scene's, or ``analyses``)."""
+    from .analysis import DEFAULT_ANALYSES, Options, run_analyses
     from .sim.energy import fill_split
 
     fill_split(result.log, mech)
@@ -290,29 +296,25 @@ def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta) -> N
     result.log.meta.update(meta or {})
     result.log.meta.update({"duration": duration, "seed": seed, "status": result.status, "reason": result.reason,
                             "modes": mech.mode_names, "cut_mode": cut})
-    if cut is not None and mech.profile is not None:
-        from .sim.metrics import cutting_metrics
-
-        raise_mode = next((i for i, m in enumerate(mech.mode_names) if m != cut), None)
-        from .sim.energy import energy_ledger
-
-        result.metrics = cutting_metrics(result.log, mech.mode_names.index(cut), raise_mode=raise_mode)
-        result.metrics.energy = [c.to_dict() for c in energy_ledger(result.log, mech, mech.mode_names.index(cut))]
-        if result.ok and result.metrics.n_cycles == 0:
-            result.status, result.reason = "no_cycles", "no_cycles"
-            result.message = (f"no complete cycle in {duration:g} s ({result.metrics.n_switch} "
-                              f"'{cut}' -> raise switch{'es' * (result.metrics.n_switch != 1)})")
-            result.log.meta.update({"status": result.status, "reason": result.reason})
+    if analyses is None:
+        analyses = scene.analyses if scene is not None and mech.profile is not None else DEFAULT_ANALYSES
+    found = run_analyses(analyses, result.log, mech, Options(duration, ok=result.ok, cut_mode=cut_mode))
+    result.metrics, result.section = found.metrics, found.section
+    if found.outcome is not None:
+        result.status, result.reason, result.message = found.outcome
+        result.log.meta.update({"status": result.status, "reason": result.reason})
 
 
 def _write(result: SimResult, folder, mech, scene, record: bool, bar: Progress | None = None) -> None:
     from .outputs import write_outputs
+    from .sim.model import model_spec
 
     with_scene = scene is not None and mech.profile is not None
     result.out_dir = folder.path
-    written = write_outputs(folder, result.log, mech, shapes=scene.shapes() if with_scene else [],
+    spec = model_spec(scene) if with_scene else None
+    written = write_outputs(folder, result.log, mech, shapes=spec.shapes() if with_scene else [],
                             metrics=result.metrics, record=record, result=result,
-                            hidden_links=scene.replaced_links() if with_scene else (),
+                            hidden_links=spec.replaced_links if with_scene else (), section=result.section,
                             on_file=(lambda name: bar.stage(f"writing {name}")) if bar is not None else None)
     result.files, result.write_errors = written.files, written.errors
 
@@ -396,7 +398,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
 
     stream.stage("building the MuJoCo plant")
     plant = Plant(scene, seed=seed)
-    q0 = start_pose(plant.profile, scene)
+    q0 = start_pose(plant.spec)
     plant.reset(q0)
     ctx = mech.new_context(q0)
     dt = plant.dt
@@ -463,7 +465,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
             streamer.close()
     wall = clock() - wall0
     a = clock()
-    wrist_and_knife(plant, log)
+    wrist_and_knife(plant, log, scene)
     post = clock() - a
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
@@ -472,7 +474,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     return SimResult(status, reason, message, log, k * dt, wall, timing={"post": post})
 
 
-def wrist_and_knife(plant, log: RunLog) -> None:
+def wrist_and_knife(plant, log: RunLog, scene) -> None:
     """Fill the wrist position and velocity, the knife tip and heel, and the sensor-sample
     flag of every logged row from its joint state (MuJoCo kinematics on a copy of the
     plant's data; cheaper after the run than inside the 1 kHz loop)."""
@@ -498,7 +500,7 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     load = plant._unknown_load  # bodies whose weight the arm does not compensate
     load_mass = float(sum(model.body_mass[b] for b in load))
     load_com = np.zeros((n, 3))
-    link = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, plant.scene.knife_link)
+    link = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, plant.spec.link)
     link_pos, link_rot = np.zeros((n, 3)), np.zeros((n, 3, 3))
     for i in range(n):
         data.qpos[:] = q[i]
@@ -546,8 +548,8 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     from .sim.rolling import edge_contact
 
     out[:n, sl["contact/gap"].start] = edge_contact(out[:n, sl["knife_tip"]], out[:n, sl["knife_heel"]],
-                                                    plant.scene.knife, plant.scene.board.top).gap
-    every = int(round(1.0 / (plant.scene.sensor.rate * plant.dt)))
+                                                    scene.knife, scene.board.top).gap
+    every = int(round(1.0 / (plant.spec.sensor.rate * plant.dt)))
     out[:n, sl["wrench_fresh"].start] = (np.arange(n) % every == 0)
 
 
@@ -600,7 +602,13 @@ def _live_stream(mech, log, scene, live):
     from .record.live import LiveStream
 
     where = {"spawn": True} if live in (True, "spawn") else {"connect": live}
-    return LiveStream(layout_of(mech), log.groups, profile=mech.profile, shapes=scene.shapes(), **where)
+    return LiveStream(layout_of(mech), log.groups, profile=mech.profile, shapes=plant_shapes(scene), **where)
+
+
+def plant_shapes(scene):
+    from .sim.model import model_spec
+
+    return model_spec(scene).shapes()
 
 
 def summary_table(result: SimResult, mech, *, cycles: bool = False) -> str:

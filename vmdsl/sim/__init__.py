@@ -1,8 +1,10 @@
-"""The simulation plant: scene and knife files, the MuJoCo plant, the automatic start pose and
-the paper's cutting metrics. See docs/simulation.md.
+"""The simulation plant, built as a pipeline: scene and knife files (a description) -> the
+model specification -> the MuJoCo plant; the automatic start pose and the paper's cutting
+metrics. See docs/simulation.md.
 
-    from vmdsl.sim import Plant, load_scene
-    plant = Plant(load_scene("rock_chop", {"board.height_offset": 0.02}), seed=0)
+    from vmdsl.sim import Plant, load_scene, model_spec
+    spec = model_spec(load_scene("rock_chop", {"board.height_offset": 0.02}))
+    plant = Plant(spec, seed=0)
     plant.reset()
     plant.step(tau_user)
 """
@@ -16,17 +18,13 @@ from vmdsl.sim.metrics import (
     poincare_crossings,
     section_crossings,
 )
-from vmdsl.sim.plant import (
-    BladeContact,
-    Plant,
-    PlantFault,
-    PlantState,
-    build_spec,
-    pinocchio_model,
-)
+from vmdsl.sim.mjcf import build_spec
+from vmdsl.sim.model import ModelSpec, model_spec, rest_surface, start_target
+from vmdsl.sim.pinmodel import pinocchio_model
+from vmdsl.sim.plant import BladeContact, Plant, PlantFault, PlantState
 from vmdsl.sim.rolling import ContactTrack, RollingPhase, edge_contact, edge_contact_track, rolling_phases
 from vmdsl.sim.scene import Scene, available_scenes, load_scene, scene_keys
-from vmdsl.sim.startpose import knife_frame_model, solve_ik, start_pose, start_target
+from vmdsl.sim.startpose import knife_frame_model, solve_ik, start_pose
 
 __all__ = [
     "BladeContact",
@@ -34,6 +32,7 @@ __all__ = [
     "CuttingMetrics",
     "Knife",
     "MetricsError",
+    "ModelSpec",
     "Plant",
     "PlantFault",
     "PlantState",
@@ -51,7 +50,9 @@ __all__ = [
     "pinocchio_model",
     "load_knife",
     "load_scene",
+    "model_spec",
     "poincare_crossings",
+    "rest_surface",
     "rolling_phases",
     "scene_keys",
     "section_crossings",

@@ -12,176 +12,23 @@ between heel and tip, so the blade rolls on its belly. In MuJoCo the edge is a t
 (a disk) of that radius: disks roll on a box without sticking (capsule chains and hull meshes
 catch on their corners).
 
-This module also holds the small dotted-key TOML schema helper shared with scene files.
+A knife is a description: its geometry and masses in the spine frame. The model specification
+(:mod:`vmdsl.sim.model`) places it on the robot.
 """
 
 from __future__ import annotations
 
-import difflib
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from vmdsl import datapath
+from vmdsl.sim.schema import Field, SceneError, find_file, flatten, positive, read_toml, resolve, within
 
-class SceneError(Exception):
-    """A scene or knife file (or an override) is invalid; the message says why and what fits."""
-
-
-# --------------------------------------------------------------------------------------------
-# Dotted-key schema (shared with scene files)
-
-
-@dataclass(frozen=True)
-class Field:
-    """One key of a TOML schema.
-
-    default: value used when the file omits the key (None: the key is required);
-    kind: ``float`` | ``int`` | ``str`` | ``bool`` | ``vec2`` | ``vec3`` | ``floats`` (a list of
-    any length);
-    doc: one line with the unit, shown in error messages;
-    check: optional ``value -> error message or None``.
-    """
-
-    default: object
-    kind: str
-    doc: str
-    check: Callable[[object], str | None] | None = None
-
-
-def positive(v) -> str | None:
-    return None if all(x > 0 for x in np.atleast_1d(v)) else "must be > 0"
-
-
-def nonnegative(v) -> str | None:
-    return None if all(x >= 0 for x in np.atleast_1d(v)) else "must be >= 0"
-
-
-def within(lo: float, hi: float, unit: str, why: str, *, open_low: bool = False):
-    """A range check for a number or every element of a list: ``lo <= v <= hi`` (``lo < v``
-    with ``open_low``); the message gives the range, its unit and the reason for it."""
-
-    def check(v):
-        ok = all((lo < x if open_low else lo <= x) and x <= hi for x in np.atleast_1d(v))
-        return None if ok else f"must be in {'(' if open_low else '['}{lo:g}, {hi:g}] {unit}: {why}"
-
-    return check
-
-
-def flatten(table: dict, prefix: str = "") -> dict[str, object]:
-    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}`` (arrays are leaves)."""
-    out: dict[str, object] = {}
-    for key, value in table.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            out.update(flatten(value, name + "."))
-        else:
-            out[name] = value
-    return out
-
-
-def unknown_key_message(where: str, key: str, valid: list[str]) -> str:
-    close = difflib.get_close_matches(key, valid, n=1)
-    hint = f" (did you mean {close[0]!r}?)" if close else ""
-    return f"{where}: unknown key {key!r}{hint}; valid keys: {', '.join(valid)}"
-
-
-def coerce(where: str, key: str, field: Field, value: object) -> object:
-    """Check one value against its field; return it in canonical Python form."""
-
-    def bad(msg: str) -> SceneError:
-        return SceneError(f"{where}: {key} = {value!r} {msg} ({field.doc})")
-
-    kind = field.kind
-    if kind in ("float", "int"):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise bad("must be a number")
-        if kind == "int" and float(value) != int(value):
-            raise bad("must be an integer")
-        out: object = int(value) if kind == "int" else float(value)
-        if not math.isfinite(float(out)):
-            raise bad("must be finite")
-    elif kind == "str":
-        if not isinstance(value, str):
-            raise bad("must be a string")
-        out = value
-    elif kind == "bool":
-        if not isinstance(value, bool):
-            raise bad("must be true or false")
-        out = value
-    elif kind in ("vec2", "vec3", "floats"):
-        n = None if kind == "floats" else int(kind[-1])
-        if (
-            not isinstance(value, (list, tuple, np.ndarray))
-            or (n is not None and len(value) != n)
-            or any(isinstance(x, bool) or not isinstance(x, (int, float, np.number)) for x in value)
-        ):
-            raise bad(f"must be a list of {n} numbers" if n else "must be a list of numbers")
-        out = tuple(float(x) for x in value)
-        if not all(math.isfinite(x) for x in out):
-            raise bad("must be finite")
-    else:  # pragma: no cover - schema bug
-        raise ValueError(f"unknown field kind {kind!r}")
-    if field.check is not None:
-        msg = field.check(out)
-        if msg:
-            raise bad(msg)
-    return out
-
-
-def resolve(
-    where: str,
-    schema: dict[str, Field],
-    values: dict[str, object],
-    overrides: dict[str, object] | None = None,
-    override_where: str = "override",
-) -> dict[str, object]:
-    """Validate file values and overrides (both dotted) against ``schema``; fill defaults."""
-    valid = list(schema)
-    out: dict[str, object] = {}
-    for source, table in ((where, values), (override_where, overrides or {})):
-        for key, value in table.items():
-            if key not in schema:
-                raise SceneError(unknown_key_message(source, key, valid))
-            out[key] = coerce(source, key, schema[key], value)
-    for key, field in schema.items():
-        if key not in out:
-            if field.default is None:
-                raise SceneError(f"{where}: missing key {key!r} ({field.doc})")
-            out[key] = coerce(where, key, field, field.default)
-    return out
-
-
-def read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise SceneError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{path}: {exc}") from None
-
-
-def find_file(name_or_path: str | Path, kind: str, base: Path | None = None) -> Path:
-    """A ``.toml`` path (relative to ``base`` or the working directory) or the name of a
-    ``kind`` (``scene``, ``knife``) on the search path of :mod:`vmdsl.datapath`."""
-    text = str(name_or_path)
-    if text.endswith(".toml") or "/" in text or "\\" in text:
-        candidates = [Path(text)]
-        if base is not None and not Path(text).is_absolute():
-            candidates.insert(0, base / text)
-        for candidate in candidates:
-            if candidate.is_file():
-                return candidate.resolve()
-        raise SceneError(f"{kind} file not found: {text}")
-    found = datapath.find(kind, text)
-    if found is None:
-        raise SceneError(datapath.not_found(kind, text))
-    return found
-
+__all__ = ["ARC_SEGMENTS", "KNIFE_SCHEMA", "Knife", "MassProperties", "SceneError", "available_knives",
+           "belly_radius_range", "box_mass", "cylinder_mass", "knife_from_values", "load_knife", "plate_mass"]
 
 # --------------------------------------------------------------------------------------------
 # Mass properties

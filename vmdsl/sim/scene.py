@@ -4,29 +4,33 @@ sensor, physics and contact settings of one simulated setup.
 Frames: the world frame is the robot's base frame, z up. The knife frame K is the robot
 profile's ``knife_mount`` frame; the knife's spine frame S (see :mod:`vmdsl.sim.knife`) is K
 shifted along its z axis so that the spine lies ``mount.offset`` below the flange (S = K for
-the bundled knives). Non-URDF geometry is exposed as :class:`vmdsl.geometry.Shape` data.
+the bundled knives).
+
+A scene is the first stage of the plant pipeline, a description: scene (here, with its knife)
+-> model specification (:func:`vmdsl.sim.model.model_spec`) -> running plant. It also says
+which task analyses a run of it gets (``analyses = ["cutting"]``, :mod:`vmdsl.analysis`) and
+which mechanism parameters it provides (``[provides] x0 = "slice.x0"``: a mechanism with a
+parameter ``x0`` gets the scene's ``slice.x0``; see :func:`vmdsl.sim.provides.scene_parameters`).
 
     scene = load_scene("rock_chop", {"board.height_offset": 0.04, "knife": "knife2"})
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import difflib
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from vmdsl import datapath
-from vmdsl.geometry import Shape
 from vmdsl.robots import ProfileError, RobotProfile, load_profile
-from vmdsl.sim.knife import (
-    KNIFE_SCHEMA,
+from vmdsl.sim.knife import KNIFE_SCHEMA, Knife, load_knife
+from vmdsl.sim.schema import (
     Field,
-    Knife,
     SceneError,
     find_file,
     flatten,
-    load_knife,
     positive,
     read_toml,
     resolve,
@@ -233,30 +237,14 @@ class Scene:
     values: dict
     reflex: bool = True  # the profile's collision reflex stops the simulated arm
     tool_gravity_compensated: bool = True  # the arm compensates the tool's weight
+    analyses: tuple[str, ...] = ("cutting", "poincare")  # the task analyses of a run here (vmdsl.analysis)
+    provides: dict = field(default_factory=dict)  # mechanism parameter -> the scene key giving its value
 
     # --- frames ---------------------------------------------------------------------------
     @property
     def knife_link(self) -> str:
         """URDF link the knife is fixed to (the knife_mount frame's link)."""
         return self.profile.frames["knife_mount"].link
-
-    def replaced_links(self) -> list[str]:
-        """URDF links below the knife link (the Franka hand and fingers): the knife replaces
-        them, so the plant, its pinocchio model and recordings leave them out."""
-        import xml.etree.ElementTree as ET
-
-        root = ET.parse(self.profile.urdf_path).getroot()
-        children: dict[str, list[str]] = {}
-        for joint in root.findall("joint"):
-            parent, child = joint.find("parent"), joint.find("child")
-            if parent is not None and child is not None:
-                children.setdefault(parent.get("link"), []).append(child.get("link"))
-        out, stack = [], [self.knife_link]
-        while stack:
-            for child in children.get(stack.pop(), []):
-                out.append(child)
-                stack.append(child)
-        return out
 
     def knife_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """(rot, pos) of the knife frame K in the knife link's frame."""
@@ -274,69 +262,6 @@ class Scene:
         """(rot, pos) of the spine frame S in the knife link's frame."""
         rot, pos = self.knife_frame()
         return rot, pos + rot @ np.array([0.0, 0.0, self.spine_offset()])
-
-    # --- shapes ---------------------------------------------------------------------------
-    def shapes(self) -> list[Shape]:
-        """Board, riser, food region and knife parts as :class:`Shape` data. Knife parts are
-        fixed to :attr:`knife_link` with poses in that link's frame. ``tags["role"]`` is
-        ``visual``, ``collision`` (the blade's rolling disk: draw it hidden or not at all) or
-        ``food_region``."""
-        out: list[Shape] = []
-        b = self.board
-        eye = np.eye(3)
-        out.append(Shape("board", "box", None,
-                         np.array([b.center[0], b.center[1], b.height_offset + b.size[2] / 2]),
-                         eye, np.array(b.size) / 2, (0.76, 0.60, 0.42, 1.0),
-                         tags={"role": "visual", "collides": True}))
-        if b.height_offset > 1e-9:
-            out.append(Shape("board/riser", "box", None,
-                             np.array([b.center[0], b.center[1], b.height_offset / 2]), eye,
-                             np.array([b.size[0] / 2, b.size[1] / 2, b.height_offset / 2]),
-                             (0.55, 0.45, 0.35, 1.0), tags={"role": "visual"}))
-        f = self.food
-        out.append(Shape("food_region", "box", None, f.position, eye, np.array(f.size) / 2,
-                         (0.3, 0.8, 0.3, 0.35), tags={"role": "food_region", "physics": False}))
-        out += self.knife_shapes()
-        return out
-
-    def knife_shapes(self) -> list[Shape]:
-        """The knife parts of :meth:`shapes` (sensor, mount, blade, handle, edge disk)."""
-        k = self.knife
-        link = self.knife_link
-        rot, pos = self.spine_frame()
-
-        def place(local_pos, local_rot=np.eye(3)):
-            return pos + rot @ np.asarray(local_pos, dtype=float), rot @ local_rot
-
-        shapes = []
-        p, r = place(k.sensor_mass_properties().com)
-        shapes.append(Shape("knife/sensor", "cylinder", link, p, r,
-                            np.array([k.sensor_radius, k.sensor_height / 2, 0.0]),
-                            (0.25, 0.25, 0.28, 1.0), tags={"role": "visual"}))
-        center, size = k.adapter_box()
-        p, r = place(center)
-        shapes.append(Shape("knife/mount", "box", link, p, r, size / 2, (0.9, 0.9, 0.85, 1.0),
-                            tags={"role": "visual"}))
-        verts, faces = k.blade_mesh()
-        p, r = place(np.zeros(3))
-        shapes.append(Shape("knife/blade", "mesh", link, p, r, np.ones(3),
-                            (0.80, 0.82, 0.85, 1.0), vertices=verts, faces=faces,
-                            tags={"role": "visual"}))
-        p, r = place(k.handle_center())
-        shapes.append(Shape("knife/handle", "box", link, p, r,
-                        np.array([k.handle_width, k.handle_length, k.handle_height]) / 2,
-                        (0.15, 0.10, 0.08, 1.0), tags={"role": "visual"}))
-        yc, zc = k.belly_center
-        p, r = place((0.0, yc, zc), _z_to_x())
-        shapes.append(Shape("knife/edge_disk", "cylinder", link, p, r,
-                            np.array([k.belly_radius, k.thickness / 2, 0.0]),
-                            (1.0, 0.3, 0.3, 0.15), tags={"role": "collision"}))
-        return shapes
-
-
-def _z_to_x() -> np.ndarray:
-    """Rotation taking a shape's local z axis onto the parent's x axis."""
-    return np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 
 
 def scene_keys() -> list[str]:
@@ -359,7 +284,10 @@ def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = N
     raises :class:`SceneError` whose message lists what is valid.
     """
     path = find_file(name_or_path, "scene")
-    raw = flatten(read_toml(path))
+    table = read_toml(path)
+    analyses = _analyses(path, table.pop("analyses", None))
+    provides = table.pop("provides", {})
+    raw = flatten(table)
     scene_over: dict[str, object] = {}
     knife_over: dict[str, object] = {}
     for key, value in (overrides or {}).items():
@@ -387,7 +315,48 @@ def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = N
         )
     _check_seed(origin if "start.seed" in scene_over else str(path), v["start.seed"], profile)
     knife = load_knife(v["knife"], knife_over, base=path.parent)
-    return _build(path, v, profile, knife)
+    scene = _build(path, v, profile, knife)
+    return replace(scene, analyses=analyses, provides=_provides(path, provides))
+
+
+def _analyses(path: Path, names) -> tuple[str, ...]:
+    """``analyses``: names of :data:`vmdsl.analysis.ANALYSES` (absent: the default ones)."""
+    from vmdsl.analysis import ANALYSES, DEFAULT_ANALYSES
+
+    if names is None:
+        return DEFAULT_ANALYSES
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise SceneError(f"{path}: analyses = {names!r} must be a list of names, e.g. [\"cutting\"]")
+    for name in names:
+        if name not in ANALYSES:
+            close = difflib.get_close_matches(name, list(ANALYSES), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise SceneError(f"{path}: analyses: unknown analysis {name!r}{hint}; analyses: {', '.join(ANALYSES)}")
+    return tuple(names)
+
+
+def _provides(path: Path, table) -> dict[str, str]:
+    """``[provides]``: mechanism parameter -> a scene or knife key holding a number with a unit."""
+    example = 'e.g. x0 = "slice.x0"'
+    if not isinstance(table, dict):
+        raise SceneError(f"{path}: [provides] must be a table of parameter = \"scene key\", {example}")
+    numeric = [k for k in scene_keys() if _field(k).kind == "float" and _field(k).si_unit]
+    out = {}
+    for param, key in table.items():
+        if not isinstance(key, str) or not param.isidentifier():
+            raise SceneError(f"{path}: [provides] {param} = {key!r}: give a parameter name and a scene key in "
+                             f"quotes, {example}")
+        if key not in numeric:
+            close = difflib.get_close_matches(key, numeric, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise SceneError(f"{path}: [provides] {param} = {key!r} is not a number with a unit of the scene{hint}; "
+                             f"such keys: {', '.join(numeric)}")
+        out[param] = key
+    return out
+
+
+def _field(key: str) -> Field:
+    return KNIFE_SCHEMA[key[len("knife."):]] if key.startswith("knife.") else SCENE_SCHEMA[key]
 
 
 def _check_seed(where: str, seed: tuple[float, ...], profile: RobotProfile) -> None:

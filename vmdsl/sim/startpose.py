@@ -1,12 +1,7 @@
 """Automatic start pose: inverse kinematics (pinocchio, damped least squares) putting the knife
-frame above the first slice, the blade over the food region, clear of food and board.
-
-The target (:func:`start_target`): knife frame K world-aligned but for a heading of
-``start.yaw`` [rad] about world z and a tilt of ``start.tilt`` [rad] about its x axis (tip
-down); K's origin in the slicing plane
-x = ``slice.x0``; the edge's lowest point above the food region's centre line (y) and
-``start.clearance`` [m] above the food region's top or, with ``start.rest_on = "board"``, the
-board's (z), the whole edge over the board.
+frame K at the model's start target (:func:`vmdsl.sim.model.start_target`: above the first
+slice, the blade over the food region, clear of food and board). It reads the model
+specification only (scene -> model spec -> start pose).
 """
 
 from __future__ import annotations
@@ -16,8 +11,8 @@ import math
 import numpy as np
 
 from vmdsl.robots import RobotProfile
-from vmdsl.sim.knife import SceneError
-from vmdsl.sim.scene import Scene
+from vmdsl.sim.model import as_model
+from vmdsl.sim.schema import SceneError
 
 #: Stay this far inside the joint ranges [rad].
 LIMIT_MARGIN = 0.02
@@ -56,59 +51,22 @@ def knife_frame_model(profile: RobotProfile):
     return _knife_model(profile)
 
 
-def tilt_rotation(tilt: float) -> np.ndarray:
-    """Rotation about x lowering the +y axis (the tip) by ``tilt`` [rad]."""
-    c, s = math.cos(tilt), math.sin(tilt)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
-
-
-def yaw_rotation(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def start_target(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """(rot, pos) of the knife frame K in the world at the start pose."""
-    rot = yaw_rotation(scene.start.yaw) @ tilt_rotation(scene.start.tilt)
-    edge = scene.knife.edge_points(200) + np.array([0.0, 0.0, scene.spine_offset()])
-    edge_w = edge @ rot.T  # edge points relative to K's origin, world axes
-    low = int(np.argmin(edge_w[:, 2]))
-    board, food = scene.board, scene.food
-    y = food.center[1] - edge_w[low, 1]
-    lo = board.center[1] - board.size[1] / 2 - edge_w[:, 1].min()
-    hi = board.center[1] + board.size[1] / 2 - edge_w[:, 1].max()
-    if lo > hi:
-        raise SceneError(
-            f"the blade ({np.ptp(edge_w[:, 1]):.3f} m) is longer than the board "
-            f"({board.size[1]:.3f} m along y)"
-        )
-    y = min(max(y, lo), hi)
-    z = rest_surface(scene) + scene.start.clearance - edge_w[low, 2]
-    return rot, np.array([scene.slice_x0, y, z])
-
-
-def rest_surface(scene: Scene) -> float:
-    """World z [m] the start clearance is measured from: the board's top
-    (``start.rest_on = "board"``) or the food region's (``"food"``, at least the board's)."""
-    board, food = scene.board, scene.food
-    return board.top if scene.start.rest_on == "board" else max(food.top, board.top)
-
-
-def start_pose(profile: RobotProfile, scene: Scene, *, tol: float = 1e-10,
-               max_iter: int = 300) -> np.ndarray:
-    """Joint positions [rad] reaching :func:`start_target`, found by damped least squares
-    from ``start.seed`` if the scene gives one, else from ``profile.q_start`` (base and last
+def start_pose(model, *, tol: float = 1e-10, max_iter: int = 300) -> np.ndarray:
+    """Joint positions [rad] reaching the start target of ``model`` (a
+    :class:`~vmdsl.sim.model.ModelSpec`, or a scene made into one), found by damped least
+    squares from its seed if the scene gives one, else from ``profile.q_start`` (base and last
     joint turned towards the target), with a null-space pull towards that seed and joint
     ranges enforced (``LIMIT_MARGIN`` inside).
 
     tol: twist error norm to reach [m, rad]. Raises :class:`SceneError` if it cannot.
     """
-    rot, pos = start_target(scene)
-    seed = scene.start.seed
+    spec = as_model(model)
+    profile, target = spec.profile, spec.start
+    seed = target.seed
     if seed and len(seed) != profile.nq:
         raise SceneError(f"start.seed has {len(seed)} angles; robot {profile.name!r} has "
                          f"{profile.nq} joints")
-    return solve_ik(profile, rot, pos, q_seed=np.array(seed) if seed else None, tol=tol,
+    return solve_ik(profile, target.rot, target.pos, q_seed=np.array(seed) if seed else None, tol=tol,
                     max_iter=max_iter)
 
 
