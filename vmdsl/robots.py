@@ -107,6 +107,9 @@ class RobotProfile(_NamedFrames):
     # effector [N] above which the arm stops; None: no reflex
     reflex_torque: float | None = None
     reflex_force: float | None = None
+    # what drives the robot in `vmdsl run`: a name of vmdsl.hardware.registry.BACKENDS or a
+    # module path defining open_backend (``[control] backend``)
+    backend: str = "franka"
 
     @property
     def nq(self) -> int:
@@ -282,6 +285,7 @@ def _load_profile_file(path: Path) -> RobotProfile:
             links=tuple(links),
             reflex_torque=_optional_positive(data.get("reflex", {}), "torque_threshold", path),
             reflex_force=_optional_positive(data.get("reflex", {}), "force_threshold", path),
+            backend=_backend_name(control, path),
         )
     except KeyError as exc:
         raise ProfileError(f"{path}: missing key {exc}") from None
@@ -295,6 +299,15 @@ def _optional_positive(table: dict, key: str, path) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
         raise ProfileError(f"{path}: [reflex] {key} = {value!r} must be a positive number")
     return float(value)
+
+
+def _backend_name(control: dict, path) -> str:
+    """``[control] backend``: a backend name or module path (default ``franka``)."""
+    value = control.get("backend", "franka")
+    if not isinstance(value, str) or not all(part.isidentifier() for part in value.split(".")):
+        raise ProfileError(f"{path}: [control] backend = {value!r} must be a backend name (franka, mujoco) "
+                           "or a Python module path such as \"mypkg.ur_rtde\"")
+    return value
 
 
 def _table_name(table: dict, data: dict) -> str:

@@ -8,9 +8,9 @@ Two small contracts live here:
   to the robot (the FR3 compensates it itself).
 - :class:`Backend` is what a robot (or a simulator posing as one) offers the run loop: connect,
   read the state once per control cycle, switch to torque control, publish torques, stop
-  safely, close. :class:`vmdsl.hardware.franka.FrankaBackend` implements it through franky; a
-  MuJoCo backend would step its physics in :meth:`Backend.write_torque` and set
-  ``realtime = False``.
+  safely, close. :class:`vmdsl.hardware.franka.FrankaBackend` implements it through franky;
+  :class:`vmdsl.sim.backend.MujocoBackend` steps the MuJoCo plant in
+  :meth:`Backend.write_torque` (``realtime = False``).
 
 Backends report failures as :class:`BackendError` with a ``kind`` the run loop turns into a
 stop reason (see ``docs/hardware.md``).
@@ -116,7 +116,11 @@ class Backend(ABC):
     rate: control rate [Hz]; nq: number of joints; realtime: True if ``read_state`` paces
     the loop on a wall clock (a real robot), False for a simulation that advances only when
     a torque is written; has_wrench / has_tau_ext: whether states carry ``wrench_ext`` /
-    ``tau_ext``.
+    ``tau_ext``; max_deadline_misses: the run loop's limit of deadline misses per second for
+    this target (None: never stop for them, as for a simulator that is not real time).
+
+    A new robot interface is a module defining ``open_backend(profile, target, stack)`` that
+    returns one of these, named by the robot profile (:mod:`vmdsl.hardware.registry`).
     """
 
     rate: float = 1000.0
@@ -124,6 +128,7 @@ class Backend(ABC):
     realtime: bool = True
     has_wrench: bool = False
     has_tau_ext: bool = False
+    max_deadline_misses: int | None = 50
 
     @property
     @abstractmethod

@@ -247,6 +247,7 @@ class FrankaBackend(Backend):
         self.state_timeout = self.target.state_timeout if timeout is None else timeout
         watchdog = self.config.signal_timeout
         self.signal_timeout = self.target.signal_timeout if watchdog is None else watchdog
+        self.max_deadline_misses = self.target.max_deadline_misses
         self.has_wrench = self.has_tau_ext = self.config.read_wrench
         self._franky = None
         self._robot = None
@@ -494,3 +495,22 @@ class FrankaBackend(Backend):
         cfg["signal_timeout"] = None if math.isinf(self.signal_timeout) else self.signal_timeout  # None: off
         return {"backend": "franka", "hostname": self.hostname, "rate": self.rate, "config": cfg,
                 "target": self.target.kind}
+
+
+def open_backend(profile, target, stack) -> FrankaBackend:
+    """The registry's entry (:mod:`vmdsl.hardware.registry`): a :class:`FrankaBackend` at
+    ``target.address``, configured with the profile's collision reflex thresholds; with
+    ``target.simulate`` a franky-sim server started here at ``target.q0`` (default the
+    profile's start pose) and entered into ``stack``, real-time checks off."""
+    realtime = target.realtime
+    address = target.address
+    if target.simulate:
+        from vmdsl.hardware.simserver import SimServer
+
+        server = stack.enter_context(SimServer(address, q0=profile.q_start if target.q0 is None else target.q0))
+        address, realtime = server.hostname, "ignore"
+    timeouts = {"connect_timeout": target.connect_timeout} if target.connect_timeout is not None else {}
+    reflex = {k: v for k, v in (("torque_threshold", profile.reflex_torque),
+                                ("force_threshold", profile.reflex_force)) if v is not None}
+    return FrankaBackend(address, FrankaConfig(realtime=realtime, state_timeout=target.state_timeout, **timeouts,
+                                               **reflex))

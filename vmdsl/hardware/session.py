@@ -10,8 +10,8 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import TextIO
 
-from vmdsl.hardware.franka import FrankaBackend, FrankaConfig
 from vmdsl.hardware.loop import RunResult, run
+from vmdsl.hardware.registry import Target, open_backend
 
 DEFAULT_ENERGY_BOUND = 50.0  # [J] refuse to start above this stored energy
 CONTROL_RATE = 1000.0  # [Hz] of a Franka arm
@@ -27,18 +27,22 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
                  realtime: str = "enforce", energy_bound: float = DEFAULT_ENERGY_BOUND,
                  record: bool = True, out: TextIO | None = sys.stderr, meta: dict | None = None,
                  q0=None, force: bool = False, connect_timeout: float | None = None,
-                 state_timeout: float | None = None) -> RunResult:
+                 state_timeout: float | None = None, backend: str | None = None, scene=None,
+                 seed: int = 0, analyses: tuple[str, ...] = ("poincare",)) -> RunResult:
     """Run ``mech`` for ``duration`` [s] on the robot at ``robot_ip`` (or, with ``sim``, on a
-    franky-sim server started here at ``q0``, default the profile's start pose); write the time
-    series, the switch log, ``metrics.json`` and (``record``) a rerun recording into
+    franky-sim server started here at ``q0``, default the profile's start pose), driven by the
+    backend the robot profile names (:mod:`vmdsl.hardware.registry`; ``backend`` overrides it,
+    e.g. ``"mujoco"``: the MuJoCo plant of ``scene`` with noise ``seed``); write the time
+    series, the switch log, ``metrics.json`` with what the task ``analyses`` found
+    (:mod:`vmdsl.analysis`) and (``record``) a rerun recording into
     ``out_dir``, a :class:`vmdsl.outputs.RunFolder` opened (checked, locked) before connecting:
     new or empty, or with ``force`` an earlier run's folder. An unusable folder raises
     :class:`vmdsl.outputs.OutputError`; a file that cannot be written makes the result's exit
-    code ``output_error``. ``connect_timeout`` / ``state_timeout`` [s]: None keeps
-    :class:`FrankaConfig`'s defaults. The state timeout, franky's watchdog and the
-    deadline-miss limit follow the target (:func:`~vmdsl.hardware.franka.target_defaults`: a
+    code ``output_error``. ``connect_timeout`` / ``state_timeout`` [s]: None keeps the
+    backend's defaults (:class:`~vmdsl.hardware.franka.FrankaConfig`'s). The state timeout,
+    franky's watchdog and the deadline-miss limit follow the target (:func:`~vmdsl.hardware.franka.target_defaults`: a
     loopback address is a simulator)."""
-    from vmdsl.hardware.simserver import SimServer
+    from vmdsl.analysis import Options, run_analyses
     from vmdsl.outputs import RunFolder, estimate_bytes, write_outputs
     from vmdsl.runlog import check_log_size
 
@@ -51,16 +55,9 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
     result = None
     try:
         with ExitStack() as stack:
-            if sim:
-                server = stack.enter_context(SimServer(robot_ip, q0=mech.profile.q_start if q0 is None else q0))
-                robot_ip = server.hostname
-                realtime = "ignore"
-            timeouts = {"connect_timeout": connect_timeout} if connect_timeout is not None else {}
-            profile = mech.profile  # the collision reflex thresholds: the profile's, as in simulation
-            reflex = {k: v for k, v in (("torque_threshold", profile.reflex_torque),
-                                        ("force_threshold", profile.reflex_force)) if v is not None}
-            config = FrankaConfig(realtime=realtime, state_timeout=state_timeout, **timeouts, **reflex)
-            backend = FrankaBackend(robot_ip, config)
+            target = Target(address=robot_ip, simulate=sim, realtime=realtime, connect_timeout=connect_timeout,
+                            state_timeout=state_timeout, q0=q0, scene=scene, seed=seed)
+            robot = open_backend(mech.profile, target, stack, name=backend)
             contexts = []
 
             class Recorded:
@@ -83,15 +80,17 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
                 if contexts:
                     log.events.extend(ev.to_dict() for ev in contexts[-1].events)
                 log.meta.update(meta or {})
-                log.meta.update({"backend": "franka", "robot_ip": robot_ip, "sim": sim, "status": result.status,
-                                 "reason": result.reason})
-                written = write_outputs(folder, log, mech, shapes=[], metrics=None, record=record, result=result)
+                log.meta.update({"backend": robot.describe().get("backend"), "robot_ip": robot_ip, "sim": sim,
+                                 "status": result.status, "reason": result.reason})
+                found = run_analyses(analyses, log, mech, Options(duration, ok=result.status == "completed"))
+                written = write_outputs(folder, log, mech, shapes=[], metrics=found.metrics, record=record,
+                                        result=result, section=found.section)
                 for error in written.errors:
                     result.fail_to_write(error)
 
-            result = run(Recorded(), backend, duration, folder.path, energy_bound=energy_bound,
+            result = run(Recorded(), robot, duration, folder.path, energy_bound=energy_bound,
                          on_finish=on_finish, out=out, meta=meta,
-                         max_deadline_misses=backend.target.max_deadline_misses)
+                         max_deadline_misses=robot.max_deadline_misses)
     finally:  # INCOMPLETE stays unless every file is in place
         folder.close(complete=result is not None and result.write_error is None)
     return result
