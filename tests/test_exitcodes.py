@@ -62,11 +62,14 @@ def test_hardware_reasons_come_from_the_table():
 
 
 def test_every_simulation_fault_has_a_code():
-    """The plant's fault reasons (PlantFault("...")), simulate's own reasons and the analyses'."""
+    """The plant's fault reasons (PlantFault("...") and the safety policy's limits), simulate's
+    own reasons and the analyses'."""
     plant = (ROOT / "vmdsl" / "sim" / "plant.py").read_text()
     simulate = (ROOT / "vmdsl" / "simulate.py").read_text()
     reasons = set(re.findall(r'PlantFault\(\s*"(\w+)"', plant))
     reasons |= set(re.findall(r'reason(?:, message)? = "\w+", "(\w+)"', simulate))
+    safety = (ROOT / "vmdsl" / "safety.py").read_text()  # the plant's limit faults: the one policy's reasons
+    reasons |= set(re.findall(r'\("(joint_\w+)", \w+_problem', safety))
     analyses = (ROOT / "vmdsl" / "analysis.py").read_text()  # a task analysis may end a run (no_cycles)
     reasons |= set(re.findall(r'outcome = \("\w+", "(\w+)"', analyses))
     assert {"non_finite", "bad_command", "joint_position_limit", "joint_velocity_limit"} <= reasons

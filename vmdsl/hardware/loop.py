@@ -36,8 +36,8 @@ import numpy as np
 
 from vmdsl import exitcodes
 from vmdsl.hardware.backend import Backend, BackendError, Controller
-from vmdsl.robots import RobotProfile
 from vmdsl.runlog import RunLog
+from vmdsl.safety import Guard, Limits, position_problem, velocity_problem
 from vmdsl.stopsignals import holding_signals
 
 TIMESERIES_NAME = "timeseries.parquet"
@@ -62,59 +62,6 @@ REASONS: dict[str, StopReason] = {
     for e in exitcodes.for_command("run")
     if e.kind != "error" or e.name == "internal_error"
 }
-
-
-@dataclass(frozen=True)
-class Limits:
-    """Safety limits of a run, per joint unless scalar.
-
-    q_lower / q_upper [rad]: joint range; the run stops when q comes within ``q_margin``
-    [rad] of it. dq_max [rad/s]: the run stops when |dq| exceeds ``dq_fraction * dq_max``.
-    tau_max [N*m]: commanded torques are clipped to +-tau_max. dtau_max [N*m/s]: the
-    commanded torque changes by at most ``dtau_max / rate`` per tick.
-    """
-
-    q_lower: np.ndarray
-    q_upper: np.ndarray
-    dq_max: np.ndarray
-    tau_max: np.ndarray
-    dtau_max: np.ndarray
-    q_margin: float = 0.05
-    dq_fraction: float = 0.9
-
-    @classmethod
-    def from_profile(cls, profile: RobotProfile, **overrides) -> "Limits":
-        """The profile's limits; ``overrides`` replace fields (e.g. ``q_margin=0.1``)."""
-        values = dict(
-            q_lower=profile.q_lower,
-            q_upper=profile.q_upper,
-            dq_max=profile.dq_max,
-            tau_max=profile.tau_max,
-            dtau_max=profile.dtau_max,
-        )
-        values.update(overrides)
-        return cls(**values)
-
-    def check(self, nq: int) -> str | None:
-        """A one-line problem with these limits for ``nq`` joints, or None."""
-        for name in ("q_lower", "q_upper", "dq_max", "tau_max", "dtau_max"):
-            value = np.asarray(getattr(self, name), dtype=float)
-            if value.shape != (nq,):
-                return f"limit {name} has shape {value.shape}, expected ({nq},)"
-            if np.isnan(value).any():
-                return f"limit {name} contains NaN"
-        if (np.asarray(self.tau_max) <= 0).any() or (np.asarray(self.dtau_max) <= 0).any():
-            return "tau_max and dtau_max must be positive"
-        if not np.isfinite(self.tau_max).all():
-            return "tau_max must be finite"
-        if not 0 < self.dq_fraction <= 1:
-            return f"dq_fraction must be in (0, 1], got {self.dq_fraction}"
-        if not self.q_margin >= 0:
-            return f"q_margin must be >= 0 [rad], got {self.q_margin}"
-        lower = np.asarray(self.q_lower) + self.q_margin
-        if (lower >= np.asarray(self.q_upper) - self.q_margin).any():
-            return "q_margin leaves no room inside a joint range"
-        return None
 
 
 @dataclass(frozen=True)
@@ -544,7 +491,7 @@ class _Runner:
                 f"the robot's start state is not finite: q={np.array2string(q0, precision=3)}, "
                 f"dq={np.array2string(dq0, precision=3)}",
             )
-        problem = _position_problem(q0, lim, names) or _velocity_problem(dq0, lim, names)
+        problem = position_problem(q0, lim, names) or velocity_problem(dq0, lim, names)
         if problem:
             raise _Stop("initial_state", f"at the start, {problem}")
         try:
@@ -593,31 +540,12 @@ class _Runner:
         step, write_log, energy_of = c.step, c.write_log, _energy_bound_of(c)
         new_row = log.new_row
         perf = self.clock
-        isfinite = math.isfinite
-        minimum, maximum, subtract, absolute, add = (
-            np.minimum, np.maximum, np.subtract, np.abs, np.add
-        )
         nq = b.nq
-        # q and dq are adjacent in a row, so one pass checks both: |x - centre| - half <= 0
-        # with x = [q, dq]; max() propagates NaN, so the same test catches non-finite states.
-        q_lo = np.asarray(lim.q_lower, dtype=float) + lim.q_margin
-        q_hi = np.asarray(lim.q_upper, dtype=float) - lim.q_margin
-        dq_lim = np.asarray(lim.dq_max, dtype=float) * lim.dq_fraction
-        bounded = np.isfinite(q_lo) & np.isfinite(q_hi)  # joints with an infinite limit: unchecked
-        centre = np.concatenate([np.where(bounded, (q_lo + q_hi) / 2, 0.0), np.zeros(nq)])
-        half = np.concatenate([np.where(bounded, (q_hi - q_lo) / 2, np.inf), dq_lim])
-        tau_hi = np.asarray(lim.tau_max, dtype=float).copy()
-        tau_lo = -tau_hi
-        step_hi = np.asarray(lim.dtau_max, dtype=float) / self.rate
-        step_lo = -step_hi
-        prev = np.zeros(nq)
-        tau = np.zeros(nq)
-        delta = np.empty(nq)
-        dev = np.empty(2 * nq)
+        guard = Guard(lim, 1.0 / self.rate)  # the one safety policy (vmdsl.safety), in C
+        limit, out_of_range = guard.limit, guard.out_of_range
+        applied = np.zeros(nq)  # the torque sent last, limited in place each tick
         sl = log.slices
         s_q, s_dq, s_tau, s_req = sl["q"], sl["dq"], sl["tau"], sl["loop/tau_request"]
-        assert s_q.stop == s_dq.start, "q and dq must be adjacent log groups"
-        s_state = slice(s_q.start, s_dq.stop)
         i_t, i_per, i_cmp, i_ctl, i_wall = (
             sl[name].start
             for name in ("t", "loop/period", "loop/compute", "loop/controller", "loop/wall")
@@ -662,10 +590,7 @@ class _Runner:
                 row[i_t] = t
                 row[s_q] = q
                 row[s_dq] = dq
-                subtract(row[s_state], centre, out=dev)
-                absolute(dev, out=dev)
-                subtract(dev, half, out=dev)
-                if not dev.max() <= 0.0:
+                if out_of_range(row[s_q], row[s_dq]) >= 0:  # the logged copies; NaN too
                     raise self._state_fault(q, dq, t)
 
                 c0 = perf()
@@ -683,25 +608,18 @@ class _Runner:
                     )
                 row[s_req] = req
                 treq = row[s_req]
-                if not isfinite(treq.dot(treq)) and not np.isfinite(treq).all():
+                if limit(treq, applied) >= 0:  # clipped, then rate-limited, in place
                     raise _Stop(
                         "nonfinite_torque",
                         f"controller returned a non-finite torque at t={t:.3f} s: "
                         f"{np.array2string(treq, precision=3)}",
                     )
-                minimum(treq, tau_hi, out=tau)
-                maximum(tau, tau_lo, out=tau)
-                subtract(tau, prev, out=delta)
-                minimum(delta, step_hi, out=delta)
-                maximum(delta, step_lo, out=delta)
-                add(prev, delta, out=tau)
-                write(tau)
+                write(applied)
                 done = perf()
-                prev, tau = tau, prev
 
                 compute = done - tick
                 period = 0.0 if last_tick is None else tick - last_tick
-                row[s_tau] = prev
+                row[s_tau] = applied
                 row[i_cmp] = compute
                 row[i_wall] = tick - wall0
                 if last_tick is not None:
@@ -752,18 +670,12 @@ class _Runner:
 
     def _state_fault(self, q: np.ndarray, dq: np.ndarray, t: float) -> _Stop:
         """The reason a state failed the per-tick check (slow path, only on failure)."""
-        names = self.controller.profile.joint_names
-        if not (np.isfinite(q).all() and np.isfinite(dq).all()):
-            return _Stop(
-                "nonfinite_state",
-                f"non-finite robot state at t={t:.3f} s: q={np.array2string(q, precision=3)}, "
-                f"dq={np.array2string(dq, precision=3)}",
-            )
-        problem = _position_problem(q, self.limits, names)
-        if problem:
-            return _Stop("joint_position_limit", f"at t={t:.3f} s, {problem}")
-        problem = _velocity_problem(dq, self.limits, names)
-        return _Stop("joint_velocity_limit", f"at t={t:.3f} s, {problem}")
+        guard = Guard(self.limits, 1.0 / self.rate)
+        problem = guard.state_problem(q, dq, self.controller.profile.joint_names)
+        if problem is None or problem.joint is None:  # not finite
+            return _Stop("nonfinite_state", f"non-finite robot state at t={t:.3f} s: "
+                                            f"q={np.array2string(q, precision=3)}, dq={np.array2string(dq, precision=3)}")
+        return _Stop(problem.reason, f"at t={t:.3f} s, {problem.message}")
 
     # -- faults and the end -------------------------------------------------------------
 
@@ -840,34 +752,6 @@ class _Runner:
 def _first_line(exc: BaseException) -> str:
     lines = str(exc).strip().splitlines()
     return lines[0] if lines else type(exc).__name__
-
-
-def _position_problem(q: np.ndarray, lim: Limits, names) -> str | None:
-    lower = np.asarray(lim.q_lower) + lim.q_margin
-    upper = np.asarray(lim.q_upper) - lim.q_margin
-    for j in range(len(q)):
-        if q[j] < lower[j]:
-            return (
-                f"{names[j]} is at {q[j]:.4f} rad, within {lim.q_margin:g} rad of its lower "
-                f"limit {lim.q_lower[j]:.4f} rad"
-            )
-        if q[j] > upper[j]:
-            return (
-                f"{names[j]} is at {q[j]:.4f} rad, within {lim.q_margin:g} rad of its upper "
-                f"limit {lim.q_upper[j]:.4f} rad"
-            )
-    return None
-
-
-def _velocity_problem(dq: np.ndarray, lim: Limits, names) -> str | None:
-    cap = np.asarray(lim.dq_max) * lim.dq_fraction
-    for j in range(len(dq)):
-        if abs(dq[j]) > cap[j]:
-            return (
-                f"{names[j]} moves at {dq[j]:.3f} rad/s, above {100 * lim.dq_fraction:g}% of its "
-                f"limit {lim.dq_max[j]:g} rad/s"
-            )
-    return None
 
 
 __all__ = [

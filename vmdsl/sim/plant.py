@@ -32,9 +32,8 @@ import mujoco
 import numpy as np
 
 from vmdsl._kernel import accumulate as _accumulate
-from vmdsl._kernel import limit_torque as _limit_torque
-from vmdsl._kernel import out_of_range as _out_of_range
 from vmdsl.geometry import Shape
+from vmdsl.safety import Guard, Limits
 from vmdsl.sim.mjcf import BOARD_GEOM, CONTACT_DIM, build_spec
 from vmdsl.sim.model import EDGE_GEOM, KNIFE_BODY, SENSOR_BODY, as_model
 from vmdsl.sim.reflex import Reflex
@@ -132,13 +131,9 @@ class Plant(SiteQueries):
         self.reflex = Reflex(m, d, self.profile, spec.reflex, self.knife_body, self._k_site, self._contact,
                              self._unknown_load)
 
-        p = self.profile
-        # limits as contiguous float64, for the kernel's per-tick helpers
-        self._tau_max = np.ascontiguousarray(p.tau_max, dtype=float)
-        self._step_max = np.ascontiguousarray(p.dtau_max, dtype=float) * self.dt  # [N*m] per tick
-        self._q_lower = np.ascontiguousarray(p.q_lower, dtype=float)
-        self._q_upper = np.ascontiguousarray(p.q_upper, dtype=float)
-        self._dq_max = np.ascontiguousarray(p.dq_max, dtype=float)
+        # the arm's own torque interface and limits: the one safety policy (vmdsl.safety), no margin
+        self.guard = Guard(Limits.exact(self.profile), self.dt)
+        self._limit, self._out_of_range = self.guard.limit, self.guard.out_of_range
         self._ctrl, self._qpos, self._qvel = d.ctrl, d.qpos, d.qvel
         self._xfrc_set = False
         self._vel6 = np.zeros(6)
@@ -231,7 +226,7 @@ class Plant(SiteQueries):
         if cmd.shape != (self.nq,):
             raise ValueError(f"step needs {self.nq} joint torques, got shape {cmd.shape}")
         # data.ctrl is the held command (applied_torque views it): clip, then rate-limit, in C
-        if _limit_torque(cmd, self._ctrl, self._tau_max, self._step_max) >= 0:
+        if self._limit(cmd, self._ctrl) >= 0:
             self._bad_command(cmd.tolist())
         self.advance(check=self.check_faults)
 
@@ -301,7 +296,7 @@ class Plant(SiteQueries):
         position range or velocity limit (the profile's limits, no margin)."""
         if self._fault is not None:
             raise self._fault
-        if _out_of_range(self._qpos, self._qvel, self._q_lower, self._q_upper, self._dq_max) >= 0:  # NaN too
+        if self._out_of_range(self._qpos, self._qvel) >= 0:  # NaN too
             self._fault = self._diagnose()
             raise self._fault
 
@@ -320,18 +315,10 @@ class Plant(SiteQueries):
         if not (np.isfinite(q).all() and np.isfinite(dq).all()):
             return PlantFault("non_finite", f"the simulation became unstable (non-finite "
                               f"joint state) at t = {t:.3f} s", t)
-        for i, name in enumerate(p.joint_names):
-            if q[i] < p.q_lower[i] or q[i] > p.q_upper[i]:
-                side, lim = ("below its lower", p.q_lower[i]) if q[i] < p.q_lower[i] else (
-                    "above its upper", p.q_upper[i])
-                return PlantFault("joint_position_limit", f"{name} at {q[i]:.4f} rad is {side} "
-                                  f"limit {lim:.4f} rad at t = {t:.3f} s", t, name)
-        for i, name in enumerate(p.joint_names):
-            if abs(dq[i]) > self._dq_max[i]:
-                return PlantFault("joint_velocity_limit", f"{name} moves at {dq[i]:.3f} rad/s, "
-                                  f"beyond its limit {self._dq_max[i]:.2f} rad/s at t = "
-                                  f"{t:.3f} s", t, name)
-        return PlantFault("non_finite", f"unexpected plant state at t = {t:.3f} s", t)
+        problem = self.guard.state_problem(q, dq, p.joint_names)
+        if problem is None:
+            return PlantFault("non_finite", f"unexpected plant state at t = {t:.3f} s", t)
+        return PlantFault(problem.reason, f"{problem.message} at t = {t:.3f} s", t, problem.joint)
 
     def apply_knife_wrench(self, force, torque=(0.0, 0.0, 0.0), point=None) -> None:
         """Apply an external wrench on the knife during the next step only (the hook for a
