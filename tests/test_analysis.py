@@ -124,4 +124,4 @@ def test_the_cli_reports_a_clash_with_the_parameter_and_the_fix():
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 1, r.stderr
     assert "rock_chop.vm:42:1: error[E703]: the scene 'rock_chop' provides 'x0'" in r.stderr
-    assert "--scene-set slice.x0=VALUE" in r.stderr and "Traceback" not in r.stderr
+    assert "vmdsl simulate --scene-set slice.x0=VALUE" in r.stderr and "Traceback" not in r.stderr

@@ -4,6 +4,8 @@ MuJoCo plant driven by the hardware run loop as a backend (vmdsl.sim.backend).""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import textwrap
 from contextlib import ExitStack
 from pathlib import Path
@@ -183,3 +185,28 @@ def test_the_mujoco_plant_runs_in_the_hardware_loop(tmp_path):
     assert np.abs(log["q"] - reference["q"]).max() < 1e-9
     # the last row: the loop logs the torque it sends, the simulation the one applied before
     assert np.abs(log["tau"][:-1] - reference["tau"][:-1]).max() < 1e-9
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "vmdsl", *args], capture_output=True, text=True, cwd=ROOT)
+
+
+def test_vmdsl_run_drives_the_mujoco_plant_through_the_robot_loop(tmp_path):
+    """`vmdsl run --backend mujoco`: the scene's plant in place of the arm, the scene providing
+    x0 as for `vmdsl simulate`; the run's files as for a robot run."""
+    out = tmp_path / "run"
+    r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--backend", "mujoco", "--duration", "0.3s",
+                "--no-record", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "run completed" in r.stderr
+    log = RunLog.load(out / "timeseries.parquet")
+    assert log.meta["backend"] == "mujoco" and log.meta["robot"] == "fr3"
+    assert log.meta["set"][0] == "x0=0.42 m"  # from the scene's [provides]
+    assert len(log) == 301 and log["t"][-1] == pytest.approx(0.3)
+
+
+def test_vmdsl_run_names_an_unknown_backend_before_taking_the_folder(tmp_path):
+    r = run_cli("run", str(MECHANISMS / "reach.vm"), "--backend", "mujoc", "--out", str(tmp_path / "run"))
+    assert r.returncode == 2, r.stderr
+    assert "--backend 'mujoc': no such backend" in r.stderr and "did you mean 'mujoco'?" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "run").exists()

@@ -209,15 +209,8 @@ def _simulate(args, bar) -> int:
             print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
             return EXIT_INPUT
         robot = robot or scene.profile.name
-        from .sim.provides import scene_parameters
-
-        provided, clashes = scene_parameters(scene, checked.params, args.set)  # the scene's [provides]
-        if clashes:
-            from .diagnostics import render_all
-
-            print(render_all(clashes, color=_color(sys.stderr)), file=sys.stderr)
+        if not _provide(args, scene, checked):
             return EXIT_INPUT
-        args.set = provided + list(args.set)
     args.robot = robot
     bar.stage(f"compiling {args.file}" + (f" for {robot}" if robot else ""))
     mech = compile_or_report(args)
@@ -244,10 +237,40 @@ def _simulate(args, bar) -> int:
     return result.exit_code
 
 
+def _provide(args, scene, checked) -> bool:
+    """Put the values ``scene`` provides (its ``[provides]``) before the user's ``--set``; False
+    after reporting a clash."""
+    from .sim.provides import scene_parameters
+
+    provided, clashes = scene_parameters(scene, checked.params, args.set)
+    if clashes:
+        from .diagnostics import render_all
+
+        print(render_all(clashes, color=_color(sys.stderr)), file=sys.stderr)
+        return False
+    args.set = provided + list(args.set)
+    return True
+
+
 def cmd_run(args) -> int:
-    """Drive a Franka arm (or a franky-sim server) with a compiled mechanism."""
-    if not args.robot_ip and not args.sim:
+    """Drive a Franka arm (or a franky-sim server, or the backend --backend names) with a compiled mechanism."""
+    franka = args.backend in (None, "franka")
+    if franka and not args.robot_ip and not args.sim:
         raise UsageError("give --robot-ip ADDR (a robot or a running franky-sim), or --sim to start franky-sim here")
+    scene = None
+    if not franka:  # a simulated plant: its scene provides parameters, as for vmdsl simulate
+        from .sim.scene import SceneError, load_scene
+
+        checked = _check_only(args)
+        if checked is None:
+            return EXIT_INPUT
+        try:
+            scene = load_scene(args.scene or "rock_chop", {"robot": args.robot} if args.robot else None)
+        except SceneError as exc:
+            print(f"vmdsl run: error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        if checked.robot is not None and not _provide(args, scene, checked):
+            return EXIT_INPUT
     mech = compile_or_report(args)
     if mech is None:
         return EXIT_INPUT
@@ -257,7 +280,7 @@ def cmd_run(args) -> int:
     from .hardware.session import run_on_robot
 
     q0 = None
-    if args.scene:
+    if args.scene and franka:
         if not args.sim:
             raise UsageError("--scene picks franky-sim's start pose; it needs --sim")
         from .sim.scene import SceneError, load_scene
@@ -272,7 +295,8 @@ def cmd_run(args) -> int:
     meta = {"mechanism": args.file, "params": args.params, "set": args.set, "argv": sys.argv[1:]}
     result = run_on_robot(mech, args.robot_ip, args.duration, out, sim=args.sim, realtime=args.realtime,
                           energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0,
-                          force=args.force, connect_timeout=args.connect_timeout, state_timeout=args.state_timeout)
+                          force=args.force, connect_timeout=args.connect_timeout, state_timeout=args.state_timeout,
+                          backend=args.backend, scene=scene)
     if (out / "metrics.json").is_file():  # the run's summary, as vmdsl summary prints it
         from .summary import Run, report
 
@@ -483,7 +507,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mechanism_args(p)
     p.add_argument("--robot-ip", help="address of the robot (or of a franky-sim server)")
     p.add_argument("--sim", action="store_true", help="start a franky-sim server on loopback and run on it")
-    p.add_argument("--scene", help="with --sim: start franky-sim at this scene's automatic start pose")
+    p.add_argument("--scene", help="with --sim: start franky-sim at this scene's automatic start pose; "
+                                   "with --backend mujoco: the scene whose plant is driven")
+    p.add_argument("--backend", help="what drives the robot (default: the robot profile's, franka for the FR3): "
+                                     "a name (franka, mujoco: the scene's MuJoCo plant through the same loop) "
+                                     "or a module path")
     p.add_argument("--duration", type=parse_duration, default=10.0, help="run time, e.g. 10s (default 10 s)")
     p.add_argument("--out", help="output folder (default runs/<mechanism name>-robot); must be new or empty")
     p.add_argument("--force", action="store_true", help="replace an earlier run in the output folder")

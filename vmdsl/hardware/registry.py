@@ -84,12 +84,18 @@ def find_opener(name: str, where: str = "backend") -> Opener:
     return opener
 
 
+def backend_opener(profile: RobotProfile, name: str | None = None) -> Opener:
+    """The ``open_backend`` of the backend driving ``profile``'s robot (:func:`backend_name`);
+    a :class:`UserError` naming the profile (or ``--backend``) when there is none."""
+    where = f"{profile.source or profile.name}: backend" if name is None else "--backend"
+    return find_opener(backend_name(profile, name), where)
+
+
 def open_backend(profile: RobotProfile, target: Target, stack: ExitStack, *, name: str | None = None) -> Backend:
     """The backend driving ``profile``'s robot (:func:`backend_name`), gravity-compensated by
     :class:`GravityCompensated` when the profile says the robot does not do it."""
     chosen = backend_name(profile, name)
-    where = f"{profile.source or profile.name}: backend" if name is None else "--backend"
-    backend = find_opener(chosen, where)(profile, target, stack)
+    backend = backend_opener(profile, name)(profile, target, stack)
     if not isinstance(backend, Backend):
         raise UserError(f"backend {chosen!r} returned {type(backend).__name__}, not a vmdsl.hardware.Backend",
                         "open_backend must return an object implementing vmdsl.hardware.backend.Backend")

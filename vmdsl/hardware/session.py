@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import TextIO
 
 from vmdsl.hardware.loop import RunResult, run
-from vmdsl.hardware.registry import Target, open_backend
+from vmdsl.hardware.registry import Target, backend_opener, open_backend
 
 DEFAULT_ENERGY_BOUND = 50.0  # [J] refuse to start above this stored energy
 CONTROL_RATE = 1000.0  # [Hz] of a Franka arm
@@ -46,6 +46,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
     from vmdsl.outputs import RunFolder, estimate_bytes, write_outputs
     from vmdsl.runlog import check_log_size
 
+    backend_opener(mech.profile, backend)  # an unknown backend: a UserError before the folder is taken
     width = loop_log_width(mech)
     rows = check_log_size(duration, CONTROL_RATE, width, "--duration")
     folder = RunFolder.open(out_dir, force=force, need_bytes=estimate_bytes(rows, width, record),

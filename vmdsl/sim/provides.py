@@ -35,7 +35,7 @@ def scene_parameters(scene, params: dict[str, ir.Param], user_sets: list[str]) -
             errors.append(Diagnostic(
                 "E703", f"the scene '{scene.name}' provides '{name}' ({provided}); a --set of it would leave "
                 f"the scene's own use of {key} elsewhere", param.span,
-                hint=f"set the scene's value instead: --scene-set {key}=VALUE"))
+                hint=f"set the scene's value instead (vmdsl simulate --scene-set {key}=VALUE)"))
         elif param.type.kind != ir.SCALAR or param.type.dim != dim:
             errors.append(Diagnostic(
                 "E703", f"the scene '{scene.name}' provides '{name}' as {describe(dim)} "
