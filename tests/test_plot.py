@@ -68,9 +68,11 @@ def test_the_numbers_of_each_kind_of_a_cutting_run(rock, rock_seed0):
     assert ph["wrist vertical speed dz/dt [m/s]"] == pytest.approx(log["wrist_vel"][:, 2])
     energy = plot.data(rock, "energy").columns
     assert len(energy["cycle"]) == len(cycles)
-    # what the switches inject per cycle, from the run log's running total at the cycle bounds
+    # what the switches inject per cycle, from the run log's running total: a cycle owns the
+    # switch at its first row and not the next cycle's, so read the total one row before each bound
     t, total = log["t"], log["energy/injected"]
-    bounds = [c["t_start"] for c in cycles] + [cycles[-1]["t_end"]]
+    dt = t[1] - t[0]
+    bounds = np.array([c["t_start"] for c in cycles] + [cycles[-1]["t_end"]]) - dt
     assert energy["injected by the switches [J]"] == pytest.approx(np.diff(np.interp(bounds, t, total)))
 
 
