@@ -104,3 +104,18 @@ def test_compare_of_the_1dof_model_overlays_its_motion(one_dof_run, tmp_path):
 
     log = RunLog.load(one_dof_run / "timeseries.parquet")
     assert np.asarray(z) == pytest.approx(log["x_virtual"])
+
+
+def test_a_robot_runs_energy_rows_are_the_split_not_the_followers_bookkeeping(rock_seed0, rock_stiffer):
+    from vmdsl.runlog import RunLog
+
+    rows = dict(compare([rock_seed0, rock_stiffer]).rows)
+    assert "energy injected, total [J]" not in rows and "energy dissipated, total [J]" not in rows
+    for run, column in ((0, rock_seed0), (1, rock_stiffer)):
+        log = RunLog.load(column / "timeseries.parquet")
+        for label, term in (("work of the virtual torques on the arm [J]", "port_work"),
+                            ("dissipated by the dampers acting on the robot [J]", "acting_dissipated"),
+                            ("followers' reference transition, dissipated [J]", "follower_dissipated")):
+            assert rows[label][run] == pytest.approx(log[f"energy/{term}"][-1])
+    # the followers book far more than what reaches the arm (docs/simulation.md, the energy ledger)
+    assert rows["followers' reference transition, dissipated [J]"][0] > 20 * rows["work of the virtual torques on the arm [J]"][0]

@@ -70,6 +70,20 @@ def _log_last(column):
     return read
 
 
+def _total_without_split(column):
+    """A run-log total, only for runs without the per-tick energy split (vmdsl.sim.energy):
+    with a robot, the totals are dominated by the followers' bookkeeping of the reference
+    transition, so the split's rows stand in for them."""
+    last = _log_last(column)
+
+    def read(run: Run):
+        if run.has_log and "energy/port_work" in run.log:
+            return None
+        return last(run)
+
+    return read
+
+
 METRICS = (
     Metric("simulated [s]", lambda r: r.info.get("t_end")),
     Metric("cycles", lambda r: None if cycles_of(r) is None else float(len(cycles_of(r)))),
@@ -84,8 +98,11 @@ METRICS = (
     Metric("work E_C, mean per cycle [J]", _m("work", "mean")),
     Metric("v_avg, mean per phase [m/s]", _m("v_avg_mean")),
     Metric("v_peak, mean per phase [m/s]", _m("v_peak_mean")),
-    Metric("energy injected, total [J]", _log_last("energy/injected")),
-    Metric("energy dissipated, total [J]", _log_last("energy/dissipated")),
+    Metric("energy injected, total [J]", _total_without_split("energy/injected")),
+    Metric("energy dissipated, total [J]", _total_without_split("energy/dissipated")),
+    Metric("work of the virtual torques on the arm [J]", _log_last("energy/port_work")),
+    Metric("dissipated by the dampers acting on the robot [J]", _log_last("energy/acting_dissipated")),
+    Metric("followers' reference transition, dissipated [J]", _log_last("energy/follower_dissipated")),
     Metric("energy stored at the end [J]", _log_last("energy/stored")),
 )
 """The rows, in order; a row no run has is left out."""
