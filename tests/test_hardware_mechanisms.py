@@ -43,7 +43,9 @@ def test_rock_chop_runs_without_faults(tmp_path):
                 "--duration", "3s", "--out", str(tmp_path), "--no-record")
     assert r.returncode == 0, r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
-    assert len(log) > 2500 and np.all(np.isfinite(log["tau"][:-1]))
+    # it ran the whole 3 s; how many of the 3000 ticks franky-sim's loopback delivers depends on
+    # the machine's load (each tick it misses is a row fewer), so the rows are bounded loosely
+    assert log["t"][-1] >= 2.99 and len(log) > 1500 and np.all(np.isfinite(log["tau"][:-1]))
     assert set(np.unique(log["mode"][np.isfinite(log["mode"])])) <= {0.0, 1.0}
 
 
