@@ -21,7 +21,7 @@ from vmdsl.robots import ProfileError, load_profile
 from vmdsl.sim import SceneError, available_knives, available_scenes, load_knife, load_scene
 
 BUNDLED = {
-    "profile": ["fr3", "panda"],
+    "profile": ["fr3", "panda", "ur5"],
     "scene": ["rock_chop", "rock_chop_knife2"],
     "knife": ["knife1", "knife2"],
 }
@@ -88,7 +88,7 @@ def test_every_subpackage_is_listed():
 
 
 def test_user_folders_come_first(user_folder):
-    assert datapath.available("profile") == ["arm7", "fr3", "panda"]
+    assert datapath.available("profile") == ["arm7", "fr3", "panda", "ur5"]
     assert available_scenes() == ["bench", "rock_chop", "rock_chop_knife2"]
     assert available_knives() == ["cleaver", "knife1", "knife2"]
     assert load_profile("arm7").source == (user_folder / "arm7.toml").resolve()
@@ -101,7 +101,7 @@ def test_user_folders_come_first(user_folder):
 
 
 @pytest.mark.parametrize("kind, load, name", [
-    ("profile", load_profile, "ur5"),
+    ("profile", load_profile, "ur10"),
     ("scene", load_scene, "chop_rock"),
     ("knife", load_knife, "knife9"),
 ])

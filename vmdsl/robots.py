@@ -229,11 +229,50 @@ def _load(text: str) -> RobotProfile:
     return _load_profile_file(path.resolve())
 
 
+#: Every key a profile file may hold, per table (docs/robots.md documents each); a frame table
+#: ``[frames.NAME]`` holds FRAME_KEYS.
+PROFILE_KEYS: dict[str, frozenset[str] | None] = {
+    "name": None, "description": None,
+    "urdf": frozenset({"package", "path", "mesh_root", "cmeel_share", "file", "locked_joints"}),
+    "joints": frozenset({"names", "lower", "upper", "velocity", "effort", "torque_rate"}),
+    "dynamics": frozenset({"damping", "armature", "frictionloss"}),
+    "control": frozenset({"rate", "gravity_compensated"}),
+    "frames": None,
+    "start": frozenset({"q"}),
+    "reflex": frozenset({"torque_threshold", "force_threshold"}),
+}
+FRAME_KEYS = frozenset({"link", "xyz", "rpy"})
+
+
+def _check_keys(data: dict, path: Path) -> None:
+    """A key the loader would ignore is a mistake (a typo would silently do nothing)."""
+    def unknown(key: str, allowed, where: str) -> ProfileError:
+        import difflib
+
+        near = difflib.get_close_matches(key, sorted(allowed), n=1)
+        hint = f"; did you mean '{near[0]}'?" if near else f" (allowed: {', '.join(sorted(allowed))})"
+        return ProfileError(f"{path}: unknown key '{key}' in {where}{hint}")
+
+    for key, value in data.items():
+        if key not in PROFILE_KEYS:
+            raise unknown(key, PROFILE_KEYS, "the profile")
+        allowed = PROFILE_KEYS[key]
+        if allowed is not None and isinstance(value, dict):
+            for sub in value:
+                if sub not in allowed:
+                    raise unknown(sub, allowed, f"[{key}]")
+    for name, frame in data.get("frames", {}).items():
+        for sub in frame if isinstance(frame, dict) else ():
+            if sub not in FRAME_KEYS:
+                raise unknown(sub, FRAME_KEYS, f"[frames.{name}]")
+
+
 @functools.lru_cache(maxsize=None)
 def _load_profile_file(path: Path) -> RobotProfile:
     import numpy as np
 
     data = _read_toml(path)
+    _check_keys(data, path)
     try:
         urdf_tab = data["urdf"]
         urdf_path, mesh_root, package_dirs = _locate_urdf(urdf_tab, path.parent)
