@@ -154,9 +154,19 @@ def test_a_bad_backend_entry_is_a_profile_error(tmp_path, value):
         load_profile(path)
 
 
-def test_bundled_profiles_name_bundled_backends():
-    for name in ("fr3",):
-        assert load_profile(name).backend in BACKENDS
+def test_bundled_profiles_name_bundled_backends_or_none():
+    assert load_profile("fr3").backend == load_profile("panda").backend == "franka"
+    assert load_profile("ur5").backend is None  # no UR interface yet: vmdsl run needs --backend
+
+
+def test_a_profile_without_a_backend_needs_one_named(tmp_path):
+    path = fake_profile(tmp_path, "franka", compensated=True)
+    path.write_text(path.read_text().replace('backend = "franka"', ""))
+    profile = load_profile(path)
+    with ExitStack() as stack, pytest.raises(UserError) as err:
+        open_backend(profile, Target(), stack)
+    assert "names no backend ([control] backend)" in err.value.message and "--backend" in err.value.hint
+    assert "franka" in BACKENDS and "mujoco" in BACKENDS
 
 
 def test_the_mujoco_plant_runs_in_the_hardware_loop(tmp_path):

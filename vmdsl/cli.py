@@ -254,29 +254,33 @@ def _provide(args, scene, checked) -> bool:
 
 def cmd_run(args) -> int:
     """Drive a Franka arm (or a franky-sim server, or the backend --backend names) with a compiled mechanism."""
-    franka = args.backend in (None, "franka")
-    if franka and not args.robot_ip and not args.sim:
-        raise UsageError("give --robot-ip ADDR (a robot or a running franky-sim), or --sim to start franky-sim here")
-    scene = None
-    if not franka:  # a simulated plant: its scene provides parameters, as for vmdsl simulate
-        from .sim.scene import SceneError, load_scene
-
-        checked = _check_only(args)
-        if checked is None:
-            return EXIT_INPUT
-        try:
-            scene = load_scene(args.scene or "rock_chop", {"robot": args.robot} if args.robot else None)
-        except SceneError as exc:
-            print(f"vmdsl run: error: {exc}", file=sys.stderr)
-            return EXIT_INPUT
-        if checked.robot is not None and not _provide(args, scene, checked):
-            return EXIT_INPUT
     mech = compile_or_report(args)
     if mech is None:
         return EXIT_INPUT
     if mech.profile is None:
         print("vmdsl run: error: this mechanism has no robot ('robot arm = fr3')", file=sys.stderr)
         return EXIT_INPUT
+    from .hardware.registry import backend_name
+
+    franka = backend_name(mech.profile, args.backend) == "franka"  # a UserError when none is named
+    if franka and not args.robot_ip and not args.sim:
+        raise UsageError("give --robot-ip ADDR (a robot or a running franky-sim), or --sim to start franky-sim here")
+    scene = None
+    if not franka:  # a simulated plant: its scene provides parameters, as for vmdsl simulate
+        from .sim.scene import SceneError, load_scene
+
+        try:
+            scene = load_scene(args.scene or "rock_chop", {"robot": str(mech.profile.source or mech.profile.name)})
+        except SceneError as exc:
+            print(f"vmdsl run: error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        given = list(args.set)
+        if not _provide(args, scene, mech.mech):
+            return EXIT_INPUT
+        if args.set != given:  # compiled again with the scene's values
+            mech = compile_or_report(args)
+            if mech is None:
+                return EXIT_INPUT
     from .hardware.session import run_on_robot
 
     q0 = None

@@ -108,8 +108,8 @@ class RobotProfile(_NamedFrames):
     reflex_torque: float | None = None
     reflex_force: float | None = None
     # what drives the robot in `vmdsl run`: a name of vmdsl.hardware.registry.BACKENDS or a
-    # module path defining open_backend (``[control] backend``)
-    backend: str = "franka"
+    # module path defining open_backend (``[control] backend``); None: the profile names none
+    backend: str | None = None
 
     @property
     def nq(self) -> int:
@@ -239,7 +239,7 @@ PROFILE_KEYS: dict[str, frozenset[str] | None] = {
     "urdf": frozenset({"package", "path", "mesh_root", "cmeel_share", "file", "locked_joints"}),
     "joints": frozenset({"names", "lower", "upper", "velocity", "effort", "torque_rate"}),
     "dynamics": frozenset({"damping", "armature", "frictionloss"}),
-    "control": frozenset({"rate", "gravity_compensated"}),
+    "control": frozenset({"rate", "gravity_compensated", "backend"}),
     "frames": None,
     "start": frozenset({"q"}),
     "reflex": frozenset({"torque_threshold", "force_threshold"}),
@@ -340,9 +340,11 @@ def _optional_positive(table: dict, key: str, path) -> float | None:
     return float(value)
 
 
-def _backend_name(control: dict, path) -> str:
-    """``[control] backend``: a backend name or module path (default ``franka``)."""
-    value = control.get("backend", "franka")
+def _backend_name(control: dict, path) -> str | None:
+    """``[control] backend``: a backend name or module path (None when absent)."""
+    value = control.get("backend")
+    if value is None:
+        return None
     if not isinstance(value, str) or not all(part.isidentifier() for part in value.split(".")):
         raise ProfileError(f"{path}: [control] backend = {value!r} must be a backend name (franka, mujoco) "
                            "or a Python module path such as \"mypkg.ur_rtde\"")

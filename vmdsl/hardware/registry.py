@@ -59,8 +59,14 @@ Opener = Callable[[RobotProfile, Target, ExitStack], Backend]
 
 
 def backend_name(profile: RobotProfile, override: str | None = None) -> str:
-    """The backend a run of ``profile`` uses: ``override`` if given, else the profile's."""
-    return override or profile.backend
+    """The backend a run of ``profile`` uses: ``override`` if given, else the profile's; a
+    :class:`UserError` when neither names one."""
+    name = override or profile.backend
+    if name is None:
+        raise UserError(f"{profile.source or profile.name}: the robot profile names no backend ([control] backend)",
+                        f"give --backend NAME ({', '.join(BACKENDS)}, or a module path), or add "
+                        "`backend = \"...\"` to the profile's [control] table")
+    return name
 
 
 def find_opener(name: str, where: str = "backend") -> Opener:
