@@ -19,6 +19,7 @@ import numpy as np
 
 from . import exitcodes
 from .exitcodes import UserError
+from .hardware.loop import collector_paused
 from .runlog import RunLog, check_log_size
 from .stopsignals import StopRequests
 
@@ -422,47 +423,48 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     bar = stream  # a Progress (simulate makes one)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
     clock = time.perf_counter
-    wall0 = clock()
-    k = 0
-    try:
-        for k in range(n + 1):
-            t = k * dt
-            tau = step(ctx, t, q, dq)
-            fill(table, k, t)
-            if k == n:
+    with collector_paused():  # no collector pauses in the loop, as in vmdsl.hardware.loop
+        wall0 = clock()
+        k = 0
+        try:
+            for k in range(n + 1):
+                t = k * dt
+                tau = step(ctx, t, q, dq)
+                fill(table, k, t)
+                if k == n:
+                    applied_fill(table, k, t)
+                    break
+                pstep(tau)
                 applied_fill(table, k, t)
-                break
-            pstep(tau)
-            applied_fill(table, k, t)
-            if streamer is not None:
-                streamer.push(t, table[k])
-                while sent < len(ctx.events):
-                    streamer.event(ctx.events[sent].to_dict())
-                    sent += 1
-            if k % 200 == 0:
-                bar.update(t, f"mode {ctx.mode}")
-                if stop is not None and stop.reason:
-                    raise _Interrupted(stop.reason)
-    except _Interrupted as why:
-        status, reason, message = "interrupted", "interrupted", f"interrupted by {why} at t = {k * dt:.3f} s"
-    except PlantFault as fault:
-        status, reason = "fault", fault.reason
-        message = f"stopped at t = {fault.time:.3f} s: {fault}"
-        if fault.reason == "reflex":  # the row of the tick that tripped it
-            fill(table, k + 1, (k + 1) * dt)
-            k += 1
-    except Exception as exc:  # a parameter making the controller fail: keep the log, say why
-        from .runtime import ParameterError
+                if streamer is not None:
+                    streamer.push(t, table[k])
+                    while sent < len(ctx.events):
+                        streamer.event(ctx.events[sent].to_dict())
+                        sent += 1
+                if k % 200 == 0:
+                    bar.update(t, f"mode {ctx.mode}")
+                    if stop is not None and stop.reason:
+                        raise _Interrupted(stop.reason)
+        except _Interrupted as why:
+            status, reason, message = "interrupted", "interrupted", f"interrupted by {why} at t = {k * dt:.3f} s"
+        except PlantFault as fault:
+            status, reason = "fault", fault.reason
+            message = f"stopped at t = {fault.time:.3f} s: {fault}"
+            if fault.reason == "reflex":  # the row of the tick that tripped it
+                fill(table, k + 1, (k + 1) * dt)
+                k += 1
+        except Exception as exc:  # a parameter making the controller fail: keep the log, say why
+            from .runtime import ParameterError
 
-        if not isinstance(exc, (ParameterError, FloatingPointError, ValueError)):
-            raise
-        reason = getattr(exc, "reason", "controller_error")  # UnstableError: "unstable"
-        status, message = "fault", f"stopped at t = {k * dt:.3f} s: {exc}"
-    finally:
-        log.n = k + 1  # rows 0..k are filled, also when the plant stopped at tick k
-        bar.stage("kinematics of the logged states")
-        if streamer is not None:
-            streamer.close()
+            if not isinstance(exc, (ParameterError, FloatingPointError, ValueError)):
+                raise
+            reason = getattr(exc, "reason", "controller_error")  # UnstableError: "unstable"
+            status, message = "fault", f"stopped at t = {k * dt:.3f} s: {exc}"
+        finally:
+            log.n = k + 1  # rows 0..k are filled, also when the plant stopped at tick k
+            bar.stage("kinematics of the logged states")
+            if streamer is not None:
+                streamer.close()
     wall = clock() - wall0
     a = clock()
     wrist_and_knife(plant, log, scene)
@@ -563,32 +565,33 @@ def _simulate_virtual(mech, duration, stream, stop=None) -> SimResult:
     s_t, s_x, s_v = sl["t"].start, sl["x_virtual"], sl["v_virtual"]
     bar = stream  # a Progress (simulate makes one)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
-    wall0 = time.perf_counter()
-    k = 0
-    for k in range(n + 1):
-        t = k * dt
-        row = log.new_row()
-        row[s_t] = t
-        row[s_x] = ctx.x_virtual
-        row[s_v] = ctx.v_virtual
-        if k < n:
-            try:
-                mech.step(ctx, t, None, None)
-            except FloatingPointError as exc:  # vmdsl.runtime.UnstableError: the integration cannot go on
-                status, reason, message = "fault", getattr(exc, "reason", "non_finite"), str(exc)
-                mech.write_log(ctx, row, sl)
+    with collector_paused():  # no collector pauses in the loop, as in vmdsl.hardware.loop
+        wall0 = time.perf_counter()
+        k = 0
+        for k in range(n + 1):
+            t = k * dt
+            row = log.new_row()
+            row[s_t] = t
+            row[s_x] = ctx.x_virtual
+            row[s_v] = ctx.v_virtual
+            if k < n:
+                try:
+                    mech.step(ctx, t, None, None)
+                except FloatingPointError as exc:  # vmdsl.runtime.UnstableError: the integration cannot go on
+                    status, reason, message = "fault", getattr(exc, "reason", "non_finite"), str(exc)
+                    mech.write_log(ctx, row, sl)
+                    break
+            else:
+                mech.kernel.evaluate(ctx.buf, mech._no_dq)
+            mech.write_log(ctx, row, sl)
+            if not np.all(np.isfinite(ctx.x_virtual)):
+                status, reason, message = "fault", "non_finite", f"the virtual state is not finite at t = {t:.3f} s"
                 break
-        else:
-            mech.kernel.evaluate(ctx.buf, mech._no_dq)
-        mech.write_log(ctx, row, sl)
-        if not np.all(np.isfinite(ctx.x_virtual)):
-            status, reason, message = "fault", "non_finite", f"the virtual state is not finite at t = {t:.3f} s"
-            break
-        if k % 500 == 0:
-            bar.update(t, f"mode {ctx.mode}")
-            if stop is not None and stop.reason and k < n:
-                status, reason, message = "interrupted", "interrupted", f"interrupted by {stop.reason} at t = {t:.3f} s"
-                break
+            if k % 500 == 0:
+                bar.update(t, f"mode {ctx.mode}")
+                if stop is not None and stop.reason and k < n:
+                    status, reason, message = "interrupted", "interrupted", f"interrupted by {stop.reason} at t = {t:.3f} s"
+                    break
     bar.stage("collecting the log")
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":

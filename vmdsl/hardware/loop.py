@@ -28,6 +28,7 @@ import signal
 import threading
 import time
 import traceback
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, TextIO
@@ -224,6 +225,20 @@ class RunResult:
         d["log_path"] = None if self.log_path is None else str(self.log_path)
         d["stats"] = None if self.stats is None else asdict(self.stats)
         return d
+
+
+@contextmanager
+def collector_paused():
+    """No garbage-collector pauses inside a control loop (which makes no reference cycles):
+    collect once, then off until the loop ends (both run loops)."""
+    enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 class _Stop(Exception):
@@ -564,10 +579,7 @@ class _Runner:
         shape = (nq,)
         ctx = self.ctx
 
-        gc_enabled = gc.isenabled()
-        gc.collect()
-        gc.disable()  # no collector pauses inside the loop; the loop makes no reference cycles
-        try:
+        with collector_paused():
             if flag[0]:
                 raise _Stop("interrupted", f"interrupted by {flag[0]} before the start")
             b.start_torque_control()
@@ -664,9 +676,6 @@ class _Runner:
                         )
                 if t >= duration:
                     return
-        finally:
-            if gc_enabled:
-                gc.enable()
 
     def _state_fault(self, q: np.ndarray, dq: np.ndarray, t: float) -> _Stop:
         """The reason a state failed the per-tick check (slow path, only on failure)."""
