@@ -1,5 +1,6 @@
 """Real-time factor of a 20 s rock chop on the default FR3 scene: controller plus physics, the
-time series kept in memory; the share of the loop spent in physics, the controller and
+time series kept in memory; the same run driven by the robot run loop (`vmdsl run --backend
+mujoco`); the share of the loop spent in physics, the controller and
 logging; the cost of the blade-board contact columns (row gather, MuJoCo contact sensor) with and
 without them; and the cost of writing the rerun recording relative to the simulation.
 
@@ -66,6 +67,25 @@ def replay_logging(mech, scene, log, contact: bool = True) -> float:
     return time.perf_counter() - a
 
 
+def robot_loop_wall(mech, scene, duration: float) -> float:
+    """Wall time [s] of the robot run loop driving the MuJoCo plant (its loop alone: from the
+    first tick's start to the last one's end, ``loop/wall`` of the log)."""
+    from vmdsl.hardware.loop import run
+    from vmdsl.runlog import RunLog
+    from vmdsl.sim.backend import MujocoBackend
+    from vmdsl.sim.model import model_spec
+    from vmdsl.sim.plant import Plant
+    from vmdsl.sim.startpose import start_pose
+
+    spec = model_spec(scene)
+    with tempfile.TemporaryDirectory() as tmp:
+        backend = MujocoBackend(Plant(spec, seed=0), start_pose(spec))
+        result = run(mech, backend, duration, tmp, energy_bound=1e9, max_deadline_misses=backend.max_deadline_misses)
+        log = RunLog.load(Path(tmp) / "timeseries.parquet")
+    assert result.status == "completed", result.summary()
+    return float(log["loop/wall"][-1] + log["loop/compute"][-1])
+
+
 def replay_mj_step(scene, log, contact: bool = True) -> float:
     """Wall time [s] of MuJoCo's own step over the logged commands, with or without the
     blade-board contact sensor in the model (its evaluation every physics step)."""
@@ -113,6 +133,13 @@ def main() -> None:
           f"{runs[0].metrics.n_cycles if runs[0].metrics else 0} cycles, status {runs[0].status}")
     print(f"real-time factor (controller + physics, time series in memory): {rtf:.1f}x "
           f"(median of {args.repeat}, loop wall {wall:.2f} s = {wall / ticks * 1e6:.1f} us/tick)")
+
+    # the same run driven by the robot run loop (vmdsl run --backend mujoco), interleaved with simulate
+    pairs = [(simulate(mech, scene, args.duration, seed=0).wall, robot_loop_wall(mech, scene, args.duration))
+             for _ in range(args.repeat)]
+    sim_wall, loop_wall = (statistics.median(p[i] for p in pairs) for i in (0, 1))
+    print(f"the robot loop (vmdsl.hardware.loop, MuJoCo backend): {loop_wall / ticks * 1e6:.1f} us/tick against "
+          f"{sim_wall / ticks * 1e6:.1f} in simulate's loop (ratio {loop_wall / sim_wall:.3f}, medians of {args.repeat})")
 
     # the shares: replay the first run's inputs through each part alone
     split = {name: statistics.median(f(mech, scene, runs[0].log) for _ in range(args.repeat)) / ticks * 1e6

@@ -186,7 +186,7 @@ def test_the_mujoco_plant_runs_in_the_hardware_loop(tmp_path):
     reference = simulate(mech, scene, 1.5, seed=0).log
     spec = model_spec(scene)
     backend = MujocoBackend(Plant(spec, seed=0), start_pose(spec))
-    result = run(mech, backend, 1.5, tmp_path, energy_bound=50.0)
+    result = run(mech, backend, 1.5, tmp_path, energy_bound=50.0, max_deadline_misses=backend.max_deadline_misses)
     assert result.status == "completed", result.summary()
     log = RunLog.load(tmp_path / "timeseries.parquet")
     n = len(reference)
