@@ -682,8 +682,8 @@ class _Runner:
         guard = Guard(self.limits, 1.0 / self.rate)
         problem = guard.state_problem(q, dq, self.controller.profile.joint_names)
         if problem is None or problem.joint is None:  # not finite
-            return _Stop("nonfinite_state", f"non-finite robot state at t={t:.3f} s: "
-                                            f"q={np.array2string(q, precision=3)}, dq={np.array2string(dq, precision=3)}")
+            state = f"q={np.array2string(q, precision=3)}, dq={np.array2string(dq, precision=3)}"
+            return _Stop("nonfinite_state", f"non-finite robot state at t={t:.3f} s: {state}")
         return _Stop(problem.reason, f"at t={t:.3f} s, {problem.message}")
 
     # -- faults and the end -------------------------------------------------------------

@@ -40,8 +40,8 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
     :class:`vmdsl.outputs.OutputError`; a file that cannot be written makes the result's exit
     code ``output_error``. ``connect_timeout`` / ``state_timeout`` [s]: None keeps the
     backend's defaults (:class:`~vmdsl.hardware.franka.FrankaConfig`'s). The state timeout,
-    franky's watchdog and the deadline-miss limit follow the target (:func:`~vmdsl.hardware.franka.target_defaults`: a
-    loopback address is a simulator)."""
+    franky's watchdog and the deadline-miss limit follow the target
+    (:func:`~vmdsl.hardware.franka.target_defaults`: a loopback address is a simulator)."""
     from vmdsl.analysis import Options, run_analyses
     from vmdsl.outputs import RunFolder, estimate_bytes, write_outputs
     from vmdsl.runlog import check_log_size
