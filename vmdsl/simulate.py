@@ -423,7 +423,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     bar = stream  # a Progress (simulate makes one)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
     clock = time.perf_counter
-    with collector_paused():  # no collector pauses in the loop, as in vmdsl.hardware.loop
+    with collector_paused(collect=False):  # no collector pauses in the loop, as in vmdsl.hardware.loop
         wall0 = clock()
         k = 0
         try:
@@ -565,7 +565,7 @@ def _simulate_virtual(mech, duration, stream, stop=None) -> SimResult:
     s_t, s_x, s_v = sl["t"].start, sl["x_virtual"], sl["v_virtual"]
     bar = stream  # a Progress (simulate makes one)
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
-    with collector_paused():  # no collector pauses in the loop, as in vmdsl.hardware.loop
+    with collector_paused(collect=False):  # no collector pauses in the loop, as in vmdsl.hardware.loop
         wall0 = time.perf_counter()
         k = 0
         for k in range(n + 1):

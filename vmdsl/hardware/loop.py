@@ -228,11 +228,14 @@ class RunResult:
 
 
 @contextmanager
-def collector_paused():
-    """No garbage-collector pauses inside a control loop (which makes no reference cycles):
-    collect once, then off until the loop ends (both run loops)."""
+def collector_paused(collect: bool = True):
+    """No garbage-collector pauses inside a control loop (which makes no reference cycles): the
+    collector off until the loop ends (both run loops), after one full collection with
+    ``collect`` (~20 ms with pinocchio and MuJoCo loaded: worth it before a robot's first tick,
+    not before a short simulation)."""
     enabled = gc.isenabled()
-    gc.collect()
+    if collect:
+        gc.collect()
     gc.disable()
     try:
         yield
