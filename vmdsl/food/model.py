@@ -1,0 +1,202 @@
+"""The cutting model's state and its per-physics-step call (docs/food.md).
+
+:class:`FoodState` holds one food item's crack-front height map and steps it with the knife's
+edge: ``step(points, velocities, blade_normal, dt, ref)`` for any sampled edge, or
+``step_rigid(rot, pos, ang_vel, lin_vel, dt)`` for a rigid knife whose edge was given in its
+body frame (the fast path: one C call). Both return the wrench the food applies to the knife,
+``[fx, fy, fz, tx, ty, tz]`` (force [N], world axes; torque [N*m] about ``ref``, or about the
+body origin ``pos``), which the plant applies for the next physics step (``mj_applyFT``
+into ``qfrc_applied``, or ``xfrc_applied``), so the wrist sensor feels it.
+
+Energy is booked exactly: the work the wrench does against the edge's velocities equals
+``fracture`` (toughness x new crack area) + ``friction`` + ``stored`` (indentation energy of
+columns whose crack has not started yet) to rounding; see :attr:`FoodState.energy`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vmdsl.food.geometry import NI, Grid, column_extent, intervals, make_grid
+from vmdsl.food.items import FoodError, FoodItem
+from vmdsl.food.reference import ReferenceCutter
+
+try:
+    from vmdsl._food import Cutter as _CCutter
+except ImportError as exc:  # pragma: no cover - the package builds it (setup.py)
+    _CCutter = None
+    _IMPORT_ERROR = exc
+
+OUT_FRACTURE, OUT_FRICTION, OUT_STORE = 6, 7, 8
+
+
+@dataclass(frozen=True)
+class EnergyBalance:
+    """Energy the food has taken from the knife since the start [J], by where it went."""
+
+    fracture: float  # toughness x crack area (initiation included)
+    friction: float  # flank friction work
+    stored: float  # indentation energy held by columns whose crack has not started
+
+    @property
+    def total(self) -> float:
+        return self.fracture + self.friction + self.stored
+
+
+@dataclass(frozen=True)
+class SeparationEvent:
+    """A cut plane severed across the food at ``time`` [s]: the plane's mean ``x`` [m], its index
+    among the cut planes (ordered by x when it separated)."""
+
+    time: float
+    x: float
+    plane: int
+
+
+class FoodState:
+    """One food item on the board and its cracks.
+
+    item: the food (:class:`~vmdsl.food.items.FoodItem`); center: its (x, y) on the board [m];
+    board_z: the board's top [m]; dx, dy: grid cells [m] (x: slicing direction, y: along the
+    blade); capture: an edge within this x distance [m] of an existing crack extends it
+    instead of starting a new one (the blade wanders a little in its plane);
+    edge_local: (n, 3) edge points in the knife body's frame [m], heel to tip, for
+    :meth:`step_rigid`; kernel: ``"c"`` (default) or ``"python"`` (the reference).
+    """
+
+    def __init__(self, item: FoodItem, center: tuple[float, float], board_z: float, *,
+                 dx: float = 2e-4, dy: float = 5e-4, capture: float = 4e-4,
+                 edge_local: np.ndarray | None = None, kernel: str = "c") -> None:
+        if not (isinstance(capture, (int, float)) and math.isfinite(capture) and 0.0 <= capture <= 0.005):
+            raise FoodError(f"capture = {capture!r} m is out of range: must be in [0, 0.005] m "
+                            f"(the blade's wander within one cut, below the thinnest slice)")
+        if kernel not in ("c", "python"):
+            raise FoodError(f"kernel = {kernel!r}: must be 'c' or 'python'")
+        self.item = item
+        self.board_z = float(board_z)
+        self.grid: Grid = make_grid(item, center, dx, dy)
+        g = self.grid
+        self.capture_cells = int(round(capture / g.dx))
+        lo, hi, R = intervals(item, g, self.board_z)
+        self.lo, self.hi, self.R = lo.reshape(-1), hi.reshape(-1), R.reshape(-1)
+        ztop, zbot = column_extent(lo, hi, self.board_z)
+        self.ztop, self.zbot = ztop.reshape(-1).copy(), zbot.reshape(-1).copy()
+        cells = g.nx * g.ny
+        self.zc = self.ztop.copy()
+        self.S = np.zeros(cells)
+        self.xcut = np.full(cells, np.nan)
+        self.tsev = np.full(cells, np.nan)
+        self.out = np.zeros(9)
+        self.wrench = self.out[:6]
+        self.time = 0.0
+        self.events: list[SeparationEvent] = []
+        params = (item.friction, item.flank_pressure, item.v0, item.initiation_length,
+                  item.initiation_depth, item.film)
+        args = ((g.nx, g.ny, self.capture_cells), (g.x0, g.y0, g.dx, g.dy), params, self.lo, self.hi,
+                self.R, self.ztop, self.zbot, self.zc, self.S, self.xcut, self.tsev, self.out)
+        if kernel == "c":
+            if _CCutter is None:  # pragma: no cover
+                raise ImportError(f"vmdsl._food is not built ({_IMPORT_ERROR}); pip install -e .")
+            self._cutter = _CCutter(*args)
+        else:
+            self._cutter = ReferenceCutter(*args)
+        self.kernel = kernel
+        self.edge_local = None
+        if edge_local is not None:
+            e = np.ascontiguousarray(edge_local, dtype=float)
+            if e.ndim != 2 or e.shape[1] != 3 or len(e) < 2:
+                raise FoodError(f"edge_local must be (n, 3) with n >= 2 points, got shape {e.shape}")
+            self.edge_local = e
+            self.points = np.zeros_like(e)
+            self.velocities = np.zeros_like(e)
+
+    # --- the per-step calls ------------------------------------------------------------------
+    def step(self, points: np.ndarray, velocities: np.ndarray, blade_normal, dt: float, ref) -> np.ndarray:
+        """Advance one physics step of ``dt`` [s] with the edge at ``points`` (n, 3) [m] moving
+        at ``velocities`` (n, 3) [m/s], heel to tip, world axes; ``blade_normal``: unit normal
+        of the blade plane; ``ref``: the point [m] the torque is taken about. Returns the
+        wrench on the knife ``[f (N), torque about ref (N*m)]``, a view overwritten by the
+        next step."""
+        self._check_dt(dt)
+        self.time += dt
+        new = self._cutter.step(np.ascontiguousarray(points, dtype=float),
+                                np.ascontiguousarray(velocities, dtype=float),
+                                np.ascontiguousarray(blade_normal, dtype=float),
+                                np.ascontiguousarray(ref, dtype=float), dt, self.time)
+        if new:
+            self._record_separations()
+        return self.wrench
+
+    def step_rigid(self, rot: np.ndarray, pos: np.ndarray, ang_vel: np.ndarray, lin_vel: np.ndarray,
+                   dt: float) -> np.ndarray:
+        """:meth:`step` for a rigid knife: ``rot`` (3, 3) body to world (row-major, as MuJoCo's
+        ``xmat``), ``pos`` the body origin [m], ``ang_vel`` [rad/s] and ``lin_vel`` [m/s] of
+        the body origin, world axes. The blade normal is the body's x axis; the torque is about
+        ``pos``. :attr:`points` and :attr:`velocities` hold the edge after the call."""
+        if self.edge_local is None:
+            raise FoodError("step_rigid needs the knife edge: FoodState(..., edge_local=...)")
+        self._check_dt(dt)
+        self.time += dt
+        new = self._cutter.step_rigid(self.edge_local, rot.reshape(-1) if rot.ndim == 2 else rot, pos,
+                                      ang_vel, lin_vel, self.points, self.velocities, dt, self.time)
+        if new:
+            self._record_separations()
+        return self.wrench
+
+    @staticmethod
+    def _check_dt(dt: float) -> None:
+        if not (isinstance(dt, float) and 0.0 < dt <= 0.01):
+            raise FoodError(f"dt = {dt!r} s is out of range: must be a float in (0, 0.01] s (one physics step)")
+
+    # --- bookkeeping -------------------------------------------------------------------------
+    @property
+    def energy(self) -> EnergyBalance:
+        """Where the energy taken so far went [J] (the model's own books)."""
+        return EnergyBalance(float(self.out[OUT_FRACTURE]), float(self.out[OUT_FRICTION]), float(self.S.sum()))
+
+    def crack_energy_from_map(self) -> float:
+        """Toughness x crack area [J] computed from the height map alone: for every cell, the
+        material between its top and its crack front, times its toughness and the cell width."""
+        zc = np.repeat(self.zc, NI)
+        ztop = np.repeat(self.ztop, NI)
+        top = np.minimum(self.hi, ztop)
+        bot = np.maximum(self.lo, zc)
+        return float((self.R * np.clip(top - bot, 0.0, None)).sum() * self.grid.dy)
+
+    def crack_area(self) -> float:
+        """Area of the cracks [m^2] from the height map."""
+        zc, ztop = np.repeat(self.zc, NI), np.repeat(self.ztop, NI)
+        length = np.clip(np.minimum(self.hi, ztop) - np.maximum(self.lo, zc), 0.0, None)
+        return float(length.sum() * self.grid.dy)
+
+    def field(self, name: str) -> np.ndarray:
+        """A per-cell array as (nx, ny): ``zc``, ``ztop``, ``zbot``, ``xcut``, ``tsev``, ``S``."""
+        return getattr(self, name).reshape(self.grid.nx, self.grid.ny)
+
+    def _record_separations(self) -> None:
+        from vmdsl.food.metrics import cut_planes
+
+        for plane in cut_planes(self):
+            if plane.separated and not any(abs(e.x - plane.x) <= self.grid.dx * (self.capture_cells + 1)
+                                           for e in self.events):
+                self.events.append(SeparationEvent(plane.time, plane.x, len(self.events)))
+
+    def report(self) -> dict:
+        """Planes, slices, events and the paper's accuracy metrics as plain data (for
+        metrics.json); see :func:`vmdsl.food.metrics.food_report`."""
+        from vmdsl.food.metrics import food_report
+
+        return food_report(self)
+
+
+class KnifeEdge:
+    """A knife's edge sampled for the cutting model: ``n`` points heel to tip in the knife
+    body's frame (the spine frame S of :mod:`vmdsl.sim.knife`) [m]."""
+
+    def __init__(self, knife, n: int = 80) -> None:
+        if not (isinstance(n, int) and 2 <= n <= 1000):
+            raise FoodError(f"edge points n = {n!r} is out of range: must be an integer in [2, 1000]")
+        self.local = np.ascontiguousarray(knife.edge_points(n), dtype=float)
