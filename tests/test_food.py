@@ -29,9 +29,9 @@ def rock(state: FoodState, script, steps: int | None = None) -> float:
     the returned wrench and the knife's twist (power = f . v_origin + tau . omega)."""
     taken = 0.0
     for k in range(steps if steps is not None else int(round(script.duration / DT))):
-        rot, pos, omega, vel = script.state(k * DT)
-        w = state.step_rigid(rot, pos, omega, vel, DT)
-        taken -= (w[:3] @ vel + w[3:] @ omega) * DT
+        rot, pos, twist = script.state(k * DT)
+        w = state.step_rigid(rot, pos, twist, DT)
+        taken -= (w[:3] @ twist[3:] + w[3:] @ twist[:3]) * DT
     return taken
 
 
@@ -97,8 +97,7 @@ def test_a_film_left_is_a_failure(knife):
     for k, (x, h_end) in enumerate([(0.48, -0.0001), (0.484, 0.001), (0.488, -0.0001)]):
         script = rocking_for(knife, [x], BOARD, CENTER[1], h_end=h_end, **full)
         for i in range(int(round(script.duration / DT))):
-            rot, pos, omega, vel = script.state(i * DT)
-            state.step_rigid(rot, pos, omega, vel, DT)
+            state.step_rigid(*script.state(i * DT), DT)
     planes = cut_planes(state)
     assert [p.separated for p in planes] == [True, False, True]
     assert 0.0008 < planes[1].film < 0.002  # the edge's arc stays above 1 mm over the food
@@ -171,8 +170,8 @@ def test_c_kernel_matches_the_python_reference(knife, name, start):
     script = rocking_for(knife, [0.5], BOARD, CENTER[1], h_start=item.height + 0.002, cut_time=0.5, wobble=2e-4)
     peak = 0.0
     for k in range(120):
-        rot, pos, omega, vel = script.state(start + k * 2 * DT)
-        w_c, w_py = (s.step_rigid(rot, pos, omega, vel, DT).copy() for s in states)
+        rot, pos, twist = script.state(start + k * 2 * DT)
+        w_c, w_py = (s.step_rigid(rot, pos, twist, DT).copy() for s in states)
         np.testing.assert_allclose(w_c, w_py, rtol=1e-12, atol=1e-12)
         peak = max(peak, float(np.abs(w_c[:3]).max()))
     c, py = states
@@ -284,7 +283,7 @@ def test_every_vegetable_value_has_a_source_or_says_estimate():
     (lambda: FoodState(vegetable("carrot"), CENTER, BOARD, capture=0.01), ["capture = 0.01 m is out of range"]),
     (lambda: FoodState(vegetable("carrot"), CENTER, BOARD).step(np.zeros((2, 3)), np.zeros((2, 3)), [1, 0, 0], 0.0, [0, 0, 0]),
      ["dt = 0.0 s is out of range", "(0, 0.01]"]),
-    (lambda: FoodState(vegetable("carrot"), CENTER, BOARD).step_rigid(np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), DT),
+    (lambda: FoodState(vegetable("carrot"), CENTER, BOARD).step_rigid(np.eye(3), np.zeros(3), np.zeros(6), DT),
      ["step_rigid needs the knife edge"]),
     (lambda: food_from_table({"kind": "carrot", "sise": [0.1, 0.02, 0.02]}, BOARD, "s.toml"),
      ["s.toml: unknown key food.sise", "did you mean 'size'"]),
@@ -305,3 +304,22 @@ def test_scene_food_table():
     assert (placed.item.length, placed.item.width, placed.item.height) == (0.1, 0.03, 0.01)
     assert placed.center == (0.465, 0.21) and placed.state().grid.ny == 60
     assert food_from_table({"center": [0.4, 0.2], "size": [0.1, 0.03, 0.01]}, BOARD) is None
+
+
+# --- docs -----------------------------------------------------------------------------------------
+
+
+def test_docs_food_md_is_current():
+    """docs/food.md quotes the vegetables' parameter table and sources as the code has them, and
+    its python example runs."""
+    from pathlib import Path
+
+    from vmdsl.food.items import parameter_table, source_table
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "food.md").read_text(encoding="utf-8")
+    assert parameter_table() in text
+    assert source_table() in text
+    examples = [block.split("```", 1)[0] for block in text.split("```python\n")[1:]]
+    assert examples
+    for code in examples:
+        exec(compile(code, "docs/food.md", "exec"), {})

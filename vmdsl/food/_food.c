@@ -5,7 +5,7 @@
  * Cutter(...) keeps pointers to the food's grid arrays (owned by vmdsl.food.model.FoodState,
  * kept alive here) and updates them in place on every step:
  *   step(points, velocities, normal, ref, dt, t) -> new severed columns
- *   step_rigid(edge_local, rot, pos, ang_vel, lin_vel, dt, t) -> new severed columns
+ *   set_edge(edge_local, points, velocities); step_rigid(rot, pos, twist, dt, t) -> new severed
  * The wrench on the knife (force [N], torque about ref [N*m]) and the energy accumulators are
  * written to the `out` buffer given at construction.
  *
@@ -29,8 +29,9 @@ typedef struct {
     double x0, y0, dx, dy;
     double par[P_SIZE];
     double *lo, *hi, *R, *ztop, *zbot, *zc, *S, *xcut, *tsev, *out;
-    Py_buffer views[10];
-    int nviews;
+    Py_buffer views[10], edge_views[3];
+    int nviews, nedge_views;
+    Py_ssize_t nedge;
     int new_severed;
 } Cutter;
 
@@ -234,6 +235,7 @@ static int get_doubles(Cutter *self, PyObject *obj, Py_ssize_t want, double **pt
 
 static void Cutter_dealloc(Cutter *self) {
     for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
+    for (int i = 0; i < self->nedge_views; i++) PyBuffer_Release(&self->edge_views[i]);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -292,59 +294,65 @@ static PyObject *Cutter_step(Cutter *self, PyObject *args) {
     return res;
 }
 
-/* step_rigid(edge_local (n, 3), rot (9,) row-major body->world, pos (3,), ang_vel (3,),
-              lin_vel (3,) of the body origin, world axes, points (n, 3) and velocities (n, 3)
-              scratch, dt, t) -> int; the blade normal is the body's x axis, ref its origin */
-static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
-    PyObject *eo, *Ro, *po, *wo, *vo, *Po, *Vo;
-    double dt, t;
-    if (!PyArg_ParseTuple(args, "OOOOOOOdd", &eo, &Ro, &po, &wo, &vo, &Po, &Vo, &dt, &t)) return NULL;
-    double R[9], pos[3], w[3], v[3];
-    if (read_vec(Ro, R, 9, "rot") < 0 || read_vec(po, pos, 3, "pos") < 0 ||
-        read_vec(wo, w, 3, "ang_vel") < 0 || read_vec(vo, v, 3, "lin_vel") < 0)
-        return NULL;
-    Py_buffer ev, Pv, Vv;
-    if (PyObject_GetBuffer(eo, &ev, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    if (PyObject_GetBuffer(Po, &Pv, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&ev);
-        return NULL;
+/* set_edge(edge_local (n, 3), points (n, 3), velocities (n, 3)): the edge in the knife body's
+   frame and the scratch arrays step_rigid writes the world edge into (kept alive here) */
+static PyObject *Cutter_set_edge(Cutter *self, PyObject *args) {
+    PyObject *eo, *Po, *Vo;
+    if (!PyArg_ParseTuple(args, "OOO", &eo, &Po, &Vo)) return NULL;
+    if (self->nedge_views) {
+        for (int i = 0; i < 3; i++) PyBuffer_Release(&self->edge_views[i]);
+        self->nedge_views = 0;
+        self->nedge = 0;
     }
-    if (PyObject_GetBuffer(Vo, &Vv, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&ev);
-        PyBuffer_Release(&Pv);
-        return NULL;
-    }
-    PyObject *res = NULL;
-    if (ev.itemsize != 8 || strcmp(ev.format, "d") != 0 || ev.len % 24 != 0 || Pv.len != ev.len ||
-        Vv.len != ev.len || strcmp(Pv.format, "d") != 0 || strcmp(Vv.format, "d") != 0) {
-        PyErr_SetString(PyExc_ValueError, "edge_local, points and velocities must be (n, 3) float64");
-    } else {
-        const Py_ssize_t n = ev.len / 24;
-        const double *e = (const double *)ev.buf;
-        double *P = (double *)Pv.buf, *V = (double *)Vv.buf;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            const double *ei = e + 3 * i;
-            double r[3];
-            for (int a = 0; a < 3; a++) r[a] = R[3 * a] * ei[0] + R[3 * a + 1] * ei[1] + R[3 * a + 2] * ei[2];
-            for (int a = 0; a < 3; a++) P[3 * i + a] = pos[a] + r[a];
-            V[3 * i + 0] = v[0] + (w[1] * r[2] - w[2] * r[1]);
-            V[3 * i + 1] = v[1] + (w[2] * r[0] - w[0] * r[2]);
-            V[3 * i + 2] = v[2] + (w[0] * r[1] - w[1] * r[0]);
+    PyObject *objs[3] = {eo, Po, Vo};
+    for (int i = 0; i < 3; i++) {
+        Py_buffer *v = &self->edge_views[i];
+        if (PyObject_GetBuffer(objs[i], v, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0) return NULL;
+        self->nedge_views++;
+        if (v->itemsize != 8 || strcmp(v->format, "d") != 0 || v->len % 24 != 0 || v->len < 48 ||
+            v->len != self->edge_views[0].len) {
+            PyErr_SetString(PyExc_ValueError, "edge_local, points and velocities must be (n, 3) float64, n >= 2");
+            return NULL;
         }
-        const double b[3] = {R[0], R[3], R[6]};
-        edge(self, P, V, n, b, pos, dt, t);
-        res = PyLong_FromLong(self->new_severed);
     }
-    PyBuffer_Release(&ev);
-    PyBuffer_Release(&Pv);
-    PyBuffer_Release(&Vv);
-    return res;
+    self->nedge = self->edge_views[0].len / 24;
+    Py_RETURN_NONE;
+}
+
+/* step_rigid(rot (9,) row-major body->world, pos (3,), twist (6,) = angular [rad/s] then
+   linear [m/s] velocity of the body origin, world axes (MuJoCo's mj_objectVelocity layout),
+   dt, t) -> int; the blade normal is the body's x axis, the torque is about pos */
+static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
+    PyObject *Ro, *po, *to;
+    double dt, t;
+    if (!PyArg_ParseTuple(args, "OOOdd", &Ro, &po, &to, &dt, &t)) return NULL;
+    if (!self->nedge) { PyErr_SetString(PyExc_RuntimeError, "step_rigid before set_edge"); return NULL; }
+    double R[9], pos[3], tw[6];
+    if (read_vec(Ro, R, 9, "rot") < 0 || read_vec(po, pos, 3, "pos") < 0 || read_vec(to, tw, 6, "twist") < 0)
+        return NULL;
+    const double *w = tw, *v = tw + 3;
+    const Py_ssize_t n = self->nedge;
+    const double *e = (const double *)self->edge_views[0].buf;
+    double *P = (double *)self->edge_views[1].buf, *V = (double *)self->edge_views[2].buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double *ei = e + 3 * i;
+        double r[3];
+        for (int a = 0; a < 3; a++) r[a] = R[3 * a] * ei[0] + R[3 * a + 1] * ei[1] + R[3 * a + 2] * ei[2];
+        for (int a = 0; a < 3; a++) P[3 * i + a] = pos[a] + r[a];
+        V[3 * i + 0] = v[0] + (w[1] * r[2] - w[2] * r[1]);
+        V[3 * i + 1] = v[1] + (w[2] * r[0] - w[0] * r[2]);
+        V[3 * i + 2] = v[2] + (w[0] * r[1] - w[1] * r[0]);
+    }
+    const double b[3] = {R[0], R[3], R[6]};
+    edge(self, P, V, n, b, pos, dt, t);
+    return PyLong_FromLong(self->new_severed);
 }
 
 static PyMethodDef Cutter_methods[] = {
     {"step", (PyCFunction)Cutter_step, METH_VARARGS, "step(points, velocities, normal, ref, dt, t) -> new severed columns"},
+    {"set_edge", (PyCFunction)Cutter_set_edge, METH_VARARGS, "set_edge(edge_local, points, velocities)"},
     {"step_rigid", (PyCFunction)Cutter_step_rigid, METH_VARARGS,
-     "step_rigid(edge_local, rot, pos, ang_vel, lin_vel, points, velocities, dt, t) -> new severed columns"},
+     "step_rigid(rot, pos, twist, dt, t) -> new severed columns"},
     {NULL, NULL, 0, NULL},
 };
 

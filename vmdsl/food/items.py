@@ -186,3 +186,28 @@ def vegetable(name: str, **overrides) -> FoodItem:
         raise FoodError(f"unknown vegetable {name!r}{hint}; vegetables: {', '.join(VEGETABLES)}")
     item = VEGETABLES[name]
     return item.with_values(**overrides) if overrides else item
+
+
+def parameter_table() -> str:
+    """The bundled vegetables' parameters as a markdown table (docs/food.md quotes it; a test
+    keeps the two equal)."""
+    names = list(VEGETABLES)
+    lines = ["| parameter | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for f in dataclasses.fields(FoodItem):
+        if f.name in ("name", "sources"):
+            continue
+        unit = f" [{f.metadata['unit']}]" if f.metadata.get("unit") else ""
+        cells = [f"{getattr(VEGETABLES[n], f.name):g}" if f.name != "shape" else VEGETABLES[n].shape
+                 for n in names]
+        lines.append(f"| {f.name}{unit} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def source_table() -> str:
+    """Each bundled vegetable's recorded sources as markdown bullets (every other value is an
+    estimate)."""
+    out = []
+    for name, item in VEGETABLES.items():
+        out.append(f"- **{name}**: " + "; ".join(f"{k}: {v}" for k, v in item.sources.items())
+                   + "; everything else: estimate.")
+    return "\n".join(out)

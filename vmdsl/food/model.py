@@ -2,7 +2,7 @@
 
 :class:`FoodState` holds one food item's crack-front height map and steps it with the knife's
 edge: ``step(points, velocities, blade_normal, dt, ref)`` for any sampled edge, or
-``step_rigid(rot, pos, ang_vel, lin_vel, dt)`` for a rigid knife whose edge was given in its
+``step_rigid(rot, pos, twist, dt)`` for a rigid knife whose edge was given in its
 body frame (the fast path: one C call). Both return the wrench the food applies to the knife,
 ``[fx, fy, fz, tx, ty, tz]`` (force [N], world axes; torque [N*m] about ``ref``, or about the
 body origin ``pos``), which the plant applies for the next physics step (``mj_applyFT``
@@ -112,6 +112,7 @@ class FoodState:
             self.edge_local = e
             self.points = np.zeros_like(e)
             self.velocities = np.zeros_like(e)
+            self._cutter.set_edge(self.edge_local, self.points, self.velocities)
 
     # --- the per-step calls ------------------------------------------------------------------
     def step(self, points: np.ndarray, velocities: np.ndarray, blade_normal, dt: float, ref) -> np.ndarray:
@@ -130,19 +131,18 @@ class FoodState:
             self._record_separations()
         return self.wrench
 
-    def step_rigid(self, rot: np.ndarray, pos: np.ndarray, ang_vel: np.ndarray, lin_vel: np.ndarray,
-                   dt: float) -> np.ndarray:
-        """:meth:`step` for a rigid knife: ``rot`` (3, 3) body to world (row-major, as MuJoCo's
-        ``xmat``), ``pos`` the body origin [m], ``ang_vel`` [rad/s] and ``lin_vel`` [m/s] of
-        the body origin, world axes. The blade normal is the body's x axis; the torque is about
-        ``pos``. :attr:`points` and :attr:`velocities` hold the edge after the call."""
+    def step_rigid(self, rot: np.ndarray, pos: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
+        """:meth:`step` for a rigid knife: ``rot`` body to world, (9,) row-major or (3, 3) (as
+        MuJoCo's ``xmat``), ``pos`` the body origin [m], ``twist`` (6,) its angular [rad/s]
+        then linear [m/s] velocity, world axes (``mj_objectVelocity(..., mjOBJ_XBODY, ...,
+        0)``). The blade normal is the body's x axis; the torque is about ``pos``.
+        :attr:`points` and :attr:`velocities` hold the world edge after the call."""
         if self.edge_local is None:
             raise FoodError("step_rigid needs the knife edge: FoodState(..., edge_local=...)")
-        self._check_dt(dt)
+        if not 0.0 < dt <= 0.01:
+            self._check_dt(dt)
         self.time += dt
-        new = self._cutter.step_rigid(self.edge_local, rot.reshape(-1) if rot.ndim == 2 else rot, pos,
-                                      ang_vel, lin_vel, self.points, self.velocities, dt, self.time)
-        if new:
+        if self._cutter.step_rigid(rot if rot.ndim == 1 else rot.reshape(-1), pos, twist, dt, self.time):
             self._record_separations()
         return self.wrench
 

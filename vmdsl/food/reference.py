@@ -198,18 +198,21 @@ class ReferenceCutter:
         self._edge(P, V, [float(x) for x in normal], [float(x) for x in ref], dt, t)
         return self.new_severed
 
-    def step_rigid(self, edge_local, rot, pos, ang_vel, lin_vel, points, velocities, dt: float, t: float) -> int:
+    def set_edge(self, edge_local, points, velocities) -> None:
+        self.edge_local, self.points, self.velocities = edge_local, points, velocities
+
+    def step_rigid(self, rot, pos, twist, dt: float, t: float) -> int:
         R = [float(x) for x in rot]
         pos = [float(x) for x in pos]
-        w = [float(x) for x in ang_vel]
-        v = [float(x) for x in lin_vel]
+        w = [float(x) for x in twist[:3]]
+        v = [float(x) for x in twist[3:]]
         P, V = [], []
-        for i, e in enumerate(edge_local):
+        for i, e in enumerate(self.edge_local):
             r = [R[3 * a] * e[0] + R[3 * a + 1] * e[1] + R[3 * a + 2] * e[2] for a in range(3)]
             P.append(tuple(pos[a] + r[a] for a in range(3)))
             V.append((v[0] + (w[1] * r[2] - w[2] * r[1]), v[1] + (w[2] * r[0] - w[0] * r[2]),
                       v[2] + (w[0] * r[1] - w[1] * r[0])))
-            points[i] = P[-1]
-            velocities[i] = V[-1]
+            self.points[i] = P[-1]
+            self.velocities[i] = V[-1]
         self._edge(P, V, [R[0], R[3], R[6]], pos, dt, t)
         return self.new_severed

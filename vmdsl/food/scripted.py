@@ -53,8 +53,9 @@ class RockingCut:
     def duration(self) -> float:
         return len(self.planes) * (self.cut_time + self.raise_time)
 
-    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(rot (3, 3) body to world, pos [m], ang_vel [rad/s], lin_vel [m/s] of the body origin)."""
+    def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rot (3, 3) body to world, pos [m], twist (6,): angular [rad/s] then linear [m/s]
+        velocity of the body origin), as :meth:`vmdsl.food.FoodState.step_rigid` takes them."""
         period = self.cut_time + self.raise_time
         k = min(int(t // period), len(self.planes) - 1)
         tau = t - k * period
@@ -83,7 +84,7 @@ class RockingCut:
         arm = rot @ np.array([0.0, *self.belly_center])
         pos = center - arm
         omega = np.array([dtheta, 0.0, 0.0])
-        return rot, pos, omega, v_center - np.cross(omega, arm)
+        return rot, pos, np.concatenate([omega, v_center - np.cross(omega, arm)])
 
 
 def rocking_for(knife, planes, board_z: float, food_y: float, **kw) -> RockingCut:
