@@ -156,13 +156,12 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
         const double lseg = g->hi[c * NI + ks] - g->lo[c * NI + ks];
         const double l0 = g->par[P_LINIT] < 0.5 * lseg ? g->par[P_LINIT] : 0.5 * lseg;
         const double d = g->par[P_DINIT] < 0.5 * lseg ? g->par[P_DINIT] : 0.5 * lseg;
-        double spring = 2.0 * g->R[c * NI + ks] * l0 / (d * d) * pen * dy;
-        double w = spring * vn * dt;  /* work into the food this step [J] */
-        if (w < -g->S[c]) {  /* it never returns more than it stored */
-            spring *= g->S[c] / -w;
-            w = -g->S[c];
-        }
-        const double f[3] = {-spring * nrm[0], -spring * nrm[1], -spring * nrm[2]};
+        /* it resists indentation only (a crushing, not a spring: it never pushes back), so its
+           work is never negative, also when MuJoCo's next velocity differs from v */
+        if (!(vn > 0.0)) return;
+        const double push = 2.0 * g->R[c * NI + ks] * l0 / (d * d) * pen * dy * tanh(vn / v0);
+        const double w = push * vn * dt;  /* work into the food this step [J] */
+        const double f[3] = {-push * nrm[0], -push * nrm[1], -push * nrm[2]};
         add_force(g, f, p, ref);
         g->S[c] += w;
         out[OUT_STORE] += w;

@@ -136,12 +136,11 @@ class ReferenceCutter:
             lseg = self.hi[c * NI + ks] - self.lo[c * NI + ks]
             l0 = self.par[P_LINIT] if self.par[P_LINIT] < 0.5 * lseg else 0.5 * lseg
             d = self.par[P_DINIT] if self.par[P_DINIT] < 0.5 * lseg else 0.5 * lseg
-            spring = 2.0 * self.R[c * NI + ks] * l0 / (d * d) * pen * dy
-            w = spring * vn * dt
-            if w < -self.S[c]:
-                spring *= self.S[c] / -w
-                w = -self.S[c]
-            self._add_force((-spring * nrm[0], -spring * nrm[1], -spring * nrm[2]), p, ref)
+            if not vn > 0.0:
+                return
+            push = 2.0 * self.R[c * NI + ks] * l0 / (d * d) * pen * dy * math.tanh(vn / v0)
+            w = push * vn * dt
+            self._add_force((-push * nrm[0], -push * nrm[1], -push * nrm[2]), p, ref)
             self.S[c] += w
             out[OUT_STORE] += w
             if self.S[c] >= self.R[c * NI + ks] * dy * l0:
