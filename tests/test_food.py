@@ -58,6 +58,8 @@ def test_passivity_over_a_rock_chop(knife, name):
     assert taken == pytest.approx(e.total, rel=1e-9)
     assert state.crack_energy_from_map() == pytest.approx(e.fracture, rel=1e-9)
     assert e.friction > 0 and e.stored < 0.01 * taken  # pending initiations (within the 1%)
+    # the work against the next step's velocity (what an integrator's step transfers)
+    assert e.realized == pytest.approx(taken, rel=0.01)
 
 
 def test_crack_area_of_a_carrot_cut_is_its_cross_section(knife):

@@ -20,7 +20,8 @@
 #include <string.h>
 
 #define NI 4
-enum { OUT_F = 0, OUT_T = 3, OUT_FRACTURE = 6, OUT_FRICTION = 7, OUT_STORE = 8, OUT_SIZE = 9 };
+enum { OUT_F = 0, OUT_T = 3, OUT_FRACTURE = 6, OUT_FRICTION = 7, OUT_STORE = 8, OUT_REALIZED = 9,
+       OUT_PREV_DT = 10, OUT_PREV_REF = 11, OUT_SIZE = 14 };
 enum { P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM, P_SIZE };
 
 typedef struct {
@@ -285,6 +286,7 @@ static PyObject *Cutter_step(Cutter *self, PyObject *args) {
         pv.len != vv.len || pv.len % 24 != 0) {
         PyErr_SetString(PyExc_ValueError, "points and velocities must be (n, 3) float64 of one shape");
     } else {
+        self->out[OUT_PREV_DT] = 0.0;  /* no realized-work tracking through the general entry */
         edge(self, (const double *)pv.buf, (const double *)vv.buf, pv.len / 24, b, ref, dt, t);
         res = PyLong_FromLong(self->new_severed);
     }
@@ -330,6 +332,15 @@ static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
     if (read_vec(Ro, R, 9, "rot") < 0 || read_vec(po, pos, 3, "pos") < 0 || read_vec(to, tw, 6, "twist") < 0)
         return NULL;
     const double *w = tw, *v = tw + 3;
+    double *out = self->out;
+    if (out[OUT_PREV_DT] > 0.0) {  /* the last wrench against the velocity the step integrated */
+        const double *q = out + OUT_PREV_REF;
+        const double d[3] = {q[0] - pos[0], q[1] - pos[1], q[2] - pos[2]};
+        const double vq[3] = {v[0] + (w[1] * d[2] - w[2] * d[1]), v[1] + (w[2] * d[0] - w[0] * d[2]),
+                              v[2] + (w[0] * d[1] - w[1] * d[0])};
+        out[OUT_REALIZED] -= (out[0] * vq[0] + out[1] * vq[1] + out[2] * vq[2] + out[3] * w[0] +
+                              out[4] * w[1] + out[5] * w[2]) * out[OUT_PREV_DT];
+    }
     const Py_ssize_t n = self->nedge;
     const double *e = (const double *)self->edge_views[0].buf;
     double *P = (double *)self->edge_views[1].buf, *V = (double *)self->edge_views[2].buf;
@@ -344,6 +355,10 @@ static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
     }
     const double b[3] = {R[0], R[3], R[6]};
     edge(self, P, V, n, b, pos, dt, t);
+    out[OUT_PREV_DT] = dt;
+    out[OUT_PREV_REF + 0] = pos[0];
+    out[OUT_PREV_REF + 1] = pos[1];
+    out[OUT_PREV_REF + 2] = pos[2];
     return PyLong_FromLong(self->new_severed);
 }
 

@@ -30,7 +30,7 @@ except ImportError as exc:  # pragma: no cover - the package builds it (setup.py
     _CCutter = None
     _IMPORT_ERROR = exc
 
-OUT_FRACTURE, OUT_FRICTION, OUT_STORE = 6, 7, 8
+OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_SIZE = 6, 7, 8, 9, 14
 
 
 @dataclass(frozen=True)
@@ -40,9 +40,13 @@ class EnergyBalance:
     fracture: float  # toughness x crack area (initiation included)
     friction: float  # flank friction work
     stored: float  # indentation energy held by columns whose crack has not started
+    realized: float  # step_rigid only: the work each step's wrench really did, against the
+    # velocity the physics step integrated (the twist given at the next call); the books above
+    # use the velocity the wrench was computed with
 
     @property
     def total(self) -> float:
+        """What the books say was taken [J]: fracture + friction + stored."""
         return self.fracture + self.friction + self.stored
 
 
@@ -89,7 +93,7 @@ class FoodState:
         self.S = np.zeros(cells)
         self.xcut = np.full(cells, np.nan)
         self.tsev = np.full(cells, np.nan)
-        self.out = np.zeros(9)
+        self.out = np.zeros(OUT_SIZE)
         self.wrench = self.out[:6]
         self.time = 0.0
         self.events: list[SeparationEvent] = []
@@ -155,7 +159,8 @@ class FoodState:
     @property
     def energy(self) -> EnergyBalance:
         """Where the energy taken so far went [J] (the model's own books)."""
-        return EnergyBalance(float(self.out[OUT_FRACTURE]), float(self.out[OUT_FRICTION]), float(self.S.sum()))
+        return EnergyBalance(float(self.out[OUT_FRACTURE]), float(self.out[OUT_FRICTION]), float(self.S.sum()),
+                             float(self.out[OUT_REALIZED]))
 
     def crack_energy_from_map(self) -> float:
         """Toughness x crack area [J] computed from the height map alone: for every cell, the

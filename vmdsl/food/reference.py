@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 NI = 4
-OUT_F, OUT_T, OUT_FRACTURE, OUT_FRICTION, OUT_STORE = 0, 3, 6, 7, 8
+OUT_F, OUT_T, OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_PREV_DT, OUT_PREV_REF = 0, 3, 6, 7, 8, 9, 10, 11
 P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM = range(6)
 
 
@@ -194,6 +194,7 @@ class ReferenceCutter:
     def step(self, points, velocities, normal, ref, dt: float, t: float) -> int:
         P = [tuple(map(float, row)) for row in points]
         V = [tuple(map(float, row)) for row in velocities]
+        self.out[OUT_PREV_DT] = 0.0
         self._edge(P, V, [float(x) for x in normal], [float(x) for x in ref], dt, t)
         return self.new_severed
 
@@ -205,6 +206,14 @@ class ReferenceCutter:
         pos = [float(x) for x in pos]
         w = [float(x) for x in twist[:3]]
         v = [float(x) for x in twist[3:]]
+        out = self.out
+        if out[OUT_PREV_DT] > 0.0:
+            q = out[OUT_PREV_REF:OUT_PREV_REF + 3]
+            d = (q[0] - pos[0], q[1] - pos[1], q[2] - pos[2])
+            vq = (v[0] + (w[1] * d[2] - w[2] * d[1]), v[1] + (w[2] * d[0] - w[0] * d[2]),
+                  v[2] + (w[0] * d[1] - w[1] * d[0]))
+            out[OUT_REALIZED] -= (out[0] * vq[0] + out[1] * vq[1] + out[2] * vq[2] + out[3] * w[0]
+                                  + out[4] * w[1] + out[5] * w[2]) * out[OUT_PREV_DT]
         P, V = [], []
         for i, e in enumerate(self.edge_local):
             r = [R[3 * a] * e[0] + R[3 * a + 1] * e[1] + R[3 * a + 2] * e[2] for a in range(3)]
@@ -214,4 +223,6 @@ class ReferenceCutter:
             self.points[i] = P[-1]
             self.velocities[i] = V[-1]
         self._edge(P, V, [R[0], R[3], R[6]], pos, dt, t)
+        out[OUT_PREV_DT] = dt
+        out[OUT_PREV_REF:OUT_PREV_REF + 3] = pos
         return self.new_severed
