@@ -5,7 +5,9 @@
 A scripted rock chop (vmdsl.food.scripted: knife 1's belly rolling through a 25 mm carrot,
 three 3 mm slices) drives ``FoodState.step_rigid``; each call is timed on its own and sorted
 by whether the edge was inside the food (the wrench is non-zero) or outside it. Rows: median
-[us per tick] over ``--repeats`` fresh runs, the min .. max of those medians; then the general
+[us per tick] over ``--repeats`` fresh runs, the min .. max of those medians; the mean per
+tick over a run, the separation checks included (calls over 2 ms dropped: on a shared
+machine they are the scheduler's 4 ms time slices, not the model); then the general
 entry ``FoodState.step`` (points and velocities given), the per-tick plant-side coupling (read
 the knife body's pose and velocity from MuJoCo, step, add the wrench to ``xfrc_applied``), and
 ``Plant.step`` with the knife in the air, so the ratio of food to plant comes from one run.
@@ -25,6 +27,7 @@ from vmdsl.food.scripted import rocking_for
 from vmdsl.sim import Plant, load_scene
 
 DT = 1e-3
+PREEMPTED = 2000.0  # [us]: a call this slow was descheduled (4 ms time slices), not working
 
 
 def scripted_states(knife, item, center, board_z):
@@ -36,7 +39,8 @@ def scripted_states(knife, item, center, board_z):
 
 
 def timed_run(item, center, board_z, edge, states) -> tuple[list[float], list[float]]:
-    """Per-call times [us] of one fresh run, split into (inside, outside) the food."""
+    """Per-call times [us] of one fresh run, split into (inside, outside) the food (the calls
+    that look for separated planes, every 50 ms while columns are being severed, included)."""
     state = FoodState(item, center, board_z, edge_local=edge)
     inside, outside = [], []
     clock = time.perf_counter
@@ -93,13 +97,16 @@ def main() -> None:
         d.xfrc_applied[body, 3:] += w[3:]
 
     zero = np.zeros(plant.nq)
-    rows: dict[str, list[float]] = {k: [] for k in ("in", "out", "general", "couple", "plant", "mj_step")}
-    n_in = n_out = 0
+    rows: dict[str, list[float]] = {k: [] for k in ("in", "out", "mean", "general", "couple", "plant", "mj_step")}
+    n_in = n_out = dropped = 0
     for _ in range(args.repeats):  # interleaved, so the machine's load hits every row alike
         inside, outside = timed_run(item, center, board_z, edge, states)
         n_in, n_out = len(inside), len(outside)
         rows["in"].append(statistics.median(inside))
         rows["out"].append(statistics.median(outside))
+        every = [t for t in inside + outside if t < PREEMPTED]
+        rows["mean"].append(statistics.fmean(every))
+        dropped = len(inside) + len(outside) - len(every)
         rows["general"].append(statistics.median(general_entry(item, center, board_z, edge, states)))
         plant.reset()
         for key, fn in (("couple", couple), ("plant", lambda: plant.step(zero)),
@@ -115,6 +122,7 @@ def main() -> None:
           f"median, min .. max of {args.repeats} run medians [us]")
     print(row(f"FoodState.step_rigid, edge inside the food ({n_in} ticks)", rows["in"]))
     print(row(f"FoodState.step_rigid, edge outside the food ({n_out} ticks)", rows["out"]))
+    print(row(f"step_rigid, mean per tick of a run ({dropped} calls > 2 ms dropped)", rows["mean"]))
     print(row("FoodState.step (points given), inside", rows["general"]))
     print(row("plant-side coupling: pose + velocity + step + xfrc (air)", rows["couple"]))
     print(row("Plant.step(0), knife in the air", rows["plant"]))

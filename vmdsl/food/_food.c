@@ -21,7 +21,7 @@
 
 #define NI 4
 enum { OUT_F = 0, OUT_T = 3, OUT_FRACTURE = 6, OUT_FRICTION = 7, OUT_STORE = 8, OUT_REALIZED = 9,
-       OUT_PREV_DT = 10, OUT_PREV_REF = 11, OUT_SIZE = 14 };
+       OUT_PREV_DT = 10, OUT_PREV_REF = 11, OUT_SEV_LO = 14, OUT_SEV_HI = 15, OUT_SIZE = 16 };
 enum { P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM, P_SIZE };
 
 typedef struct {
@@ -178,6 +178,9 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
     }
     if (isnan(g->tsev[c]) && g->zc[c] <= g->zbot[c] + g->par[P_FILM]) {
         g->tsev[c] = t;
+        const double ixc = (double)(c / ny);  /* the x range of this step's severed columns */
+        if (g->new_severed == 0 || ixc < g->out[OUT_SEV_LO]) g->out[OUT_SEV_LO] = ixc;
+        if (g->new_severed == 0 || ixc > g->out[OUT_SEV_HI]) g->out[OUT_SEV_HI] = ixc;
         g->new_severed++;
     }
 }

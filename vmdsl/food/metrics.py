@@ -40,11 +40,13 @@ class CutPlane:
     film: float
 
 
-def cut_planes(state) -> list[CutPlane]:
-    """The cut planes of a :class:`~vmdsl.food.model.FoodState`, ordered by x."""
-    nx, ny = state.grid.nx, state.grid.ny
-    zc, ztop, zbot = state.field("zc"), state.field("ztop"), state.field("zbot")
-    tsev, xcut = state.field("tsev"), state.field("xcut")
+def cut_planes(state, window: tuple[int, int] | None = None) -> list[CutPlane]:
+    """The cut planes of a :class:`~vmdsl.food.model.FoodState`, ordered by x; ``window``: only
+    those within cells ``ix0 <= ix < ix1`` (a plane reaching past it is cut short)."""
+    ny = state.grid.ny
+    a0, a1 = window if window is not None else (0, state.grid.nx)
+    zc, ztop, zbot = (state.field(n)[a0:a1] for n in ("zc", "ztop", "zbot"))
+    tsev, xcut = state.field("tsev")[a0:a1], state.field("xcut")[a0:a1]
     has = ztop > zbot
     cracked = has & (zc < ztop)
     cut_x = np.flatnonzero(cracked.any(axis=1))
@@ -67,7 +69,7 @@ def cut_planes(state) -> list[CutPlane]:
         first = np.where(np.isnan(tsev[sl]), np.inf, tsev[sl]).min(axis=0)  # per column
         time = float(first[material].max()) if done else math.nan
         xs = xcut[sl][cracked[sl]]
-        planes.append(CutPlane(a, b, float(np.nanmean(xs)) if xs.size else math.nan, x_at, material, done,
+        planes.append(CutPlane(a + a0, b + a0, float(np.nanmean(xs)) if xs.size else math.nan, x_at, material, done,
                                time, float(severed[material].sum() / max(n_mat, 1)),
                                0.0 if done else float(np.max(np.where(material & ~severed, depth, 0.0)))))
     return planes

@@ -22,6 +22,7 @@ import numpy as np
 
 from vmdsl.food.geometry import NI, Grid, column_extent, intervals, make_grid
 from vmdsl.food.items import FoodError, FoodItem
+from vmdsl.food.metrics import cut_planes, food_report
 from vmdsl.food.reference import ReferenceCutter
 
 try:
@@ -30,7 +31,9 @@ except ImportError as exc:  # pragma: no cover - the package builds it (setup.py
     _CCutter = None
     _IMPORT_ERROR = exc
 
-OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_SIZE = 6, 7, 8, 9, 14
+OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_SEV_LO, OUT_SEV_HI, OUT_SIZE = 6, 7, 8, 9, 14, 15, 16
+EVENT_WINDOW = 0.006  # planes are looked for this far [m] either side of newly severed columns
+EVENT_PERIOD = 0.05  # and at most this often [s] (a check costs ~100 numpy calls)
 
 
 @dataclass(frozen=True)
@@ -96,7 +99,9 @@ class FoodState:
         self.out = np.zeros(OUT_SIZE)
         self.wrench = self.out[:6]
         self.time = 0.0
-        self.events: list[SeparationEvent] = []
+        self._events: list[SeparationEvent] = []
+        self._pending: list[int] | None = None  # x cell range with severances not yet looked at
+        self._next_check = 0.0
         params = (item.friction, item.flank_pressure, item.v0, item.initiation_length,
                   item.initiation_depth, item.film)
         args = ((g.nx, g.ny, self.capture_cells), (g.x0, g.y0, g.dx, g.dy), params, self.lo, self.hi,
@@ -132,7 +137,7 @@ class FoodState:
                                 np.ascontiguousarray(blade_normal, dtype=float),
                                 np.ascontiguousarray(ref, dtype=float), dt, self.time)
         if new:
-            self._record_separations()
+            self._severed()
         return self.wrench
 
     def step_rigid(self, rot: np.ndarray, pos: np.ndarray, twist: np.ndarray, dt: float) -> np.ndarray:
@@ -147,7 +152,7 @@ class FoodState:
             self._check_dt(dt)
         self.time += dt
         if self._cutter.step_rigid(rot if rot.ndim == 1 else rot.reshape(-1), pos, twist, dt, self.time):
-            self._record_separations()
+            self._severed()
         return self.wrench
 
     @staticmethod
@@ -181,19 +186,37 @@ class FoodState:
         """A per-cell array as (nx, ny): ``zc``, ``ztop``, ``zbot``, ``xcut``, ``tsev``, ``S``."""
         return getattr(self, name).reshape(self.grid.nx, self.grid.ny)
 
-    def _record_separations(self) -> None:
-        from vmdsl.food.metrics import cut_planes
+    @property
+    def events(self) -> list[SeparationEvent]:
+        """Separation events so far, in the order they were found (each with the time [s] its
+        plane's last column was severed)."""
+        self._record_separations()
+        return self._events
 
-        for plane in cut_planes(self):
+    def _severed(self) -> None:
+        """Columns were severed this step: note where; look for separated planes at most every
+        :data:`EVENT_PERIOD` (their times come from the columns, so nothing is late)."""
+        lo, hi = int(self.out[OUT_SEV_LO]), int(self.out[OUT_SEV_HI])
+        p = self._pending
+        self._pending = [lo, hi] if p is None else [min(p[0], lo), max(p[1], hi)]
+        if self.time >= self._next_check:
+            self._record_separations()
+            self._next_check = self.time + EVENT_PERIOD
+
+    def _record_separations(self) -> None:
+        if self._pending is None:
+            return
+        margin = int(EVENT_WINDOW / self.grid.dx)
+        window = (max(0, self._pending[0] - margin), min(self.grid.nx, self._pending[1] + margin + 1))
+        self._pending = None
+        for plane in cut_planes(self, window):
             if plane.separated and not any(abs(e.x - plane.x) <= self.grid.dx * (self.capture_cells + 1)
-                                           for e in self.events):
-                self.events.append(SeparationEvent(plane.time, plane.x, len(self.events)))
+                                           for e in self._events):
+                self._events.append(SeparationEvent(plane.time, plane.x, len(self._events)))
 
     def report(self) -> dict:
         """Planes, slices, events and the paper's accuracy metrics as plain data (for
         metrics.json); see :func:`vmdsl.food.metrics.food_report`."""
-        from vmdsl.food.metrics import food_report
-
         return food_report(self)
 
 

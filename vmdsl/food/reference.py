@@ -13,6 +13,7 @@ import math
 
 NI = 4
 OUT_F, OUT_T, OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_PREV_DT, OUT_PREV_REF = 0, 3, 6, 7, 8, 9, 10, 11
+OUT_SEV_LO, OUT_SEV_HI = 14, 15
 P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM = range(6)
 
 
@@ -152,6 +153,11 @@ class ReferenceCutter:
                 out[OUT_STORE] -= stored - left * dy
         if math.isnan(self.tsev[c]) and self.zc[c] <= self.zbot[c] + self.par[P_FILM]:
             self.tsev[c] = t
+            ixc = float(c // ny)
+            if self.new_severed == 0 or ixc < self.out[OUT_SEV_LO]:
+                self.out[OUT_SEV_LO] = ixc
+            if self.new_severed == 0 or ixc > self.out[OUT_SEV_HI]:
+                self.out[OUT_SEV_HI] = ixc
             self.new_severed += 1
 
     def _edge(self, P, V, b, ref, dt, t) -> None:
