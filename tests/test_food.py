@@ -283,6 +283,8 @@ def test_every_vegetable_value_has_a_source_or_says_estimate():
     (lambda: vegetable("carrot", tougness=100.0), ["unknown food parameter 'tougness'", "did you mean 'toughness'"]),
     (lambda: FoodState(vegetable("carrot"), CENTER, BOARD, dx=0.01), ["grid dx = 0.01 m is out of range", "[2e-05, 0.002]"]),
     (lambda: FoodState(vegetable("carrot"), CENTER, BOARD, capture=0.01), ["capture = 0.01 m is out of range"]),
+    (lambda: FoodState(vegetable("carrot"), (0.5, math.nan), BOARD), ["center = (0.5, nan)", "two finite numbers"]),
+    (lambda: FoodState(vegetable("carrot"), CENTER, 5.0), ["board_z = 5.0 m", "within 2 m"]),
     (lambda: FoodState(vegetable("carrot"), CENTER, BOARD).step(np.zeros((2, 3)), np.zeros((2, 3)), [1, 0, 0], 0.0, [0, 0, 0]),
      ["dt = 0.0 s is out of range", "(0, 0.01]"]),
     (lambda: FoodState(vegetable("carrot"), CENTER, BOARD).step_rigid(np.eye(3), np.zeros(3), np.zeros(6), DT),

@@ -80,6 +80,11 @@ class FoodState:
         if not (isinstance(capture, (int, float)) and math.isfinite(capture) and 0.0 <= capture <= 0.005):
             raise FoodError(f"capture = {capture!r} m is out of range: must be in [0, 0.005] m "
                             f"(the blade's wander within one cut, below the thinnest slice)")
+        if not (isinstance(center, (tuple, list, np.ndarray)) and len(center) == 2
+                and all(isinstance(c, (int, float)) and math.isfinite(c) and abs(c) <= 2.0 for c in center)):
+            raise FoodError(f"center = {center!r}: must be two finite numbers x, y [m] within 2 m of the robot")
+        if not (isinstance(board_z, (int, float)) and math.isfinite(board_z) and abs(board_z) <= 2.0):
+            raise FoodError(f"board_z = {board_z!r} m: must be a finite height within 2 m of the robot's base")
         if kernel not in ("c", "python"):
             raise FoodError(f"kernel = {kernel!r}: must be 'c' or 'python'")
         self.item = item
