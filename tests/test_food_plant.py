@@ -96,6 +96,5 @@ def test_a_carrot_resists_the_plants_knife_and_separates():
     # the work MuJoCo's step really did (with the velocity it integrated, O(dt) from the one
     # the wrench was computed with) matches the food's books to a few percent
     assert cut["taken"] == pytest.approx(e.total, rel=0.06), (cut, e)
-    # the model tracks that realized work itself (one step behind, the torque about the moved
-    # body origin: this test's sum takes it about the new one)
-    assert e.realized == pytest.approx(cut["taken"], rel=5e-3)
+    # the model tracks that realized work itself (one step behind: the last wrench is not in it)
+    assert e.realized == pytest.approx(cut["taken"], rel=1e-3)

@@ -21,7 +21,7 @@
 
 #define NI 4
 enum { OUT_F = 0, OUT_T = 3, OUT_FRACTURE = 6, OUT_FRICTION = 7, OUT_STORE = 8, OUT_REALIZED = 9,
-       OUT_PREV_DT = 10, OUT_PREV_REF = 11, OUT_SEV_LO = 14, OUT_SEV_HI = 15, OUT_SIZE = 16 };
+       OUT_PREV_DT = 10, OUT_SEV_LO = 14, OUT_SEV_HI = 15, OUT_SIZE = 16 };
 enum { P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM, P_SIZE };
 
 typedef struct {
@@ -336,14 +336,10 @@ static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
         return NULL;
     const double *w = tw, *v = tw + 3;
     double *out = self->out;
-    if (out[OUT_PREV_DT] > 0.0) {  /* the last wrench against the velocity the step integrated */
-        const double *q = out + OUT_PREV_REF;
-        const double d[3] = {q[0] - pos[0], q[1] - pos[1], q[2] - pos[2]};
-        const double vq[3] = {v[0] + (w[1] * d[2] - w[2] * d[1]), v[1] + (w[2] * d[0] - w[0] * d[2]),
-                              v[2] + (w[0] * d[1] - w[1] * d[0])};
-        out[OUT_REALIZED] -= (out[0] * vq[0] + out[1] * vq[1] + out[2] * vq[2] + out[3] * w[0] +
+    if (out[OUT_PREV_DT] > 0.0)  /* the last wrench (about the body origin, body-fixed during the
+                                    step) against the twist the step integrated */
+        out[OUT_REALIZED] -= (out[0] * v[0] + out[1] * v[1] + out[2] * v[2] + out[3] * w[0] +
                               out[4] * w[1] + out[5] * w[2]) * out[OUT_PREV_DT];
-    }
     const Py_ssize_t n = self->nedge;
     const double *e = (const double *)self->edge_views[0].buf;
     double *P = (double *)self->edge_views[1].buf, *V = (double *)self->edge_views[2].buf;
@@ -359,9 +355,6 @@ static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
     const double b[3] = {R[0], R[3], R[6]};
     edge(self, P, V, n, b, pos, dt, t);
     out[OUT_PREV_DT] = dt;
-    out[OUT_PREV_REF + 0] = pos[0];
-    out[OUT_PREV_REF + 1] = pos[1];
-    out[OUT_PREV_REF + 2] = pos[2];
     return PyLong_FromLong(self->new_severed);
 }
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 
 NI = 4
-OUT_F, OUT_T, OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_PREV_DT, OUT_PREV_REF = 0, 3, 6, 7, 8, 9, 10, 11
+OUT_F, OUT_T, OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_PREV_DT = 0, 3, 6, 7, 8, 9, 10
 OUT_SEV_LO, OUT_SEV_HI = 14, 15
 P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM = range(6)
 
@@ -214,11 +214,7 @@ class ReferenceCutter:
         v = [float(x) for x in twist[3:]]
         out = self.out
         if out[OUT_PREV_DT] > 0.0:
-            q = out[OUT_PREV_REF:OUT_PREV_REF + 3]
-            d = (q[0] - pos[0], q[1] - pos[1], q[2] - pos[2])
-            vq = (v[0] + (w[1] * d[2] - w[2] * d[1]), v[1] + (w[2] * d[0] - w[0] * d[2]),
-                  v[2] + (w[0] * d[1] - w[1] * d[0]))
-            out[OUT_REALIZED] -= (out[0] * vq[0] + out[1] * vq[1] + out[2] * vq[2] + out[3] * w[0]
+            out[OUT_REALIZED] -= (out[0] * v[0] + out[1] * v[1] + out[2] * v[2] + out[3] * w[0]
                                   + out[4] * w[1] + out[5] * w[2]) * out[OUT_PREV_DT]
         P, V = [], []
         for i, e in enumerate(self.edge_local):
@@ -230,5 +226,4 @@ class ReferenceCutter:
             self.velocities[i] = V[-1]
         self._edge(P, V, [R[0], R[3], R[6]], pos, dt, t)
         out[OUT_PREV_DT] = dt
-        out[OUT_PREV_REF:OUT_PREV_REF + 3] = pos
         return self.new_severed
