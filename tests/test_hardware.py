@@ -850,7 +850,9 @@ def test_a_stalled_simulator_is_late_not_lost(sim, tmp_path, state_timeout):
         timer.join()
     if state_timeout is None:
         assert (result.reason, result.exit_code) == ("completed", 0), result.message
-        assert result.stats.period_max >= 0.3 and result.stats.late_states >= 1
+        # the largest gap spans the stall, less what the loop had received before it took hold
+        # (a state already in the socket when SIGSTOP lands: 0.295 s seen on a loaded machine)
+        assert result.stats.period_max >= 0.25 and result.stats.late_states >= 1
     else:
         assert (result.reason, result.exit_code) == ("connection_lost", 27)
         assert "(state timeout 100 ms)" in result.message and sim.hostname in result.message
