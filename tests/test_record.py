@@ -21,7 +21,6 @@ import pytest
 from vmdsl.geometry import Shape
 from vmdsl.record import (
     ENERGY_PANELS,
-    Crossings,
     ElementSpec,
     LiveStream,
     MechanismLayout,
@@ -34,12 +33,12 @@ from vmdsl.record import (
     energy_terms,
     entity_path,
     event_text,
-    poincare_crossings,
     replay,
     rerun_binary,
     write_recording,
 )
 from vmdsl.record.blueprint import blueprint_part, default_blueprint
+from vmdsl.record.series import section_crossings_of
 from vmdsl.robots import load_profile
 from vmdsl.runlog import RunLog
 
@@ -595,26 +594,32 @@ def test_decimation_and_crossings():
     assert len(decimation_indices(t, 100.0)) == 2000
     assert len(decimation_indices(t, None)) == 20000
     assert list(decimation_indices(t[:25], 100.0)) == [0, 10, 20]
-    q = np.column_stack([np.sin(2 * np.pi * t), np.cos(2 * np.pi * t)])
-    cr = poincare_crossings(t, q, angle=0.5)
-    # sin crosses 0.5 upwards at t = 1/12 + k
-    assert len(cr) == 20
-    assert np.allclose(cr.t, 1 / 12 + np.arange(20), atol=1e-6)
+    log = RunLog({"t": 1, "q": 2}, capacity=len(t))
+    for ti in t:
+        log.append(t=ti, q=[np.sin(2 * np.pi * ti), np.cos(2 * np.pi * ti)])
+    # no dq in the log: q differentiated; sin crosses 0.5 upwards at t = 1/12 + k
+    cr = section_crossings_of(log, joint=0, angle=0.5)
+    assert len(cr) == 20 and (cr.joint, cr.qbar) == (0, 0.5)
+    assert np.allclose(cr.times, 1 / 12 + np.arange(20), atol=1e-6)
     assert np.allclose(cr.q[:, 0], 0.5, atol=1e-9)
     assert np.allclose(cr.dq[:, 0], 2 * np.pi * np.cos(2 * np.pi / 12), rtol=1e-3)
+    # the default section: the middle of the joint's range (0 for sin), crossed at t = k
+    middle = section_crossings_of(log)
+    assert abs(middle.qbar) < 1e-6 and np.allclose(middle.times[:3], [1, 2, 3], atol=1e-6)
 
 
 def test_joint_transforms_match_rerun_urdf():
     import rerun as rr
 
-    from vmdsl.record.recorder import _robot_model, joint_transforms
+    from vmdsl.record.robot import robot_visuals
 
     profile = load_profile("fr3")
     tree = rr.urdf.UrdfTree.from_file_path(profile.urdf_path)
-    model = _robot_model(profile, "none")
+    model = robot_visuals(profile, "none")
+    assert len(model.joints) >= 9  # the arm's 7, the flange and the hand's
     values = np.array([-1.2, 0.0, 0.7])
     for joint in model.joints:
-        ours_t, ours_q = joint_transforms(joint, values)
+        ours_t, ours_q = joint.transforms(values)
         theirs = tree.get_joint_by_name(joint.name).compute_transform_columns(values, clamp=False)
         arrays = {c.component_descriptor().component: c.as_arrow_array() for c in theirs}
         tr = np.array(arrays["Transform3D:translation"].to_pylist()).reshape(-1, 3)
@@ -632,11 +637,11 @@ def test_poincare_view_shows_every_crossing_whatever_the_cursor(run, recording):
     # there), before the first crossing, still shows every crossing.
     assert view["ranges"] == {"sim_time": ("Infinite", "Infinite"),
                               "cycle": ("Infinite", "Infinite")}
-    cross = poincare_crossings(log["t"], log["q"], log["dq"])  # what write_recording uses
+    cross = section_crossings_of(log)  # what write_recording uses
     times, points = section_points(recording)
     assert len(cross) >= 3 and len(points) == len(cross)
     assert all(len(p) == 1 for p in points)  # one crossing per row: rows never overlap
-    assert times == [round(t * 1e9) for t in cross.t]
+    assert times == [round(t * 1e9) for t in cross.times]
     expected = np.column_stack([cross.q[:, 1], cross.dq[:, 1]]).astype(np.float32)
     assert np.allclose([p[0] for p in points], expected, rtol=0, atol=1e-6)
 
@@ -738,7 +743,10 @@ def test_time_panel_in_the_recording(recording):
 
 def test_given_crossings_are_used(tmp_path, run):
     log, layout, cycles, _ = run
-    cr = Crossings(np.array([0.5, 1.4, 2.3]), np.zeros((3, 7)), np.ones((3, 7)), joint=0, angle=0.0)
+    from vmdsl.sim.metrics import Crossings
+
+    cr = Crossings(np.array([0.5, 1.4, 2.3]), np.arange(3), np.ones(3), np.zeros((3, 7)),
+                   np.ones((3, 7)), joint=0, qbar=0.0)
     path = write_recording(tmp_path / "c.rrd", log, layout, "fr3", crossings=cr,
                            robot_meshes="none")
     rows = store_rows(read_store(path))

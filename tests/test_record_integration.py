@@ -80,7 +80,7 @@ def test_recording_shows_the_contact_point_its_force_and_its_path_on_the_blade(s
     arrow on the rows MuJoCo reports a contact (none elsewhere), equal to the time series; and
     its path over the last second in the knife link's frame, every point of it on the blade's
     edge arc (the knife geometry, indented at most 0.3 mm), rolling along the blade."""
-    from vmdsl.record.recorder import CONTACT_ARROW
+    from vmdsl.record.scene import CONTACT_ARROW
     from vmdsl.sim import load_scene
 
     rrd = simulated / "recording.rrd"

@@ -9,11 +9,11 @@
 ``docs/recording.md`` describes entity paths, timelines and plots.
 """
 
+from vmdsl.record.columns import RecordError, decimation_indices
 from vmdsl.record.layout import (
     ELEMENT_QUANTITIES,
     ENERGY_PANELS,
     POINT_KINDS,
-    Crossings,
     ElementSpec,
     LayoutError,
     MechanismLayout,
@@ -24,17 +24,11 @@ from vmdsl.record.layout import (
     entity_path,
 )
 from vmdsl.record.live import LiveStream, LiveStreamError
-from vmdsl.record.recorder import (
-    RecordError,
-    RecordOptions,
-    cut_frequency,
-    decimation_indices,
-    event_text,
-    load_mesh,
-    mesh_cache_dir,
-    poincare_crossings,
-    write_recording,
-)
+from vmdsl.record.meshes import load_mesh, mesh_cache_dir
+from vmdsl.record.recorder import write_recording
+from vmdsl.record.series import event_text
+from vmdsl.record.writer import RecordOptions
+
 _REPLAY_NAMES = ("Replay", "ReplayError", "ViewerProcess", "replay", "rerun_binary", "screenshot")
 
 
@@ -56,7 +50,6 @@ __all__ = [
     "ELEMENT_QUANTITIES",
     "ENERGY_PANELS",
     "POINT_KINDS",
-    "Crossings",
     "ElementSpec",
     "LayoutError",
     "LiveStream",
@@ -68,7 +61,6 @@ __all__ = [
     "Replay",
     "ReplayError",
     "ViewerProcess",
-    "cut_frequency",
     "decimation_indices",
     "energy_panels",
     "energy_terms",
@@ -77,7 +69,6 @@ __all__ = [
     "event_text",
     "load_mesh",
     "mesh_cache_dir",
-    "poincare_crossings",
     "replay",
     "rerun_binary",
     "screenshot",

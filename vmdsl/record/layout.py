@@ -11,9 +11,7 @@ escaped with :func:`rerun.escape_entity_path_part`, so any character is allowed.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
-import numpy as np
+from dataclasses import dataclass
 
 POINT_KINDS = ("robot", "virtual", "reference")
 """``robot``: fixed on a robot link; ``virtual``: a virtual mass; ``reference``: a fixed or
@@ -161,27 +159,6 @@ class MechanismLayout:
             if e.name == name:
                 return e
         raise LayoutError(f"no element {name!r}; elements: {[e.name for e in self.elements]}")
-
-
-@dataclass
-class Crossings:
-    """Poincaré-section crossings: joint ``joint`` passing ``angle`` upwards.
-
-    t: (k,) crossing times [s]; q: (k, n) joint angles [rad]; dq: (k, n) joint velocities
-    [rad/s], both linearly interpolated to the crossing; extra: optional (k, m) further state
-    (e.g. virtual-mass coordinates) kept as given.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    joint: int = 0
-    angle: float = 0.0
-    extra: np.ndarray | None = None
-    labels: tuple[str, ...] = field(default=())
-
-    def __len__(self) -> int:
-        return int(np.asarray(self.t).shape[0])
 
 
 def entity_parts(name: str) -> list[str]:

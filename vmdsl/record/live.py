@@ -2,7 +2,7 @@
 
 The simulator calls :meth:`LiveStream.push` with every RunLog row. ``push`` keeps one row
 per ``1/rate_3d`` and per ``1/rate_scalars`` seconds of simulated time (the same buckets as
-:func:`~vmdsl.record.recorder.decimation_indices`) in small numpy buffers; a full buffer
+:func:`~vmdsl.record.columns.decimation_indices`) in small numpy buffers; a full buffer
 (``batch_seconds`` of simulated time) is handed to a sender that builds the same entities as
 :func:`~vmdsl.record.recorder.write_recording` and sends them as column batches.
 
@@ -32,6 +32,10 @@ import numpy as np
 
 from vmdsl.geometry import Shape
 from vmdsl.record.layout import MechanismLayout, energy_terms
+from vmdsl.record.mechanism import largest_force, write_mechanism
+from vmdsl.record.scene import write_robot, write_scene
+from vmdsl.record.series import write_events, write_series
+from vmdsl.record.writer import NO_ROBOT, RecordOptions, RunWriter
 from vmdsl.robots import RobotProfile
 from vmdsl.runlog import RunLog
 
@@ -259,11 +263,9 @@ class _Sender:
     def __init__(self, config: LiveConfig) -> None:
         import rerun as rr
 
-        from vmdsl.record import recorder as R
         from vmdsl.record.blueprint import default_blueprint
         from vmdsl.robots import load_profile
 
-        self.R = R
         self.config = config
         profile = config.profile
         if profile is not None and not isinstance(profile, RobotProfile):
@@ -284,26 +286,20 @@ class _Sender:
             self.rec.save(arg, default_blueprint=bp)
         else:
             self.memory = self.rec.memory_recording()
-        self.opts = R.RecordOptions(decimate_3d=None, scalar_rate=None,
-                                    robot_meshes=config.robot_meshes if profile else "none",
-                                    quantities=config.quantities, joint_series=False,
-                                    arrows=False, after_run_energy=False)
+        self.opts = RecordOptions(decimate_3d=None, scalar_rate=None,
+                                  robot_meshes=config.robot_meshes if profile else "none",
+                                  quantities=config.quantities, joint_series=False,
+                                  arrows=False, after_run_energy=False)
         self.fmax = 0.0
-        empty = RunLog(config.groups, capacity=1)
-        writer = self._writer(empty, statics=True)
-        writer.scene(config.shapes)
-        writer.mechanism()
-        writer.series()
+        writer = self._writer(RunLog(config.groups, capacity=1), statics=True)
+        write_scene(writer, config.shapes)
+        write_mechanism(writer)
+        write_series(writer)
         self.opts.robot_meshes = "none"  # batches only need the joints
 
-    def _writer(self, log: RunLog, statics: bool):
-        R = self.R
-        profile = self.profile or self.R.NO_ROBOT
-        w = R._Writer(self.rec, log, self.config.layout, profile, self.opts)
-        w.statics = statics
-        if not statics:
-            w.scales = (self.fmax, 0.0)
-        return w
+    def _writer(self, log: RunLog, statics: bool = False) -> RunWriter:
+        return RunWriter(self.rec, log, self.config.layout, self.profile or NO_ROBOT, self.opts,
+                         statics=statics, scales=None if statics else (self.fmax, 0.0))
 
     def _rows(self, rows: np.ndarray) -> RunLog:
         log = RunLog(self.config.groups, capacity=len(rows))
@@ -315,39 +311,19 @@ class _Sender:
         kind, payload = message
         if kind == "3d":
             log = self._rows(payload)
-            self.fmax = max(self.fmax, _batch_force_max(log, self.config.layout))
-            w = self._writer(log, statics=False)
+            self.fmax = max(self.fmax, largest_force(log, self.config.layout.elements))
+            w = self._writer(log)
             if self.profile is not None:
-                w.robot()
-            w.mechanism()
+                write_robot(w)
+            write_mechanism(w)
         elif kind == "scalars":
-            w = self._writer(self._rows(payload), statics=False)
-            w.series()
+            write_series(self._writer(self._rows(payload)))
         elif kind == "event":
             log = RunLog({"t": 1}, capacity=1)
             log.events.append(payload)
-            w = self._writer(log, statics=False)
-            w.events()
+            write_events(self._writer(log))
 
     def close(self) -> None:
         self.rec.flush()
         if self.memory is None:
             self.rec.disconnect()
-
-
-def _batch_force_max(log: RunLog, layout: MechanismLayout) -> float:
-    best = 0.0
-    for e in layout.elements:
-        if e.ends is None:
-            continue
-        if f"element/{e.name}/force_vec" in log:
-            v = log[f"element/{e.name}/force_vec"]
-            mag = np.sqrt(np.einsum("ij,ij->i", v, v))
-        elif f"element/{e.name}/force" in log:
-            mag = np.abs(log[f"element/{e.name}/force"])
-        else:
-            continue
-        finite = mag[np.isfinite(mag)]
-        if finite.size:
-            best = max(best, float(finite.max()))
-    return best

@@ -204,18 +204,14 @@ def cutting_metrics(
     t = np.asarray(log["t"], dtype=float)
     duration = float(t[-1] - t[0]) if n > 1 else 0.0
     mode = np.asarray(log["mode"], dtype=float)
-    cutting = np.isfinite(mode) & (np.rint(mode) == cut_mode)
-    if raise_mode is None:
-        raising = ~cutting
-    else:
-        raising = np.isfinite(mode) & (np.rint(mode) == raise_mode)
+    cutting, raising = mode_rows(mode, cut_mode, raise_mode)
     force = np.linalg.norm(np.asarray(log["wrench"], dtype=float)[:, :3], axis=1)
     speed = np.linalg.norm(np.asarray(log["wrist_vel"], dtype=float), axis=1)
     fresh = _fresh_rows(log, n, sample_every)
 
-    switches = np.flatnonzero(cutting[:-1] & raising[1:]) + 1  # first raising row
+    switches = cut_switches(mode, cut_mode, raise_mode)
     n_switch = int(len(switches))
-    f_cut = (n_switch - 1) / duration if n_switch >= 1 and duration > 0 else 0.0
+    f_cut = switch_rate(n_switch, duration)
 
     phases = []
     phase_by_stop = {}
@@ -271,13 +267,45 @@ def _up_to_switch(log: RunLog, cut_mode: int, raise_mode: int | None, k: int) ->
     whole log if it has fewer)."""
     if k < 1:
         raise ValueError("switches must be >= 1")
-    mode = np.rint(np.asarray(log["mode"], dtype=float).ravel())
-    after = mode != cut_mode if raise_mode is None else mode == raise_mode
-    rows = np.flatnonzero((mode[:-1] == cut_mode) & after[1:]) + 1
+    rows = cut_switches(log["mode"], cut_mode, raise_mode)
     view = copy.copy(log)
     if len(rows) >= k:
         view.n = int(rows[k - 1]) + 1
     return view
+
+
+def cut_switches(mode, cut_mode: int, raise_mode: int | None = None) -> np.ndarray:
+    """The rows where a cut -> raise switch lands (the first raising row of each), from the
+    ``mode`` column: a row in ``cut_mode`` followed by one in ``raise_mode`` (None: in any
+    other mode, or none)."""
+    cutting, raising = mode_rows(mode, cut_mode, raise_mode)
+    return np.flatnonzero(cutting[:-1] & raising[1:]) + 1
+
+
+def mode_rows(mode, cut_mode: int, raise_mode: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(cutting, raising) row masks of the ``mode`` column (raising: in ``raise_mode``, or in
+    any other mode or none when it is None)."""
+    mode = np.asarray(mode, dtype=float).ravel()
+    cutting = np.isfinite(mode) & (np.rint(mode) == cut_mode)
+    raising = ~cutting if raise_mode is None else np.isfinite(mode) & (np.rint(mode) == raise_mode)
+    return cutting, raising
+
+
+def switch_rate(n_switch: int, duration: float) -> float:
+    """The paper's f_cut = (N_switch - 1) / T [Hz] for ``n_switch`` cut -> raise switches in
+    ``duration`` [s]; 0 with no switch or no duration."""
+    return (n_switch - 1) / duration if n_switch >= 1 and duration > 0 else 0.0
+
+
+def cut_mode_indices(mode_names, cut: str | None = None) -> tuple[int, int | None] | None:
+    """(cutting, raising) mode indices of a mechanism with modes ``mode_names``: the mode
+    ``cut`` (default ``cut`` if there is one) and the first other mode (None if there is
+    none); None without a cutting mode."""
+    names = list(mode_names)
+    cut = cut or ("cut" if "cut" in names else None)
+    if cut not in names:
+        return None
+    return names.index(cut), next((i for i, m in enumerate(names) if m != cut), None)
 
 
 def period_deviation(cycles: list[CycleMetrics], start: int = 2) -> tuple[float, float]:
@@ -439,13 +467,15 @@ class Crossings:
     """Upward crossings of a Poincare section q_j = qbar: ``times`` [s] (linear
     interpolation), ``index`` k (the crossing lies between rows k and k+1), ``fraction`` in
     (0, 1], and the interpolated ``q`` (n, nq) [rad] and ``dq`` (n, nq) [rad/s] (None if no
-    velocities were given)."""
+    velocities were given); ``joint`` and ``qbar`` [rad] name the section."""
 
     times: np.ndarray
     index: np.ndarray
     fraction: np.ndarray
     q: np.ndarray
     dq: np.ndarray | None
+    joint: int = 0  # the section: joint index and level qbar [rad]
+    qbar: float = math.nan
 
     def __len__(self) -> int:
         return len(self.times)
@@ -482,7 +512,7 @@ def section_crossings(t, q, qbar: float, *, joint: int = 0, dq=None) -> Crossing
         dqi = dq2[k] + frac[:, None] * (dq2[k + 1] - dq2[k])
         keep = dqi[:, joint] > 0
         k, frac, times, qi, dqi = k[keep], frac[keep], times[keep], qi[keep], dqi[keep]
-    return Crossings(times, k, frac, qi, dqi)
+    return Crossings(times, k, frac, qi, dqi, joint, float(qbar))
 
 
 def poincare_crossings(log: RunLog, qbar: float, *, joint: int = 0) -> Crossings:
