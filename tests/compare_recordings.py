@@ -1,6 +1,7 @@
 """Compare two rerun recordings entity by entity: what a change to the recorder changed.
 
     python tests/compare_recordings.py BEFORE.rrd AFTER.rrd [--atol 1e-5]
+    python tests/compare_recordings.py --fingerprint OUT.json RECORDING.rrd
 
 Reads both files with rerun's chunk reader and prints, per entity path, what differs: the
 entity itself (in one file only), static or not, the components, the timelines, the number of
@@ -8,12 +9,20 @@ temporal rows, and the values (numbers to ``--atol``, relative to the column's l
 magnitude; quaternions up to sign, since q and -q are one rotation; text exactly, with the
 first differing line). Exits 0 when nothing differs, 1 otherwise. ``/__properties`` (the
 recording's start time) is left out.
+
+A recording's fingerprint (:func:`fingerprint`, ``--fingerprint``) is a small JSON of the same
+per entity (components, timelines, rows) with each component's values summarised (count, sum,
+sum of magnitudes, min, max; a digest of text): tests/fixtures/record keeps the one of the
+synthetic rock chop as written before the recorder was split, and test_record compares
+today's with it (:func:`compare_fingerprints`).
 """
 
 from __future__ import annotations
 
 import argparse
 import difflib
+import hashlib
+import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -155,13 +164,85 @@ def compare(a: dict[str, EntityData], b: dict[str, EntityData], atol: float) -> 
     return out
 
 
+def summarise(component: str, rows: list) -> dict:
+    """One component's values over ``rows`` (arrow cells): numbers as count, sum, sum of
+    magnitudes, min and max (quaternions with w >= 0 first: q and -q are one rotation); text as
+    its count and a SHA-1 of the lines."""
+    values = [flat_values(r) for r in rows]
+    if any(isinstance(v, list) for v in values):
+        text = "\n".join(str(x) for v in values for x in v)
+        return {"count": text.count("\n") + 1 if text else 0,
+                "sha1": hashlib.sha1(text.encode()).hexdigest()}
+    flat = np.concatenate([np.ravel(v) for v in values]) if values else np.zeros(0)
+    if component.endswith("quaternion") and flat.size % 4 == 0:
+        quats = flat.reshape(-1, 4)
+        flat = (quats * np.where(quats[:, 3:] < 0, -1.0, 1.0)).ravel()
+    finite = flat[np.isfinite(flat)]
+    return {"count": int(flat.size), "nan": int(flat.size - finite.size),
+            "sum": float(finite.sum()), "abs": float(np.abs(finite).sum()),
+            "min": float(finite.min()) if finite.size else None,
+            "max": float(finite.max()) if finite.size else None}
+
+
+def fingerprint(entities: dict[str, EntityData]) -> dict:
+    """entity -> its components, timelines, row count, row times (count, sum [ns]) and each
+    component's :func:`summarise`."""
+    return {entity: {
+        "static": {k: summarise(k, [v]) for k, v in sorted(e.static.items())},
+        "temporal": {k: summarise(k, v) for k, v in sorted(e.temporal.items())},
+        "timelines": sorted(e.timelines), "rows": e.rows, "time_sum": int(sum(e.times)),
+    } for entity, e in sorted(entities.items())}
+
+
+def compare_fingerprints(a: dict, b: dict, rtol: float = 1e-6) -> list[str]:
+    """One line per difference of fingerprints ``a`` and ``b`` (numbers to ``rtol`` of the
+    component's sum of magnitudes)."""
+    out = [f"{e}: only in the first" for e in sorted(set(a) - set(b))]
+    out += [f"{e}: only in the second" for e in sorted(set(b) - set(a))]
+    for entity in sorted(set(a) & set(b)):
+        ea, eb = a[entity], b[entity]
+        for key in ("timelines", "rows", "time_sum"):
+            if ea[key] != eb[key]:
+                out.append(f"{entity} {key}: {ea[key]} vs {eb[key]}")
+        for part in ("static", "temporal"):
+            if set(ea[part]) != set(eb[part]):
+                out.append(f"{entity} {part}: {sorted(ea[part])} vs {sorted(eb[part])}")
+            for name in sorted(set(ea[part]) & set(eb[part])):
+                why = _summary_difference(ea[part][name], eb[part][name], rtol)
+                if why:
+                    out.append(f"{entity} {part} {name}: {why}")
+    return out
+
+
+def _summary_difference(a: dict, b: dict, rtol: float) -> str | None:
+    if set(a) != set(b):
+        return f"{sorted(a)} vs {sorted(b)}"
+    scale = max(1.0, abs(a.get("abs") or 0.0))
+    for key in a:
+        va, vb = a[key], b[key]
+        if isinstance(va, float) and isinstance(vb, float):
+            if abs(va - vb) > rtol * scale:
+                return f"{key} {va!r} vs {vb!r}"
+        elif va != vb:
+            return f"{key} {va!r} vs {vb!r}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("before", type=Path)
-    parser.add_argument("after", type=Path)
+    parser.add_argument("after", type=Path, nargs="?")
     parser.add_argument("--atol", type=float, default=1e-5,
                         help="largest difference of numbers relative to the column's scale")
+    parser.add_argument("--fingerprint", type=Path, metavar="OUT",
+                        help="write the fingerprint of the one recording given to OUT")
     args = parser.parse_args(argv)
+    if args.fingerprint:
+        args.fingerprint.write_text(json.dumps(fingerprint(read_entities(args.before)), indent=1,
+                                               sort_keys=True) + "\n")
+        return 0
+    if args.after is None:
+        parser.error("give two recordings to compare (or --fingerprint OUT and one)")
     a, b = read_entities(args.before), read_entities(args.after)
     differences = compare(a, b, args.atol)
     rows = sum(e.rows for e in a.values()), sum(e.rows for e in b.values())

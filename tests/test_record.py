@@ -535,6 +535,26 @@ def test_rerun_verify_accepts_the_file(recording):
     assert out.returncode == 0, out.stderr[-2000:]
 
 
+def test_recording_equals_the_one_before_the_recorder_was_split(recording):
+    """Every entity, component, timeline and row of the synthetic rock chop's recording, and
+    each component's values (summed, to 1e-6), as the recorder wrote them before it was split
+    into parts (tests/fixtures/record, written by tests/compare_recordings.py). The robot's
+    meshes are the installed franky-sim's: with another version only their presence counts."""
+    import json
+    from importlib.metadata import version
+
+    from compare_recordings import compare_fingerprints, fingerprint, read_entities
+
+    before = json.loads((Path(__file__).parent / "fixtures/record/synthetic_rock_chop.json").read_text())
+    now = fingerprint(read_entities(recording))
+    if before["versions"]["rerun-sdk"] != version("rerun-sdk"):
+        pytest.skip(f"the fixture was written with rerun-sdk {before['versions']['rerun-sdk']}")
+    differences = compare_fingerprints(before["entities"], now)
+    if before["versions"]["franky-sim"] != version("franky-sim"):
+        differences = [d for d in differences if "Mesh3D:" not in d]
+    assert differences == []
+    assert len(now) > 100 and sum(e["rows"] for e in now.values()) > 30000
+
 def test_empty_log_and_missing_columns(tmp_path):
     layout = rock_chop_layout()
     empty = RunLog({"t": 1})

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from conftest import MECHANISMS, ROOT, run_cli, vmdsl_command
-from test_record import read_store, store_rows, text_rows
+from runs import shared_run
+from test_record import read_store, section_points, static_strings, store_rows, text_rows
 from vmdsl.record import entity_path, event_text
 from vmdsl.record.replay import rerun_binary
 from vmdsl.runlog import RunLog
@@ -58,9 +59,9 @@ def test_recorded_switches_equal_the_controller_log(simulated):
     assert [(t, text) for t, text, _ in logged] == [(round(e["t"] * 1e9), event_text(e)) for e in switches]
 
 
-def _entity_rows(path, entity: str, component: str) -> tuple[list[int], list, list]:
-    """(sim_time [ns] per row, that row's ``component`` values, static CoordinateFrame) of
-    ``entity``, read from the recording's chunks."""
+def _entity_rows(path, entity: str, component: str, with_frame: bool = True) -> tuple[list[int], list, list]:
+    """(sim_time [ns] per row, that row's ``component`` values, static CoordinateFrame (if
+    ``with_frame``)) of ``entity``, read from the recording's chunks."""
     from rerun.chunk import RrdReader
 
     times, values, frame = [], [], None
@@ -68,7 +69,7 @@ def _entity_rows(path, entity: str, component: str) -> tuple[list[int], list, li
         batch = chunk.to_record_batch()
         names = batch.schema.names
         if chunk.is_static:
-            frame = batch.column("CoordinateFrame:frame").to_pylist()[0]
+            frame = batch.column("CoordinateFrame:frame").to_pylist()[0] if with_frame else None
             continue
         times += batch.column("sim_time").cast("int64").to_pylist()
         values += batch.column(next(n for n in names if n.endswith(component))).to_pylist()
@@ -110,6 +111,36 @@ def test_recording_shows_the_contact_point_its_force_and_its_path_on_the_blade(s
     assert np.abs(radius - knife.belly_radius).max() < 3e-4
     assert knife.heel < in_spine[:, 1].min() and in_spine[:, 1].max() < knife.heel + knife.length
     assert np.ptp(in_spine[:, 1]) > 0.05  # it rolls along the blade within a cycle
+
+
+@pytest.fixture(scope="module")
+def recorded_rock_chop(tmp_path_factory):
+    """The rock chop for 8 s, seed 0, with its recording (several complete cycles)."""
+    return shared_run(tmp_path_factory, "rock_chop.vm", 8.0, seed=0, record=True)
+
+
+def test_the_recording_has_the_numbers_of_metrics_json(recorded_rock_chop):
+    """f_cut, the cycles and the Poincare section of the recording are vmdsl.sim.metrics': the
+    summary's f_cut is metrics.json's, each cycle's F_peak and period too, and the section's
+    points are metrics.poincare_crossings of the saved time series at the section
+    outputs.section_angle chooses."""
+    from vmdsl.outputs import section_angle
+    from vmdsl.sim.metrics import poincare_crossings
+
+    run = recorded_rock_chop
+    rrd = run / "recording.rrd"
+    metrics = json.loads((run / "metrics.json").read_text())["metrics"]
+    assert metrics["n_switch"] >= 5
+    summary = static_strings(rrd, "/summary", "TextDocument:text")[0]
+    assert f"f_cut: {metrics['f_cut']:.6g} Hz" in summary
+    for entity, key in (("/cycles/F_peak", "f_peak"), ("/cycles/period", "period")):
+        _, values, _ = _entity_rows(rrd, entity, "Scalars:scalars", with_frame=False)
+        assert np.allclose([v[0] for v in values], [c[key] for c in metrics["cycles"]], rtol=1e-12, equal_nan=True)
+    log = RunLog.load(run / "timeseries.parquet")
+    cross = poincare_crossings(log, section_angle(log))
+    times, points = section_points(rrd)
+    assert len(cross) >= 3 and times == [round(t * 1e9) for t in cross.times]
+    assert np.allclose([p[0] for p in points], np.column_stack([cross.q[:, 1], cross.dq[:, 1]]), atol=1e-6)
 
 
 def _free_port() -> int:
