@@ -15,10 +15,14 @@ from vmdsl.runlog import RunLog
 from vmdsl.sim.metrics import (
     ON_BOARD_TOL,
     MetricsError,
+    cut_mode_indices,
+    cut_switches,
     cutting_metrics,
     format_summary,
     poincare_crossings,
     section_crossings,
+    section_level,
+    switch_rate,
 )
 
 DT = 0.001  # 1 kHz control
@@ -345,3 +349,46 @@ def test_poincare_crossings_from_a_log():
     assert len(c) == 3 and (c.dq[:, 0] > 0).all()
     with pytest.raises(MetricsError, match="q"):
         poincare_crossings(RunLog({"t": 1}), 0.1)
+
+
+@pytest.mark.parametrize("mode, raise_mode, rows", [
+    ([CUT, CUT, RAISE, RAISE, CUT, RAISE], None, [2, 5]),
+    ([CUT, APPROACH, RAISE, CUT, RAISE], RAISE, [4]),  # cut -> approach is no cut -> raise switch
+    ([CUT, APPROACH, RAISE, CUT, RAISE], None, [1, 4]),  # any other mode raises
+    ([CUT, math.nan, CUT, RAISE], None, [1, 3]),  # a row without a mode is not cutting
+    ([RAISE, RAISE], None, []),
+])
+def test_cut_switches_are_the_rows_after_each_cut_to_raise(mode, raise_mode, rows):
+    assert list(cut_switches(np.array(mode, dtype=float), CUT, raise_mode)) == rows
+
+
+@pytest.mark.parametrize("n_switch, duration, rate", [(5, 4.0, 1.0), (1, 4.0, 0.0), (0, 4.0, 0.0), (3, 0.0, 0.0)])
+def test_switch_rate_is_the_papers_f_cut(n_switch, duration, rate):
+    assert switch_rate(n_switch, duration) == rate
+
+
+@pytest.mark.parametrize("names, cut, expect", [
+    (("cut", "raise"), None, (0, 1)),
+    (("raise", "cut"), None, (1, 0)),
+    (("approach", "chop", "lift"), "chop", (1, 0)),
+    (("cut",), None, (0, None)),
+    (("high", "low"), None, None),
+])
+def test_cut_mode_indices(names, cut, expect):
+    assert cut_mode_indices(names, cut) == expect
+
+
+def test_section_level_is_the_mean_of_the_second_half():
+    t = np.arange(4000) * DT
+    x = 0.3 + 0.2 * np.sin(2 * np.pi * t)  # 4 whole periods: 2 in the second half
+    x[:100] = 50.0  # what the first half does does not count
+    assert section_level(x) == pytest.approx(0.3, abs=1e-9)
+    x[2500:2600] = np.nan  # nor do rows without a value
+    assert section_level(x) == pytest.approx(np.nanmean(x[2000:]))
+    assert section_level(np.full(10, np.nan)) is None
+
+
+def test_crossings_name_their_section():
+    t, q, dq = _sine(0.3, 1.0, 0.0, 0.2, seconds=3.0)
+    c = section_crossings(t, q, 0.25, joint=1, dq=dq)
+    assert (c.joint, c.qbar) == (1, 0.25) and np.allclose(c.q[:, 1], 0.25)

@@ -763,7 +763,7 @@ def test_time_panel_in_the_recording(recording):
 
 def test_given_crossings_are_used(tmp_path, run):
     log, layout, cycles, _ = run
-    from vmdsl.sim.metrics import Crossings
+    from vmdsl.periodic import Crossings
 
     cr = Crossings(np.array([0.5, 1.4, 2.3]), np.arange(3), np.ones(3), np.zeros((3, 7)),
                    np.ones((3, 7)), joint=0, qbar=0.0)

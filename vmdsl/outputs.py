@@ -416,11 +416,9 @@ def section_angle(log: RunLog) -> float | None:
     Sigma = {q1 = qbar, dq1 > 0}."""
     if "q" not in log or len(log) < 4:
         return None
-    import numpy as np
+    from .periodic import section_level
 
-    q1 = log["q"][len(log) // 2:, 0]
-    q1 = q1[np.isfinite(q1)]
-    return float(q1.mean()) if q1.size else None
+    return section_level(log["q"][:, 0])
 
 
 def describe_error(exc: BaseException) -> str:

@@ -368,7 +368,7 @@ def section_of(run: Run) -> Section | None:
     """A Poincare section through the phase portrait's coordinate (:func:`phase_of`): z at
     its mean over the second half of the run, crossed upwards (once a cycle, where the wrist
     or the mass rises). None if it is crossed fewer than three times."""
-    from .sim.metrics import section_crossings
+    from .periodic import section_crossings, section_level
 
     log = run.log
     try:
@@ -376,11 +376,9 @@ def section_of(run: Run) -> Section | None:
     except PlotError:
         return None
     q, dq, unit, name = ph.x, ph.v, "m/s", "z"
-    half = q[len(q) // 2:]
-    half = half[np.isfinite(half)]
-    if not len(half):
+    level = section_level(q)
+    if level is None:
         return None
-    level = float(half.mean())
     cross = section_crossings(log["t"], q, level, dq=dq)
     if len(cross) < 3:
         return None

@@ -15,9 +15,10 @@ from __future__ import annotations
 import os
 import uuid
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 from vmdsl.geometry import Shape
+from vmdsl.periodic import Crossings
 from vmdsl.record.columns import RecordError
 from vmdsl.record.layout import ELEMENT_QUANTITIES, MechanismLayout, energy_terms
 from vmdsl.record.mechanism import write_mechanism
@@ -33,9 +34,6 @@ from vmdsl.record.series import (
 from vmdsl.record.writer import NO_ROBOT, RecordOptions, RunWriter
 from vmdsl.robots import RobotProfile, load_profile
 from vmdsl.runlog import RunLog
-
-if TYPE_CHECKING:  # vmdsl.sim (and MuJoCo) only once a recording is written
-    from vmdsl.sim.metrics import Crossings
 
 
 def write_recording(
@@ -65,7 +63,7 @@ def write_recording(
     (None or "" for a mechanism without a robot: nothing robot-related is drawn);
     shapes: scene shapes (board, knife parts, food); cycles: per-cycle metrics dicts
     (``index``, ``t_start``, ``t_end`` [s] and numeric metrics such as ``F_avg`` [N]);
-    crossings: Poincaré crossings (:class:`vmdsl.sim.metrics.Crossings`), computed from
+    crossings: Poincaré crossings (:class:`vmdsl.periodic.Crossings`), computed from
     ``q`` when None;
     decimate_3d / scalar_rate / robot_meshes / poincare_*: see :class:`RecordOptions`;
     recording_id: rerun recording id (default: a new UUID); hidden_links: URDF links not drawn
@@ -77,10 +75,8 @@ def write_recording(
                          poincare_angle, poincare_projection, tuple(quantities),
                          hidden_links=tuple(hidden_links))
     path, profile = _checked(path, log, profile, opts)
-    from vmdsl.sim.metrics import Crossings
-
     if crossings is not None and not isinstance(crossings, Crossings):
-        raise RecordError("crossings must be a vmdsl.sim.metrics.Crossings (or None: computed "
+        raise RecordError("crossings must be a vmdsl.periodic.Crossings (or None: computed "
                           f"from the log's q), got {type(crossings).__name__}")
     import rerun as rr
 

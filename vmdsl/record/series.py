@@ -4,17 +4,18 @@ summary.
 Entities (docs/recording.md): ``/series/...`` (element quantities per category, energy and
 power terms, wrist wrench, joints, mode), ``/mode``, ``/events/<kind>``, ``/cycles/<metric>``,
 ``/poincare/{section,return_step,period}``, ``/poincare`` and ``/summary``. The crossings and
-f_cut are :mod:`vmdsl.sim.metrics`' (the numbers of ``metrics.json``).
+f_cut are :mod:`vmdsl.periodic`'s, as the cutting metrics' (the numbers of ``metrics.json``).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from typing import TYPE_CHECKING, Any, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from vmdsl.periodic import Crossings, cut_mode_indices, cut_switches, section_crossings, switch_rate
 from vmdsl.record.columns import (
     cycle_numbers,
     fixed_column,
@@ -28,9 +29,6 @@ from vmdsl.record.layout import ElementSpec, energy_panels, energy_terms
 from vmdsl.record.mechanism import ARROW_LENGTH
 from vmdsl.record.writer import RunWriter
 from vmdsl.runlog import RunLog
-
-if TYPE_CHECKING:  # vmdsl.sim (and MuJoCo) only once a recording is written
-    from vmdsl.sim.metrics import Crossings
 
 EVENT_LEVELS = {"switch": "INFO", "fault": "ERROR"}
 """TextLog level per event kind; other kinds are logged as DEBUG."""
@@ -194,12 +192,10 @@ def _points_series(w: RunWriter, entity: str, name: str, marker: str, times, val
 
 
 def section_crossings_of(log: RunLog, joint: int = 0, angle: float | None = None) -> Crossings | None:
-    """The Poincaré crossings of a run (:func:`vmdsl.sim.metrics.section_crossings`): joint
+    """The Poincaré crossings of a run (:func:`vmdsl.periodic.section_crossings`): joint
     ``joint`` passing ``angle`` [rad] (default: the middle of its range over the run)
     upwards; the velocities are the log's ``dq``, else ``q`` differentiated. None without
     ``q`` or with fewer than two rows."""
-    from vmdsl.sim.metrics import section_crossings
-
     if "q" not in log or len(log) < 2 or log.groups["q"] <= joint:
         return None
     t = np.asarray(log["t"], dtype=float)
@@ -252,11 +248,9 @@ def _crossing_colors(count: int) -> np.ndarray:
 
 
 def cut_frequency_of(w: RunWriter) -> float:
-    """The run's f_cut [Hz] as ``metrics.json`` has it (:func:`vmdsl.sim.metrics.switch_rate`
+    """The run's f_cut [Hz] as ``metrics.json`` has it (:func:`vmdsl.periodic.switch_rate`
     over the cut -> raise switches of the ``mode`` column; the cutting mode is the log's
     ``meta["cut_mode"]``, else ``cut``); NaN without a cutting mode or a ``mode`` column."""
-    from vmdsl.sim.metrics import cut_mode_indices, cut_switches, switch_rate
-
     modes = cut_mode_indices(w.layout.modes, w.log.meta.get("cut_mode"))
     if modes is None or "mode" not in w.log or len(w.log) < 2:
         return math.nan

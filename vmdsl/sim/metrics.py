@@ -34,7 +34,23 @@ from pathlib import Path
 
 import numpy as np
 
+from vmdsl.periodic import (  # the switches and the section: one implementation, re-exported here
+    Crossings,
+    cut_mode_indices,
+    cut_switches,
+    mode_rows,
+    section_crossings,
+    section_level,
+    switch_rate,
+)
 from vmdsl.runlog import RunLog
+
+__all__ = [
+    "ContactSummary", "Crossings", "CuttingMetrics", "CycleMetrics", "MetricsError", "PhaseMetrics",
+    "Spread", "cut_mode_indices", "cut_switches", "cutting_metrics", "format_summary", "mode_rows",
+    "on_board_rows", "period_deviation", "poincare_crossings", "section_crossings", "section_level",
+    "switch_rate",
+]
 
 
 class MetricsError(Exception):
@@ -274,40 +290,6 @@ def _up_to_switch(log: RunLog, cut_mode: int, raise_mode: int | None, k: int) ->
     return view
 
 
-def cut_switches(mode, cut_mode: int, raise_mode: int | None = None) -> np.ndarray:
-    """The rows where a cut -> raise switch lands (the first raising row of each), from the
-    ``mode`` column: a row in ``cut_mode`` followed by one in ``raise_mode`` (None: in any
-    other mode, or none)."""
-    cutting, raising = mode_rows(mode, cut_mode, raise_mode)
-    return np.flatnonzero(cutting[:-1] & raising[1:]) + 1
-
-
-def mode_rows(mode, cut_mode: int, raise_mode: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(cutting, raising) row masks of the ``mode`` column (raising: in ``raise_mode``, or in
-    any other mode or none when it is None)."""
-    mode = np.asarray(mode, dtype=float).ravel()
-    cutting = np.isfinite(mode) & (np.rint(mode) == cut_mode)
-    raising = ~cutting if raise_mode is None else np.isfinite(mode) & (np.rint(mode) == raise_mode)
-    return cutting, raising
-
-
-def switch_rate(n_switch: int, duration: float) -> float:
-    """The paper's f_cut = (N_switch - 1) / T [Hz] for ``n_switch`` cut -> raise switches in
-    ``duration`` [s]; 0 with no switch or no duration."""
-    return (n_switch - 1) / duration if n_switch >= 1 and duration > 0 else 0.0
-
-
-def cut_mode_indices(mode_names, cut: str | None = None) -> tuple[int, int | None] | None:
-    """(cutting, raising) mode indices of a mechanism with modes ``mode_names``: the mode
-    ``cut`` (default ``cut`` if there is one) and the first other mode (None if there is
-    none); None without a cutting mode."""
-    names = list(mode_names)
-    cut = cut or ("cut" if "cut" in names else None)
-    if cut not in names:
-        return None
-    return names.index(cut), next((i for i, m in enumerate(names) if m != cut), None)
-
-
 def period_deviation(cycles: list[CycleMetrics], start: int = 2) -> tuple[float, float]:
     """The periods of ``cycles[start:]``: (relative std, largest relative deviation from their
     median) [-]; NaN with fewer than two."""
@@ -462,59 +444,6 @@ def format_summary(m: CuttingMetrics, *, per_cycle: bool = False) -> str:
 # Poincare section
 
 
-@dataclass
-class Crossings:
-    """Upward crossings of a Poincare section q_j = qbar: ``times`` [s] (linear
-    interpolation), ``index`` k (the crossing lies between rows k and k+1), ``fraction`` in
-    (0, 1], and the interpolated ``q`` (n, nq) [rad] and ``dq`` (n, nq) [rad/s] (None if no
-    velocities were given); ``joint`` and ``qbar`` [rad] name the section."""
-
-    times: np.ndarray
-    index: np.ndarray
-    fraction: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray | None
-    joint: int = 0  # the section: joint index and level qbar [rad]
-    qbar: float = math.nan
-
-    def __len__(self) -> int:
-        return len(self.times)
-
-    def periods(self) -> np.ndarray:
-        """Return times between consecutive crossings [s]."""
-        return np.diff(self.times)
-
-
-def section_crossings(t, q, qbar: float, *, joint: int = 0, dq=None) -> Crossings:
-    """Times where joint ``joint`` passes ``qbar`` [rad] upwards (the section
-    q_1 = qbar, dq_1 > 0 of the paper), from samples ``t`` (n,) and ``q`` (n,) or (n, nq).
-
-    A crossing is q[k] < qbar <= q[k+1]; with velocities ``dq`` it must also have an
-    interpolated dq_joint > 0. The state is interpolated linearly between rows k and k+1.
-    """
-    t = np.asarray(t, dtype=float)
-    q2 = np.asarray(q, dtype=float)
-    q2 = q2[:, None] if q2.ndim == 1 else q2
-    dq2 = None if dq is None else np.asarray(dq, dtype=float)
-    if dq2 is not None and dq2.ndim == 1:
-        dq2 = dq2[:, None]
-    if q2.shape[0] != t.shape[0]:
-        raise ValueError("t and q need the same number of rows")
-    if not 0 <= joint < q2.shape[1]:
-        raise ValueError(f"joint {joint} out of range 0..{q2.shape[1] - 1}")
-    x = q2[:, joint]
-    k = np.flatnonzero((x[:-1] < qbar) & (x[1:] >= qbar))
-    frac = (qbar - x[k]) / (x[k + 1] - x[k])
-    times = t[k] + frac * (t[k + 1] - t[k])
-    qi = q2[k] + frac[:, None] * (q2[k + 1] - q2[k])
-    dqi = None
-    if dq2 is not None:
-        dqi = dq2[k] + frac[:, None] * (dq2[k + 1] - dq2[k])
-        keep = dqi[:, joint] > 0
-        k, frac, times, qi, dqi = k[keep], frac[keep], times[keep], qi[keep], dqi[keep]
-    return Crossings(times, k, frac, qi, dqi, joint, float(qbar))
-
-
 def poincare_crossings(log: RunLog, qbar: float, *, joint: int = 0) -> Crossings:
     """:func:`section_crossings` on a run log's ``t``, ``q`` and (if present) ``dq``."""
     missing = [c for c in ("t", "q") if c not in log]
@@ -522,3 +451,4 @@ def poincare_crossings(log: RunLog, qbar: float, *, joint: int = 0) -> Crossings
         raise MetricsError(f"the run log lacks column(s) {', '.join(missing)}")
     dq = log["dq"] if "dq" in log else None
     return section_crossings(log["t"], log["q"], qbar, joint=joint, dq=dq)
+
