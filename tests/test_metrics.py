@@ -23,6 +23,7 @@ from vmdsl.sim.metrics import (
     section_crossings,
     section_level,
     switch_rate,
+    true_runs,
 )
 
 DT = 0.001  # 1 kHz control
@@ -392,3 +393,10 @@ def test_crossings_name_their_section():
     t, q, dq = _sine(0.3, 1.0, 0.0, 0.2, seconds=3.0)
     c = section_crossings(t, q, 0.25, joint=1, dq=dq)
     assert (c.joint, c.qbar) == (1, 0.25) and np.allclose(c.q[:, 1], 0.25)
+
+
+@pytest.mark.parametrize("mask, runs", [
+    ([], []), ([0, 0], []), ([1, 1, 1], [(0, 3)]), ([0, 1, 1, 0, 1], [(1, 3), (4, 5)]),
+])
+def test_true_runs(mask, runs):
+    assert true_runs(np.array(mask, dtype=bool)) == runs

@@ -38,6 +38,16 @@ def mode_rows(mode, cut_mode: int, raise_mode: int | None = None) -> tuple[np.nd
     return cutting, raising
 
 
+def true_runs(mask) -> list[tuple[int, int]]:
+    """(start, stop) row ranges of the runs of True in ``mask`` (e.g. the cutting phases of
+    :func:`mode_rows`' cutting rows)."""
+    mask = np.asarray(mask, dtype=bool).ravel()
+    if not len(mask):
+        return []
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], mask, [False]]).astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
 def switch_rate(n_switch: int, duration: float) -> float:
     """The paper's f_cut = (N_switch - 1) / T [Hz] for ``n_switch`` cut -> raise switches in
     ``duration`` [s]; 0 with no switch or no duration."""
@@ -53,8 +63,6 @@ def cut_mode_indices(mode_names, cut: str | None = None) -> tuple[int, int | Non
     if cut not in names:
         return None
     return names.index(cut), next((i for i, m in enumerate(names) if m != cut), None)
-
-
 
 
 @dataclass
@@ -108,8 +116,6 @@ def section_crossings(t, q, qbar: float, *, joint: int = 0, dq=None) -> Crossing
         keep = dqi[:, joint] > 0
         k, frac, times, qi, dqi = k[keep], frac[keep], times[keep], qi[keep], dqi[keep]
     return Crossings(times, k, frac, qi, dqi, joint, float(qbar))
-
-
 
 
 def section_level(values) -> float | None:

@@ -224,7 +224,6 @@ def pack_rgba(rgba: np.ndarray) -> np.ndarray:
     return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | c[:, 3]
 
 
-
 def rotation_quaternions(rot: np.ndarray) -> np.ndarray:
     """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) in rerun's order (x, y, z,
     w). The matrix gives every product 4 q_i q_j; the row of the largest q_i^2 is q times

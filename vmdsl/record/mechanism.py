@@ -15,7 +15,6 @@ from vmdsl.record.columns import (
     pack_rgba,
     scalar_column,
     segment_column,
-    static_columns,
 )
 from vmdsl.record.layout import ElementSpec, entity_path
 from vmdsl.record.writer import RunWriter
@@ -66,8 +65,8 @@ def write_mechanism(w: RunWriter) -> None:
             continue
         entity = entity_path("/mechanism/elements", e.name)
         radius = ELEMENT_RADII.get(e.category, ELEMENT_RADII["spring"])
-        w.static_cols(entity, static_columns(
-            "LineStrips3D", radii=[radius], labels=[e.name], show_labels=[False]), w.frame())
+        w.static_fields(entity, "LineStrips3D", True, radii=[radius], labels=[e.name],
+                        show_labels=[False])
         mag = forces[e.name]
         mag = np.zeros(len(w.i3)) if mag is None else mag
         w.send(entity, [w.times3], [
@@ -89,9 +88,8 @@ def _points(w: RunWriter) -> dict[str, np.ndarray]:
             continue
         pos[p.name] = xyz = xyz[w.i3]
         entity = entity_path("/mechanism/points", p.name)
-        w.static_cols(entity, static_columns(
-            "Points3D", colors=pack_rgba(np.array([POINT_COLORS[p.kind]])),
-            radii=[POINT_RADII[p.kind]], labels=[p.name], show_labels=[False]), w.frame())
+        w.static_fields(entity, "Points3D", True, rgba=POINT_COLORS[p.kind],
+                        radii=[POINT_RADII[p.kind]], labels=[p.name], show_labels=[False])
         w.send(entity, [w.times3], [fixed_column("Points3D", "positions", xyz)])
     return pos
 

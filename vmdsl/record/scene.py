@@ -18,7 +18,6 @@ from vmdsl.record.columns import (
     pack_rgba,
     ragged_column,
     rotation_quaternions,
-    static_columns,
     strip_column,
     text_column,
 )
@@ -53,10 +52,9 @@ def write_robot(w: RunWriter) -> None:
             continue
         base = "/robot/" + w.rr.escape_entity_path_part(vis.link)
         for j, part in enumerate(vis.parts):
-            w.static_cols(f"{base}/mesh_{j}", static_columns(
-                "Mesh3D", vertex_positions=part.positions, triangle_indices=part.triangles,
-                vertex_normals=part.normals, albedo_factor=pack_rgba(np.array([part.rgba]))),
-                w.frame(vis.link))
+            w.static_fields(f"{base}/mesh_{j}", "Mesh3D", vis.link, vertex_positions=part.positions,
+                            triangle_indices=part.triangles, vertex_normals=part.normals,
+                            albedo_factor=pack_rgba(np.array([part.rgba])))
         for shape in vis.shapes:
             write_shape(w, f"{base}/{shape.name}", shape, vis.link)
         if vis.missing:

@@ -22,7 +22,6 @@ from vmdsl.record.columns import (
     pack_rgba,
     scalar_column,
     sim_times,
-    static_columns,
     text_column,
 )
 from vmdsl.record.layout import ElementSpec, energy_panels, energy_terms
@@ -92,8 +91,7 @@ def _wrench(w: RunWriter, rows: np.ndarray) -> None:
 def _mode(w: RunWriter, mode: np.ndarray) -> None:
     """Mode index as a step plot and mode names as a state lane, one row per change (and the
     last tick)."""
-    w.static_cols("/series/mode", static_columns("SeriesLines", names=["mode"],
-                                                 interpolation_mode=[STEP_AFTER]))
+    w.static_fields("/series/mode", "SeriesLines", names=["mode"], interpolation_mode=[STEP_AFTER])
     ok = np.flatnonzero(np.isfinite(mode))
     if ok.size == 0:
         return
@@ -186,8 +184,8 @@ def write_cycles(w: RunWriter, cycles: Sequence[Mapping[str, Any]]) -> None:
 
 def _points_series(w: RunWriter, entity: str, name: str, marker: str, times, values) -> None:
     """A series drawn as markers (per-cycle and per-crossing values)."""
-    w.static_cols(entity, static_columns("SeriesPoints", names=[name],
-                                         markers=[SERIES_MARKERS[marker]], marker_sizes=[3.0]))
+    w.static_fields(entity, "SeriesPoints", names=[name], markers=[SERIES_MARKERS[marker]],
+                    marker_sizes=[3.0])
     w.send(entity, times, [scalar_column("Scalars", "scalars", values)])
 
 

@@ -2,8 +2,9 @@
 
 :class:`RunWriter` holds what every part of a recording needs (the log at the 3D and series
 rates, the robot's visuals, the world frame) and the three ways they send: temporal columns
-(:meth:`RunWriter.send`), static columns (:meth:`RunWriter.static_cols`) and static
-archetypes (:meth:`RunWriter.static`). The parts themselves are functions of a writer:
+(:meth:`RunWriter.send`), static components (:meth:`RunWriter.static_fields`, or built:
+:meth:`RunWriter.static_cols`) and static archetypes (:meth:`RunWriter.static`); the static
+ones only when the writer writes statics (a live stream's batches do not, and build none). The parts themselves are functions of a writer:
 :mod:`~vmdsl.record.scene` (robot, shapes, contact), :mod:`~vmdsl.record.mechanism` (points,
 elements, force arrows) and :mod:`~vmdsl.record.series` (time series, events, cycles, the
 Poincaré section, the summary).
@@ -117,10 +118,24 @@ class RunWriter:
             self.rec.log(entity, *archetypes, static=True, strict=True)
 
     def static_cols(self, entity: str, *groups: list[Column]) -> None:
-        """Static components from :func:`~vmdsl.record.columns.static_columns`."""
+        """Static components already built (:func:`~vmdsl.record.columns.static_columns`)."""
         if self.statics:
             cols = [c for g in groups for c in g]
             self.rr.send_columns(entity, indexes=[], columns=cols, recording=self.rec, strict=True)
+
+    def static_fields(self, entity: str, archetype: str, frame: str | bool = False, **fields) -> None:
+        """Static components of ``archetype`` (``fields`` as for
+        :func:`~vmdsl.record.columns.static_columns`; ``rgba``: one colour, 0..255) and, with
+        ``frame``, its ``CoordinateFrame`` (True: the world). In a batch (``statics`` False)
+        nothing is built."""
+        if not self.statics:
+            return
+        if "rgba" in fields:
+            fields["colors"] = pack_rgba(np.array([fields.pop("rgba")]))
+        groups = [static_columns(archetype, **fields)]
+        if frame:
+            groups.append(self.frame(None if frame is True else frame))
+        self.static_cols(entity, *groups)
 
     def frame(self, name: str | None = None) -> list[Column]:
         """Static ``CoordinateFrame`` naming ``name`` (default: the world = URDF root link)."""
@@ -130,8 +145,7 @@ class RunWriter:
     def style(self, entity: str, archetype: str, rgba: tuple, radius: float,
               frame: str | None = None) -> None:
         """Static colour, radius [m] and frame (default: the world) of a 3D entity."""
-        self.static_cols(entity, static_columns(archetype, colors=pack_rgba(np.array([rgba])),
-                                                radii=[radius]), self.frame(frame))
+        self.static_fields(entity, archetype, frame or True, rgba=rgba, radii=[radius])
 
     def block(self, name: str) -> np.ndarray:
         """Column group ``name`` as an (n, width) float array (also for an empty log)."""
@@ -151,5 +165,5 @@ class RunWriter:
 
     def series(self, entity: str, values: np.ndarray, names: Sequence[str]) -> None:
         """One Scalars entity, one instance per name; ``values`` already at the series rate."""
-        self.static_cols(entity, static_columns("SeriesLines", names=list(names)))
+        self.static_fields(entity, "SeriesLines", names=list(names))
         self.send(entity, [self.times_scalar], [scalar_column("Scalars", "scalars", values)])

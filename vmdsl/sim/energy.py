@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from vmdsl.periodic import cut_switches
+
 
 @dataclass
 class CycleEnergy:
@@ -95,7 +97,6 @@ def energy_ledger(log, mech, cut_mode: int = 0) -> list[CycleEnergy]:
     n = len(log)
     t = _column(log, "t")
     dt = float(t[1] - t[0]) if n > 1 else 0.0
-    mode = np.rint(_column(log, "mode"))
     followers, others = _components(mech)
     power = {c: _column(log, f"element/{c}/power") for c in followers + others}
     energy = {c: _column(log, f"element/{c}/energy") for c in followers + others}
@@ -107,7 +108,7 @@ def energy_ledger(log, mech, cut_mode: int = 0) -> list[CycleEnergy]:
     event_t = np.array([e["t"] for e in log.events if e.get("kind") == "switch"])
     event_e = np.array([e["energy_jump"] for e in log.events if e.get("kind") == "switch"])
     board = _board_power(log)
-    switches = np.flatnonzero((mode[:-1] == cut_mode) & (mode[1:] != cut_mode)) + 1
+    switches = cut_switches(_column(log, "mode"), cut_mode)
 
     def integral(x, a, b):  # trapezoid over rows a..b
         return float(np.sum(0.5 * (x[a:b] + x[a + 1:b + 1])) * dt)

@@ -42,6 +42,7 @@ from vmdsl.periodic import (  # the switches and the section: one implementation
     section_crossings,
     section_level,
     switch_rate,
+    true_runs,
 )
 from vmdsl.runlog import RunLog
 
@@ -49,7 +50,7 @@ __all__ = [
     "ContactSummary", "Crossings", "CuttingMetrics", "CycleMetrics", "MetricsError", "PhaseMetrics",
     "Spread", "cut_mode_indices", "cut_switches", "cutting_metrics", "format_summary", "mode_rows",
     "on_board_rows", "period_deviation", "poincare_crossings", "section_crossings", "section_level",
-    "switch_rate",
+    "switch_rate", "true_runs",
 ]
 
 
@@ -231,7 +232,7 @@ def cutting_metrics(
 
     phases = []
     phase_by_stop = {}
-    for i, (a, b) in enumerate(_runs(cutting)):  # rows a..b-1
+    for i, (a, b) in enumerate(true_runs(cutting)):  # rows a..b-1
         complete = bool(b < n and raising[b])
         phases.append(_phase(i, t, a, b, force, speed, fresh, complete))
         phase_by_stop[b] = phases[-1]
@@ -350,15 +351,6 @@ def _fresh_rows(log: RunLog, n: int, sample_every: int | None) -> np.ndarray:
     return np.ones(n, dtype=bool)
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, stop) row ranges of the True runs of ``mask``."""
-    if not len(mask):
-        return []
-    padded = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
-
-
 def _phase(i, t, a, b, force, speed, fresh, complete) -> PhaseMetrics:
     samples = force[a:b][fresh[a:b]]
     v = speed[a:b]
@@ -451,4 +443,3 @@ def poincare_crossings(log: RunLog, qbar: float, *, joint: int = 0) -> Crossings
         raise MetricsError(f"the run log lacks column(s) {', '.join(missing)}")
     dq = log["dq"] if "dq" in log else None
     return section_crossings(log["t"], log["q"], qbar, joint=joint, dq=dq)
-

@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from vmdsl.periodic import mode_rows, true_runs
 from vmdsl.sim.knife import Knife
 
 #: The edge touches the board when its lowest point is within this of the board top [m]
@@ -96,21 +97,14 @@ def edge_contact_track(log, scene, tol: float = CONTACT_TOL) -> ContactTrack:
     return edge_contact(log["knife_tip"], log["knife_heel"], scene.knife, scene.board.top, tol)
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    padded = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
-
-
 def rolling_phases(log, scene, cut_mode: int, tol: float = CONTACT_TOL) -> list[RollingPhase]:
     """The contact's course in every complete cutting phase of a run log (a phase that ends
     with the end of the log is left out)."""
     track = edge_contact_track(log, scene, tol)
     t = np.asarray(log["t"], dtype=float).ravel()
-    mode = np.asarray(log["mode"], dtype=float).ravel()
-    cutting = np.isfinite(mode) & (np.rint(mode) == cut_mode)
+    cutting, _ = mode_rows(log["mode"], cut_mode)
     out = []
-    for i, (a, b) in enumerate(_runs(cutting)):
+    for i, (a, b) in enumerate(true_runs(cutting)):
         if b >= len(t):
             continue
         touch = track.touching[a:b]
