@@ -1,7 +1,7 @@
 """Compare two rerun recordings entity by entity: what a change to the recorder changed.
 
     python tests/compare_recordings.py BEFORE.rrd AFTER.rrd [--atol 1e-5]
-    python tests/compare_recordings.py --fingerprint OUT.json RECORDING.rrd
+    python tests/compare_recordings.py --fingerprint OUT.json [--note TEXT] RECORDING.rrd
 
 Reads both files with rerun's chunk reader and prints, per entity path, what differs: the
 entity itself (in one file only), static or not, the components, the timelines, the number of
@@ -228,6 +228,17 @@ def _summary_difference(a: dict, b: dict, rtol: float) -> str | None:
     return None
 
 
+def write_fingerprint(path: Path, entities: dict, note: str) -> None:
+    """The fixture test_record reads: ``note`` (what wrote the recording), the versions of
+    rerun-sdk and franky-sim (the robot's meshes) and ``entities``, one entity a line."""
+    from importlib.metadata import version
+
+    versions = {name: version(name) for name in ("franky-sim", "rerun-sdk")}
+    lines = [f"  {json.dumps(k)}: {json.dumps(v, sort_keys=True)}" for k, v in sorted(entities.items())]
+    path.write_text("{\n" + f' "written_by": {json.dumps(note)},\n "versions": {json.dumps(versions)},\n'
+                    + ' "entities": {\n' + ",\n".join(lines) + "\n }\n}\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("before", type=Path)
@@ -236,10 +247,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="largest difference of numbers relative to the column's scale")
     parser.add_argument("--fingerprint", type=Path, metavar="OUT",
                         help="write the fingerprint of the one recording given to OUT")
+    parser.add_argument("--note", default="", help="with --fingerprint: what wrote the recording")
     args = parser.parse_args(argv)
     if args.fingerprint:
-        args.fingerprint.write_text(json.dumps(fingerprint(read_entities(args.before)), indent=1,
-                                               sort_keys=True) + "\n")
+        write_fingerprint(args.fingerprint, fingerprint(read_entities(args.before)), args.note)
         return 0
     if args.after is None:
         parser.error("give two recordings to compare (or --fingerprint OUT and one)")
