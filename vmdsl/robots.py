@@ -107,6 +107,9 @@ class RobotProfile(_NamedFrames):
     # effector [N] above which the arm stops; None: no reflex
     reflex_torque: float | None = None
     reflex_force: float | None = None
+    # what drives the robot in `vmdsl run`: a name of vmdsl.hardware.registry.BACKENDS or a
+    # module path defining open_backend (``[control] backend``); None: the profile names none
+    backend: str | None = None
 
     @property
     def nq(self) -> int:
@@ -236,7 +239,7 @@ PROFILE_KEYS: dict[str, frozenset[str] | None] = {
     "urdf": frozenset({"package", "path", "mesh_root", "cmeel_share", "file", "locked_joints"}),
     "joints": frozenset({"names", "lower", "upper", "velocity", "effort", "torque_rate"}),
     "dynamics": frozenset({"damping", "armature", "frictionloss"}),
-    "control": frozenset({"rate", "gravity_compensated"}),
+    "control": frozenset({"rate", "gravity_compensated", "backend"}),
     "frames": None,
     "start": frozenset({"q"}),
     "reflex": frozenset({"torque_threshold", "force_threshold"}),
@@ -321,6 +324,7 @@ def _load_profile_file(path: Path) -> RobotProfile:
             links=tuple(links),
             reflex_torque=_optional_positive(data.get("reflex", {}), "torque_threshold", path),
             reflex_force=_optional_positive(data.get("reflex", {}), "force_threshold", path),
+            backend=_backend_name(control, path),
         )
     except KeyError as exc:
         raise ProfileError(f"{path}: missing key {exc}") from None
@@ -334,6 +338,17 @@ def _optional_positive(table: dict, key: str, path) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
         raise ProfileError(f"{path}: [reflex] {key} = {value!r} must be a positive number")
     return float(value)
+
+
+def _backend_name(control: dict, path) -> str | None:
+    """``[control] backend``: a backend name or module path (None when absent)."""
+    value = control.get("backend")
+    if value is None:
+        return None
+    if not isinstance(value, str) or not all(part.isidentifier() for part in value.split(".")):
+        raise ProfileError(f"{path}: [control] backend = {value!r} must be a backend name (franka, mujoco) "
+                           "or a Python module path such as \"mypkg.ur_rtde\"")
+    return value
 
 
 def _table_name(table: dict, data: dict) -> str:
