@@ -123,8 +123,8 @@ def test_the_recording_has_the_numbers_of_metrics_json(recorded_rock_chop):
     """f_cut, the cycles and the Poincare section of the recording are vmdsl.sim.metrics': the
     summary's f_cut is metrics.json's, each cycle's F_peak and period too, and the section's
     points are metrics.poincare_crossings of the saved time series at the section
-    outputs.section_angle chooses."""
-    from vmdsl.outputs import section_angle
+    vmdsl.analysis.section_angle chooses."""
+    from vmdsl.analysis import section_angle
     from vmdsl.sim.metrics import poincare_crossings
 
     run = recorded_rock_chop
