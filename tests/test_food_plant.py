@@ -13,7 +13,7 @@ import pytest
 
 from vmdsl.food import FoodState, KnifeEdge, vegetable
 from vmdsl.sim import Plant, load_scene
-from vmdsl.sim.startpose import tilt_rotation, yaw_rotation
+from vmdsl.sim.model import tilt_rotation, yaw_rotation
 
 pytestmark = pytest.mark.slow
 
@@ -21,13 +21,13 @@ KP, KD = np.array([12000.0, 3000.0, 3000.0]), np.array([300.0, 150.0, 150.0])  #
 KR, DR = np.array([80.0, 300.0, 300.0]), np.array([4.0, 10.0, 10.0])  # world axes [N*m/rad], [N*m*s/rad]
 
 
-def rock_down(plant: Plant, food: FoodState | None, seconds: float, below: float = 0.002) -> dict:
+def rock_down(scene, plant: Plant, food: FoodState | None, seconds: float, below: float = 0.002) -> dict:
     """Rock the blade (roll: the start tilt +- 0.15 rad at 1 Hz) while its belly's centre descends over the
     first 60% of the run to ``below`` [m] under the board (the impedance then presses the
     blade on the board); with ``food``, couple it every step. Returns
     the peak wrist force magnitude [N] while descending and the food's energy taken [J]
     computed from the applied wrench and MuJoCo's twist after each step."""
-    scene, k = plant.scene, plant.scene.knife
+    k = scene.knife
     m, d = plant.model, plant.data
     body = plant.knife_body
     yc, zc = k.belly_center
@@ -74,7 +74,7 @@ def rock_down(plant: Plant, food: FoodState | None, seconds: float, below: float
 def test_a_carrot_resists_the_plants_knife_and_separates():
     scene = load_scene("rock_chop", {"start.clearance": 0.03, "start.rest_on": "board"})
     item = vegetable("carrot")
-    air = rock_down(Plant(scene, seed=0), None, 2.0)
+    air = rock_down(scene, Plant(scene, seed=0), None, 2.0)
     plant = Plant(scene, seed=0)
     rot, pos = plant.knife_frame()
     k = scene.knife
@@ -85,7 +85,7 @@ def test_a_carrot_resists_the_plants_knife_and_separates():
     # cracks beside the first and leave films between them
     food = FoodState(item, (float(below_belly[0]), float(below_belly[1])), scene.board.top,
                      edge_local=KnifeEdge(k, 80).local, capture=0.001)
-    cut = rock_down(plant, food, 2.0)
+    cut = rock_down(scene, plant, food, 2.0)
     report = food.report()
     assert report["planes"] and report["planes"][0]["separated"], report["planes"]
     assert len(food.events) == 1
