@@ -75,11 +75,9 @@ def section_angle(log) -> float | None:
     """Joint 1's mean angle [rad] over the second half of ``log`` (None without joints)."""
     if "q" not in log or len(log) < 4:
         return None
-    import numpy as np
+    from .periodic import section_level
 
-    q1 = log["q"][len(log) // 2:, 0]
-    q1 = q1[np.isfinite(q1)]
-    return float(q1.mean()) if q1.size else None
+    return section_level(log["q"][:, 0])
 
 
 #: The analyses by name (a scene's ``analyses``; ``vmdsl run`` uses ``poincare``).

@@ -34,7 +34,24 @@ from pathlib import Path
 
 import numpy as np
 
+from vmdsl.periodic import (  # the switches and the section: one implementation, re-exported here
+    Crossings,
+    cut_mode_indices,
+    cut_switches,
+    mode_rows,
+    section_crossings,
+    section_level,
+    switch_rate,
+    true_runs,
+)
 from vmdsl.runlog import RunLog
+
+__all__ = [
+    "ContactSummary", "Crossings", "CuttingMetrics", "CycleMetrics", "MetricsError", "PhaseMetrics",
+    "Spread", "cut_mode_indices", "cut_switches", "cutting_metrics", "format_summary", "mode_rows",
+    "on_board_rows", "period_deviation", "poincare_crossings", "section_crossings", "section_level",
+    "switch_rate", "true_runs",
+]
 
 
 class MetricsError(Exception):
@@ -204,22 +221,18 @@ def cutting_metrics(
     t = np.asarray(log["t"], dtype=float)
     duration = float(t[-1] - t[0]) if n > 1 else 0.0
     mode = np.asarray(log["mode"], dtype=float)
-    cutting = np.isfinite(mode) & (np.rint(mode) == cut_mode)
-    if raise_mode is None:
-        raising = ~cutting
-    else:
-        raising = np.isfinite(mode) & (np.rint(mode) == raise_mode)
+    cutting, raising = mode_rows(mode, cut_mode, raise_mode)
     force = np.linalg.norm(np.asarray(log["wrench"], dtype=float)[:, :3], axis=1)
     speed = np.linalg.norm(np.asarray(log["wrist_vel"], dtype=float), axis=1)
     fresh = _fresh_rows(log, n, sample_every)
 
-    switches = np.flatnonzero(cutting[:-1] & raising[1:]) + 1  # first raising row
+    switches = cut_switches(mode, cut_mode, raise_mode)
     n_switch = int(len(switches))
-    f_cut = (n_switch - 1) / duration if n_switch >= 1 and duration > 0 else 0.0
+    f_cut = switch_rate(n_switch, duration)
 
     phases = []
     phase_by_stop = {}
-    for i, (a, b) in enumerate(_runs(cutting)):  # rows a..b-1
+    for i, (a, b) in enumerate(true_runs(cutting)):  # rows a..b-1
         complete = bool(b < n and raising[b])
         phases.append(_phase(i, t, a, b, force, speed, fresh, complete))
         phase_by_stop[b] = phases[-1]
@@ -271,9 +284,7 @@ def _up_to_switch(log: RunLog, cut_mode: int, raise_mode: int | None, k: int) ->
     whole log if it has fewer)."""
     if k < 1:
         raise ValueError("switches must be >= 1")
-    mode = np.rint(np.asarray(log["mode"], dtype=float).ravel())
-    after = mode != cut_mode if raise_mode is None else mode == raise_mode
-    rows = np.flatnonzero((mode[:-1] == cut_mode) & after[1:]) + 1
+    rows = cut_switches(log["mode"], cut_mode, raise_mode)
     view = copy.copy(log)
     if len(rows) >= k:
         view.n = int(rows[k - 1]) + 1
@@ -338,15 +349,6 @@ def _fresh_rows(log: RunLog, n: int, sample_every: int | None) -> np.ndarray:
         col = np.asarray(log["wrench_fresh"], dtype=float)
         return np.isfinite(col) & (col > 0.5)
     return np.ones(n, dtype=bool)
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """(start, stop) row ranges of the True runs of ``mask``."""
-    if not len(mask):
-        return []
-    padded = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    edges = np.flatnonzero(np.diff(padded))
-    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
 
 
 def _phase(i, t, a, b, force, speed, fresh, complete) -> PhaseMetrics:
@@ -432,57 +434,6 @@ def format_summary(m: CuttingMetrics, *, per_cycle: bool = False) -> str:
 
 # --------------------------------------------------------------------------------------------
 # Poincare section
-
-
-@dataclass
-class Crossings:
-    """Upward crossings of a Poincare section q_j = qbar: ``times`` [s] (linear
-    interpolation), ``index`` k (the crossing lies between rows k and k+1), ``fraction`` in
-    (0, 1], and the interpolated ``q`` (n, nq) [rad] and ``dq`` (n, nq) [rad/s] (None if no
-    velocities were given)."""
-
-    times: np.ndarray
-    index: np.ndarray
-    fraction: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray | None
-
-    def __len__(self) -> int:
-        return len(self.times)
-
-    def periods(self) -> np.ndarray:
-        """Return times between consecutive crossings [s]."""
-        return np.diff(self.times)
-
-
-def section_crossings(t, q, qbar: float, *, joint: int = 0, dq=None) -> Crossings:
-    """Times where joint ``joint`` passes ``qbar`` [rad] upwards (the section
-    q_1 = qbar, dq_1 > 0 of the paper), from samples ``t`` (n,) and ``q`` (n,) or (n, nq).
-
-    A crossing is q[k] < qbar <= q[k+1]; with velocities ``dq`` it must also have an
-    interpolated dq_joint > 0. The state is interpolated linearly between rows k and k+1.
-    """
-    t = np.asarray(t, dtype=float)
-    q2 = np.asarray(q, dtype=float)
-    q2 = q2[:, None] if q2.ndim == 1 else q2
-    dq2 = None if dq is None else np.asarray(dq, dtype=float)
-    if dq2 is not None and dq2.ndim == 1:
-        dq2 = dq2[:, None]
-    if q2.shape[0] != t.shape[0]:
-        raise ValueError("t and q need the same number of rows")
-    if not 0 <= joint < q2.shape[1]:
-        raise ValueError(f"joint {joint} out of range 0..{q2.shape[1] - 1}")
-    x = q2[:, joint]
-    k = np.flatnonzero((x[:-1] < qbar) & (x[1:] >= qbar))
-    frac = (qbar - x[k]) / (x[k + 1] - x[k])
-    times = t[k] + frac * (t[k + 1] - t[k])
-    qi = q2[k] + frac[:, None] * (q2[k + 1] - q2[k])
-    dqi = None
-    if dq2 is not None:
-        dqi = dq2[k] + frac[:, None] * (dq2[k + 1] - dq2[k])
-        keep = dqi[:, joint] > 0
-        k, frac, times, qi, dqi = k[keep], frac[keep], times[keep], qi[keep], dqi[keep]
-    return Crossings(times, k, frac, qi, dqi)
 
 
 def poincare_crossings(log: RunLog, qbar: float, *, joint: int = 0) -> Crossings:
