@@ -32,6 +32,8 @@ import mujoco
 import numpy as np
 
 from vmdsl._kernel import accumulate as _accumulate
+from vmdsl._kernel import limit_torque as _limit_torque
+from vmdsl._kernel import out_of_range as _out_of_range
 from vmdsl.geometry import Shape
 from vmdsl.safety import Guard, Limits
 from vmdsl.sim.mjcf import BOARD_GEOM, CONTACT_DIM, build_spec
@@ -132,14 +134,19 @@ class Plant(SiteQueries):
                              self._unknown_load)
 
         # the arm's own torque interface and limits: the one safety policy (vmdsl.safety), no margin
-        self.guard = Guard(Limits.exact(self.profile), self.dt)
-        self._limit, self._out_of_range = self.guard.limit, self.guard.out_of_range
+        guard = self.guard = Guard(Limits.exact(self.profile), self.dt)
+        # its arrays, for the kernel's per-tick helpers called directly (the hot path)
+        self._tau_max, self._step_max = guard.tau_max, guard.step_max
+        self._q_low, self._q_high, self._dq_cap = guard.q_low, guard.q_high, guard.dq_cap
         self._ctrl, self._qpos, self._qvel = d.ctrl, d.qpos, d.qvel
         self._xfrc_set = False
         self._vel6 = np.zeros(6)
         self.sensor = WristSensor(m, d, spec.sensor, int(round(1.0 / (spec.sensor.rate * self.dt))),
                                   self.knife_body, seed)
         self._sample_every = self.sensor.sample_every
+        # the sensor's window (arrays updated in place) and filter, for the per-step sum
+        self._mean, self._window_sum, self._ft = self.sensor.mean, self.sensor.window_sum, self.sensor.ft
+        self._reflex_on = self.reflex.on
         self._tick = 0
         self._kin_tick = -1
         self._fault: PlantFault | None = None
@@ -226,25 +233,18 @@ class Plant(SiteQueries):
         if cmd.shape != (self.nq,):
             raise ValueError(f"step needs {self.nq} joint torques, got shape {cmd.shape}")
         # data.ctrl is the held command (applied_torque views it): clip, then rate-limit, in C
-        if self._limit(cmd, self._ctrl) >= 0:
+        if _limit_torque(cmd, self._ctrl, self._tau_max, self._step_max) >= 0:
             self._bad_command(cmd.tolist())
-        self.advance(check=self.check_faults)
-
-    def advance(self, check: bool = False) -> None:
-        """Advance one control period holding the command in ``data.ctrl`` (the run loop's
-        backend writes its already limited torque there). With ``check``, raise
-        :class:`PlantFault` for a state beyond the profile's limits (:meth:`check`) and for the
-        collision reflex (the arm's own, checked while the blade touches)."""
         model, data, sensor = self.model, self.data, self.sensor
         if self._substeps == 1:
             mujoco.mj_step(model, data)
-            if sensor.mean:
-                _accumulate(sensor.window_sum, sensor.ft)
+            if self._mean:
+                _accumulate(self._window_sum, self._ft)
         else:
             for _ in range(self._substeps):
                 mujoco.mj_step(model, data)
-                if sensor.mean:
-                    _accumulate(sensor.window_sum, sensor.ft)
+                if self._mean:
+                    _accumulate(self._window_sum, self._ft)
         sensor.window_steps += self._substeps
         self._tick += 1
         if self._tick % self._sample_every == 0:
@@ -254,9 +254,10 @@ class Plant(SiteQueries):
         if self._xfrc_set:
             data.xfrc_applied[self.knife_body] = 0.0
             self._xfrc_set = False
-        if check:
+        if self.check_faults:
             self.check()
-            self.check_reflex()
+            if self._reflex_on and self._contact[0] > 0:  # (the tool's weight alone: < 5 N)
+                self.check_reflex()
 
     def check_reflex(self) -> None:
         """Raise a ``reflex`` :class:`PlantFault` when the external load of the last physics
@@ -296,7 +297,7 @@ class Plant(SiteQueries):
         position range or velocity limit (the profile's limits, no margin)."""
         if self._fault is not None:
             raise self._fault
-        if self._out_of_range(self._qpos, self._qvel) >= 0:  # NaN too
+        if _out_of_range(self._qpos, self._qvel, self._q_low, self._q_high, self._dq_cap) >= 0:  # NaN too
             self._fault = self._diagnose()
             raise self._fault
 
