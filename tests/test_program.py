@@ -134,7 +134,7 @@ def test_mutated_programs_are_refused_or_run(one_dof):
     and the program runs (no crash, no read outside the context)."""
     rng = np.random.default_rng(5)
     image = bytearray(one_dof.image)
-    start = 24 + 32 * 21  # after the header and the directory
+    start = 24 + 32 * (len(table.RECORDS) + 1)  # after the header and the directory (the sections and meta)
     meta = one_dof.image.index(b'{"components"')
     outcomes = {"refused": 0, "ran": 0}
     for _ in range(400):

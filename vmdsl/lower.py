@@ -76,6 +76,21 @@ class MassRow:
 
 
 @dataclass
+class BlockRow:
+    pos: int  # first position in block order
+    ndof: int
+    a: int  # offset of its ndof x ndof matrix in the A block
+
+
+@dataclass
+class VdofRow:
+    mass: int
+    block: int
+    pos: int  # position of this DoF in block order
+    dof: int  # the DoF at position i (the inverse of pos)
+
+
+@dataclass
 class CompRow:
     out: int
     law0: int
@@ -207,6 +222,8 @@ class Program:
     laws: list[LawRow]
     masses: list[MassRow]
     mass_names: list[str]
+    blocks: list[BlockRow]  # the diagonal blocks of the virtual step's matrix
+    vdofs: list[VdofRow]  # per virtual DoF
     components: list[ir.ComponentDef]
     comps: list[CompRow]
     switches: list[ir.SwitchDef]
@@ -260,6 +277,7 @@ class Program:
         laws = [dict(vars(lw), p=tuple(lw.p) + (0,) * (MAX_LAW_PARAMS - len(lw.p))) for lw in self.laws]
         tables = {
             "node": records("node", nodes), "law": records("law", laws), "mass": records("mass", self.masses),
+            "block": records("block", self.blocks), "vdof": records("vdof", self.vdofs),
             "comp": records("comp", self.comps), "switch": records("switch", self.switch_rows),
             "action": records("action", self.actions), "mode": records("mode", modes),
             "toggle": records("toggle", toggles), "probe": records("probe", probes),
@@ -334,8 +352,11 @@ def _display_path(name, main) -> str:
     return path.as_posix()
 
 
-def lower(mech: ir.CheckedMechanism, profile=None) -> Program:
-    return _Lowering(mech, profile).run()
+def lower(mech: ir.CheckedMechanism, profile=None, dense: bool = False) -> Program:
+    """The program of ``mech`` for ``profile`` (a robots.RobotProfile, None: no robot).
+    dense: the virtual step in one block of all virtual DoFs, the dense solve the kernel
+    did before it exploited the coupling structure (the reference of tests and benchmarks)."""
+    return _Lowering(mech, profile).run(dense)
 
 
 # ---------------------------------------------------------------- parameter-level values
@@ -632,7 +653,7 @@ class _Lowering:
 
     # ------------------------------------------------------------ the program
 
-    def run(self) -> Program:
+    def run(self, dense: bool = False) -> Program:
         mech = self.mech
         masses = [self.mass_row(i, name) for i, name in enumerate(self.mass_names)]
         # every named point gets a node (for logging and drawing)
@@ -662,7 +683,7 @@ class _Lowering:
         self.mark_jacobians(roots)
         program = Program(
             mech=mech, profile=self.profile, nq=self.nq, nv=self.nv, nodes=self.nodes, laws=laws, masses=masses,
-            mass_names=self.mass_names, components=list(mech.components.values()), comps=comps,
+            mass_names=self.mass_names, blocks=[], vdofs=[], components=list(mech.components.values()), comps=comps,
             switches=list(mech.switches), switch_rows=sw_rows, actions=actions,
             mode_toggles=[[ToggleRow(list(mech.components).index(c), int(on)) for c, on in m.toggles]
                           for m in mech.modes.values()],
@@ -674,6 +695,8 @@ class _Lowering:
             points=dict(self.point_nodes), initials=initials, nears=nears, counters=list(mech.counters),
         )
         self.column_ranges(program)
+        groups = [list(range(len(masses)))] if dense and masses else coupled_groups(program)
+        program.blocks, program.vdofs = virtual_blocks(masses, groups)
         program.layout = self.layout(program)
         return program
 
@@ -842,25 +865,87 @@ class _Lowering:
         ncomp, nv = len(prog.components), prog.nv
         lay = {
             "nq": prog.nq, "nv": nv, "nnode": len(prog.nodes), "nlaw": len(prog.laws), "nmass": len(prog.masses),
-            "nswitch": len(prog.switch_rows), "ncomp": ncomp, "nmode": len(prog.mode_names),
+            "nblock": len(prog.blocks), "nswitch": len(prog.switch_rows), "ncomp": ncomp, "nmode": len(prog.mode_names),
             "nhost": len(prog.hosts), "ncounter": len(prog.counters), "nparam": len(prog.params),
             "nconst": len(prog.consts), "npinstr": len(prog.instrs), "nrefresh": prog.nrefresh,
             "ncheck": len(prog.checks), "nslot": len(prog.slots), "naction": len(prog.actions),
             "ntoggle": sum(len(t) for t in prog.mode_toggles), "nprobe": sum(len(p) for p in prog.probes),
             "ninitial": len(prog.initials), "nnear": len(prog.nears), "nselect": len(prog.select),
             "initial_mode": prog.initial_mode, "maxprobe": max((len(p) for p in prog.probes), default=0),
-            "nval": val, "njac": jac, "pvalue": 0, "pshift": prog.pshift, "pderived": prog.pderived, "np": prog.np,
+            "nval": val, "njac": jac, "na": sum(b.ndof * b.ndof for b in prog.blocks), "pvalue": 0, "pshift": prog.pshift, "pderived": prog.pderived, "np": prog.np,
         }
         off = 0
         for name, size in (("t", 1), ("tlast", 1), ("mode", 1), ("mode_t0", 1), ("status", STATUS_WIDTH),
                            ("event", EVENT_WIDTH), ("probes", lay["maxprobe"]), ("x", nv), ("v", nv),
                            ("enabled", ncomp), ("counters", len(prog.counters)), ("energy", len(ENERGY_FIELDS)),
                            ("params", prog.np), ("out", OUT_WIDTH * ncomp), ("tau", prog.nq), ("val", val),
-                           ("jac", jac), ("A", nv * nv), ("b", nv), ("g", nv), ("d", nv)):
+                           ("jac", jac), ("A", lay["na"]), ("b", nv), ("g", nv), ("d", nv)):
             lay[name] = off
             off += size
         lay["size"] = off
         return lay
+
+
+def node_masses(prog: Program) -> list[frozenset[int]]:
+    """Per node, the virtual masses whose coordinates its Jacobian can have nonzero columns
+    for (the rules of :data:`vmdsl.table.OPS`: a mass's point, the candidates of a ref in
+    every mode, the operands of an operation with a Jacobian)."""
+    out: list[frozenset[int]] = []
+    for nd in prog.nodes:
+        spec = OP[nd.op]
+        if nd.op == "vpoint":
+            found = frozenset((nd.a,))
+        elif nd.op == "select":
+            found = frozenset().union(*(out[c] for c in prog.select[nd.a:nd.a + len(prog.mode_names)]))
+        elif not spec.jacobian or spec.a != NODE:
+            found = frozenset()
+        else:
+            found = out[nd.a] | (out[nd.b] if spec.b == NODE else frozenset())
+        out.append(found)
+    return out
+
+
+def coupled_groups(prog: Program) -> list[list[int]]:
+    """The masses in groups that no component couples: a component whose coordinate depends
+    on several masses puts nonzero entries of the virtual step's matrix between all of their
+    DoFs (J^T K J and J^T D J), so they share a group. Groups in the order of their first mass."""
+    parent = list(range(len(prog.masses)))
+
+    def root(m: int) -> int:
+        while parent[m] != m:
+            parent[m] = parent[parent[m]]
+            m = parent[m]
+        return m
+
+    on = node_masses(prog)
+    for law in prog.laws:
+        for m in on[law.node]:
+            parent[root(m)] = root(min(on[law.node]))
+    groups: dict[int, list[int]] = {}
+    for m in range(len(prog.masses)):
+        groups.setdefault(root(m), []).append(m)
+    return list(groups.values())
+
+
+def virtual_blocks(masses: list[MassRow], groups: list[list[int]]) -> tuple[list[BlockRow], list[VdofRow]]:
+    """The block table (per group of masses one block of their DoFs in ascending order, the
+    blocks one after the other in block order) and the per-DoF table."""
+    nv = sum(m.ndof for m in masses)
+    vdofs = [VdofRow(0, 0, 0, 0) for _ in range(nv)]
+    for m, row in enumerate(masses):
+        for k in range(row.ndof):
+            vdofs[row.dof + k].mass = m
+    blocks: list[BlockRow] = []
+    pos = a = 0
+    for b, group in enumerate(groups):
+        dofs = sorted(masses[m].dof + k for m in group for k in range(masses[m].ndof))
+        blocks.append(BlockRow(pos, len(dofs), a))
+        for i in dofs:
+            vdofs[i].block, vdofs[i].pos = b, pos
+            vdofs[pos].dof = i
+            pos += 1
+        a += len(dofs) ** 2
+    return blocks, vdofs
 
 
 def structural_key(e: ir.E):

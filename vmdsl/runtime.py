@@ -20,7 +20,8 @@ import numpy as np
 
 from . import _kernel, ir
 from .lower import Program
-from .table import ENERGY_FIELDS, EVAL_ERRORS, OUT_FIELDS, OUT_WIDTH, STATUS, STATUS_WIDTH, check_kernel
+from .table import (ENERGY_FIELDS, EVAL_ERRORS, OUT_FIELDS, OUT_WIDTH, STATUS, STATUS_WIDTH, UNSTABLE_KINDS,
+                    check_kernel)
 
 check_kernel(_kernel)  # the kernel was built from this vmdsl/table.py
 
@@ -345,36 +346,27 @@ class Mechanism:
         return buf[self._tau]
 
     def _unstable(self, ctx: Context, t: float) -> UnstableError:
-        """The fault of a refused virtual step, from the bounds the kernel left in the context:
-        per virtual DoF i, g_i = sum_j |K_ij| / m_i (a bound of the squared angular frequencies
-        [1/s^2]) and d_i = sum_j |D_ij| / m_i (of the damping rates [1/s]); an infinite g_i
-        marks a state that would not be finite."""
-        lay, h, nv = self.lay, self.control_period, self.program.nv
-        g = ctx.buf[lay["g"]:lay["g"] + nv]
-        d = ctx.buf[lay["d"]:lay["d"] + nv]
-        names = list(self.mech.masses)
-        owner = [names[i] for i, row in enumerate(self.program.masses) for _ in range(row.ndof)]
-        rate = 1.0 / h
-        if not np.all(np.isfinite(g)):
-            i = int(np.flatnonzero(~np.isfinite(g))[0])
-            return UnstableError(f"unstable: the state of virtual mass '{owner[i]}' would not be finite at "
-                                 f"t = {t:.3f} s", mass=owner[i], kind="non_finite", ratio=math.inf,
-                                 limit=0.0, t=t)
-        i = int(np.argmax(g * h * h))
-        if g[i] * h * h > 4.0:
-            limit = 4.0 / (h * h)
+        """The fault of a refused virtual step, from what the kernel left in the status block:
+        the kind, the virtual DoF, its ratio and the limit (per virtual DoF i the g block holds
+        g_i = sum_j |K_ij| / m_i, a bound of the squared angular frequencies [1/s^2], the d
+        block d_i = sum_j |D_ij| / m_i, of the damping rates [1/s])."""
+        st = ctx.buf[self.lay["status"]:self.lay["status"] + STATUS_WIDTH]
+        kind, dof, ratio, limit = UNSTABLE_KINDS[int(st[1]) - 1], int(st[2]), float(st[3]), float(st[4])
+        mass = self.program.mass_names[self.program.vdofs[dof].mass]
+        rate = 1.0 / self.control_period
+        if kind == "non_finite":
+            return UnstableError(f"unstable: the state of virtual mass '{mass}' would not be finite at "
+                                 f"t = {t:.3f} s", mass=mass, kind=kind, ratio=math.inf, limit=0.0, t=t)
+        if kind == "stiffness":
             return UnstableError(
-                f"unstable: virtual mass '{owner[i]}' at t = {t:.3f} s: stiffness/mass {g[i]:.3g} 1/s^2 "
-                f"(omega h = {math.sqrt(g[i]) * h:.3g}) is above {limit:.3g} 1/s^2 (omega h = 2), what the "
-                f"{rate:g} Hz control rate can integrate; soften the springs on it, give it more mass, or "
-                f"raise the control rate", mass=owner[i], kind="stiffness", ratio=float(g[i]), limit=limit, t=t)
-        i = int(np.argmax(d))
-        limit = 2.0 / h
+                f"unstable: virtual mass '{mass}' at t = {t:.3f} s: stiffness/mass {ratio:.3g} 1/s^2 "
+                f"(omega h = {math.sqrt(ratio) * self.control_period:.3g}) is above {limit:.3g} 1/s^2 (omega h = 2), "
+                f"what the {rate:g} Hz control rate can integrate; soften the springs on it, give it more mass, or "
+                f"raise the control rate", mass=mass, kind=kind, ratio=ratio, limit=limit, t=t)
         return UnstableError(
-            f"unstable: virtual mass '{owner[i]}' at t = {t:.3f} s: damping/mass {d[i]:.3g} 1/s is above "
+            f"unstable: virtual mass '{mass}' at t = {t:.3f} s: damping/mass {ratio:.3g} 1/s is above "
             f"{limit:.3g} 1/s, what the {rate:g} Hz control rate can integrate explicitly (a negative tangent "
-            f"stiffness made the implicit step unsolvable)", mass=owner[i], kind="damping", ratio=float(d[i]),
-            limit=limit, t=t)
+            f"stiffness made the implicit step unsolvable)", mass=mass, kind=kind, ratio=ratio, limit=limit, t=t)
 
     # ------------------------------------------------------------ reading a context
 

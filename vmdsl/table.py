@@ -301,6 +301,9 @@ EVAL_ERRORS = {
     "CHECK_NEGATIVE": (8, "{label} must not be negative, got {v}"),
     "SLOT_NOT_FINITE": (9, "{label} is not finite with these parameters"),
 }
+#: Why a virtual step was refused (status block field ``what`` after VM_UNSTABLE; the
+#: ``kind`` of vmdsl.runtime.UnstableError), numbered from 1.
+UNSTABLE_KINDS = ("stiffness", "damping", "non_finite")
 STATUS_WIDTH = 6  # code, what, index, value[3]
 EVENT_WIDTH = 2  # fired switch (-1: none), energy jump [J]
 
@@ -315,17 +318,19 @@ def _ints(*names):
 RECORDS: dict[str, tuple[tuple[str, str, int], ...]] = {
     "layout": (("h", F8, 1),) + _ints(
         # sizes
-        "nq", "nv", "nnode", "nlaw", "nmass", "nswitch", "ncomp", "nmode", "nhost", "ncounter",
+        "nq", "nv", "nnode", "nlaw", "nmass", "nblock", "nswitch", "ncomp", "nmode", "nhost", "ncounter",
         "nparam", "nconst", "npinstr", "nrefresh", "ncheck", "nslot", "naction", "ntoggle", "nprobe",
         "ninitial", "nnear", "nselect", "initial_mode", "maxprobe",
         # the context buffer [doubles]
         "t", "tlast", "mode", "mode_t0", "status", "event", "probes", "x", "v", "enabled", "counters",
-        "energy", "tau", "out", "val", "jac", "A", "b", "g", "d", "params", "size", "nval", "njac",
+        "energy", "tau", "out", "val", "jac", "A", "b", "g", "d", "params", "size", "nval", "njac", "na",
         # the parameter block, relative to params: parameter values, frame shifts, then computed values
         "pvalue", "pshift", "pderived", "np"),
     "node": _ints("op", "dim", "a", "b", "val", "jac", "r0", "r1", "v0", "v1"),
     "law": _ints("law", "comp", "node", "dim") + (("p", I4, MAX_LAW_PARAMS),),
     "mass": _ints("dof", "ndof") + (("axis", I4, 3),) + _ints("mass", "origin", "rot", "fixed"),
+    "block": _ints("pos", "ndof", "a"),
+    "vdof": _ints("mass", "block", "pos", "dof"),
     "comp": _ints("out", "law0", "nlaws"),
     "switch": _ints("source", "target", "guard", "dwell", "action0", "nactions", "probe0", "nprobes"),
     "action": _ints("kind", "target", "size", "value", "instr0", "ninstr"),
@@ -351,6 +356,10 @@ FIELD_DOCS = {
     "law": "a force law on a component's coordinate node: law code, component, node, dim, P offsets of its parameters",
     "mass": "a virtual mass: first DoF, DoF count, free axes, P offsets of mass, frame origin, rotation "
             "(row-major), fixed coordinates",
+    "block": "a diagonal block of the virtual step's matrix: a group of coupled virtual DoFs, solved alone: its "
+             "first position in block order, its DoF count, the offset of its ndof x ndof matrix in A",
+    "vdof": "per virtual DoF i: its mass, its block, its position in block order (its row of the block's matrix "
+            "and of b); dof: the virtual DoF at position i (the inverse of pos)",
     "comp": "a component: its outputs' offset in the out block, its laws [law0, law0 + nlaws)",
     "switch": "a switch rule in priority order: source and target modes, guard node, dwell slot (-1: none), "
               "its actions and guard probes",
@@ -445,6 +454,8 @@ def _header_body() -> str:
     lines += [f"    VM_{name} = {code}," for name, code in STATUS.items()]
     lines += ["};", "", "/* why parameter evaluation failed (status block: code, what, index, value[3]) */", "enum {"]
     lines += [f"    VM_ERR_{name} = {code}," for name, (code, _) in EVAL_ERRORS.items()]
+    lines += ["};", "", "/* why a virtual step was refused (status block: code, what, virtual DoF, ratio, limit) */", "enum {"]
+    lines += [f"    VM_UNSTABLE_{_c_ident(n)} = {i}," for i, n in enumerate(UNSTABLE_KINDS, 1)]
     lines += ["};", "", "/* energy block */", "enum {"]
     lines += [f"    VM_E_{_c_ident(n)} = {i}," for i, n in enumerate(ENERGY_FIELDS)]
     lines += ["};", ""]

@@ -40,10 +40,10 @@ static uint64_t u64(const unsigned char *p) { return (uint64_t)u32(p) | (uint64_
 static int within(long off, long len, long size) { return off >= 0 && len >= 0 && off <= size && len <= size - off; }
 
 static int check_layout(const vm_layout *L, char *err, size_t n) {
-    const long counts[] = {L->nq, L->nv, L->nnode, L->nlaw, L->nmass, L->nswitch, L->ncomp, L->nmode, L->nhost,
+    const long counts[] = {L->nq, L->nv, L->nnode, L->nlaw, L->nmass, L->nblock, L->nswitch, L->ncomp, L->nmode, L->nhost,
                            L->ncounter, L->nparam, L->nconst, L->npinstr, L->nrefresh, L->ncheck, L->nslot,
                            L->naction, L->ntoggle, L->nprobe, L->ninitial, L->nnear, L->nselect, L->maxprobe,
-                           L->nval, L->njac, L->np};
+                           L->nval, L->njac, L->na, L->np};
     for (size_t i = 0; i < sizeof(counts) / sizeof(counts[0]); i++)
         if (counts[i] < 0 || counts[i] > (1L << 24)) return fail(err, n, "layout: a size is out of range");
     if (!(L->h > 0.0 && isfinite(L->h))) return fail(err, n, "layout: the control period must be > 0 s");
@@ -58,7 +58,7 @@ static int check_layout(const vm_layout *L, char *err, size_t n) {
         {"x", L->x, nv}, {"v", L->v, nv}, {"enabled", L->enabled, L->ncomp}, {"counters", L->counters, L->ncounter},
         {"energy", L->energy, VM_E_DISSIPATION_POWER + 1}, {"tau", L->tau, L->nq},
         {"out", L->out, (long)VM_OUT_WIDTH * L->ncomp}, {"val", L->val, L->nval}, {"jac", L->jac, L->njac},
-        {"A", L->A, nv * nv}, {"b", L->b, nv}, {"g", L->g, nv}, {"d", L->d, nv}, {"params", L->params, L->np},
+        {"A", L->A, L->na}, {"b", L->b, nv}, {"g", L->g, nv}, {"d", L->d, nv}, {"params", L->params, L->np},
     };
     const int nb = (int)(sizeof(blocks) / sizeof(blocks[0]));
     for (int i = 0; i < nb; i++) {
@@ -131,6 +131,34 @@ static int law_widths(int law, int *w) {
     return -1;
 }
 
+/* The blocks tile the block order and A one after the other; every DoF sits in its block, at a
+ * position whose inverse is that DoF, with its mass, whose DoFs share its block. */
+static int check_blocks(const vm_program *pr, char *err, size_t n) {
+    const vm_layout *L = pr->L;
+    long long pos = 0, a = 0;
+    for (int b = 0; b < L->nblock; b++) {
+        const vm_block *bk = pr->blocks + b;
+        if (bk->pos != pos || bk->ndof < 1 || bk->ndof > L->nv || bk->a != a)
+            return fail(err, n, "block %d is malformed", b);
+        pos += bk->ndof;
+        a += (long long)bk->ndof * bk->ndof;
+    }
+    if (pos != L->nv || a != L->na) return fail(err, n, "the blocks do not cover the virtual DoFs");
+    for (int i = 0; i < L->nv; i++) {
+        const vm_vdof *dv = pr->vdofs + i;
+        int ok = dv->block >= 0 && dv->block < L->nblock && dv->mass >= 0 && dv->mass < L->nmass && dv->pos >= 0 &&
+                 dv->pos < L->nv;
+        if (ok) {
+            const vm_block *bk = pr->blocks + dv->block;
+            const vm_mass *ms = pr->masses + dv->mass;
+            ok = dv->pos >= bk->pos && dv->pos < bk->pos + bk->ndof && pr->vdofs[dv->pos].dof == i &&
+                 ms->dof <= i && i < ms->dof + ms->ndof && pr->vdofs[ms->dof].block == dv->block;
+        }
+        if (!ok) return fail(err, n, "virtual DoF %d is malformed", i);
+    }
+    return 0;
+}
+
 static int check_tables(const vm_program *pr, char *err, size_t n) {
     const vm_layout *L = pr->L;
     const long np = L->np;
@@ -148,6 +176,7 @@ static int check_tables(const vm_program *pr, char *err, size_t n) {
         for (int k = 0; ok && k < ms->ndof; k++) ok = ms->axis[k] >= 0 && ms->axis[k] < 3;
         if (!ok) return fail(err, n, "mass %d is malformed", m);
     }
+    if (check_blocks(pr, err, n)) return -1;
     for (int c = 0; c < L->ncomp; c++) {
         const vm_comp *cm = pr->comps + c;
         if (!within(cm->out, VM_OUT_WIDTH, (long)VM_OUT_WIDTH * L->ncomp) || !within(cm->law0, cm->nlaws, L->nlaw))
@@ -296,6 +325,8 @@ int vm_load(vm_program *pr, const void *bytes, size_t len, char *err, size_t n) 
     pr->nodes = tables[k++];
     pr->laws = tables[k++];
     pr->masses = tables[k++];
+    pr->blocks = tables[k++];
+    pr->vdofs = tables[k++];
     pr->comps = tables[k++];
     pr->switches = tables[k++];
     pr->actions = tables[k++];
@@ -319,8 +350,8 @@ int vm_load(vm_program *pr, const void *bytes, size_t len, char *err, size_t n) 
     const vm_layout *L = pr->L;
     if (check_layout(L, err, n)) { vm_free(pr); return -1; }
     const long want_count[VM_SECTION_COUNT] = {
-        1, L->nnode, L->nlaw, L->nmass, L->ncomp, L->nswitch, L->naction, L->nmode, L->ntoggle, L->nprobe, L->nparam,
-        L->npinstr, L->ncheck, L->nslot, L->ninitial, L->nnear, L->nhost, (long)L->nhost * L->nq, L->nselect, L->nconst};
+        1, L->nnode, L->nlaw, L->nmass, L->nblock, L->nv, L->ncomp, L->nswitch, L->naction, L->nmode, L->ntoggle,
+        L->nprobe, L->nparam, L->npinstr, L->ncheck, L->nslot, L->ninitial, L->nnear, L->nhost, (long)L->nhost * L->nq, L->nselect, L->nconst};
     for (k = 0; k < VM_SECTION_COUNT; k++)
         if (found[k] != want_count[k]) {
             vm_free(pr);
@@ -788,14 +819,15 @@ static int law_dissipative(int law) {
     return 0;
 }
 
-/* F, dF/dz, dF/dzdot (zeroed here) and the energy of one law at z, zd */
+/* F[3], dF/dz[9], dF/dzdot[9] (zeroed here; dim and dim x dim of them used) and the energy of
+ * one law at z, zd */
 static double law_eval(const vm_law *lw, const double *P, const double *z, const double *zd, int dim, double *F,
                        double *dFz, double *dFv) {
     const double *p[VM_MAX_LAW_PARAMS];
     for (int k = 0; k < VM_MAX_LAW_PARAMS; k++) p[k] = P + lw->p[k];
-    memset(F, 0, sizeof(double) * dim);
-    memset(dFz, 0, sizeof(double) * dim * dim);
-    memset(dFv, 0, sizeof(double) * dim * dim);
+    memset(F, 0, sizeof(double) * 3);  /* fixed sizes: no call, and whole stores */
+    memset(dFz, 0, sizeof(double) * 9);
+    memset(dFv, 0, sizeof(double) * 9);
     switch (lw->law) {
 #define CALL(code, name, dissipative, w0, w1, w2, w3) case code: return law_##name(p, z, zd, dim, F, dFz, dFv);
         VM_LAWS(CALL)
@@ -810,7 +842,11 @@ int vm_law_eval(int law, const double *params, const double *z, const double *zd
     if (law_widths(law, w) || (dim != 1 && dim != 3)) return -1;
     vm_law lw = {law, 0, 0, dim, {0, 0, 0, 0}};
     for (int k = 0, off = 0; k < VM_MAX_LAW_PARAMS; off += w[k], k++) lw.p[k] = off;
-    *energy = law_eval(&lw, params, z, zd, dim, F, dFz, dFv);
+    double f[3], fz[9], fv[9];
+    *energy = law_eval(&lw, params, z, zd, dim, f, fz, fv);
+    memcpy(F, f, sizeof(double) * dim);
+    memcpy(dFz, fz, sizeof(double) * dim * dim);
+    memcpy(dFv, fv, sizeof(double) * dim * dim);
     return 0;
 }
 
@@ -829,37 +865,46 @@ double vm_stored_energy(const vm_program *pr, const double *buf) {
 
 /* ------------------------------------------------------------------ the virtual step */
 
-/* Cholesky solve of the SPD system A x = b (n x n, row-major, overwritten); 0 on failure */
-static int chol_solve(double *A, double *b, int n) {
+/* Solve the symmetric system A x = b (n x n, row-major; its lower triangle is read and
+ * overwritten, b becomes x) by A = L D L^T when A is positive definite: 1, or 0 when a pivot of
+ * D is not positive (A is not positive definite; b is then unchanged). The pivots are kept as
+ * their reciprocals, so a solve divides n times and takes no square root. */
+static inline int ldl_n(double *A, double *b, int n) {
     for (int j = 0; j < n; j++) {
-        double d = A[j * n + j];
-        for (int k = 0; k < j; k++) d -= A[j * n + k] * A[j * n + k];
+        const double d = A[j * n + j];
         if (!(d > 0.0)) return 0;
-        d = sqrt(d);
-        A[j * n + j] = d;
-        for (int i = j + 1; i < n; i++) {
-            double s = A[i * n + j];
-            for (int k = 0; k < j; k++) s -= A[i * n + k] * A[j * n + k];
-            A[i * n + j] = s / d;
+        const double r = 1.0 / d;
+        A[j * n + j] = r;
+        for (int i = j + 1; i < n; i++) {  /* the Schur complement, from the unscaled column j */
+            const double c = A[i * n + j] * r;
+            for (int k = j + 1; k <= i; k++) A[i * n + k] -= c * A[k * n + j];
         }
+        for (int i = j + 1; i < n; i++) A[i * n + j] *= r;  /* column j of L */
     }
-    for (int i = 0; i < n; i++) {
-        double s = b[i];
-        for (int k = 0; k < i; k++) s -= A[i * n + k] * b[k];
-        b[i] = s / A[i * n + i];
-    }
-    for (int i = n - 1; i >= 0; i--) {
-        double s = b[i];
-        for (int k = i + 1; k < n; k++) s -= A[k * n + i] * b[k];
-        b[i] = s / A[i * n + i];
-    }
+    for (int i = 0; i < n; i++)  /* L z = b */
+        for (int k = 0; k < i; k++) b[i] -= A[i * n + k] * b[k];
+    for (int i = 0; i < n; i++) b[i] *= A[i * n + i];  /* D y = z */
+    for (int i = n - 1; i >= 0; i--)  /* L^T x = y */
+        for (int k = i + 1; k < n; k++) b[i] -= A[k * n + i] * b[k];
     return 1;
 }
 
+/* ldl_n, unrolled by the compiler for the blocks of one mass (1 to 3 DoFs) */
+static int block_solve(double *A, double *b, int n) {
+    switch (n) {
+    case 1: return ldl_n(A, b, 1);
+    case 2: return ldl_n(A, b, 2);
+    case 3: return ldl_n(A, b, 3);
+    default: return ldl_n(A, b, n);
+    }
+}
+
 /* Apply the summed law force F (and its stiffness Kz, damping Dz) on one coordinate: tau and the
- * virtual generalised force get -Jz^T F, the virtual block of the implicit matrix
- * h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and the matching -h K v on the right-hand side); the absolute
- * values of both go into the row sums g and d for the stability test. */
+ * virtual generalised force get -Jz^T F, the implicit matrix h Jv^T Dz Jv + h^2 Jv^T Kz Jv (and
+ * the matching -h K v on the right-hand side); the absolute values of both go into the row sums
+ * g and d for the stability test. The matrix is assembled block by block (the blocks of the
+ * program hold every DoF pair a coordinate can couple; pairs across blocks are structurally
+ * zero and skipped), the right-hand side in block order. */
 static void apply_coordinate(const vm_program *pr, double *buf, const vm_node *nd, const double *Jz, const double *F,
                              const double *Kz, const double *Dz) {
     const vm_layout *L = pr->L;
@@ -867,6 +912,7 @@ static void apply_coordinate(const vm_program *pr, double *buf, const vm_node *n
     const int dim = nd->dim, r0 = nd->r0, r1 = nd->r1, v0 = nd->v0, v1 = nd->v1;
     double *tau = buf + L->tau, *rhs = buf + L->b, *A = buf + L->A, *g = buf + L->g, *dd = buf + L->d;
     const double *v = buf + L->v;
+    const vm_vdof *vd = pr->vdofs - nq;  /* indexed by Jacobian column */
     for (int k = r0; k < r1; k++) {
         double s = 0.0;
         for (int r = 0; r < dim; r++) s += Jz[r * N + k] * F[r];
@@ -877,7 +923,7 @@ static void apply_coordinate(const vm_program *pr, double *buf, const vm_node *n
     for (int k = v0; k < v1; k++) {
         double s = 0.0;
         for (int r = 0; r < dim; r++) s += Jz[r * N + k] * F[r];
-        rhs[k - nq] -= s;
+        rhs[vd[k].pos] -= s;
     }
     for (int ci = v0; ci < v1; ci++) {
         double ti[3] = {0, 0, 0}, si[3] = {0, 0, 0};
@@ -892,37 +938,64 @@ static void apply_coordinate(const vm_program *pr, double *buf, const vm_node *n
             }
         }
         if (!any) continue;
-        const int i = ci - nq;
+        const int i = ci - nq, blk = vd[ci].block;
+        const vm_block *bk = pr->blocks + blk;
+        const int base = bk->pos;
+        double *row = A + bk->a + (long)(vd[ci].pos - base) * bk->ndof;
+        double gi = 0.0, di = 0.0, kv = 0.0;  /* this row's sums, kept out of memory */
         for (int cj = v0; cj < v1; cj++) {
+            if (vd[cj].block != blk) continue;
             double kij = 0.0, dij = 0.0;
             for (int s = 0; s < dim; s++) {
                 kij += ti[s] * Jz[s * N + cj];
                 dij += si[s] * Jz[s * N + cj];
             }
             if (kij == 0.0 && dij == 0.0) continue;
-            A[i * nv + cj - nq] += h * dij + h * h * kij;
-            g[i] += fabs(kij);
-            dd[i] += fabs(dij);
-            rhs[i] -= h * kij * v[cj - nq];  /* the -h K v term */
+            row[vd[cj].pos - base] += h * dij + h * h * kij;
+            gi += fabs(kij);
+            di += fabs(dij);
+            kv += kij * v[cj - nq];
         }
+        g[i] += gi;
+        dd[i] += di;
+        rhs[vd[ci].pos] -= h * kv;  /* the -h K v term */
     }
 }
 
-/* Stability bounds of the virtual step (docs/semantics.md, "Stability"): with the mass m_i of
- * virtual DoF i, g_i = sum_j |K_ij| / m_i bounds the squared angular frequencies of the virtual
- * block and d_i = sum_j |D_ij| / m_i its damping rates (Gershgorin on M^-1 K and M^-1 D). After a
- * refused step the g and d blocks hold them. Returns 1. */
-static int report_unstable(const vm_program *pr, double *buf) {
+/* A refused virtual step (docs/semantics.md, "Stability"). With the mass m_i of virtual DoF i,
+ * g_i = sum_j |K_ij| / m_i bounds the squared angular frequencies of its block and
+ * d_i = sum_j |D_ij| / m_i its damping rates (Gershgorin on M^-1 K and M^-1 D): the g and d
+ * blocks are left holding them, and the status block the reason: VM_UNSTABLE, the kind, the
+ * virtual DoF, its ratio and the limit. The first non-finite g_i (the state of DoF `dof` for
+ * VM_UNSTABLE_NON_FINITE) is reported as non-finite, else for VM_UNSTABLE_STIFFNESS the largest
+ * g_i, for VM_UNSTABLE_DAMPING the largest d_i of the block of `dof` (stepped explicitly).
+ * Returns 1. */
+static int refuse(const vm_program *pr, double *buf, int kind, int dof) {
     const vm_layout *L = pr->L;
-    const double *P = buf + L->params;
-    double *g = buf + L->g, *d = buf + L->d;
-    for (int m = 0; m < L->nmass; m++) {
-        const vm_mass *mr = pr->masses + m;
-        for (int k = 0; k < mr->ndof; k++) {
-            g[mr->dof + k] /= P[mr->mass];
-            d[mr->dof + k] /= P[mr->mass];
-        }
+    const double *P = buf + L->params, h = L->h;
+    double *g = buf + L->g, *d = buf + L->d, *st = buf + L->status;
+    for (int i = 0; i < L->nv; i++) {
+        const double mass = P[pr->masses[pr->vdofs[i].mass].mass];
+        g[i] /= mass;
+        d[i] /= mass;
     }
+    if (kind == VM_UNSTABLE_NON_FINITE) g[dof] = INFINITY;
+    int worst = 0;
+    for (int i = 0; i < L->nv; i++) {
+        if (!isfinite(g[i])) { kind = VM_UNSTABLE_NON_FINITE, dof = i; break; }
+        if (g[i] > g[worst]) worst = i;
+    }
+    double ratio = INFINITY, limit = 0.0;
+    if (kind == VM_UNSTABLE_STIFFNESS) {
+        dof = worst, ratio = g[worst], limit = 4.0 / (h * h);
+    } else if (kind == VM_UNSTABLE_DAMPING) {
+        const vm_block *bk = pr->blocks + pr->vdofs[dof].block;
+        dof = pr->vdofs[bk->pos].dof;
+        for (int k = 1; k < bk->ndof; k++)
+            if (d[pr->vdofs[bk->pos + k].dof] > d[dof]) dof = pr->vdofs[bk->pos + k].dof;
+        ratio = d[dof], limit = 2.0 / h;
+    }
+    st[0] = VM_UNSTABLE, st[1] = kind, st[2] = dof, st[3] = ratio, st[4] = limit, st[5] = 0.0;
     return 1;
 }
 
@@ -936,7 +1009,7 @@ static int finish(const vm_program *pr, double *buf, const double *dq) {
     double *x = buf + L->x, *v = buf + L->v, *A = buf + L->A, *rhs = buf + L->b, *g = buf + L->g, *dd = buf + L->d;
     double stored = 0.0, pdiss = 0.0;
     memset(tau, 0, sizeof(double) * nq);
-    memset(A, 0, sizeof(double) * nv * nv);
+    memset(A, 0, sizeof(double) * L->na);
     memset(rhs, 0, sizeof(double) * nv);  /* generalised force on the virtual DoFs */
     memset(g, 0, sizeof(double) * nv);
     memset(dd, 0, sizeof(double) * nv);
@@ -945,7 +1018,7 @@ static int finish(const vm_program *pr, double *buf, const double *dq) {
        computed once and their summed force is applied through one Jacobian product */
     const vm_node *group = NULL;
     const double *gJ = NULL;
-    double Gt[3], GK[9], GD[9];
+    double Gt[3], GK[9], GD[9], ext = 0.0, ext_rate = 0.0;  /* the coordinate's extension and its rate */
     int gactive = 0;
     for (int c = 0; c < L->ncomp; c++) {
         const vm_comp *cm = pr->comps + c;
@@ -960,13 +1033,14 @@ static int finish(const vm_program *pr, double *buf, const double *dq) {
             group = nd, gJ = Jz, gactive = 0;
             memset(Gt, 0, sizeof(Gt)); memset(GK, 0, sizeof(GK)); memset(GD, 0, sizeof(GD));
             node_rate(pr, nd, Jz, dq, v, zd);
+            if (dim == 1) { ext = z[0]; ext_rate = zd[0]; }
+            else {
+                ext = sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+                ext_rate = ext > 1e-12 ? (z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2]) / ext : 0.0;
+            }
         }
-        if (dim == 1) { o[0] = z[0]; o[1] = zd[0]; }
-        else {
-            const double rr = sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
-            o[0] = rr;
-            o[1] = rr > 1e-12 ? (z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2]) / rr : 0.0;
-        }
+        o[0] = ext;
+        o[1] = ext_rate;
         if (en[c] == 0.0 || !Jz) continue;
         memset(Ft, 0, sizeof(Ft));
         memset(Kz, 0, sizeof(Kz));
@@ -1004,43 +1078,38 @@ static int finish(const vm_program *pr, double *buf, const double *dq) {
     E[VM_E_VIRTUAL_KINETIC] = vkin;
     E[VM_E_DISSIPATION_POWER] = pdiss;
     E[VM_E_DISSIPATED] += pdiss * L->h;
-    /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v) */
+    /* virtual DoFs: (M + h D + h^2 K) dv = h (Q - h K v), block by block */
     if (nv > 0) {
         const double h = L->h;
         int beyond = 0;  /* the tick resolves the virtual motion when omega h <= 2 (h^2 g_i <= 4) */
-        for (int m = 0; m < L->nmass; m++) {
-            const vm_mass *mr = pr->masses + m;
-            const double mass = P[mr->mass], limit = 4.0 / (h * h) * mass;  /* g_i m_i <= 4 m_i / h^2 */
-            for (int k = 0; k < mr->ndof; k++) {
-                const int i = mr->dof + k;
-                A[i * nv + i] += mass;
-                beyond |= !(g[i] <= limit);
-            }
+        for (int i = 0; i < nv; i++) {
+            const vm_vdof *di = pr->vdofs + i;
+            const vm_block *bk = pr->blocks + di->block;
+            const double mass = P[pr->masses[di->mass].mass], limit = 4.0 / (h * h) * mass;  /* g_i m_i <= 4 m_i / h^2 */
+            const int k = di->pos - bk->pos;
+            A[bk->a + k * bk->ndof + k] += mass;
+            beyond |= !(g[i] <= limit);
         }
-        if (beyond) return report_unstable(pr, buf);
+        if (beyond) return refuse(pr, buf, VM_UNSTABLE_STIFFNESS, 0);
         for (int i = 0; i < nv; i++) rhs[i] *= h;
-        if (!chol_solve(A, rhs, nv)) {
+        for (int b = 0; b < L->nblock; b++) {
+            const vm_block *bk = pr->blocks + b;
+            double *rb = rhs + bk->pos;
+            if (block_solve(A + bk->a, rb, bk->ndof)) continue;
             /* not positive definite (a negative tangent stiffness): explicit (symplectic) Euler on
-               the masses, stable only when h d_i <= 2 as well */
-            for (int m = 0; m < L->nmass; m++) {
-                const vm_mass *mr = pr->masses + m;
-                for (int k = 0; k < mr->ndof; k++) beyond |= !(h * dd[mr->dof + k] <= 2.0 * P[mr->mass]);
-            }
-            if (beyond) return report_unstable(pr, buf);
-            for (int m = 0; m < L->nmass; m++) {
-                const vm_mass *mr = pr->masses + m;
-                for (int k = 0; k < mr->ndof; k++) rhs[mr->dof + k] /= (P[mr->mass] > 0 ? P[mr->mass] : 1.0);
+               the block's masses, stable only when h d_i <= 2 as well */
+            for (int k = 0; k < bk->ndof; k++) {
+                const int i = pr->vdofs[bk->pos + k].dof;
+                const double mass = P[pr->masses[pr->vdofs[i].mass].mass];
+                if (!(h * dd[i] <= 2.0 * mass)) return refuse(pr, buf, VM_UNSTABLE_DAMPING, i);
+                rb[k] /= (mass > 0 ? mass : 1.0);
             }
         }
         for (int i = 0; i < nv; i++) {  /* never a non-finite state: the step is refused instead */
-            const double vn = v[i] + rhs[i];
-            if (!isfinite(vn) || !isfinite(x[i] + h * vn)) {
-                report_unstable(pr, buf);
-                g[i] = INFINITY;
-                return 1;
-            }
+            const double vn = v[i] + rhs[pr->vdofs[i].pos];
+            if (!isfinite(vn) || !isfinite(x[i] + h * vn)) return refuse(pr, buf, VM_UNSTABLE_NON_FINITE, i);
         }
-        for (int i = 0; i < nv; i++) { v[i] += rhs[i]; x[i] += h * v[i]; }
+        for (int i = 0; i < nv; i++) { v[i] += rhs[pr->vdofs[i].pos]; x[i] += h * v[i]; }
     }
     return 0;
 }

@@ -34,6 +34,8 @@ typedef struct vm_program {
     const vm_node *nodes;
     const vm_law *laws;
     const vm_mass *masses;
+    const vm_block *blocks;
+    const vm_vdof *vdofs;
     const vm_comp *comps;
     const vm_switch *switches;
     const vm_action *actions;

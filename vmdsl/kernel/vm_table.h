@@ -4,7 +4,7 @@
 #include <stdint.h>
 
 #define VM_FORMAT_VERSION 1
-#define VM_SCHEMA_HASH 0x3ded741bu
+#define VM_SCHEMA_HASH 0x967bf60du
 #define VM_MAX_LAW_PARAMS 4
 #define VM_OUT_WIDTH 8
 #define VM_STATUS_WIDTH 6
@@ -241,6 +241,13 @@ enum {
     VM_ERR_SLOT_NOT_FINITE = 9,
 };
 
+/* why a virtual step was refused (status block: code, what, virtual DoF, ratio, limit) */
+enum {
+    VM_UNSTABLE_STIFFNESS = 1,
+    VM_UNSTABLE_DAMPING = 2,
+    VM_UNSTABLE_NON_FINITE = 3,
+};
+
 /* energy block */
 enum {
     VM_E_STORED = 0,
@@ -259,6 +266,7 @@ typedef struct vm_layout {
     int32_t nnode;
     int32_t nlaw;
     int32_t nmass;
+    int32_t nblock;
     int32_t nswitch;
     int32_t ncomp;
     int32_t nmode;
@@ -302,6 +310,7 @@ typedef struct vm_layout {
     int32_t size;
     int32_t nval;
     int32_t njac;
+    int32_t na;
     int32_t pvalue;
     int32_t pshift;
     int32_t pderived;
@@ -338,6 +347,19 @@ typedef struct vm_mass {
     int32_t rot;
     int32_t fixed;
 } vm_mass;
+/* block: a diagonal block of the virtual step's matrix: a group of coupled virtual DoFs, solved alone: its first position in block order, its DoF count, the offset of its ndof x ndof matrix in A */
+typedef struct vm_block {
+    int32_t pos;
+    int32_t ndof;
+    int32_t a;
+} vm_block;
+/* vdof: per virtual DoF i: its mass, its block, its position in block order (its row of the block's matrix and of b); dof: the virtual DoF at position i (the inverse of pos) */
+typedef struct vm_vdof {
+    int32_t mass;
+    int32_t block;
+    int32_t pos;
+    int32_t dof;
+} vm_vdof;
 /* comp: a component: its outputs' offset in the out block, its laws [law0, law0 + nlaws) */
 typedef struct vm_comp {
     int32_t out;
@@ -445,12 +467,14 @@ typedef struct vm_const {
 } vm_const;
 
 /* the sections of a .vmp file, in file order (plus 'meta': UTF-8 JSON) */
-#define VM_SECTION_COUNT 20
+#define VM_SECTION_COUNT 22
 #define VM_SECTIONS(X) \
     X(layout) \
     X(node) \
     X(law) \
     X(mass) \
+    X(block) \
+    X(vdof) \
     X(comp) \
     X(switch) \
     X(action) \
