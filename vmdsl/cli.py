@@ -182,6 +182,14 @@ def bounded_duration(low: float, high: float):
 
 
 def cmd_simulate(args) -> int:
+    from .simulate import Progress
+
+    with Progress(args.duration, sys.stderr) as bar, bar.above():  # on a terminal: what it does, from the start
+        bar.stage(f"checking {args.file}")
+        return _simulate(args, bar)
+
+
+def _simulate(args, bar) -> int:
     from .sim.scene import SceneError
     from .simulate import simulate, summary_table
     from .stopsignals import StopRequests
@@ -194,6 +202,7 @@ def cmd_simulate(args) -> int:
     if checked.robot is not None:
         from .sim.scene import load_scene
 
+        bar.stage(f"loading the scene {args.scene}")
         try:
             scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set), origin="--scene-set")
         except SceneError as exc:
@@ -204,6 +213,7 @@ def cmd_simulate(args) -> int:
         if "x0" in checked.params and not any(s.split("=")[0].strip() == "x0" for s in args.set):
             args.set = [f"x0={scene.slice_x0!r} m"] + list(args.set)
     args.robot = robot
+    bar.stage(f"compiling {args.file}" + (f" for {robot}" if robot else ""))
     mech = compile_or_report(args)
     if mech is None:
         return EXIT_INPUT
@@ -212,12 +222,15 @@ def cmd_simulate(args) -> int:
     try:
         with StopRequests(sys.stderr) as stop:  # Ctrl-C and SIGTERM stop the run, which saves what it has
             result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
-                              live=args.live, cut_mode=args.cut_mode, progress=sys.stderr, meta=meta,
+                              live=args.live, cut_mode=args.cut_mode, progress=bar, meta=meta,
                               force=args.force, stop=stop)
+            bar.stage("summarizing")
+            text = summary_table(result, mech, cycles=args.cycles)
     except SceneError as exc:
         print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    print(summary_table(result, mech))
+    bar.close()
+    print(text)
     if result.write_errors:
         from .outputs import OutputError
 
@@ -254,11 +267,15 @@ def cmd_run(args) -> int:
     result = run_on_robot(mech, args.robot_ip, args.duration, out, sim=args.sim, realtime=args.realtime,
                           energy_bound=args.max_energy, record=args.record, out=sys.stderr, meta=meta, q0=q0,
                           force=args.force, connect_timeout=args.connect_timeout, state_timeout=args.state_timeout)
+    if (out / "metrics.json").is_file():  # the run's summary, as vmdsl summary prints it
+        from .summary import Run, report
+
+        print(report(Run.load(out)))
     return result.exit_code
 
 
 def cmd_replay(args) -> int:
-    from .record.replay import ReplayError, replay, screenshot
+    from .record.replay import NoDisplayError, ReplayError, replay, screenshot
 
     try:
         if args.screenshot:
@@ -266,6 +283,8 @@ def cmd_replay(args) -> int:
             print(screenshot(args.recording, args.screenshot, (w, h)))
             return EXIT_OK
         url, viewer = replay(args.recording, web=args.web, port=args.port, bind=args.bind)
+    except NoDisplayError as exc:
+        raise UserError(str(exc), exc.hint, outcome="no_display") from None
     except ReplayError as exc:
         print(f"vmdsl replay: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -285,6 +304,87 @@ def cmd_replay(args) -> int:
         return EXIT_OK
     finally:
         viewer.stop()
+
+
+def cmd_summary(args) -> int:
+    """The summary of a run folder: outcome, metrics, trends over the cycles, result line."""
+    from .summary import Run, report
+
+    print(report(Run.load(args.run), cycles=args.cycles))
+    return EXIT_OK
+
+
+def _add_summary_parser(sub) -> None:
+    p = sub.add_parser("summary", help="the summary of a run folder: metrics, trends over cycles, warnings")
+    p.add_argument("run", metavar="RUN_DIR", help="a folder written by vmdsl simulate or vmdsl run")
+    p.add_argument("--cycles", action="store_true", help="print every cycle (period, forces, work)")
+    p.set_defaults(func=cmd_summary)
+
+
+def cmd_plot(args) -> int:
+    """The figures of a run folder: matplotlib files, and their numbers as CSV (--csv)."""
+    from .plot import KINDS, data, figure, save
+    from .summary import Run
+
+    run = Run.load(args.run)
+    kinds = list(KINDS) if args.what == "all" else [args.what]
+    if len(kinds) > 1 and args.csv:
+        raise UsageError("--csv takes one figure's numbers: give --what KIND with it")
+    for kind in kinds:
+        out = _figure_path(args.output, run.name, kind, several=len(kinds) > 1)
+        print(save(figure(run, kind), out))
+        if args.csv:
+            print(data(run, kind).write_csv(args.csv))
+    return EXIT_OK
+
+
+def _figure_path(output: str | None, name: str, kind: str, several: bool) -> Path:
+    """-o FILE, or with several figures -o FOLDER; by default NAME-KIND.png here."""
+    default = f"{name}-{kind}.png"
+    if output is None:
+        return Path(default)
+    out = Path(output)
+    if several:
+        if out.suffix:
+            raise UsageError(f"--what all writes one file per figure: -o takes a folder, got {output!r}")
+        out.mkdir(parents=True, exist_ok=True)
+        return out / default
+    return out
+
+
+PLOT_KINDS = "cycles|phase|energy|return-map|all"  # vmdsl.plot.KINDS (a test checks), without importing it
+
+
+def _add_plot_parser(sub) -> None:
+    p = sub.add_parser("plot", help="the paper's figures from a run folder (matplotlib)")
+    p.add_argument("run", metavar="RUN_DIR", help="a folder written by vmdsl simulate or vmdsl run")
+    p.add_argument("--what", default="cycles", metavar=PLOT_KINDS,
+                   help="which figure (default cycles; all: each, into the folder -o)")
+    p.add_argument("-o", "--output", metavar="FILE", help="FILE.png, .svg or .pdf (default RUN-WHAT.png here)")
+    p.add_argument("--csv", metavar="FILE", help="also write the figure's numbers as CSV")
+    p.set_defaults(func=cmd_plot)
+
+
+def cmd_compare(args) -> int:
+    """Runs side by side: set-up differences, metrics and their differences, one figure."""
+    from .compare import compare, compare_figure
+    from .plot import save
+
+    table = compare(args.runs)
+    print(table.text())
+    if args.csv:
+        print(f"table: {table.write_csv(args.csv)}")
+    if args.output:
+        print(f"figure: {save(compare_figure(table.runs), args.output)}")
+    return EXIT_OK
+
+
+def _add_compare_parser(sub) -> None:
+    p = sub.add_parser("compare", help="runs side by side: metrics, differences, one overlaid figure")
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="two or more run folders (the first is the reference)")
+    p.add_argument("-o", "--output", metavar="FILE", help="the overlaid figure: FILE.png, .svg or .pdf")
+    p.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
+    p.set_defaults(func=cmd_compare)
 
 
 def _check_only(args):
@@ -366,7 +466,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stream to a rerun viewer while running: spawn one, or connect to URL")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
     p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
+    p.add_argument("--cycles", action="store_true", help="print every cycle (period, forces, work)")
     p.set_defaults(func=cmd_simulate)
+
+    _add_summary_parser(sub)
+    _add_plot_parser(sub)
+    _add_compare_parser(sub)
 
     p = sub.add_parser("run", help="drive a Franka arm (libfranka protocol) with a mechanism at 1 kHz")
     _add_mechanism_args(p)
