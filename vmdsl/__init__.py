@@ -33,14 +33,16 @@ def check(path, robot: str | None = None, import_path=()):
 
 
 def compile(path, *, robot: str | None = None, params: str | None = None, overrides=None,  # noqa: A001
-            control_rate: float | None = None, import_path=()):
+            control_rate: float | None = None, import_path=(), dense: bool = False):
     """Compile a .vm file into a :class:`vmdsl.runtime.Mechanism` (whose ``image`` is the
     program the C kernel runs, ``save(path)`` writes it as a .vmp).
 
     robot: another robot profile than the file's (name or path); params: a named parameter
     set; overrides: ``{"k2": "150 N/m"}`` or SI numbers, or ``["k2=150N/m"]``;
     control_rate: ticks per second [Hz] (default: the robot profile's, else 1000);
-    import_path: folders searched for imports before ``$VMDSL_IMPORT_PATH``.
+    import_path: folders searched for imports before ``$VMDSL_IMPORT_PATH``;
+    dense: solve the virtual step as one dense block of all virtual DoFs instead of one block
+    per group of coupled DoFs (the same result; the reference of tests and benchmarks).
     Raises :class:`CompileError` with located diagnostics.
     """
     from .checker import check as _check
@@ -65,7 +67,7 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
         except ProfileError as exc:
             raise CompileError([], str(exc)) from None
     try:
-        program = lower(mech, profile)
+        program = lower(mech, profile, dense=dense)
         mechanism = Mechanism(program, values, control_rate=control_rate)
         mechanism.new_context()  # validates parameter-dependent values once
     except ParameterError as exc:
