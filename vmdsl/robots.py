@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 
 from vmdsl import datapath
 
+DEFAULT_CONTROL_RATE = 1000.0  # [Hz] of a bare URDF and of a profile that names none
+
 if TYPE_CHECKING:  # numpy only for annotations here: `vmdsl check` does not import it
     import numpy as np
 
@@ -187,6 +189,19 @@ def frame_table(name_or_path: str | os.PathLike) -> "FrameTable":
     return FrameTable(data.get("name", path.stem), _frames(data, path, _urdf_links(urdf)), tuple(_urdf_links(urdf)))
 
 
+def profile_control_rate(name_or_path: str | os.PathLike) -> float:
+    """The control rate [Hz] of a profile, read from its TOML alone (no numpy, no URDF): what
+    ``vmdsl check`` needs for W102. A bare URDF or a profile without [control] rate runs at DEFAULT_CONTROL_RATE, as with
+    :func:`load_profile`."""
+    text = str(name_or_path)
+    if text.endswith(".urdf"):
+        return DEFAULT_CONTROL_RATE
+    path = Path(text) if text.endswith(".toml") else find_profile(text)
+    if path is None or not path.is_file():
+        raise ProfileError(datapath.not_found("profile", text))
+    return float(_read_toml(path.resolve()).get("control", {}).get("rate", DEFAULT_CONTROL_RATE))
+
+
 @dataclass(frozen=True)
 class FrameTable(_NamedFrames):
     """The frames of a robot, without its dynamics: what the checker needs."""
@@ -275,7 +290,7 @@ def _load_profile_file(path: Path) -> RobotProfile:
             damping=arr(dyn, "damping", 0.0),
             armature=arr(dyn, "armature", 0.0),
             frictionloss=arr(dyn, "frictionloss", 0.0),
-            control_rate=float(control.get("rate", 1000.0)),
+            control_rate=float(control.get("rate", DEFAULT_CONTROL_RATE)),
             gravity_compensated=bool(control.get("gravity_compensated", True)),
             frames=frames,
             q_start=q_start,
@@ -397,7 +412,7 @@ def _load_bare_urdf(path: Path) -> RobotProfile:
         damping=np.zeros(n),
         armature=np.zeros(n),
         frictionloss=np.zeros(n),
-        control_rate=1000.0,
+        control_rate=DEFAULT_CONTROL_RATE,
         gravity_compensated=True,
         frames={},
         q_start=(lo_a + hi_a) / 2,

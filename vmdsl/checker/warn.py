@@ -87,10 +87,10 @@ def control_rate(mech: ir.CheckedMechanism) -> float:
     """The control rate [Hz] of the mechanism's robot profile, or vmdsl.compile's default."""
     if mech.robot is None or mech.robot.profile is None:
         return DEFAULT_CONTROL_RATE
-    from ..robots import load_profile
+    from ..robots import profile_control_rate
 
     try:
-        return load_profile(mech.robot.target).control_rate
+        return profile_control_rate(mech.robot.target)
     except ProfileError:
         return DEFAULT_CONTROL_RATE
 

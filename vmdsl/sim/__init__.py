@@ -7,26 +7,33 @@ the paper's cutting metrics. See docs/simulation.md.
     plant.step(tau_user)
 """
 
-from vmdsl.sim.knife import Knife, SceneError, available_knives, load_knife
-from vmdsl.sim.metrics import (
-    CuttingMetrics,
-    MetricsError,
-    cutting_metrics,
-    format_summary,
-    poincare_crossings,
-    section_crossings,
-)
-from vmdsl.sim.plant import (
-    BladeContact,
-    Plant,
-    PlantFault,
-    PlantState,
-    build_spec,
-    pinocchio_model,
-)
-from vmdsl.sim.rolling import ContactTrack, RollingPhase, edge_contact, edge_contact_track, rolling_phases
-from vmdsl.sim.scene import Scene, available_scenes, load_scene, scene_keys
-from vmdsl.sim.startpose import knife_frame_model, solve_ik, start_pose, start_target
+import importlib
+
+# where each public name lives: a submodule is imported when one of its names is first used, so
+# `from vmdsl.sim.scene import SceneError` (or a run without a robot) does not load MuJoCo
+_HOME = {
+    "knife": ("Knife", "SceneError", "available_knives", "load_knife"),
+    "metrics": ("CuttingMetrics", "MetricsError", "cutting_metrics", "format_summary", "poincare_crossings",
+                "section_crossings"),
+    "plant": ("BladeContact", "Plant", "PlantFault", "PlantState", "build_spec", "pinocchio_model"),
+    "rolling": ("ContactTrack", "RollingPhase", "edge_contact", "edge_contact_track", "rolling_phases"),
+    "scene": ("Scene", "available_scenes", "load_scene", "scene_keys"),
+    "startpose": ("knife_frame_model", "solve_ik", "start_pose", "start_target"),
+}
+_MODULE_OF = {name: module for module, names in _HOME.items() for name in names}
+
+
+def __getattr__(name: str):
+    if name not in _MODULE_OF:
+        raise AttributeError(f"module 'vmdsl.sim' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"vmdsl.sim.{_MODULE_OF[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_MODULE_OF))
+
 
 __all__ = [
     "BladeContact",

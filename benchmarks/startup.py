@@ -1,0 +1,123 @@
+"""Start-up cost of the vmdsl commands: `vmdsl check`, the set-up of `vmdsl simulate` (a run of
+one tick, so the command is its set-up, output and summary) with and without a robot, and what
+the libraries they may load cost to import. Each a new process, as a user runs it; medians of
+``--runs`` runs; which of the heavy libraries each command loaded.
+
+    PYTHONPATH=. python benchmarks/startup.py [--runs 7] [--against DIR]
+
+``--against DIR`` times another checkout the same way, each run of the two trees in turn, and
+prints the ratios (``git archive main | tar -x -C DIR``; for the simulate rows its kernel must be
+built: ``pip wheel --no-deps -w W DIR`` and unzip ``vmdsl/_kernel*.so`` from the wheel into
+``DIR/vmdsl``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+from test_startup import HEAVY, run_loading  # noqa: E402
+FAILED = range(1, 8)  # the error exit codes of vmdsl.exitcodes (input, usage, internal, output, ...)
+
+
+def commands(tmp: Path) -> dict[str, list[str]]:
+    out = str(tmp / "run")
+    return {
+        "vmdsl check rock_chop.vm": ["check", "mechanisms/rock_chop.vm"],
+        "vmdsl simulate switching_1dof.vm (1 tick, no record)": [
+            "simulate", "mechanisms/switching_1dof.vm", "--duration", "0.001", "--no-record", "--out", out, "--force"],
+        "vmdsl simulate rock_chop.vm (1 tick, no record)": [
+            "simulate", "mechanisms/rock_chop.vm", "--duration", "0.001", "--no-record", "--out", out, "--force"],
+        "vmdsl simulate rock_chop.vm (1 tick, recording)": [
+            "simulate", "mechanisms/rock_chop.vm", "--duration", "0.001", "--out", out, "--force"],
+    }
+
+
+class Tree:
+    """One checkout of vmdsl: its command and import timings [s]."""
+
+    def __init__(self, root: Path, tmp: Path):
+        self.root = root
+        self.env = {"PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+        self.has_kernel = any((root / "vmdsl").glob("_kernel*.so"))
+        self.cmds = {k: v for k, v in commands(tmp).items() if self.has_kernel or "simulate" not in k}
+        self.times: dict[str, list[float]] = {k: [] for k in self.cmds}
+        self.loaded: dict[str, str] = {}
+
+    def run_once(self) -> None:
+        for name, argv in self.cmds.items():
+            start = time.perf_counter()
+            result, loaded = run_loading(argv, cwd=self.root, env=self.env)
+            self.times[name].append(time.perf_counter() - start)
+            self.loaded[name] = " ".join(m for m in HEAVY if m in loaded)
+            if result.returncode in FAILED or "Traceback" in result.stderr:  # a run's outcome (no_cycles: 33) is fine
+                raise SystemExit(f"{self.root}: vmdsl {' '.join(argv)} failed:\n{result.stderr}")
+
+    def median(self, name: str) -> float | None:
+        return statistics.median(self.times[name]) if self.times.get(name) else None
+
+
+def import_times(runs: int) -> dict[str, float]:
+    """Median time [s] of `python -c "import X"` minus that of `python -c "pass"`, per installed
+    library."""
+    times: dict[str, list[float]] = {m: [] for m in ("pass",) + HEAVY if m == "pass" or importlib.util.find_spec(m)}
+    for _ in range(runs):
+        for name in times:
+            code = "pass" if name == "pass" else f"import {name}"
+            start = time.perf_counter()
+            subprocess.run([sys.executable, "-c", code], check=True, env=dict(os.environ, MPLBACKEND="Agg"))
+            times[name].append(time.perf_counter() - start)
+    base = statistics.median(times.pop("pass"))
+    return {"python start-up": base} | {m: statistics.median(v) - base for m, v in times.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--against", type=Path, help="another checkout of vmdsl, timed in turn with this one")
+    ap.add_argument("--json", type=Path, help="write the medians here")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = [Tree(ROOT, Path(tmp))] + ([Tree(args.against.resolve(), Path(tmp))] if args.against else [])
+        for i in range(args.runs):
+            for tree in trees if i % 2 == 0 else trees[::-1]:
+                tree.run_once()
+    imports = import_times(args.runs)
+    here = trees[0]
+    print(f"whole commands, new processes, medians of {args.runs} runs"
+          + (f", this tree and {args.against} in turn" if args.against else ""))
+    report = {"commands": {}, "imports": imports}
+    for name in here.cmds:
+        line = f"  {name:<54} {here.median(name) * 1e3:6.0f} ms"
+        entry = {"median": here.median(name), "loaded": here.loaded[name]}
+        if args.against:
+            other = trees[1].median(name)
+            if other is None:
+                line += "   (against: no kernel built)"
+            else:
+                line += f"   against {other * 1e3:6.0f} ms: ratio {here.median(name) / other:.2f}"
+                entry |= {"against": other, "against_loaded": trees[1].loaded[name]}
+        print(line)
+        print(f"      loads: {here.loaded[name] or '-'}"
+              + (f"   (against: {trees[1].loaded.get(name) or '-'})" if args.against and name in trees[1].loaded else ""))
+        report["commands"][name] = entry
+    print(f"imports alone (python -c 'import X' minus python's start-up), medians of {args.runs} runs")
+    for name, t in imports.items():
+        print(f"  {name:<20} {t * 1e3:6.0f} ms")
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
