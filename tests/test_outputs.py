@@ -16,7 +16,7 @@ from conftest import MECHANISMS
 from faults import check_files, leftovers, tmpfs
 from vmdsl import exitcodes
 from vmdsl.cli import main
-from vmdsl.outputs import (MARKER, OutputError, RunFolder, atomic_file, save_log, temporary_name, write_outputs,
+from vmdsl.outputs import (MARKER, PARTIAL, OutputError, RunFolder, atomic_file, save_log, temporary_name, write_outputs,
                            write_text)
 from vmdsl.runlog import RunLog
 from vmdsl.simulate import Progress, simulate
@@ -63,12 +63,10 @@ def test_a_complete_write_replaces_the_final_name(tmp_path):
 def test_a_parquet_writer_failing_halfway_leaves_no_parquet(tmp_path, monkeypatch):
     import pyarrow.parquet as pq
 
-    def truncated(table, where, **kwargs):
-        with open(where, "wb") as f:
-            f.write(b"PAR1")  # the 4-byte file a kill used to leave under the final name
+    def full_disk(writer, table, *args, **kwargs):  # the file is open (its header written): fail the row group
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(pq, "write_table", truncated)
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", full_disk)
     with pytest.raises(OSError):
         save_log(a_log(10), tmp_path / "timeseries.parquet")
     assert list(tmp_path.iterdir()) == []
@@ -137,7 +135,8 @@ def test_a_full_disk_is_found_before_the_run(tmp_path, capsys):
 def test_a_disk_that_fills_while_writing(tmp_path, one_dof):
     """The time series does not fit: it is missing (never truncated), the small files are
     written, metrics.json lists the error and the folder stays INCOMPLETE."""
-    log = a_log(20_000)  # ~1.3 MB of data on a 200 kB disk
+    log = a_log(20_000)
+    log.data[:20_000, 1:] = np.random.default_rng(0).normal(size=(20_000, 7))  # 1.1 MB that zstd cannot shrink
     log.meta.update({"status": "completed", "reason": "completed"})
     with tmpfs(tmp_path / "disk", "200k") as disk:
         folder = RunFolder.open(disk)
@@ -156,18 +155,22 @@ def test_a_disk_that_fills_while_writing(tmp_path, one_dof):
 
 def test_without_stop_requests_ctrl_c_raises_and_leaves_no_half_file(tmp_path, one_dof, monkeypatch):
     """A library caller keeps Python's Ctrl-C: KeyboardInterrupt, here while the time series
-    is written; its temporary file is removed and no final name is touched."""
-    def interrupted(table, where, **kwargs):
-        with open(where, "wb") as f:
-            f.write(b"PAR1")
-        raise KeyboardInterrupt
-
+    is written; its temporary file is removed and no final name is touched. The rows streamed
+    while running stay, the folder marked as cut short."""
     import pyarrow.parquet as pq
 
-    monkeypatch.setattr(pq, "write_table", interrupted)
+    write_table = pq.ParquetWriter.write_table
+
+    def interrupted(writer, table, *args, **kwargs):  # the final file is open: its first row group
+        if str(writer.where).endswith("timeseries.parquet"):
+            raise KeyboardInterrupt
+        return write_table(writer, table, *args, **kwargs)
+
+    monkeypatch.setattr(pq.ParquetWriter, "write_table", interrupted)
     with pytest.raises(KeyboardInterrupt):
         simulate(one_dof, None, 1.0, out_dir=tmp_path / "out")
-    assert os.listdir(tmp_path / "out") == [MARKER]  # a run that wrote nothing, marked as cut short
+    assert sorted(os.listdir(tmp_path / "out")) == [MARKER, PARTIAL]
+    assert len(RunLog.load(tmp_path / "out" / PARTIAL)) == 1001
 
 
 def test_a_failed_recording_is_an_error(tmp_path, one_dof, monkeypatch):

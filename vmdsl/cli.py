@@ -223,7 +223,7 @@ def _simulate(args, bar) -> int:
         with StopRequests(sys.stderr) as stop:  # Ctrl-C and SIGTERM stop the run, which saves what it has
             result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
                               live=args.live, cut_mode=args.cut_mode, progress=bar, meta=meta,
-                              force=args.force, stop=stop)
+                              force=args.force, stop=stop, log_level=args.log_level)
             bar.stage("summarizing")
             text = summary_table(result, mech, cycles=args.cycles)
     except SceneError as exc:
@@ -465,6 +465,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
                    help="stream to a rerun viewer while running: spawn one, or connect to URL")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
+    p.add_argument("--log", dest="log_level", choices=("default", "elements", "full"), default="default",
+                   help="what timeseries.parquet holds: default (state float64, geometry float32), elements "
+                        "(also element details), full (every column in float64); docs/cli.md")
     p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
     p.add_argument("--cycles", action="store_true", help="print every cycle (period, forces, work)")
     p.set_defaults(func=cmd_simulate)

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Iterator
 
 from .exitcodes import UserError
-from .runlog import RunLog, to_json
+from .runlog import DEFAULT_LOG_LEVEL, RunLog, to_json
 
 try:
     import fcntl
@@ -41,15 +41,19 @@ except ImportError:  # pragma: no cover - Windows: no folder lock
 POINT_KIND = {"robot": "robot", "virtual": "virtual", "reference": "reference", "fixed": "reference"}
 
 TIMESERIES, EVENTS, METRICS, RECORDING = "timeseries.parquet", "events.json", "metrics.json", "recording.rrd"
+#: The time series streamed while the run goes on (a folder of row groups, vmdsl.runlog):
+#: removed once timeseries.parquet is in place, the partial data of a killed run.
+PARTIAL = "timeseries.partial"
 TRACEBACK = "traceback.txt"
 MARKER = "INCOMPLETE"
 TMP_PREFIX = ".tmp-"
 #: The names a run may leave in its folder; ``--force`` removes only these.
-RUN_FILES = (TIMESERIES, EVENTS, METRICS, RECORDING, TRACEBACK, MARKER)
-#: Disk use of a run: the time series takes 1.06 x its raw float64 size, a recording a
-#: quarter of that plus its static part, the robot's meshes (measured on rock_chop.vm: 1.85 +
-#: 1.84 MB for 1 s, 38.2 + 9.0 MB for 20 s).
-PARQUET_SHARE, RECORDING_SHARE, RECORDING_STATIC = 1.06, 0.25, 2e6  # [-], [-], [B]
+RUN_FILES = (TIMESERIES, PARTIAL, EVENTS, METRICS, RECORDING, TRACEBACK, MARKER)
+#: Disk use of a run: the time series takes at most 1.06 x its raw float64 size (the ``full``
+#: level; the streamed copy a third of that more until the end), a recording a quarter of that
+#: plus its static part, the robot's meshes (measured on rock_chop.vm: 1.85 + 1.84 MB for 1 s,
+#: 38.2 + 9.0 MB for 20 s).
+PARQUET_SHARE, PARTIAL_SHARE, RECORDING_SHARE, RECORDING_STATIC = 1.06, 0.35, 0.25, 2e6  # [-], [-], [-], [B]
 
 
 class OutputError(UserError):
@@ -112,17 +116,26 @@ def write_text(final: str | Path, text: str) -> Path:
     return Path(final)
 
 
-def save_log(log: RunLog, final: str | Path) -> Path:
-    """``log.save`` to ``final`` atomically."""
+def save_log(log: RunLog, final: str | Path, level: str = "full") -> Path:
+    """``log.save`` at ``level`` (vmdsl.runlog.LOG_LEVELS) to ``final`` atomically."""
     with atomic_file(final) as tmp:
-        log.save(tmp)
+        log.save(tmp, level)
     return Path(final)
+
+
+def remove_partial(folder: Path) -> None:
+    """Remove the streamed copy of the time series (:data:`PARTIAL`), once the complete file
+    is in place."""
+    import shutil
+
+    shutil.rmtree(folder / PARTIAL, ignore_errors=True)
 
 
 def estimate_bytes(rows: int, width: int, record: bool) -> int:
     """About how much disk a run of ``rows`` x ``width`` log values takes [B]."""
     table = 8 * rows * width * PARQUET_SHARE
-    return int(table * (1 + RECORDING_SHARE) + RECORDING_STATIC if record else table + 1e5)
+    return int(table * (1 + PARTIAL_SHARE + RECORDING_SHARE) + RECORDING_STATIC if record
+               else table * (1 + PARTIAL_SHARE) + 1e5)
 
 
 class RunFolder:
@@ -271,6 +284,11 @@ def _size(path: Path) -> int:
 
 def _remove(path: Path) -> None:
     try:
+        if path.is_dir() and not path.is_symlink():  # the streamed time series (PARTIAL)
+            import shutil
+
+            shutil.rmtree(path)
+            return
         path.unlink()
     except FileNotFoundError:
         pass
@@ -342,9 +360,10 @@ class Outputs:
 
 
 def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record: bool = True, result=None,
-                  hidden_links=(), on_file=None) -> Outputs:
+                  hidden_links=(), on_file=None, log_level: str = DEFAULT_LOG_LEVEL) -> Outputs:
     """Write the run's files into ``out_dir`` (a :class:`RunFolder` or a folder path, which
-    must exist): the time series, the events, the recording (``record``) and last
+    must exist): the time series (at ``log_level``, vmdsl.runlog; then the streamed copy,
+    :data:`PARTIAL`, is removed), the events, the recording (``record``) and last
     ``metrics.json``, each atomically. A file that fails is reported in the returned
     :class:`Outputs` (and in ``metrics.json``) while the others are still written.
     ``on_file(name)`` is called as each file starts (a progress display)."""
@@ -352,7 +371,11 @@ def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record
         out_dir.written_to = True
     out = out_dir.path if isinstance(out_dir, RunFolder) else Path(out_dir)
     done = Outputs(on_file)
-    done.attempt("timeseries", out / TIMESERIES, lambda: save_log(log, out / TIMESERIES))
+    done.attempt("timeseries", out / TIMESERIES, lambda: save_log(log, out / TIMESERIES, log_level))
+    if log.stream_error:
+        done.errors.append(f"{PARTIAL} was not complete: {log.stream_error}")
+    if "timeseries" in done.files:
+        remove_partial(out)
     done.attempt("events", out / EVENTS, lambda: write_text(
         out / EVENTS, json.dumps(log.events, indent=1, default=_json_default)))
     if record:

@@ -13,20 +13,47 @@ hardware loop and the recorder:
 
 Events (switches, faults) are a list of dicts kept beside the matrix and saved in the file's
 metadata, as is ``meta`` (free-form run description).
+
+**What the file holds** (:data:`LOG_LEVELS`, ``vmdsl simulate --log LEVEL``; the memory log
+always has every column in float64):
+
+- ``default``: every column but the element details (``element/*``). The state and the energy
+  balances in float64 (``t``, ``q``, ``dq``, ``tau``, ``tau_cmd``, ``wrench``, ``mode``,
+  ``x_virtual``, ``v_virtual``, ``energy/*`` and any column not named below); the geometry
+  computed from the state in float32 (``point/*``, ``wrist_pos``, ``wrist_vel``,
+  ``knife_tip``, ``knife_heel``, ``contact/*``, ``reflex/*``, ``wrench_fresh``): 1e-7 relative,
+  0.1 um on a point 1 m from the base. rock_chop.vm: 0.45 MB per simulated second.
+- ``elements``: also ``element/*`` in float32 (what a plot of one spring's force needs).
+- ``full``: every column in float64, bit for bit the memory log (about 2 MB a second).
+
+Every column is compressed (zstd, byte-stream split: the bytes of the floats stored by
+significance) and written in row groups of :data:`ROW_GROUP_ROWS` rows, converted one group at
+a time, so saving needs little memory beyond the log. While a run goes on, its rows can be
+streamed (:meth:`RunLog.stream_to`): each completed row group its own Parquet file in a folder,
+so a killed run leaves every group before the one being written readable
+(:meth:`RunLog.load` on the folder).
 """
 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-#: The run log lives in memory until the run ends: at most this many bytes [B]. Saving it
-#: needs about twice as much again (Arrow's copy), so a run at the limit peaks near 3.5 GB.
-#: rock_chop.vm logs 225 values per tick, 1.8 MB per simulated second at 1 kHz: ~600 s.
+#: The run log lives in memory until the run ends: at most this many bytes [B]. Saving
+#: converts one row group at a time, so the peak stays near the log's own size.
+#: rock_chop.vm logs 248 values per tick, 2.0 MB per simulated second at 1 kHz: ~600 s.
 MAX_LOG_BYTES = 1.2e9
+LOG_LEVELS = ("default", "elements", "full")
+DEFAULT_LOG_LEVEL = "default"
+ROW_GROUP_ROWS = 10_000  # rows per Parquet row group (10 s at 1 kHz) [-]
+#: Columns computed from the state, stored in float32 below ``full`` (see the module text).
+SINGLE_PREFIXES = ("point/", "element/", "contact/", "reflex/")
+SINGLE_NAMES = ("wrist_pos", "wrist_vel", "knife_tip", "knife_heel", "wrench_fresh")
+PART_PATTERN = "part-{:06d}.parquet"
 
 
 def check_log_size(duration: float, rate: float, width: int, option: str = "duration") -> int:
@@ -49,6 +76,18 @@ def check_log_size(duration: float, rate: float, width: int, option: str = "dura
     return int(round(duration * rate)) + 1
 
 
+def column_type(name: str, level: str):
+    """The numpy type ``name`` is stored with at ``level`` (None: not stored)."""
+    if level not in LOG_LEVELS:
+        raise ValueError(f"log level {level!r} is not one of {', '.join(LOG_LEVELS)}")
+    if level == "full":
+        return np.float64
+    if name.startswith("element/") and level == "default":
+        return None
+    single = name.startswith(SINGLE_PREFIXES) or name in SINGLE_NAMES
+    return np.float32 if single else np.float64
+
+
 @dataclass
 class RunLog:
     groups: dict[str, int]  # name -> width, in column order
@@ -65,6 +104,7 @@ class RunLog:
         self.width = start
         self.data = np.full((max(self.capacity, 1), self.width), np.nan)
         self.n = 0
+        self.stream_error: str | None = None  # why streaming stopped (see stream_to)
 
     def new_row(self) -> np.ndarray:
         """The next row (a view to fill in place), growing the buffer when full."""
@@ -97,59 +137,148 @@ class RunLog:
     def names(self, prefix: str = "") -> list[str]:
         return [g for g in self.groups if g.startswith(prefix)]
 
-    def save(self, path: str | Path) -> Path:
-        import pyarrow as pa
+    def save(self, path: str | Path, level: str = "full") -> Path:
+        """Write the log to ``path`` as Parquet at ``level`` (:data:`LOG_LEVELS`; ``full``: every
+        column in float64) in row groups, with ``meta`` and ``events`` in the file's metadata."""
         import pyarrow.parquet as pq
 
         path = Path(path)
-        arrays, names = [], []
+        schema = self._schema(level)
+        with pq.ParquetWriter(path, schema, **WRITE_OPTIONS) as writer:
+            for start in range(0, max(self.n, 1), ROW_GROUP_ROWS):
+                writer.write_table(self._rows(schema, level, start, min(start + ROW_GROUP_ROWS, self.n)))
+        return path
+
+    def _schema(self, level: str, meta: dict | None = None, events: list | None = None):
+        import pyarrow as pa
+
+        fields = []
         for name, s in self.slices.items():
-            block = np.ascontiguousarray(self.data[: self.n, s])
+            kind = column_type(name, level)
+            if kind is None:
+                continue
+            item = pa.float32() if kind is np.float32 else pa.float64()
+            width = s.stop - s.start
+            fields.append(pa.field(name, item if width == 1 else pa.list_(item, width)))
+        return pa.schema(fields, metadata={
+            "vmdsl.meta": json.dumps(self.meta if meta is None else meta, default=to_json),
+            "vmdsl.events": json.dumps(self.events if events is None else events, default=to_json),
+            "vmdsl.log_level": level,
+        })
+
+    def _rows(self, schema, level: str, start: int, stop: int):
+        """Rows [start, stop) as an Arrow table of ``schema`` (one copy of those rows)."""
+        import pyarrow as pa
+
+        arrays = []
+        for f in schema:
+            s = self.slices[f.name]
+            block = np.ascontiguousarray(self.data[start:stop, s], dtype=column_type(f.name, level))
             width = s.stop - s.start
             if width == 1:
                 arrays.append(pa.array(block[:, 0]))
             else:
-                flat = pa.array(block.reshape(-1))
-                arrays.append(pa.FixedSizeListArray.from_arrays(flat, width))
-            names.append(name)
-        table = pa.Table.from_arrays(arrays, names=names)
-        table = table.replace_schema_metadata(
-            {
-                "vmdsl.meta": json.dumps(self.meta, default=to_json),
-                "vmdsl.events": json.dumps(self.events, default=to_json),
-            }
-        )
-        pq.write_table(table, path)
-        return path
+                arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(block.reshape(-1)), width))
+        return pa.Table.from_arrays(arrays, schema=schema)
+
+    # ------------------------------------------------------------ streaming while running
+
+    def stream_to(self, folder: str | Path, level: str = DEFAULT_LOG_LEVEL, rows: int = ROW_GROUP_ROWS) -> None:
+        """From now on, :meth:`stream` writes each completed group of ``rows`` rows into
+        ``folder`` (created; one Parquet file per group at ``level``, each written under a
+        hidden temporary name and renamed, so a killed run loses at most the group being
+        written). The files carry ``meta`` as it is now."""
+        folder = Path(folder)
+        folder.mkdir(exist_ok=True)
+        column_type("t", level)  # a bad level fails here, before the run
+        self._stream = _Stream(folder, level, rows, self._schema(level), 0, 0)
+
+    def stream(self, upto: int) -> None:
+        """Write the completed row groups among rows [0, upto) not yet streamed (cheap when
+        there is none: call it as often as is convenient). A write that fails ends the
+        streaming and leaves ``stream_error`` saying why."""
+        st = getattr(self, "_stream", None)
+        try:
+            while st is not None and upto - st.written >= st.rows:
+                self._write_part(st, st.written + st.rows)
+        except OSError as exc:  # the run goes on; the complete file is still written at the end
+            self.stream_error = f"streaming stopped at row {st.written}: {exc.strerror or exc}"
+            self._stream = None
+
+    def end_stream(self) -> None:
+        """Write the rows not yet streamed as a last, shorter group; no more streaming."""
+        st = getattr(self, "_stream", None)
+        if st is not None and self.n > st.written:
+            self.stream(st.written + st.rows * (self.n > st.written + st.rows))  # whole groups first
+            st.rows = self.n - st.written
+            self.stream(self.n)
+        self._stream = None
+
+    def _write_part(self, st: "_Stream", stop: int) -> None:
+        import pyarrow.parquet as pq
+
+        final = st.folder / PART_PATTERN.format(st.parts)
+        tmp = final.with_name(f".tmp-{os.getpid()}-{final.name}")
+        pq.write_table(self._rows(st.schema, st.level, st.written, stop), tmp, **WRITE_OPTIONS)
+        os.replace(tmp, final)
+        st.written, st.parts = stop, st.parts + 1
 
     @classmethod
     def load(cls, path: str | Path) -> "RunLog":
+        """A log saved by :meth:`save`, or the folder :meth:`stream_to` filled (its complete
+        row groups in order; a killed run's temporary file is left out). Columns stored in
+        float32 come back as float64; ``level`` says what the file held (:data:`LOG_LEVELS`,
+        None for a file written before the levels)."""
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
-        table = pq.read_table(path)
+        path = Path(path)
+        if path.is_dir():
+            parts = sorted(path.glob(PART_PATTERN.replace("{:06d}", "*")))
+            tables = [pq.read_table(p) for p in parts]
+            table = pa.concat_tables(tables) if tables else pa.table({})
+            schema_md = tables[-1].schema.metadata if tables else {}
+        else:
+            table = pq.read_table(path)
+            schema_md = table.schema.metadata
         groups: dict[str, int] = {}
         blocks = []
         for name in table.column_names:
             col = table.column(name).combine_chunks()
             if hasattr(col.type, "list_size"):
                 width = col.type.list_size
-                block = np.asarray(col.flatten()).reshape(-1, width)
+                block = np.asarray(col.flatten(), dtype=np.float64).reshape(-1, width)
             else:
                 width = 1
-                block = np.asarray(col).reshape(-1, 1)
+                block = np.asarray(col, dtype=np.float64).reshape(-1, 1)
             groups[name] = width
             blocks.append(block)
-        md = table.schema.metadata or {}
-        log = cls(
-            groups,
-            capacity=max(table.num_rows, 1),
-            meta=json.loads(md.get(b"vmdsl.meta", b"{}")),
-            events=json.loads(md.get(b"vmdsl.events", b"[]")),
-        )
+        md = schema_md or {}
+        log = cls(groups, capacity=max(table.num_rows, 1), meta=json.loads(md.get(b"vmdsl.meta", b"{}")),
+                  events=json.loads(md.get(b"vmdsl.events", b"[]")))
+        log.level = md[b"vmdsl.log_level"].decode() if b"vmdsl.log_level" in md else None
         if blocks:
             log.data[: table.num_rows] = np.hstack(blocks)
         log.n = table.num_rows
         return log
+
+
+#: How every run log file is written: zstd, floats split by byte significance (smooth signals
+#: then compress), no dictionaries (float columns rarely repeat).
+WRITE_OPTIONS = {"compression": "zstd", "use_dictionary": False, "use_byte_stream_split": True}
+
+
+@dataclass
+class _Stream:
+    """Where :meth:`RunLog.stream` writes: the folder, the level, rows per group, the schema,
+    the rows written and the files written."""
+
+    folder: Path
+    level: str
+    rows: int
+    schema: object
+    written: int
+    parts: int
 
 
 def to_json(value):

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import exitcodes
 from .exitcodes import UserError
-from .runlog import RunLog, check_log_size
+from .runlog import DEFAULT_LOG_LEVEL, RunLog, check_log_size, column_type
 from .stopsignals import StopRequests
 
 #: Seeds of the sensor noise: numpy's generators take any non-negative integer; we keep
@@ -210,7 +210,7 @@ def as_progress(progress, total: float) -> tuple[Progress, bool]:
 def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir: Path | None = None,
              record: bool = True, live: bool | str = False, cut_mode: str | None = None,
              progress: "Progress | TextIO | None" = None, meta: dict | None = None, force: bool = False,
-             stop: StopRequests | None = None) -> SimResult:
+             stop: StopRequests | None = None, log_level: str = DEFAULT_LOG_LEVEL) -> SimResult:
     """Run ``mech`` (a compiled :class:`vmdsl.runtime.Mechanism`) for ``duration`` [s] on
     ``scene`` (a :class:`vmdsl.sim.scene.Scene`; ignored without a robot). ``cut_mode``
     names the cutting phase for the metrics (default: a mode called ``cut``, if any).
@@ -224,7 +224,9 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     a SIGINT or SIGTERM then stops the run at the next check (every 0.2 s of simulated time,
     0.5 s without a robot) and what it has is saved, marked ``interrupted`` and ``partial``;
     without it Ctrl-C raises KeyboardInterrupt as usual (no final file is left half written).
-    A failed write is in ``result.write_errors``. ``live``: stream to a rerun viewer while running
+    A failed write is in ``result.write_errors``. ``log_level``: what timeseries.parquet holds
+    (vmdsl.runlog.LOG_LEVELS); while running, the rows are streamed into the folder's
+    ``timeseries.partial`` (what a killed run leaves). ``live``: stream to a rerun viewer while running
     (True spawns one; a string is the URL of a running viewer)."""
     with_plant = mech.profile is not None
     if with_plant and scene is None:
@@ -234,6 +236,7 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     rate = 1.0 / (scene.physics.control_period if with_plant else mech.control_period)
     width = sum(log_groups(mech, with_plant).values())
     rows = check_log_size(duration, rate, width, "--duration")
+    column_type("t", log_level)  # a bad level: ValueError before the run
     check_seed(seed)
     bar, own_bar = as_progress(progress, duration)
     try:
@@ -250,13 +253,16 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
                                     command=" ".join(["vmdsl", *(meta or {}).get("argv", ["simulate"])]))
             bar.println(folder.describe())
         try:
-            result = _run(mech, scene, duration, seed, bar, live, stop)
+            from .outputs import PARTIAL
+
+            partial = (folder.file(PARTIAL), log_level) if folder is not None else None
+            result = _run(mech, scene, duration, seed, bar, live, stop, partial)
             if stop is not None:
                 stop.saving()
             bar.stage("computing the metrics")
             _finish(result, mech, scene, duration, seed, cut_mode, meta)
             if folder is not None:
-                _write(result, folder, mech, scene, record, bar)
+                _write(result, folder, mech, scene, record, bar, log_level)
         finally:
             if folder is not None:  # INCOMPLETE stays unless every file is in place
                 folder.close(complete=result is not None and bool(result.files) and not result.write_errors)
@@ -275,10 +281,10 @@ def check_seed(seed: int, option: str = "--seed") -> int:
     return int(seed)
 
 
-def _run(mech, scene, duration, seed, progress, live, stop) -> SimResult:
+def _run(mech, scene, duration, seed, progress, live, stop, partial=None) -> SimResult:
     if mech.profile is None:
-        return _simulate_virtual(mech, duration, progress, stop)
-    return _simulate_plant(mech, scene, duration, seed, progress, live, stop)
+        return _simulate_virtual(mech, duration, progress, stop, partial)
+    return _simulate_plant(mech, scene, duration, seed, progress, live, stop, partial)
 
 
 def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta) -> None:
@@ -305,7 +311,8 @@ def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta) -> N
             result.log.meta.update({"status": result.status, "reason": result.reason})
 
 
-def _write(result: SimResult, folder, mech, scene, record: bool, bar: Progress | None = None) -> None:
+def _write(result: SimResult, folder, mech, scene, record: bool, bar: Progress | None = None,
+           log_level: str = DEFAULT_LOG_LEVEL) -> None:
     from .outputs import write_outputs
 
     with_scene = scene is not None and mech.profile is not None
@@ -313,7 +320,8 @@ def _write(result: SimResult, folder, mech, scene, record: bool, bar: Progress |
     written = write_outputs(folder, result.log, mech, shapes=scene.shapes() if with_scene else [],
                             metrics=result.metrics, record=record, result=result,
                             hidden_links=scene.replaced_links() if with_scene else (),
-                            on_file=(lambda name: bar.stage(f"writing {name}")) if bar is not None else None)
+                            on_file=(lambda name: bar.stage(f"writing {name}")) if bar is not None else None,
+                            log_level=log_level)
     result.files, result.write_errors = written.files, written.errors
 
 
@@ -390,7 +398,7 @@ class _Interrupted(Exception):
     """Internal: a stop request (SIGINT, SIGTERM) seen at a check of the loop."""
 
 
-def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> SimResult:
+def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None, partial=None) -> SimResult:
     from .sim.plant import Plant, PlantFault
     from .sim.startpose import start_pose
 
@@ -406,6 +414,8 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     log = RunLog(groups, capacity=n + 1, meta={"scene": scene.name, "scene_values": dict(scene.values),
                                                "q0": q0.tolist(), "control_period": dt,
                                                "contact_link": scene.knife_link})
+    if partial is not None:
+        log.stream_to(*partial)
     sl = log.slices
     data = plant.data
     # one C call per tick copies the time, the joint state, the command, the sensor and the
@@ -438,6 +448,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
                     streamer.event(ctx.events[sent].to_dict())
                     sent += 1
             if k % 200 == 0:
+                log.stream(k)  # the completed row groups to timeseries.partial
                 bar.update(t, f"mode {ctx.mode}")
                 if stop is not None and stop.reason:
                     raise _Interrupted(stop.reason)
@@ -458,6 +469,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
         status, message = "fault", f"stopped at t = {k * dt:.3f} s: {exc}"
     finally:
         log.n = k + 1  # rows 0..k are filled, also when the plant stopped at tick k
+        log.end_stream()
         bar.stage("kinematics of the logged states")
         if streamer is not None:
             streamer.close()
@@ -551,12 +563,14 @@ def wrist_and_knife(plant, log: RunLog) -> None:
     out[:n, sl["wrench_fresh"].start] = (np.arange(n) % every == 0)
 
 
-def _simulate_virtual(mech, duration, stream, stop=None) -> SimResult:
+def _simulate_virtual(mech, duration, stream, stop=None, partial=None) -> SimResult:
     """A mechanism without a robot: the virtual masses alone, at the control rate."""
     dt = mech.control_period
     n = int(round(duration / dt))
     ctx = mech.new_context()
     log = RunLog(log_groups(mech, False), capacity=n + 1, meta={"scene": None, "control_period": dt})
+    if partial is not None:
+        log.stream_to(*partial)
     sl = log.slices
     s_t, s_x, s_v = sl["t"].start, sl["x_virtual"], sl["v_virtual"]
     bar = stream  # a Progress (simulate makes one)
@@ -583,10 +597,12 @@ def _simulate_virtual(mech, duration, stream, stop=None) -> SimResult:
             status, reason, message = "fault", "non_finite", f"the virtual state is not finite at t = {t:.3f} s"
             break
         if k % 500 == 0:
+            log.stream(k)  # the completed row groups to timeseries.partial
             bar.update(t, f"mode {ctx.mode}")
             if stop is not None and stop.reason and k < n:
                 status, reason, message = "interrupted", "interrupted", f"interrupted by {stop.reason} at t = {t:.3f} s"
                 break
+    log.end_stream()
     bar.stage("collecting the log")
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
