@@ -1,6 +1,7 @@
 """Cost of recording a run: write time of a 20 s rock-chop recording as a fraction of the
-simulation it records (20,000 ticks at 35 us/tick = 0.7 s), and the live stream's cost per
-tick.
+simulation it records (the loop of a real 20 s rock chop, ``vmdsl.simulate`` without output,
+measured in the same run: ``SimResult.wall``, median of up to 3 runs), and the live stream's
+cost per tick.
 
     PYTHONPATH=. python benchmarks/record.py [--repeat 5] [--json out.json]
     PYTHONPATH=. python benchmarks/record.py --write-example rock_chop.rrd   # just write it
@@ -26,7 +27,6 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 SIM_SECONDS = 20.0
-TICK_COST = 35e-6  # [s] simulation cost per 1 ms tick
 BUDGET = 0.25  # recording may slow a simulation by at most this fraction
 
 
@@ -39,6 +39,18 @@ def timed(fn, repeat: int) -> tuple[float, float]:
         walls.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
     return statistics.median(walls), statistics.median(cpus)
+
+
+def simulation_loop(seconds: float, repeat: int) -> float:
+    """Median wall time [s] of the simulation loop of ``repeat`` rock chop runs of ``seconds``
+    (mechanisms/rock_chop.vm in its scene, no output files: the loop alone, SimResult.wall)."""
+    import vmdsl
+    from vmdsl.sim.scene import load_scene
+    from vmdsl.simulate import simulate
+
+    scene = load_scene("rock_chop")
+    mech = vmdsl.compile(ROOT / "mechanisms" / "rock_chop.vm", overrides=[f"x0={scene.slice_x0!r} m"])
+    return statistics.median(simulate(mech, scene, seconds, record=False).wall for _ in range(repeat))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     layout = rock_chop_layout()
     cycles = rock_chop_cycles(log)
     shapes = rock_chop_shapes(log)
-    sim = len(log) * TICK_COST
+    sim = simulation_loop(SIM_SECONDS, max(1, min(args.repeat, 3)))
     out = tmp / "bench.rrd"
     results: dict[str, dict] = {}
 
@@ -120,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
                                           "close": time.perf_counter() - t1}
 
     print(f"20 s run: {len(log)} ticks, {len(layout.points)} points, {len(layout.elements)} "
-          f"elements; simulation at {TICK_COST * 1e6:.0f} us/tick = {sim:.2f} s")
+          f"elements; the simulation loop of a 20 s rock chop, measured: {sim:.2f} s "
+          f"({sim / len(log) * 1e6:.1f} us/tick)")
     print(f"{'configuration':44s} {'wall [s]':>9s} {'cpu [s]':>8s} {'of sim':>7s} {'size':>8s}")
     for name, r in results.items():
         if "wall" in r:
