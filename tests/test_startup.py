@@ -72,3 +72,23 @@ def test_a_summary_loads_no_simulator(run_dir):
     r, loaded = run_loading(["summary", str(run_dir)])
     assert r.returncode == 0, r.stderr
     assert loaded.isdisjoint({"mujoco", "pinocchio", "rerun", "matplotlib", "lark"})
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", str(MECHANISMS / "switching_1dof.vm"), "--duration", "0.01"],
+    ["simulate", str(MECHANISMS / "rock_chop.vm"), "--duration", "0.001"],  # the robot from the scene, as the file's
+])
+def test_simulate_checks_the_file_once(tmp_path, monkeypatch, argv):
+    import vmdsl.checker
+    from vmdsl.cli import main
+
+    calls = []
+    check = vmdsl.checker._check
+
+    def counted(path, *args):
+        calls.append(str(path))
+        return check(path, *args)
+
+    monkeypatch.setattr(vmdsl.checker, "_check", counted)
+    assert main(argv + ["--no-record", "--out", str(tmp_path / "run")]) in (0, 33)
+    assert calls == [argv[1]]

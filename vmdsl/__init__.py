@@ -33,7 +33,7 @@ def check(path, robot: str | None = None, import_path=()):
 
 
 def compile(path, *, robot: str | None = None, params: str | None = None, overrides=None,  # noqa: A001
-            control_rate: float | None = None, import_path=(), dense: bool = False):
+            control_rate: float | None = None, import_path=(), dense: bool = False, checked=None):
     """Compile a .vm file into a :class:`vmdsl.runtime.Mechanism` (whose ``image`` is the
     program the C kernel runs, ``save(path)`` writes it as a .vmp).
 
@@ -42,7 +42,9 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
     control_rate: ticks per second [Hz] (default: the robot profile's, else 1000);
     import_path: folders searched for imports before ``$VMDSL_IMPORT_PATH``;
     dense: solve the virtual step as one dense block of all virtual DoFs instead of one block
-    per group of coupled DoFs (the same result; the reference of tests and benchmarks).
+    per group of coupled DoFs (the same result; the reference of tests and benchmarks);
+    checked: the :class:`vmdsl.checker.CheckResult` of this file for this robot, when the caller
+    has one (the file is then not parsed and checked again).
     Raises :class:`CompileError` with located diagnostics.
     """
     from .checker import check as _check
@@ -51,7 +53,7 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
     from .robots import ProfileError, load_profile
     from .runtime import Mechanism, ParameterError
 
-    result = _check(path, robot=robot, import_path=import_path)
+    result = checked if checked is not None else _check(path, robot=robot, import_path=import_path)
     errors = [d for d in result.diagnostics if d.severity == "error"]
     if errors or result.mechanism is None:
         raise CompileError(errors or result.diagnostics)

@@ -64,15 +64,20 @@ def cmd_check(args) -> int:
     return EXIT_INPUT if errors else EXIT_OK
 
 
-def compile_or_report(args):
-    """Compile the mechanism of a command, or print its diagnostics; None on failure."""
+def compile_or_report(args, checked=None, checked_for: str | None = None):
+    """Compile the mechanism of a command, or print its diagnostics; None on failure. checked:
+    the file's CheckResult from :func:`_check_only` for the robot ``checked_for`` (reused when
+    it is what checking for ``args.robot`` gives)."""
     import vmdsl
     from .diagnostics import render_all
 
+    robot = getattr(args, "robot", None)
+    if checked is not None and not _same_robot(checked, checked_for, robot):
+        checked = None
     try:
-        return vmdsl.compile(args.file, robot=getattr(args, "robot", None), params=getattr(args, "params", None),
+        return vmdsl.compile(args.file, robot=robot, params=getattr(args, "params", None),
                              overrides=getattr(args, "set", None) or None,
-                             control_rate=getattr(args, "control_rate", None))
+                             control_rate=getattr(args, "control_rate", None), checked=checked)
     except vmdsl.CompileError as exc:
         if exc.diagnostics:
             print(render_all(exc.diagnostics, "text", color=_color(sys.stderr)), file=sys.stderr)
@@ -195,9 +200,11 @@ def _simulate(args, bar) -> int:
     from .stopsignals import StopRequests
 
     scene = None
-    checked = _check_only(args)
-    if checked is None:
+    checked_for = args.robot
+    result = _check_only(args)
+    if result is None:
         return EXIT_INPUT
+    checked = result.mechanism
     robot = args.robot
     if checked.robot is not None:
         from .sim.scene import load_scene
@@ -214,7 +221,7 @@ def _simulate(args, bar) -> int:
             args.set = [f"x0={scene.slice_x0!r} m"] + list(args.set)
     args.robot = robot
     bar.stage(f"compiling {args.file}" + (f" for {robot}" if robot else ""))
-    mech = compile_or_report(args)
+    mech = compile_or_report(args, result, checked_for)
     if mech is None:
         return EXIT_INPUT
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
@@ -388,6 +395,8 @@ def _add_compare_parser(sub) -> None:
 
 
 def _check_only(args):
+    """The CheckResult of the command's file for ``args.robot``, or None after printing its
+    errors."""
     from .checker import check
     from .diagnostics import render_all
 
@@ -396,7 +405,14 @@ def _check_only(args):
         print(render_all([d for d in result.diagnostics if d.severity == "error"], color=_color(sys.stderr)),
               file=sys.stderr)
         return None
-    return result.mechanism
+    return result
+
+
+def _same_robot(checked, before: str | None, robot: str | None) -> bool:
+    """Whether the file ``checked`` for the robot ``before`` is what checking it for ``robot``
+    gives: the same override, or none and the robot the file names."""
+    named = checked.mechanism.robot.target if checked.mechanism.robot is not None else None
+    return robot == before or (before is None and robot == named)
 
 
 def _scene_overrides(items: list[str]) -> dict:
