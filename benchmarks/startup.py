@@ -17,6 +17,7 @@ import argparse
 import importlib.util
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -53,19 +54,29 @@ class Tree:
         self.has_kernel = any((root / "vmdsl").glob("_kernel*.so"))
         self.cmds = {k: v for k, v in commands(tmp).items() if self.has_kernel or "simulate" not in k}
         self.times: dict[str, list[float]] = {k: [] for k in self.cmds}
+        self.cpu: dict[str, list[float]] = {k: [] for k in self.cmds}  # user + system [s]
         self.loaded: dict[str, str] = {}
 
     def run_once(self) -> None:
         for name, argv in self.cmds.items():
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), children_cpu()
             result, loaded = run_loading(argv, cwd=self.root, env=self.env)
             self.times[name].append(time.perf_counter() - start)
+            self.cpu[name].append(children_cpu() - cpu)
             self.loaded[name] = " ".join(m for m in HEAVY if m in loaded)
             if result.returncode in FAILED or "Traceback" in result.stderr:  # a run's outcome (no_cycles: 33) is fine
                 raise SystemExit(f"{self.root}: vmdsl {' '.join(argv)} failed:\n{result.stderr}")
 
-    def median(self, name: str) -> float | None:
-        return statistics.median(self.times[name]) if self.times.get(name) else None
+    def median(self, name: str, cpu: bool = False) -> float | None:
+        times = (self.cpu if cpu else self.times).get(name)
+        return statistics.median(times) if times else None
+
+
+def children_cpu() -> float:
+    """User + system time of the waited-for child processes so far [s] (on a shared machine
+    the CPU time a command needs is steadier than its wall time)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def import_times(runs: int) -> dict[str, float]:
@@ -99,15 +110,17 @@ def main() -> None:
           + (f", this tree and {args.against} in turn" if args.against else ""))
     report = {"commands": {}, "imports": imports}
     for name in here.cmds:
-        line = f"  {name:<54} {here.median(name) * 1e3:6.0f} ms"
-        entry = {"median": here.median(name), "loaded": here.loaded[name]}
+        wall, cpu = here.median(name), here.median(name, cpu=True)
+        line = f"  {name:<54} wall {wall * 1e3:6.0f} ms, cpu {cpu * 1e3:6.0f} ms"
+        entry = {"median": wall, "cpu": cpu, "loaded": here.loaded[name]}
         if args.against:
-            other = trees[1].median(name)
+            other, other_cpu = trees[1].median(name), trees[1].median(name, cpu=True)
             if other is None:
                 line += "   (against: no kernel built)"
             else:
-                line += f"   against {other * 1e3:6.0f} ms: ratio {here.median(name) / other:.2f}"
-                entry |= {"against": other, "against_loaded": trees[1].loaded[name]}
+                line += (f"   against wall {other * 1e3:6.0f} ms, cpu {other_cpu * 1e3:6.0f} ms: ratios "
+                         f"{wall / other:.2f} (wall), {cpu / other_cpu:.2f} (cpu)")
+                entry |= {"against": other, "against_cpu": other_cpu, "against_loaded": trees[1].loaded[name]}
         print(line)
         print(f"      loads: {here.loaded[name] or '-'}"
               + (f"   (against: {trees[1].loaded.get(name) or '-'})" if args.against and name in trees[1].loaded else ""))
