@@ -1,8 +1,10 @@
-"""The simulation plant: scene and knife files, the MuJoCo plant, the automatic start pose and
-the paper's cutting metrics. See docs/simulation.md.
+"""The simulation plant, built as a pipeline: scene and knife files (a description) -> the
+model specification -> the MuJoCo plant; the automatic start pose and the paper's cutting
+metrics. See docs/simulation.md.
 
-    from vmdsl.sim import Plant, load_scene
-    plant = Plant(load_scene("rock_chop", {"board.height_offset": 0.02}), seed=0)
+    from vmdsl.sim import Plant, load_scene, model_spec
+    spec = model_spec(load_scene("rock_chop", {"board.height_offset": 0.02}))
+    plant = Plant(spec, seed=0)
     plant.reset()
     plant.step(tau_user)
 """
@@ -15,10 +17,13 @@ _HOME = {
     "knife": ("Knife", "SceneError", "available_knives", "load_knife"),
     "metrics": ("CuttingMetrics", "MetricsError", "cutting_metrics", "format_summary", "poincare_crossings",
                 "section_crossings"),
-    "plant": ("BladeContact", "Plant", "PlantFault", "PlantState", "build_spec", "pinocchio_model"),
+    "mjcf": ("build_spec",),
+    "model": ("ModelSpec", "model_spec", "rest_surface", "start_target"),
+    "pinmodel": ("pinocchio_model",),
+    "plant": ("BladeContact", "Plant", "PlantFault", "PlantState"),
     "rolling": ("ContactTrack", "RollingPhase", "edge_contact", "edge_contact_track", "rolling_phases"),
     "scene": ("Scene", "available_scenes", "load_scene", "scene_keys"),
-    "startpose": ("knife_frame_model", "solve_ik", "start_pose", "start_target"),
+    "startpose": ("knife_frame_model", "solve_ik", "start_pose"),
 }
 _MODULE_OF = {name: module for module, names in _HOME.items() for name in names}
 
@@ -41,6 +46,7 @@ __all__ = [
     "CuttingMetrics",
     "Knife",
     "MetricsError",
+    "ModelSpec",
     "Plant",
     "PlantFault",
     "PlantState",
@@ -58,7 +64,9 @@ __all__ = [
     "pinocchio_model",
     "load_knife",
     "load_scene",
+    "model_spec",
     "poincare_crossings",
+    "rest_surface",
     "rolling_phases",
     "scene_keys",
     "section_crossings",
