@@ -35,6 +35,8 @@ GENERATED: dict[str, bytes] = {
     "latin1.vm": "param caf\xe9 = 1 m\n".encode("latin-1"),
     "huge.vm": b"param a = 1 m\n" * 150_000,
     "deep.vm": b"param a = " + b"-" * 5000 + b"1\n",
+    "far.vm": b"robot arm = fr3\npoint tip = arm.flange(0, 0, 0.1) m\npoint far = world(0.3, 0.5, 0.9) m\n"
+              b"spring pull = linear(1000 N/m) from tip to far\n",
 }
 COPIED = {"lib/plane.vm": "vmdsl/library/lib/plane.vm", "reach.vm": "mechanisms/reach.vm",
           "rock_chop.vm": "mechanisms/rock_chop.vm"}

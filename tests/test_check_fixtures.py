@@ -40,6 +40,7 @@ NOT_FROM_FIXTURES = {
     "E005": "file system: nested too deeply; no position (test_unusable_files)",
     "E703": "command line: a --set value that does not parse (test_command_line_codes)",
     "E705": "command line: --params of an unknown set (test_command_line_codes)",
+    "W103": "compiling: the first tick's torques at the start pose (tests/test_startload.py)",
 }
 
 
@@ -147,6 +148,11 @@ SAYS = {
     "invalid_number_overflow": ["the number '1e309 N/m' is too large", "1.798e+308"],
     "template_expansion_too_large": ["more than 2,000 declarations in all: t12 -> t11 -> t10 -> t9 -> ... -> t2 -> t1 -> t0",
                                      "the limit is reached at 'use b = t0(...)'"],
+    "paramset_negative_stiffness": ["paramset 'reversed' makes 'k' of spring 'pull' -200 N/m; it must be zero or "
+                                    "positive", "'k' of spring 'pull' is computed here", "would inject energy"],
+    "paramset_negative_mass": ["paramset 'light' makes the mass of 'z' 0 kg; it must be positive"],
+    "fold_literal_point_in_guard": ["cannot add [s] to [m]"],
+    "not_constant_time_in_point": ["must not depend on time"],
     "template_nesting_too_deep": ["more than 16 levels deep: t16 -> t15", "'use inner = t0(...)'"],
 }
 
@@ -214,7 +220,7 @@ def test_unusable_files(tmp_path):
 
 def test_every_exception_is_tested_here(tmp_path):
     written = {code for _, code in _unusable_inputs(tmp_path).values()}
-    assert set(NOT_FROM_FIXTURES) <= written | {"E703", "E705"}
+    assert set(NOT_FROM_FIXTURES) <= written | {"E703", "E705", "W103"}
 
 
 def test_special_files_are_never_opened(tmp_path):
@@ -348,6 +354,34 @@ def test_command_line_codes():
     assert [d.code for d in diags] == ["E705"] and diags[0].hint == "did you mean 'sim'?"
     for d in diags:
         assert d.render().startswith(f"{d.filename}: error[{d.code}]")
+
+
+# --set values are checked like the file's literals: ranges of arguments and masses, bounds
+SET_CASES = {
+    "k=-5 N/m": ("E308", "--set k", "with this value 'k' of spring 's' is -5 N/m; it must be zero or positive"),
+    "m=0 kg": ("E308", "--set m", "with this value the mass of 'z' is 0 kg; it must be positive"),
+    "k=600 N/m": ("E700", "--set k", "'k' = 600 N/m is outside its bounds [-1000, 500] N/m"),
+    "k=5 N/m": (None, None, None),
+}
+RANGED = ("param m = 1 kg\nparam k = 10 N/m in [-1000 N/m, 500 N/m]\nmass z = m slides along world.z\n"
+          "spring s = linear(k) on z.z\n")
+
+
+@pytest.mark.parametrize("setting", sorted(SET_CASES))
+def test_set_values_are_checked_like_literals(tmp_path, setting):
+    code, file, message = SET_CASES[setting]
+    path = _write(tmp_path / "ranged.vm", RANGED)
+    mech = check(path).mechanism
+    _, diags = resolve_params(mech, None, [setting.replace(" ", "", 1)])
+    assert [(d.code, d.filename) for d in diags] == ([(code, file)] if code else []), [d.render() for d in diags]
+    if code:
+        assert message in diags[0].render() and (diags[0].span.line, diags[0].span.col) == (1, 1)
+        r = run_cli("check", str(path), "--set", setting)
+        assert r.returncode == 1 and f"{file}:1:1: error[{code}]" in r.stdout and "Traceback" not in r.stdout + r.stderr
+    name, number = setting.split("=")[0], float(setting.split("=")[1].split()[0])
+    _, diags = resolve_params(mech, None, {name: number})  # from Python, SI numbers: no text to point at
+    assert [(d.code, d.filename) for d in diags] == ([(code, f"set {name}" if code == "E700" else file)]
+                                                     if code else [])
 
 
 def test_command_line_codes_through_the_cli():

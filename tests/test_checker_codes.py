@@ -1,5 +1,5 @@
 """Every diagnostic code is documented where it is raised: the docstring of each function of
-the front end (``vmdsl/checker/``, ``loader.py``, ``parser.py``, ``overrides.py``) names, after
+the front end (``vmdsl/checker/``, ``loader.py``, ``parser.py``, ``overrides.py``, ``startload.py``) names, after
 ``Emits:``, exactly the codes its own body raises (string literals such as ``"E302"``, not
 those it only compares), and together the functions name every code of docs/errors.md.
 
@@ -20,7 +20,8 @@ from regen_errors_doc import ERRORS_MD, sections
 from vmdsl.diagnostics import CODES
 
 VMDSL = Path(__file__).resolve().parent.parent / "vmdsl"
-FRONT_END = sorted((VMDSL / "checker").glob("*.py")) + [VMDSL / n for n in ("loader.py", "parser.py", "overrides.py")]
+FRONT_END = sorted((VMDSL / "checker").glob("*.py")) + [VMDSL / n for n in ("loader.py", "parser.py", "overrides.py",
+                                                                  "startload.py")]
 CODE = re.compile(r"[EW]\d{3}")
 EMITS = re.compile(r"Emits\b[^:]*:\s*((?:[EW]\d{3}\b[,\s]*)+)")
 

@@ -41,13 +41,15 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
     set; overrides: ``{"k2": "150 N/m"}`` or SI numbers, or ``["k2=150N/m"]``;
     control_rate: ticks per second [Hz] (default: the robot profile's, else 1000);
     import_path: folders searched for imports before ``$VMDSL_IMPORT_PATH``.
-    Raises :class:`CompileError` with located diagnostics.
+    Raises :class:`CompileError` with located diagnostics. The mechanism's ``warnings`` list the
+    first tick's torques beyond the robot's limits at its start pose (W103, :mod:`vmdsl.startload`).
     """
     from .checker import check as _check
     from .lower import LoweringError, lower
     from .overrides import resolve_params
     from .robots import ProfileError, load_profile
     from .runtime import Mechanism, ParameterError
+    from .startload import start_warnings
 
     result = _check(path, robot=robot, import_path=import_path)
     errors = [d for d in result.diagnostics if d.severity == "error"]
@@ -68,6 +70,7 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
         program = lower(mech, profile)
         mechanism = Mechanism(program, values, control_rate=control_rate)
         mechanism.new_context()  # validates parameter-dependent values once
+        mechanism.warnings = start_warnings(mechanism)
     except ParameterError as exc:
         if exc.span is None:
             raise CompileError([], f"{path}: {exc}") from None

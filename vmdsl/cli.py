@@ -98,6 +98,8 @@ def cmd_compile(args) -> int:
     mech = compile_or_report(args)
     if mech is None:
         return EXIT_INPUT
+    for warning in mech.warnings:  # W103: the first tick beyond the robot's limits at its start pose
+        print(warning.render(color=_color(sys.stderr)), file=sys.stderr)
     out = Path(args.output) if args.output else Path(Path(args.file).stem + ".vmp")
     try:
         mech.save(out)

@@ -80,6 +80,7 @@ CODES: dict[str, tuple[str, str]] = {
     "W100": ("unused", "a declared parameter, point or mass that nothing uses"),
     "W101": ("no-effect", "a component whose two ends are the same point, so it never acts"),
     "W102": ("too-stiff-for-rate", "springs on a virtual mass stiffer than the control rate can integrate"),
+    "W103": ("start-beyond-limits", "the first tick's joint torques exceed the robot's limits at the start pose"),
 }
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from . import ir
 from .checker.params import param_value
+from .checker.ranges import check_overrides
 from .checker.scope import Scope
 from .checker.typer import Typer
 from .diagnostics import Diagnostic, DiagnosticError, Reporter, did_you_mean
@@ -29,6 +30,7 @@ def resolve_params(mech: ir.CheckedMechanism, paramset: str | None = None,
             values.update(mech.paramsets[paramset])
     items = list(sets.items()) if isinstance(sets, dict) else [_split(s, reporter) for s in (sets or [])]
     typer = Typer.alone(reporter)
+    given: dict[str, tuple] = {}  # the params set here -> (where, the value's span or None): range checks
     for item in items:
         if item is None:
             continue
@@ -54,10 +56,15 @@ def resolve_params(mech: ir.CheckedMechanism, paramset: str | None = None,
             if e.type.kind == ir.ERROR:
                 continue
             checked = param_value(typer.report, param, e, expr_node.span, f"--set {name}")
+            span = expr_node.span
         else:
             checked = _plain(param, value, reporter, name)
+            span = None
         if checked is not None:
             values[name] = checked
+            given[name] = (f"--set {name}", span)
+    if given:
+        check_overrides(reporter, mech, values, given)
     return values, reporter.diagnostics
 
 

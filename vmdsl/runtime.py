@@ -213,6 +213,7 @@ class Mechanism:
         self.mode_names = list(program.mode_names)
         self._params = {p.name: p for p in program.params}
         self._log_plans: dict[int, tuple] = {}
+        self.warnings: list = []  # Diagnostics found when compiling (vmdsl.compile: W103)
 
     def save(self, path) -> None:
         """Write the compiled program (a .vmp, docs/program.md) to ``path``, atomically."""

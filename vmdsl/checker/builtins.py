@@ -204,7 +204,7 @@ def translation(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
         t.error("E301", f"move() takes lengths [m], got {t.tdesc(vec)}", node.span, hint="e.g. move(0, 0, 0.1 m)")
         return error_value(node.span)
     if vec.var == Var.STATE:
-        t.error("E303", "a frame offset must not depend on the robot state", node.span)
+        t.error("E303", f"a frame offset must not depend on {t.names.state_cause(vec)}", node.span)
         return error_value(node.span)
     return ir.Op(T_TRANSFORM, vec.var, node.span, "move", (vec,))
 
@@ -217,7 +217,7 @@ def rotation(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
                 node.args[0].value.span)
         return error_value(node.span)
     if a.var == Var.STATE:
-        t.error("E303", "a frame rotation must not depend on the robot state", node.span)
+        t.error("E303", f"a frame rotation must not depend on {t.names.state_cause(a)}", node.span)
         return error_value(node.span)
     return ir.Op(T_TRANSFORM, a.var, node.span, node.func, (a,))
 
@@ -229,7 +229,7 @@ def roll_pitch_yaw(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
             t.error("E301", f"rpy() takes angles, got [{format_dim(a.type.dim)}]", src.value.span)
             return error_value(node.span)
         if a.var == Var.STATE:
-            t.error("E303", "a frame rotation must not depend on the robot state", src.value.span)
+            t.error("E303", f"a frame rotation must not depend on {t.names.state_cause(a)}", src.value.span)
             return error_value(node.span)
     return ir.Op(T_TRANSFORM, max(a.var for a in args), node.span, "rpy", tuple(args))
 

@@ -14,6 +14,7 @@ from ..ir import ANY, ERROR, POINT, SCALAR, VECTOR, Type, Var
 from ..units import LENGTH, describe, format_dim
 from .binder import Parameter, Signature, argument_span, bind
 from .params import unit_suffix
+from .ranges import PASSIVE_HINT, out_of_range, range_word
 
 if TYPE_CHECKING:
     from .core import Checker
@@ -167,20 +168,19 @@ def accepting(ck: "Checker", node: n.ComponentDecl, a, coord: ir.E, want):
                      f"got {describe(e.type.dim)}", arg.value.span, hint=hint)
             return None
         if e.var == Var.STATE:
-            ck.error("E303", f"{where} must not depend on the robot state", arg.value.span)
+            ck.error("E303", f"{where} must not depend on {ck.names.state_cause(e)}", arg.value.span)
             return None
         value = ck.default_value(e) if a.minimum != "any" else None
         if value is None:
             return e
-        values = value if isinstance(value, tuple) else (value,)
-        bad = any(v <= 0 for v in values) if a.minimum == "positive" else any(v < 0 for v in values)
-        if not bad:
+        if not out_of_range(value, a.minimum):
             return e
-        word = "positive" if a.minimum == "positive" else "zero or positive"
+        word = range_word(a.minimum)
         if a.role in ("stiffness", "damping"):
-            hint = "negative stiffness or damping would inject energy (the mechanism must be passive)"
+            hint = PASSIVE_HINT
         else:
             hint = f"{a.name} is the {a.role}: {a.doc}" if a.doc else None
+        values = value if isinstance(value, tuple) else (value,)
         if not isinstance(e, ir.Const):
             shown = ", ".join(f"{v:g}" for v in values)
             shown = (f"({shown})" if len(values) > 1 else shown) + unit_suffix(e.type.dim)

@@ -12,7 +12,7 @@ from ..diagnostics import Note, Reporter, did_you_mean
 from ..loader import Loader
 from ..robots import ProfileError, available_profiles, frame_table
 from ..source import Source, Span
-from . import components, imports, masses, modes, params, places, templates, warn
+from . import components, imports, masses, modes, params, places, ranges, templates, warn
 from .builtins import BUILTINS
 from .report import Report
 from .scope import BUILTIN_NAMES, SYMBOL_KINDS, Instance, Names, Scope, Sym
@@ -76,6 +76,7 @@ class Checker:
                 templates.dry_check(self, tmpl)
         modes.check_modes(self)
         modes.check_switches(self)
+        ranges.check_paramsets(self)
         warn.warn_unused(self)
         self.mech.robot = self.robot
         self.mech.counters = sorted(self.counter_spans)

@@ -28,7 +28,7 @@ def check_modes(ck: "Checker") -> None:
             ck.error("E505", "a switch rule needs modes to switch between", sw.span,
                      hint="declare them: 'initial mode cut { ... }' and 'mode raise { ... }'")
         for name, ref in refs.items():
-            if ref.default is None:
+            if ref.default is None and name not in ck.report.failed:
                 ck.error("E503", f"ref '{name}' is never bound: there are no modes and it has no default",
                          ref.span, hint=f"give it a default 'ref {name} = <point>' or bind it in modes")
         mech.modes = {"default": ir.ModeDef("default", True, {}, [], None)}
@@ -50,6 +50,7 @@ def check_modes(ck: "Checker") -> None:
     mech.initial_mode = initial[0].name
     for m in modes.values():
         bindings: dict[str, ir.E] = {}
+        failed: set[str] = set()  # bindings that produced a diagnostic already
         toggles: list[tuple[str, bool]] = []
         for item in m.body:
             if isinstance(item, n.Bind):
@@ -67,11 +68,13 @@ def check_modes(ck: "Checker") -> None:
                 value = ck.typer.point_expr(item.value, ck.globals, f"binding of '{item.name}'")
                 if value is not None:
                     bindings[item.name] = value
+                else:
+                    failed.add(item.name)
             elif isinstance(item, n.Toggle):
                 if component_name(ck, item.name, item.name_span) is not None:
                     toggles.append((item.name, item.on))
         for name, ref in refs.items():
-            if name not in bindings and ref.default is None:
+            if name not in bindings and ref.default is None and name not in failed | ck.report.failed:
                 ck.error("E503", f"ref '{name}' has no binding in mode '{m.name}' and no default",
                          m.name_span, hint=f"add '{name} = <point>' to mode '{m.name}'")
         mech.modes[m.name] = ir.ModeDef(m.name, m is initial[0], bindings, toggles, m.span)
@@ -247,7 +250,7 @@ def shift_action(ck: "Checker", act: n.Shift) -> ir.Action | None:
                  hint="e.g. shift task by (thickness, 0, 0)")
         return None
     if by.var == Var.STATE:
-        ck.error("E303", "a shift must not depend on the robot state", act.by.span)
+        ck.error("E303", f"a shift must not depend on {ck.names.state_cause(by)}", act.by.span)
         return None
     if act.frame not in ck.mech.shifted_frames:
         ck.mech.shifted_frames.append(act.frame)
@@ -276,6 +279,7 @@ def set_action(ck: "Checker", act: n.SetParam) -> ir.Action | None:
                  f"{ck.typer.tdesc(value)}", act.value.span)
         return None
     if value.var == Var.STATE:
-        ck.error("E303", "a value set by a switch must not depend on the robot state", act.value.span)
+        ck.error("E303", f"a value set by a switch must not depend on {ck.names.state_cause(value)}",
+                 act.value.span)
         return None
     return ir.Action("set", act.name, value, act.span)

@@ -63,6 +63,8 @@ def check_ref(ck: "Checker", sym: "Sym"):
     default = None
     if node.default is not None:
         default = ck.typer.point_expr(node.default, sym.scope, f"ref '{node.name}'")
+        if default is None:  # reported: the modes do not report it unbound as well
+            ck.report.failed.add(sym.name)
     ref = ir.RefDef(sym.name, default, node.span)
     ck.record(sym.scope, ck.mech.refs, sym.name, ref)
     return ref

@@ -25,7 +25,9 @@ class Report:
     - ``unresolved``: the names a failed import would have brought; their uses say nothing;
     - ``expansion_stopped``: E606 was reported; no more expansions and no follow-up errors;
     - ``pending``: warnings reported only when the file has no error (errors leave things
-      unused or unconnected).
+      unused or unconnected);
+    - ``failed``: declarations (refs) whose value already produced a diagnostic, so that
+      what needs that value (a ref's binding) says nothing more.
     """
 
     def __init__(self, reporter: Reporter):
@@ -35,6 +37,7 @@ class Report:
         self.unresolved: set[str] = set()
         self.expansion_stopped = False
         self.pending: list[tuple[str, str, Span]] = []
+        self.failed: set[str] = set()
 
     def error(self, code: str, message: str, span: Span | None, hint: str | None = None,
               notes: tuple[Note, ...] = ()) -> None:

@@ -188,6 +188,26 @@ class Names:
                     return self.resolve(member)
         return None
 
+    def state_cause(self, e: ir.E) -> str:
+        """What makes ``e`` change during a run, in words for "must not depend on ...": 'time',
+        'the counter 'cuts'', 'virtual mass 'z'', 'the robot state' (the first cause found)."""
+        for sub in ir.walk(e):
+            if isinstance(sub, ir.Builtin):
+                return sub.name
+            if isinstance(sub, ir.CounterRef):
+                return f"the counter '{sub.name}'"
+            if isinstance(sub, ir.Op) and sub.op == "rate":
+                return "rate()"
+            if isinstance(sub, ir.PointRef) and sub.var == Var.STATE:
+                kind, decl = self.by_name.get(sub.name, (None, None))
+                if kind in ("mass", "ref"):
+                    return f"{'virtual mass' if kind == 'mass' else 'ref'} '{sub.name}'"
+                if kind == "point" and decl is not None:
+                    inner = self.state_cause(decl.expr)
+                    if inner != "the robot state":
+                        return inner
+        return "the robot state"
+
     def depends_on_mass(self, e: ir.E) -> bool:
         """True when ``e`` depends on a virtual mass or a (mode-switched) ref."""
         for sub in ir.walk(e):

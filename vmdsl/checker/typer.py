@@ -14,7 +14,7 @@ import sys
 from .. import ir
 from .. import nodes as n
 from ..diagnostics import Reporter, did_you_mean
-from ..evaluate import EvalError, evaluate_const
+from ..evaluate import ConstEnv, EvalError, compile_expr
 from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_ERROR, T_FRAME,
                   T_PLANE, T_POINT, TRANSFORM, VECTOR, Type, Var)
 from ..source import Span
@@ -36,6 +36,7 @@ class Typer:
         self.names = names
         self.report = names.report
         self.error = names.report.error
+        self.constants = _Constants(names)
 
     @classmethod
     def alone(cls, reporter: Reporter) -> "Typer":
@@ -71,7 +72,7 @@ class Typer:
             self.error("E301", f"{what} must be {describe(dim)}, got {describe(e.type.dim)}", span)
             return False
         if e.var > max_var:
-            self.error("E303", f"{what} must not depend on the robot state", span)
+            self.error("E303", f"{what} must not depend on {self.names.state_cause(e)}", span)
             return False
         return True
 
@@ -131,7 +132,7 @@ class Typer:
         if e.var != Var.CONST or e.type.kind not in (SCALAR, VECTOR, BOOL):
             return e
         try:
-            value = evaluate_const(e)
+            value = compile_expr(e, self.constants)()
         except (EvalError, ZeroDivisionError, OverflowError, ValueError) as exc:
             why = "it is too large" if isinstance(exc, OverflowError) else exc
             self.error("E308", f"cannot compute this value: {why}", e.span)
@@ -350,7 +351,21 @@ class Typer:
                        hint=hint)
             return error_value(node.span)
         if coords.var == Var.STATE:
-            self.error("E303", "the coordinates of a point in a frame must not depend on the robot state",
-                       node.span)
+            self.error("E303", "the coordinates of a point in a frame must not depend on "
+                       f"{self.names.state_cause(coords)}", node.span)
             return error_value(node.span)
         return ir.Op(T_POINT, max(frame.var, coords.var), node.span, "point_in", (frame, coords))
+
+
+class _Constants(ConstEnv):
+    """What constant folding may read besides literals: points declared with constant
+    coordinates in the world frame (``point p = world(0, 0, 0.5) m``: ``p.z`` is 0.5 m)."""
+
+    def __init__(self, names: Names):
+        self.names = names
+
+    def point(self, name):
+        kind, decl = self.names.by_name.get(name, (None, None))
+        if kind == "point" and decl is not None and decl.expr.var == Var.CONST:
+            return compile_expr(decl.expr, self)
+        return super().point(name)
