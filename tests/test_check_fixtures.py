@@ -125,7 +125,8 @@ SAYS = {
     "undefined_unit_with_spaces": ["not '30 N / m'"],
     "undefined_global_in_template": ["templates only see their own parameters"],
     "unknown_component_category": ["did you mean 'spring'?"],
-    "unknown_component_kind": ["spring kinds: linear(k, rest=0, deadband=0), tanh(k, sigma)"],
+    "unknown_component_kind": ["spring kinds: limits(k, lower, upper), linear(k, rest=0, deadband=0), tanh(k, sigma)"],
+    "unknown_joint_index": ["robot 'arm' (fr3) has 7 joints: arm.q[1] ... arm.q[7] (fr3_joint1,"],
     "unknown_function": ["did you mean 'sqrt'?"],
     "unknown_member_instance": ["did you mean 'anchor'?"],
     "unknown_robot_profile": ["did you mean 'fr3'?"],
@@ -380,8 +381,7 @@ def test_set_values_are_checked_like_literals(tmp_path, setting):
         assert r.returncode == 1 and f"{file}:1:1: error[{code}]" in r.stdout and "Traceback" not in r.stdout + r.stderr
     name, number = setting.split("=")[0], float(setting.split("=")[1].split()[0])
     _, diags = resolve_params(mech, None, {name: number})  # from Python, SI numbers: no text to point at
-    assert [(d.code, d.filename) for d in diags] == ([(code, f"set {name}" if code == "E700" else file)]
-                                                     if code else [])
+    assert [(d.code, d.filename) for d in diags] == ([(code, f"set {name}")] if code else [])
 
 
 def test_command_line_codes_through_the_cli():

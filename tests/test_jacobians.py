@@ -25,7 +25,7 @@ def evaluate(mech, ctx, q, x, v=None, dq=None):
     if v is not None:
         c.v_virtual[:] = v
     mech._cjj(mech.model, mech.data, q)
-    mech.kernel.evaluate(c.buf, np.zeros(mech.program.nq) if dq is None else dq)
+    mech.kernel.evaluate(c.buf, np.zeros(mech.program.nq) if dq is None else dq, np.asarray(q, dtype=float))
     return c
 
 

@@ -275,12 +275,21 @@ def test_values_that_cannot_be_computed_say_what_and_where(tmp_path, expr, value
     ("0 m", {"s": 0.0}, "spring 't': sigma must be positive, got 0.0", 8),
 ])
 def test_values_out_of_range_say_what_and_where(tmp_path, expr, values, message, line):
+    """The kernel's checks after parameter evaluation, for values written into a context's
+    parameter block as a C host may (set_params checks the ranges first, as --set does)."""
     path = tmp_path / "errors.vm"
     path.write_text(ERRORS.format(expr=expr), encoding="utf-8")
     mech = vmdsl.compile(path)
+    ctx = mech.new_context()
+    P = mech.lay["params"]
+    for name, value in values.items():
+        ctx.buf[P + mech._params[name].offset] = value
     with pytest.raises(ParameterError) as info:
-        mech.new_context(params=values)
+        mech.refresh(ctx)
     assert str(info.value) == message and info.value.span.line == line
+    if "x" not in values:
+        with pytest.raises(ParameterError, match=r"error\[E308\]: with this value .* must be"):
+            mech.new_context(params=values)
 
 
 def test_a_switch_action_that_cannot_be_computed_is_a_parameter_error(tmp_path):

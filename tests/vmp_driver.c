@@ -71,7 +71,7 @@ int main(int argc, char **argv) {
         host_R[h] = J + 6 * nq + 12 * h;
         host_t[h] = J + 6 * nq + 12 * h + 9;
     }
-    const vm_kinematics kin = {J, host_R, host_t};
+    const vm_kinematics kin = {J, host_R, host_t, rec + 1};
     printf("program %d nodes %d laws %d instructions %zu doubles meta %zu bytes\n", L->nnode, L->nlaw, L->npinstr,
            vm_context_size(&prog), prog.meta_len);
     for (long k = 0; k < ticks; k++) {

@@ -52,6 +52,7 @@ CODES: dict[str, tuple[str, str]] = {
     "E402": ("no-robot", "a robot frame used in a mechanism without a robot"),
     "E403": ("robot-twice", "more than one robot statement"),
     "E404": ("moving-frame-shift", "shifting a frame that moves with the robot"),
+    "E405": ("unknown-joint", "a joint coordinate arm.q[i] whose index is not a joint of the robot"),
     # modes and switches
     "E500": ("undefined-mode", "a switch names a mode that does not exist"),
     "E501": ("initial-mode", "no initial mode, or more than one"),

@@ -97,6 +97,15 @@ class RobotFrame(E):
 
 
 @dataclass(eq=False)
+class JointCoord(E):
+    """A joint coordinate of the robot, ``arm.q[4]``: the joint's position [rad, or m for a
+    prismatic joint]."""
+
+    index: int  # 0-based, in the profile's joint order
+    joint: str  # the URDF joint name
+
+
+@dataclass(eq=False)
 class World(E):
     pass
 

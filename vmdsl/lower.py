@@ -550,6 +550,8 @@ class _Lowering:
             return self.add(Node(e.name, 1, label=e.name))
         if isinstance(e, ir.CounterRef):
             return self.add(Node("counter", 1, self.mech.counters.index(e.name), label=e.name))
+        if isinstance(e, ir.JointCoord):
+            return self.add(Node("joint", 1, *self.joint_columns(e), label=self.label(e)))
         if not isinstance(e, ir.Op):
             raise LoweringError(f"cannot lower {type(e).__name__}")
         op = e.op
@@ -583,6 +585,17 @@ class _Lowering:
             raise LoweringError(f"'{op}' is not available while the robot moves")
         args = [self.node(a) for a in e.args]
         return self.add(Node(name, dim, *args[:2], label=self.label(e)))
+
+    def joint_columns(self, e: ir.JointCoord) -> tuple[int, int]:
+        """(index in q, velocity column) of a joint coordinate's joint."""
+        model = self.model
+        if model is None or not model.existJointName(e.joint):
+            raise LoweringError(f"the robot model has no joint '{e.joint}' for '{self.label(e)}'")
+        joint = model.joints[model.getJointId(e.joint)]
+        if joint.nq != 1 or joint.nv != 1 or model.nq != model.nv:
+            raise LoweringError(f"'{self.label(e)}': joint coordinates need joints with one position each "
+                                f"(revolute or prismatic); this model has {model.nq} positions for {model.nv} velocities")
+        return int(joint.idx_q), int(joint.idx_v)
 
     def named_point(self, name: str) -> int:
         if name in self.point_nodes:
@@ -785,6 +798,8 @@ class _Lowering:
             if nd.op in ("robot_point", "robot_axis"):
                 cols = [k for k in range(nq) if prog.support[nd.a, k]]
                 c = (min(cols), max(cols) + 1, nq, nq) if cols else empty
+            elif nd.op == "joint":
+                c = (nd.b, nd.b + 1, nq, nq)
             elif nd.op == "vpoint":
                 m = prog.masses[nd.a]
                 c = (0, 0, nq + m.dof, nq + m.dof + m.ndof)
@@ -872,6 +887,8 @@ def structural_key(e: ir.E):
         return (type(e).__name__, e.name)
     if isinstance(e, ir.World):
         return ("world",)
+    if isinstance(e, ir.JointCoord):
+        return ("joint", e.joint)
     if isinstance(e, ir.RobotFrame):
         return ("robot_frame", e.link, e.xyz, e.rpy)
     if isinstance(e, ir.Op):

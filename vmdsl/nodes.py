@@ -39,6 +39,14 @@ class Blank(Expr):
 
 
 @dataclass(eq=False)
+class Index(Expr):
+    """``value[index]``: a joint coordinate of the robot (``arm.q[4]``)."""
+
+    value: Expr
+    index: Expr
+
+
+@dataclass(eq=False)
 class Attr(Expr):
     """``value.name``: a component (``p1.z``), an axis or plane (``task.y``, ``task.yz``), a
     robot frame (``arm.flange``) or a name in a template instance (``p3.mass``)."""

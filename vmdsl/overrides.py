@@ -62,7 +62,7 @@ def resolve_params(mech: ir.CheckedMechanism, paramset: str | None = None,
             span = None
         if checked is not None:
             values[name] = checked
-            given[name] = (f"--set {name}", span)
+            given[name] = (f"--set {name}" if span else f"set {name}", span)
     if given:
         check_overrides(reporter, mech, values, given)
     return values, reporter.diagnostics

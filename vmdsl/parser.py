@@ -551,6 +551,9 @@ class _Build(Transformer):
     def attr(self, meta, ch):
         return n.Attr(self._span(meta), ch[0], str(ch[1]), self._t(ch[1]))
 
+    def index(self, meta, ch):
+        return n.Index(self._span(meta), ch[0], ch[1])
+
     def number(self, meta, ch):
         unit = ch[1] if len(ch) > 1 else None
         return n.Number(self._span(meta), float(ch[0]), str(unit) if unit else None,

@@ -175,7 +175,8 @@ def frame_table(name_or_path: str | os.PathLike) -> "FrameTable":
         path = Path(text).resolve()
         if not path.is_file():
             raise ProfileError(f"URDF not found: {path}")
-        return FrameTable(path.stem, {}, tuple(_urdf_links(path)))
+        joints = _urdf_joints(path)
+        return FrameTable(path.stem, {}, tuple(_urdf_links(path)), tuple(joints), _prismatic(path, joints))
     path = Path(text) if text.endswith(".toml") else find_profile(text)
     if path is None or not path.is_file():
         raise ProfileError(datapath.not_found("profile", text))
@@ -184,16 +185,20 @@ def frame_table(name_or_path: str | os.PathLike) -> "FrameTable":
         urdf, _, _ = _locate_urdf(data["urdf"], path.parent)
     except KeyError as exc:
         raise ProfileError(f"{path}: missing key {exc}") from None
-    return FrameTable(data.get("name", path.stem), _frames(data, path, _urdf_links(urdf)), tuple(_urdf_links(urdf)))
+    joints = tuple(data.get("joints", {}).get("names", ()))
+    return FrameTable(data.get("name", path.stem), _frames(data, path, _urdf_links(urdf)), tuple(_urdf_links(urdf)),
+                      joints, _prismatic(urdf, joints))
 
 
 @dataclass(frozen=True)
 class FrameTable(_NamedFrames):
-    """The frames of a robot, without its dynamics: what the checker needs."""
+    """The frames and controlled joints of a robot, without its dynamics: what the checker needs."""
 
     name: str
     frames: dict
     links: tuple
+    joint_names: tuple = ()
+    prismatic: tuple = ()  # per joint: True for a prismatic joint (its coordinate is a length)
 
 
 @functools.lru_cache(maxsize=None)
@@ -346,6 +351,29 @@ def _cmeel_share() -> Path | None:
     return None
 
 
+CONTROLLED_JOINT_TYPES = ("revolute", "prismatic", "continuous")
+
+
+@functools.lru_cache(maxsize=None)
+def _urdf_joint_types(urdf: Path) -> dict[str, str]:
+    """Every joint of a URDF with its type, in file order."""
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise ProfileError(f"cannot read URDF {urdf}: {exc}") from None
+    return {j.get("name"): j.get("type") for j in root.iter("joint") if j.get("name")}
+
+
+def _urdf_joints(urdf: Path) -> list[str]:
+    """The joints of a bare URDF that are controlled (revolute, prismatic, continuous), in order."""
+    return [name for name, kind in _urdf_joint_types(urdf).items() if kind in CONTROLLED_JOINT_TYPES]
+
+
+def _prismatic(urdf: Path, joints) -> tuple[bool, ...]:
+    types = _urdf_joint_types(urdf)
+    return tuple(types.get(name) == "prismatic" for name in joints)
+
+
 @functools.lru_cache(maxsize=None)
 def _urdf_links(urdf: Path) -> list[str]:
     try:
@@ -369,7 +397,7 @@ def _load_bare_urdf(path: Path) -> RobotProfile:
         raise ProfileError(f"cannot read URDF {path}: {exc}") from None
     names, lo, hi, vel, eff = [], [], [], [], []
     for joint in root.iter("joint"):
-        if joint.get("type") not in ("revolute", "prismatic", "continuous"):
+        if joint.get("type") not in CONTROLLED_JOINT_TYPES:
             continue
         limit = joint.find("limit")
         get = (lambda k, d: float(limit.get(k, d))) if limit is not None else (lambda k, d: d)

@@ -235,7 +235,7 @@ class Mechanism:
         q0 = self._q(q0)
         if self._cjj is not None:
             self._cjj(self.model, self.data, q0)
-        status = self.kernel.init(ctx.buf, finite_time(t0))
+        status = self.kernel.init(ctx.buf, finite_time(t0), q0 if self.program.nq else None)
         if status != STATUS["OK"]:
             raise self._parameter_error(ctx)
         return ctx
@@ -307,7 +307,7 @@ class Mechanism:
                 return self._step_checked(ctx, t, q, dq)
         else:
             dq = self._no_dq
-        status = self._kstep(ctx.buf, t, dq)  # checks t, dq and the kinematics of q before any change
+        status = self._kstep(ctx.buf, t, dq, q)  # checks t, dq, q and the kinematics of q before any change
         if status == 0:
             return ctx.buf[self._tau]
         if status == STATUS["BAD_INPUT"]:  # an input the kernel cannot use as it is: convert it, or say why not
@@ -323,8 +323,8 @@ class Mechanism:
             dq = joint_vector("dq", dq, self.program.nq, "joint velocities [rad/s]")
             self._cjj(self.model, self.data, q)
         else:
-            dq = self._no_dq
-        status = self._kstep(ctx.buf, t, dq)
+            q = dq = self._no_dq
+        status = self._kstep(ctx.buf, t, dq, q)
         if status == STATUS["BAD_INPUT"]:  # finite inputs, and still non-finite kinematics
             raise StateError("q", "joint positions with finite kinematics", f"non-finite Jacobians at q = {q}")
         return self._after(ctx, status)

@@ -259,6 +259,9 @@ OPS: tuple[Op, ...] = (
     Op("compose", 52, "ff>f", state=False, reference=compose, doc="frame or transform, then a transform"),
     Op("shift", 53, "fv>f", state=False, reference=_shifted, doc="a frame moved by its shift vector"),
     Op("splat", 54, "s>v", state=False, reference=lambda a: (a, a, a), doc="a scalar as a per-axis vector"),
+    # robot joints
+    Op("joint", 55, ">s", INDEX, INDEX, param=False, jacobian="1 in the joint's velocity column b",
+       doc="a joint coordinate (arm.q[i]): a = its index in the host's q, b = its velocity column"),
 )
 
 OP = {op.name: op for op in OPS}

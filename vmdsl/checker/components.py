@@ -67,8 +67,8 @@ def check_component(ck: "Checker", sym: "Sym"):
     if args is None:
         return None
     names = [a.name for a in spec.args]
-    spec.check(args, coord, lambda msg, arg: ck.error(
-        "E301", f"{node.category} '{node.name}': {msg}", argument_span(node.args, names, arg, node.kind_span)))
+    spec.check(args, coord, lambda msg, arg, code="E301": ck.error(  # E308 for a value out of range
+        code, f"{node.category} '{node.name}': {msg}", argument_span(node.args, names, arg, node.kind_span)))
     if ends is not None and ends[0] == ends[1] and not scope.dry:  # placeholders all look alike
         ck.report.pending.append(("W101", f"{node.category} '{node.name}' connects '{ends[0]}' to itself: "
                                   f"its coordinate is always zero, so it has no effect", span))

@@ -150,8 +150,11 @@ class Names:
         if spec is None:
             names = profile.frame_names()
             shown = ", ".join(names[:24]) + (", ..." if len(names) > 24 else "")
+            hint = did_you_mean(node.name, names)
+            if node.name in ("q", "dq", "joint", "joints") and profile.joint_names:
+                hint = f"a joint coordinate is indexed: {sym.name}.q[1] ... {sym.name}.q[{len(profile.joint_names)}]"
             self.report.error("E401", f"robot '{sym.name}' ({profile.name}) has no frame '{node.name}'",
-                              node.name_span, hint=did_you_mean(node.name, names),
+                              node.name_span, hint=hint,
                               notes=(Note(f"available frames: {shown}"),))
             return error_value(node.span)
         return ir.RobotFrame(T_FRAME, Var.STATE, node.span, node.name, spec.link, spec.xyz, spec.rpy)

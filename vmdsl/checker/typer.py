@@ -13,7 +13,7 @@ import sys
 
 from .. import ir
 from .. import nodes as n
-from ..diagnostics import Reporter, did_you_mean
+from ..diagnostics import Note, Reporter, did_you_mean
 from ..evaluate import ConstEnv, EvalError, compile_expr
 from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_ERROR, T_FRAME,
                   T_PLANE, T_POINT, TRANSFORM, VECTOR, Type, Var)
@@ -242,6 +242,38 @@ class Typer:
             return error_value(node.span)
         self.error("E206", f"{self.tdesc(value)} has no field '{name}'", node.name_span)
         return error_value(node.span)
+
+    def x_Index(self, node: n.Index, scope: Scope) -> ir.E:
+        """``arm.q[4]``: the position of the robot's 4th joint [rad] (a length for a prismatic
+        joint). Emits: E302, E405."""
+        base = node.value
+        sym = self.names.lookup(base.value.id, scope) if isinstance(base, n.Attr) and isinstance(
+            base.value, n.Name) else None
+        if sym is None or sym.kind != "robot" or base.name != "q":
+            value = self.expr(base, scope)
+            if value.type.kind != ERROR:
+                self.error("E302", f"only the joints of a robot are indexed ('arm.q[1]'), not {self.tdesc(value)}",
+                           node.span)
+            return error_value(node.span)
+        profile = self.names.robot.profile if self.names.robot else None
+        if profile is None:
+            return error_value(node.span)
+        joints = profile.joint_names
+        index = self.expr(node.index, scope)
+        if index.type.kind == ERROR:
+            return index
+        shown = f"robot '{sym.name}' ({profile.name}) has {len(joints)} joints: {sym.name}.q[1] ... {sym.name}.q[{len(joints)}]"
+        value = index.value if isinstance(index, ir.Const) and index.type.kind == SCALAR and \
+            index.type.dim in (ANY, NONE) else None
+        if value is None or value != int(value) or not 1 <= value <= len(joints):
+            what = (f"{value:g}" if value is not None else f"{self.tdesc(index)}")
+            self.error("E405", f"a joint index is a whole number from 1 to {len(joints)}, got {what}",
+                       node.index.span, notes=(Note(shown + " (" + ", ".join(joints) + ")"),))
+            return error_value(node.span)
+        i = int(value) - 1
+        prismatic = getattr(profile, "prismatic", ())
+        dim = LENGTH if i < len(prismatic) and prismatic[i] else NONE
+        return ir.JointCoord(Type(SCALAR, dim), Var.STATE, node.span, i, joints[i])
 
     def x_Vector(self, node: n.Vector, scope) -> ir.E:
         """``(x, y, z) unit``. Emits: E302, E300."""

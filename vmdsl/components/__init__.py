@@ -62,7 +62,8 @@ class ComponentKind(ABC):
     first_end_mass: bool = False  # the first endpoint must be a virtual mass
 
     def check(self, args: dict[str, ir.E], coord: ir.E, report) -> None:
-        """Extra checks beyond argument dimensions; ``report(message, arg_name)``."""
+        """Extra checks beyond argument dimensions; ``report(message, arg_name)`` (E301), or
+        ``report(message, arg_name, "E308")`` for a value out of range."""
 
     @abstractmethod
     def lower(self, args: dict[str, ir.E], coord: ir.E, mass: ir.E | None) -> list[Law]:
@@ -92,11 +93,12 @@ def op(name: str, *args: ir.E) -> ir.E:
 
 
 def _registry():
-    from . import damper_linear, follower, spring_linear, spring_tanh
+    from . import damper_linear, follower, spring_limits, spring_linear, spring_tanh
 
     kinds = [
         spring_linear.LinearSpring(),
         spring_tanh.TanhSpring(),
+        spring_limits.LimitSpring(),
         damper_linear.LinearDamper(),
         follower.TimeConstantFollower(),
         follower.GainsFollower(),

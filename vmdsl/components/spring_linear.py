@@ -17,7 +17,8 @@ class LinearSpring(ComponentKind):
     doc = "linear spring: force k*(extension - rest), optional dead band"
     args = (
         ArgSpec("k", "stiffness", per_axis=True, doc="stiffness [N/m] (or per axis)"),
-        ArgSpec("rest", "coordinate", default=0.0, doc="rest length [m]"),
+        ArgSpec("rest", "coordinate", default=0.0, minimum="any",
+                doc="rest length [m]; on a scalar coordinate its rest value (an angle for arm.q[i])"),
         ArgSpec("deadband", "coordinate", default=0.0, doc="no force within this band [m]"),
     )
 

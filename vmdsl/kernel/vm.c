@@ -110,6 +110,7 @@ static int check_nodes(const vm_program *pr, char *err, size_t n) {
         case VM_OP_COMP: ok = ok && nd->b >= 0 && nd->b < 3; break;
         case VM_OP_POW: ok = ok && within(nd->b, 1, L->np); break;
         case VM_OP_COUNTER: ok = ok && nd->a >= 0 && nd->a < L->ncounter; break;
+        case VM_OP_JOINT: ok = ok && nd->a >= 0 && nd->a < L->nq && nd->b >= 0 && nd->b < L->nq; break;
         default: break;
         }
         if (!ok) return fail(err, n, "node %d (op %d) is malformed", i, op);
@@ -752,6 +753,10 @@ static void eval_nodes(const vm_program *pr, double *buf, const double *dq, cons
         case VM_OP_TIME: val[0] = buf[L->t]; break;
         case VM_OP_MODE_TIME: val[0] = buf[L->t] - buf[L->mode_t0]; break;
         case VM_OP_COUNTER: val[0] = buf[L->counters + a]; break;
+        case VM_OP_JOINT:
+            val[0] = kin && kin->q ? kin->q[a] : NAN;
+            if (jac) COLS(k) jac[k] = k == b ? 1.0 : 0.0;
+            break;
         default: break;  /* excluded by the loader */
         }
 #undef JA
@@ -1099,6 +1104,7 @@ static int inputs_finite(const vm_program *pr, const double *buf, double t, cons
     if (!dq || !kin || !kin->J || (nhost && (!kin->host_R || !kin->host_t))) return 0;
     for (int i = 0; i < nq; i++) ok &= isfinite(dq[i]) != 0;
     for (int i = 0; i < 6 * nq; i++) ok &= isfinite(kin->J[i]) != 0;
+    if (kin->q) for (int i = 0; i < nq; i++) ok &= isfinite(kin->q[i]) != 0;
     for (int k = 0; k < nhost; k++) {
         for (int i = 0; i < 9; i++) ok &= isfinite(kin->host_R[k][i]) != 0;
         for (int i = 0; i < 3; i++) ok &= isfinite(kin->host_t[k][i]) != 0;
