@@ -68,6 +68,7 @@ CASES = [
     ("rot_z(90 deg)", ir.TRANSFORM, None, (ROT_Z90, (0.0, 0.0, 0.0))),
     ("rpy(0, 0, 90 deg)", ir.TRANSFORM, None, (ROT_Z90, (0.0, 0.0, 0.0))),
     ("rpy(90 deg, 0, 0)", ir.TRANSFORM, None, (ROT_X90, (0.0, 0.0, 0.0))),
+    ("rotvec(world, world * rot_z(30 deg))", ir.VECTOR, None, None),  # computed by the kernel
 ]
 
 
@@ -98,7 +99,7 @@ def test_every_builtin_has_a_case():
 # ---------------------------------------------------------------- the table as data
 
 PARAMS = ("param a = 1 m\nparam b = 2 m\nparam c = 3 m\nparam area = 2 m^2\nparam v = (1, 2, 3) m\n"
-          "param w = (0, 1, 0) m\nparam ang = 30 deg\nparam x = 0.5\n")
+          "param w = (0, 1, 0) m\nparam ang = 30 deg\nparam x = 0.5\nframe tilted = world * rot_x(ang)\n")
 CALLS = {  # calls on parameters, so nothing is folded away
     "abs": ["abs(a)"], "min": ["min(a, b, c)"], "max": ["max(a, b)"], "sqrt": ["sqrt(area)"],
     "sin": ["sin(ang)"], "cos": ["cos(ang)"], "tan": ["tan(ang)"], "tanh": ["tanh(x)"], "exp": ["exp(x)"],
@@ -107,6 +108,7 @@ CALLS = {  # calls on parameters, so nothing is folded away
     "dot": ["dot(v, v)", "dot(v, world.z)"], "proj": ["proj(v, world.y)", "proj(v, world.xy)"],
     "rate": ["rate(a)"], "initial": ["initial(world(v))"], "move": ["move(a, b, c)", "move(v)"],
     "rot_x": ["rot_x(ang)"], "rot_y": ["rot_y(ang)"], "rot_z": ["rot_z(ang)"], "rpy": ["rpy(ang, ang, ang)"],
+    "rotvec": ["rotvec(world, tilted)"],
 }
 ARGUMENT_OPS = {"axis", "plane", "point_in"}  # what world.y, world.xy and world(v) make
 

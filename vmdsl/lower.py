@@ -580,11 +580,24 @@ class _Lowering:
             return self.add(Node("scale", 3, self.node(s), self.node(v), label=self.label(e)))
         if op == "initial":
             raise LoweringError("initial() of a moving point is a slot, not a node")
+        if op == "rotvec":
+            return self.add(Node("rotvec", 3, self.frame_axes(e.args[0]), self.frame_axes(e.args[1]),
+                                 label=self.label(e)))
         name = ALIASES.get(op, op)
         if name not in OP or not OP[name].state or OP[name].a != NODE:
             raise LoweringError(f"'{op}' is not available while the robot moves")
         args = [self.node(a) for a in e.args]
         return self.add(Node(name, dim, *args[:2], label=self.label(e)))
+
+    def frame_axes(self, frame: ir.E) -> int:
+        """The first of three new consecutive nodes holding the x, y, z axes of ``frame`` (what
+        a 'rotvec' node reads)."""
+        first = len(self.nodes)
+        for k in range(3):
+            axis = ir.Op(ir.T_AXIS, frame.var, frame.span, "axis", (frame,), k)
+            idx = self._node(axis)
+            assert idx == first + k, "the axis nodes of a frame must be consecutive"
+        return first
 
     def joint_columns(self, e: ir.JointCoord) -> tuple[int, int]:
         """(index in q, velocity column) of a joint coordinate's joint."""
@@ -800,6 +813,10 @@ class _Lowering:
                 c = (min(cols), max(cols) + 1, nq, nq) if cols else empty
             elif nd.op == "joint":
                 c = (nd.b, nd.b + 1, nq, nq)
+            elif nd.op == "rotvec":
+                c = empty
+                for axis in (nd.a, nd.a + 1, nd.a + 2, nd.b, nd.b + 1, nd.b + 2):
+                    c = union(c, prog.nodes[axis].cols)
             elif nd.op == "vpoint":
                 m = prog.masses[nd.a]
                 c = (0, 0, nq + m.dof, nq + m.dof + m.ndof)
@@ -825,6 +842,9 @@ class _Lowering:
             spec = OP[nd.op]
             if nd.op == "select":
                 need.update(self.select[nd.a:nd.a + len(self.mode_names)])
+            elif nd.op == "rotvec":
+                need.update(range(nd.a, nd.a + 3))
+                need.update(range(nd.b, nd.b + 3))
             elif spec.jacobian and spec.a == NODE:
                 need.add(nd.a)
                 if spec.b == NODE:

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .diagnostics import Diagnostic
-from .units import J, format_dim
+from .units import NONE, J, format_dim
 
 if TYPE_CHECKING:
     from .runtime import Mechanism
@@ -56,7 +56,8 @@ def start_warnings(mech: "Mechanism", q0=None, t0: float = 0.0) -> list[Diagnost
     for c, joints in by_component.items():
         comp = mech.program.components[c]
         force = mech.element(_started(mech, q0, t0), comp.name)["force"]
-        unit = format_dim(J / comp.coord.type.dim)
+        dim = comp.coord.type.dim
+        unit = "N*m" if dim == NONE else format_dim(J / dim)  # a torque on an angle
         listed = ", ".join(f"{profile.joint_names[j]} {tau[j]:.4g} N*m (limit {limits[j]:g} N*m; "
                            f"{shares[c, j]:.4g} N*m from it)" for j in joints)
         out.append(Diagnostic(

@@ -262,6 +262,11 @@ OPS: tuple[Op, ...] = (
     # robot joints
     Op("joint", 55, ">s", INDEX, INDEX, param=False, jacobian="1 in the joint's velocity column b",
        doc="a joint coordinate (arm.q[i]): a = its index in the host's q, b = its velocity column"),
+    # orientation
+    Op("rotvec", 56, "vv>v", NODE, NODE, param=False,
+       jacobian="J_l^-1(e) (omega_G - R omega_F), omega = 1/2 sum_i a_i x J_ai over each frame's axes",
+       doc="the rotation vector e = log(R_G R_F^T) [rad] turning frame F onto G (world axes): a, b = the first "
+           "of the three consecutive axis nodes (x, y, z) of F and of G"),
 )
 
 OP = {op.name: op for op in OPS}

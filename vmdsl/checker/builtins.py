@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 from .. import ir
 from .. import nodes as n
-from ..ir import ANY, AXIS, PLANE, POINT, SCALAR, T_POINT, T_TRANSFORM, VECTOR, Type, Var
+from ..ir import ANY, AXIS, FRAME, PLANE, POINT, SCALAR, T_POINT, T_TRANSFORM, VECTOR, Type, Var
 from ..units import LENGTH, NONE, TIME, Dim, format_dim
 from .operators import mul_dim, same_dim
 from .report import error_value
@@ -234,6 +234,13 @@ def roll_pitch_yaw(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
     return ir.Op(T_TRANSFORM, max(a.var for a in args), node.span, "rpy", tuple(args))
 
 
+def rotation_vector(t: "Typer", node: n.Call, args: list[ir.E]) -> ir.E:
+    """The rotation vector turning frame F onto frame G [rad] (world axes): a state value, as
+    the kernel computes it from the frames' axes."""
+    F, G = args
+    return ir.Op(Type(VECTOR, NONE), Var.STATE, node.span, "rotvec", (F, G))
+
+
 # ---------------------------------------------------------------- the table
 
 _ANGLE = dimensionless("an angle or a number")
@@ -281,6 +288,9 @@ TABLE: tuple[Builtin, ...] = (
     Builtin("rot_z", (1,), (NUMBERS,), rotation, ("rot_z",), ("rot_z(a)",), *_ROTATION),
     Builtin("rpy", (3,), (NUMBERS,), roll_pitch_yaw, ("rpy",), ("rpy(roll, pitch, yaw)",), "three angles",
             "a transform"),
+    Builtin("rotvec", (2,), (Takes((FRAME,), "takes two frames"),), rotation_vector, ("rotvec",),
+            ("rotvec(F, G)",), "two frames",
+            "the rotation vector [rad] turning `F` onto `G` (world axes; its norm is the angle between them)"),
 )
 
 BUILTINS: dict[str, Builtin] = {b.name: b for b in TABLE}  # the registry: every lookup reads it

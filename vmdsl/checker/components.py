@@ -10,8 +10,8 @@ from .. import ir
 from .. import nodes as n
 from ..components import CATEGORIES, REGISTRY, kinds_of
 from ..diagnostics import did_you_mean
-from ..ir import ANY, ERROR, POINT, SCALAR, VECTOR, Type, Var
-from ..units import LENGTH, describe, format_dim
+from ..ir import ANY, ERROR, FRAME, POINT, SCALAR, VECTOR, Type, Var
+from ..units import LENGTH, NONE, describe, format_dim
 from .binder import Parameter, Signature, argument_span, bind
 from .params import unit_suffix
 from .ranges import PASSIVE_HINT, out_of_range, range_word
@@ -85,8 +85,14 @@ def coordinate(ck: "Checker", sym: "Sym") -> tuple[ir.E, tuple[str, str] | None]
     ends = None
     if node.attach.kind == "between":
         a_node, b_node = node.attach.exprs
-        a = ck.typer.point_expr(a_node, scope, f"the first end of {node.category} '{node.name}'")
-        b = ck.typer.point_expr(b_node, scope, f"the second end of {node.category} '{node.name}'")
+        a, b = ck.expr(a_node, scope), ck.expr(b_node, scope)
+        if ERROR in (a.type.kind, b.type.kind):  # reported
+            return None
+        if a.type.kind == FRAME and b.type.kind == FRAME:  # a rotational component: the rotation F -> G
+            coord = frame_pair(ck, node, a, b)
+            return None if coord is None else (coord, None)
+        a = ck.typer.expect_point(a, a_node.span, f"the first end of {node.category} '{node.name}'")
+        b = ck.typer.expect_point(b, b_node.span, f"the second end of {node.category} '{node.name}'")
         if a is None or b is None:
             return None
         if not scope.dry:
@@ -129,6 +135,18 @@ def coordinate(ck: "Checker", sym: "Sym") -> tuple[ir.E, tuple[str, str] | None]
                  "coordinate without the 0")
         return None
     return coord, ends
+
+
+def frame_pair(ck: "Checker", node: n.ComponentDecl, a: ir.E, b: ir.E) -> ir.E | None:
+    """``from F to G`` between two frames: the rotation vector turning F onto G [rad], at
+    least one of them moving with the robot. Emits: E304."""
+    if a.var != Var.STATE and b.var != Var.STATE:
+        span = node.attach.exprs[0].span.to(node.attach.exprs[1].span)
+        ck.error("E304", f"{node.category} '{node.name}' turns '{node.attach.exprs[0].span.text}' onto "
+                 f"'{node.attach.exprs[1].span.text}', frames that never move", span,
+                 hint="at least one frame must move with the robot")
+        return None
+    return ir.Op(Type(VECTOR, NONE), Var.STATE, node.attach.span, "rotvec", (a, b))
 
 
 def signature(ck: "Checker", node: n.ComponentDecl, spec, coord: ir.E) -> Signature:

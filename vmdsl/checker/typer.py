@@ -77,13 +77,16 @@ class Typer:
         return True
 
     def point_expr(self, node: n.Expr, scope: Scope, what: str) -> ir.E | None:
-        """The value of ``node`` when it is a point, else None after an error. Emits: E302."""
-        e = self.expr(node, scope)
+        """The value of ``node`` when it is a point, else None after an error."""
+        return self.expect_point(self.expr(node, scope), node.span, what)
+
+    def expect_point(self, e: ir.E, span: Span, what: str) -> ir.E | None:
+        """``e`` when it is a point, else None after an error. Emits: E302."""
         if e.type.kind == ERROR:
             return None
         if e.type.kind != POINT:
             hint = "a vector becomes a point in a frame: world(...) m" if e.type.kind == VECTOR else None
-            self.error("E302", f"{what} must be a point, got {self.tdesc(e)}", node.span, hint=hint)
+            self.error("E302", f"{what} must be a point, got {self.tdesc(e)}", span, hint=hint)
             return None
         return e
 

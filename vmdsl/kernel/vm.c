@@ -111,6 +111,10 @@ static int check_nodes(const vm_program *pr, char *err, size_t n) {
         case VM_OP_POW: ok = ok && within(nd->b, 1, L->np); break;
         case VM_OP_COUNTER: ok = ok && nd->a >= 0 && nd->a < L->ncounter; break;
         case VM_OP_JOINT: ok = ok && nd->a >= 0 && nd->a < L->nq && nd->b >= 0 && nd->b < L->nq; break;
+        case VM_OP_ROTVEC:  /* the three axis nodes of each frame are consecutive */
+            ok = ok && nd->a + 2 < i && nd->b + 2 < i;
+            for (int ax = 1; ok && ax < 3; ax++) ok = pr->nodes[nd->a + ax].dim == 3 && pr->nodes[nd->b + ax].dim == 3;
+            break;
         default: break;
         }
         if (!ok) return fail(err, n, "node %d (op %d) is malformed", i, op);
@@ -564,6 +568,36 @@ static inline void cross(const double *a, const double *b, double *out) {
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* The rotation vector e = log(R) of a rotation R (row-major), |e| in [0, pi], and J_l^-1(e), the
+ * inverse left Jacobian of SO(3) (row-major): for dR/dt = [w]x R, de/dt = J_l^-1(e) w. */
+static void rotation_log(const double *R, double *e, double *Jinv) {
+    const double v[3] = {R[7] - R[5], R[2] - R[6], R[3] - R[1]};  /* 2 sin(theta) axis */
+    const double s = 0.5 * sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    const double c = 0.5 * (R[0] + R[4] + R[8] - 1.0);
+    const double theta = atan2(s, c);
+    if (c > -0.99) {
+        const double f = theta < 1e-6 ? 0.5 * (1.0 + theta * theta / 6.0) : 0.5 * theta / s;
+        for (int r = 0; r < 3; r++) e[r] = f * v[r];
+    } else {  /* near pi: the axis from the symmetric part (R + I) / 2 = a a^T (1 - cos) / 2 + cos-ish */
+        int k = 0;
+        for (int r = 1; r < 3; r++) if (R[4 * r] > R[4 * k]) k = r;
+        double a[3];
+        for (int r = 0; r < 3; r++) a[r] = 0.5 * (R[3 * r + k] + R[3 * k + r]) - (r == k ? c : 0.0);
+        const double n = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+        const double sign = a[0] * v[0] + a[1] * v[1] + a[2] * v[2] < 0.0 ? -1.0 : 1.0;
+        for (int r = 0; r < 3; r++) e[r] = n > 0.0 ? sign * theta * a[r] / n : 0.0;
+    }
+    const double beta = theta < 1e-4 ? 1.0 / 12.0 + theta * theta / 720.0
+                                     : 1.0 / (theta * theta) - (1.0 + c) / (2.0 * theta * (s > 1e-12 ? s : 1e-12));
+    const double E[9] = {0, -e[2], e[1], e[2], 0, -e[0], -e[1], e[0], 0};  /* [e]x */
+    for (int r = 0; r < 3; r++)
+        for (int q = 0; q < 3; q++) {
+            double e2 = 0.0;
+            for (int m = 0; m < 3; m++) e2 += E[3 * r + m] * E[3 * m + q];
+            Jinv[3 * r + q] = (r == q) - 0.5 * E[3 * r + q] + beta * e2;
+        }
+}
+
 /* the time derivative J [dq; v] of a node's value (J its Jacobian, NULL: zero) */
 static void node_rate(const vm_program *pr, const vm_node *nd, const double *J, const double *dq, const double *v,
                       double *out) {
@@ -757,6 +791,33 @@ static void eval_nodes(const vm_program *pr, double *buf, const double *dq, cons
             val[0] = kin && kin->q ? kin->q[a] : NAN;
             if (jac) COLS(k) jac[k] = k == b ? 1.0 : 0.0;
             break;
+        case VM_OP_ROTVEC: { /* a, b: the first of the x, y, z axis nodes of frames F and G */
+            double R[9] = {0}, Jinv[9];  /* R = R_G R_F^T = sum_i g_i f_i^T */
+            for (int ax = 0; ax < 3; ax++) {
+                const double *f = V + pr->nodes[a + ax].val, *g = V + pr->nodes[b + ax].val;
+                for (int r = 0; r < 3; r++) for (int q = 0; q < 3; q++) R[3 * r + q] += g[r] * f[q];
+            }
+            rotation_log(R, val, Jinv);
+            if (jac) {
+                COLS(k) {
+                    double wF[3] = {0, 0, 0}, wG[3] = {0, 0, 0}, w[3], d[3];
+                    for (int ax = 0; ax < 3; ax++) {  /* omega = 1/2 sum_i a_i x da_i */
+                        for (int side = 0; side < 2; side++) {
+                            const vm_node *X = pr->nodes + (side ? b : a) + ax;
+                            if (X->jac < 0) continue;
+                            const double *x = V + X->val, *jx = JB + X->jac;
+                            const double dx[3] = {jx[k], jx[N + k], jx[2 * N + k]};
+                            cross(x, dx, d);
+                            double *om = side ? wG : wF;
+                            for (int r = 0; r < 3; r++) om[r] += 0.5 * d[r];
+                        }
+                    }
+                    for (int r = 0; r < 3; r++) w[r] = wG[r] - (R[3 * r] * wF[0] + R[3 * r + 1] * wF[1] + R[3 * r + 2] * wF[2]);
+                    for (int r = 0; r < 3; r++) jac[r * N + k] = Jinv[3 * r] * w[0] + Jinv[3 * r + 1] * w[1] + Jinv[3 * r + 2] * w[2];
+                }
+            }
+            break;
+        }
         default: break;  /* excluded by the loader */
         }
 #undef JA

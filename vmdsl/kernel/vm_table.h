@@ -4,7 +4,7 @@
 #include <stdint.h>
 
 #define VM_FORMAT_VERSION 1
-#define VM_SCHEMA_HASH 0x5f1f5358u
+#define VM_SCHEMA_HASH 0x56f6df85u
 #define VM_MAX_LAW_PARAMS 4
 #define VM_OUT_WIDTH 8
 #define VM_STATUS_WIDTH 6
@@ -67,7 +67,8 @@ enum vm_op {
     VM_OP_SHIFT = 53,
     VM_OP_SPLAT = 54,
     VM_OP_JOINT = 55,
-    VM_OP_COUNT = 56
+    VM_OP_ROTVEC = 56,
+    VM_OP_COUNT = 57
 };
 
 /* per op: VM_A_NODE / VM_B_NODE (node operands), VM_STATE (a kernel node), VM_PARAM (an instruction) */
@@ -134,6 +135,7 @@ static const unsigned char VM_OP_FLAGS[VM_OP_COUNT] = {
     [VM_OP_SHIFT] = VM_PARAM,
     [VM_OP_SPLAT] = VM_PARAM,
     [VM_OP_JOINT] = VM_STATE | VM_JAC,
+    [VM_OP_ROTVEC] = VM_A_NODE | VM_B_NODE | VM_STATE | VM_JAC,
 };
 /* per op: the widths of operands a, b, c and of the value (0: none; -1: 1 or 3, all alike) */
 static const signed char VM_OP_SHAPE[VM_OP_COUNT][4] = {
@@ -192,6 +194,7 @@ static const signed char VM_OP_SHAPE[VM_OP_COUNT][4] = {
     [VM_OP_SHIFT] = {12, 3, 0, 12},
     [VM_OP_SPLAT] = {1, 0, 0, 3},
     [VM_OP_JOINT] = {0, 0, 0, 1},
+    [VM_OP_ROTVEC] = {3, 3, 0, 3},
 };
 
 /* force laws (vmdsl/components/laws.py LAWS): X(code, name, dissipative, widths of its 4 parameters) */
