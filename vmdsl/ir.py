@@ -277,8 +277,22 @@ class CheckedMechanism:
     shifted_frames: list[str] = field(default_factory=list)
 
     def point_kind(self, name: str) -> str:
+        """virtual (a mass), reference (a ref, or a point that moves with time only), robot, fixed."""
         if name in self.masses:
             return "virtual"
         if name in self.refs:
             return "reference"
-        return "robot" if self.points[name].expr.var == Var.STATE else "fixed"
+        if self.points[name].expr.var != Var.STATE:
+            return "fixed"
+        return "robot" if self.on_robot(self.points[name].expr) else "reference"
+
+    def on_robot(self, e: E) -> bool:
+        """True when ``e`` moves with the robot (a robot frame, a joint, a robot point)."""
+        for sub in walk(e):
+            if isinstance(sub, (RobotFrame, JointCoord)):
+                return True
+            if isinstance(sub, FrameRef) and sub.var == Var.STATE:
+                return True
+            if isinstance(sub, PointRef) and sub.name in self.points and self.on_robot(self.points[sub.name].expr):
+                return True
+        return False

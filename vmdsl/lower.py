@@ -555,6 +555,11 @@ class _Lowering:
         if not isinstance(e, ir.Op):
             raise LoweringError(f"cannot lower {type(e).__name__}")
         op = e.op
+        if op == "point_in" and e.args[1].var == ir.Var.STATE:  # in a fixed frame, moving with time
+            return self.moving_point_in(e)
+        if op == "vector":  # of scalars that change during the run
+            return self.combination([self.node(a) for a in e.args], [self.const_node((1.0, 0.0, 0.0)),
+                                    self.const_node((0.0, 1.0, 0.0)), self.const_node((0.0, 0.0, 1.0))], e)
         if op in ("point_in", "origin", "axis", "plane"):
             host, local = self.moving_frame(e.args[0])
             if op == "point_in":
@@ -588,6 +593,30 @@ class _Lowering:
             raise LoweringError(f"'{op}' is not available while the robot moves")
         args = [self.node(a) for a in e.args]
         return self.add(Node(name, dim, *args[:2], label=self.label(e)))
+
+    def const_node(self, value: tuple) -> int:
+        return self.node(ir.Const(ir.Type(ir.VECTOR, None), ir.Var.CONST, None, tuple(float(v) for v in value)))
+
+    def combination(self, scalars: list[int], vectors: list[int], e: ir.E, start: int | None = None) -> int:
+        """The node of ``start + sum_k scalars[k] * vectors[k]`` (scale and add nodes)."""
+        total = start
+        for s_node, v_node in zip(scalars, vectors):
+            term = self.add(Node("scale", 3, s_node, v_node, label=self.label(e)))
+            total = term if total is None else self.add(Node("add", 3, total, term, label=self.label(e)))
+        return total
+
+    def moving_point_in(self, e: ir.Op) -> int:
+        """``F(x, y, z)`` with coordinates that change with time, in a fixed frame F: its origin
+        plus the coordinates along its axes."""
+        frame, coords = e.args
+        if coords.type.kind == ir.VECTOR and isinstance(coords, ir.Op) and coords.op == "vector":
+            scalars = [self.node(c) for c in coords.args]
+        else:
+            vec = self.node(coords)
+            scalars = [self.add(Node("comp", 1, vec, k, label=self.label(e))) for k in range(3)]
+        axes = [self.node(ir.Op(ir.T_AXIS, frame.var, frame.span, "axis", (frame,), k)) for k in range(3)]
+        origin = self.node(ir.Op(ir.T_POINT, frame.var, frame.span, "origin", (frame,)))
+        return self.combination(scalars, axes, e, start=origin)
 
     def frame_axes(self, frame: ir.E) -> int:
         """The first of three new consecutive nodes holding the x, y, z axes of ``frame`` (what

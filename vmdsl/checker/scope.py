@@ -211,6 +211,26 @@ class Names:
                         return inner
         return "the robot state"
 
+    def varies_with_time_only(self, e: ir.E) -> bool:
+        """True when ``e`` changes during a run only because ``time`` does (no robot, mass,
+        ref, mode time, counter or rate()): a reference that moves with time."""
+        found = False
+        for sub in ir.walk(e):
+            if isinstance(sub, ir.Builtin):
+                if sub.name != "time":
+                    return False
+                found = True
+            elif isinstance(sub, (ir.CounterRef, ir.RobotFrame, ir.JointCoord)) or (
+                    isinstance(sub, ir.Op) and sub.op == "rate") or (
+                    isinstance(sub, ir.FrameRef) and sub.var == Var.STATE):
+                return False
+            elif isinstance(sub, ir.PointRef) and sub.var == Var.STATE:
+                kind, decl = self.by_name.get(sub.name, (None, None))
+                if kind != "point" or decl is None or not self.varies_with_time_only(decl.expr):
+                    return False
+                found = True
+        return found
+
     def depends_on_mass(self, e: ir.E) -> bool:
         """True when ``e`` depends on a virtual mass or a (mode-switched) ref."""
         for sub in ir.walk(e):

@@ -96,7 +96,7 @@ class Typer:
             bad = None
             if isinstance(sub, ir.Op) and sub.op in GUARD_ONLY_OPS:
                 bad = f"{GUARD_ONLY_OPS[sub.op]}()"
-            elif isinstance(sub, ir.Builtin):
+            elif isinstance(sub, ir.Builtin) and sub.name != "time":  # time may move references
                 bad = sub.name
             elif isinstance(sub, ir.CounterRef):
                 bad = f"counter '{sub.name}'"
@@ -385,9 +385,14 @@ class Typer:
             self.error("E301", f"coordinates of a point must be lengths [m], got {self.tdesc(coords)}", node.span,
                        hint=hint)
             return error_value(node.span)
-        if coords.var == Var.STATE:
+        if coords.var == Var.STATE and not self.names.varies_with_time_only(coords):
             self.error("E303", "the coordinates of a point in a frame must not depend on "
-                       f"{self.names.state_cause(coords)}", node.span)
+                       f"{self.names.state_cause(coords)}", node.span,
+                       hint="only time may move a point given in a frame: world(0.5 m, 0.1 m * sin(time * 1 Hz), 0)")
+            return error_value(node.span)
+        if coords.var == Var.STATE and frame.var == Var.STATE:
+            self.error("E303", "a point that moves with time must be given in a fixed frame, not in one that moves "
+                       "with the robot", node.span)
             return error_value(node.span)
         return ir.Op(T_POINT, max(frame.var, coords.var), node.span, "point_in", (frame, coords))
 
