@@ -35,6 +35,8 @@ GENERATED: dict[str, bytes] = {
     "latin1.vm": "param caf\xe9 = 1 m\n".encode("latin-1"),
     "huge.vm": b"param a = 1 m\n" * 150_000,
     "deep.vm": b"param a = " + b"-" * 5000 + b"1\n",
+    "no_time.csv": b"x [m], y [m]\n0.4, 0.1\n0.5, 0.2\n",
+    "recorded.csv": b"t [s], x [m]\n0, 0.4\n1, 0.5\n2, 0.45\n",
     "far.vm": b"robot arm = fr3\npoint tip = arm.flange(0, 0, 0.1) m\npoint far = world(0.3, 0.5, 0.9) m\n"
               b"spring pull = linear(1000 N/m) from tip to far\n",
 }

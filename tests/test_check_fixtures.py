@@ -154,6 +154,10 @@ SAYS = {
     "paramset_negative_mass": ["paramset 'light' makes the mass of 'z' 0 kg; it must be positive"],
     "fold_literal_point_in_guard": ["cannot add [s] to [m]"],
     "not_constant_time_in_point": ["must not depend on time"],
+    "samples_not_increasing": ["not_increasing.csv:4: the time 1 s does not increase (the row before is at 1 s)"],
+    "samples_time_not_seconds": ["the first column is the time, in [s]; 't' is in [m]"],
+    "samples_not_a_number": ["not_a_number.csv:3: 'abc' is not a number"],
+    "samples_unknown_column": ["has no column 'y'", "columns: x"],
     "template_nesting_too_deep": ["more than 16 levels deep: t16 -> t15", "'use inner = t0(...)'"],
 }
 
@@ -176,6 +180,7 @@ def test_every_code_is_exercised():
 
 def test_helper_files_are_not_fixtures():
     assert all(not expectations(p) for p in (CHECK / "imports").rglob("*.vm"))
+    assert not list((CHECK / "samples").rglob("*.vm"))  # the samples fixtures' CSV files
 
 
 # ---------------------------------------------------------------- inputs written by the test

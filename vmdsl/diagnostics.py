@@ -70,6 +70,7 @@ CODES: dict[str, tuple[str, str]] = {
     "E605": ("bad-template-parameter", "a template parameter with an unknown type or a bad default"),
     "E606": ("template-too-large", "templates that expand to more declarations, or nest deeper, than the limit"),
     "E607": ("import-outside-roots", "an import that is absolute or leads outside the import roots"),
+    "E608": ("bad-samples", "a samples file that cannot be read, or is not a CSV table of values over time"),
     # parameters
     "E700": ("out-of-bounds", "a parameter value outside its declared bounds"),
     "E701": ("bad-bounds", "bounds that are not constant or not ordered"),

@@ -106,6 +106,15 @@ class JointCoord(E):
 
 
 @dataclass(eq=False)
+class Sampled(E):
+    """A column of a table of samples (``traj.x``) at the current time: linear between the
+    samples, held before the first and after the last."""
+
+    table: str  # the samples declaration
+    column: str
+
+
+@dataclass(eq=False)
 class World(E):
     pass
 
@@ -246,6 +255,18 @@ class SwitchDef:
 
 
 @dataclass(eq=False)
+class SamplesDef:
+    """A table of samples: strictly increasing times [s] and, per column, its values [SI]."""
+
+    name: str
+    path: str  # as the file names it
+    times: tuple[float, ...]
+    columns: dict[str, tuple[float, ...]]
+    dims: dict[str, Dim]
+    span: Span
+
+
+@dataclass(eq=False)
 class RobotBinding:
     name: str  # the name used in the file (``arm``)
     target: str  # profile name, profile .toml path or URDF path
@@ -275,6 +296,7 @@ class CheckedMechanism:
     counters: list[str] = field(default_factory=list)
     templates: list[str] = field(default_factory=list)
     shifted_frames: list[str] = field(default_factory=list)
+    samples: dict[str, SamplesDef] = field(default_factory=dict)
 
     def point_kind(self, name: str) -> str:
         """virtual (a mass), reference (a ref, or a point that moves with time only), robot, fixed."""

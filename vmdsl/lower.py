@@ -550,6 +550,11 @@ class _Lowering:
             return self.add(Node(e.name, 1, label=e.name))
         if isinstance(e, ir.CounterRef):
             return self.add(Node("counter", 1, self.mech.counters.index(e.name), label=e.name))
+        if isinstance(e, ir.Sampled):
+            table = self.mech.samples[e.table]
+            times = self.block.const((float(len(table.times)),) + table.times)
+            values = self.block.const(table.columns[e.column])
+            return self.add(Node("sample", 1, times.offset, values.offset, label=self.label(e)))
         if isinstance(e, ir.JointCoord):
             return self.add(Node("joint", 1, *self.joint_columns(e), label=self.label(e)))
         if not isinstance(e, ir.Op):
@@ -938,6 +943,8 @@ def structural_key(e: ir.E):
         return ("world",)
     if isinstance(e, ir.JointCoord):
         return ("joint", e.joint)
+    if isinstance(e, ir.Sampled):
+        return ("sampled", e.table, e.column)
     if isinstance(e, ir.RobotFrame):
         return ("robot_frame", e.link, e.xyz, e.rpy)
     if isinstance(e, ir.Op):

@@ -174,6 +174,14 @@ class PointDecl(NamedStmt):
 
 
 @dataclass(eq=False)
+class SamplesDecl(NamedStmt):
+    """``samples traj = "recorded.csv"``: columns of values over time, read from a CSV file."""
+
+    path: str
+    path_span: Span
+
+
+@dataclass(eq=False)
 class RefDecl(NamedStmt):
     default: Expr | None = None
 

@@ -393,6 +393,9 @@ class _Build(Transformer):
     def point_stmt(self, meta, ch):
         return n.PointDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
 
+    def samples_stmt(self, meta, ch):
+        return n.SamplesDecl(self._span(meta), str(ch[0]), self._t(ch[0]), str(ch[1])[1:-1], self._t(ch[1]))
+
     def ref_stmt(self, meta, ch):
         return n.RefDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1] if len(ch) > 1 else None)
 

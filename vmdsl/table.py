@@ -267,6 +267,10 @@ OPS: tuple[Op, ...] = (
        jacobian="J_l^-1(e) (omega_G - R omega_F), omega = 1/2 sum_i a_i x J_ai over each frame's axes",
        doc="the rotation vector e = log(R_G R_F^T) [rad] turning frame F onto G (world axes): a, b = the first "
            "of the three consecutive axis nodes (x, y, z) of F and of G"),
+    # recorded values
+    Op("sample", 57, ">s", SLOT, SLOT, param=False,
+       doc="a column of samples at the tick's time, linear between samples and held at the ends: a = P offset of "
+           "[n, t_0 .. t_n-1] (times increasing), b = P offset of the n values"),
 )
 
 OP = {op.name: op for op in OPS}

@@ -14,7 +14,8 @@ The parts, each usable on its own:
 - ``binder``: arguments bound to a signature (template uses, component kinds);
 - ``imports``: the names an import brings (where it leads is :mod:`vmdsl.loader`'s);
 - one module per declaration kind: ``params``, ``places`` (frames, points, refs), ``masses``,
-  ``components``, ``templates``, ``modes`` (modes and switch rules), ``warn`` (the warnings);
+  ``components``, ``templates``, ``modes`` (modes and switch rules), ``samples`` (tables of
+  samples from CSV files), ``ranges`` (values with paramsets and --set), ``warn`` (the warnings);
 - ``core``: the driver (``Checker``).
 """
 

@@ -12,7 +12,7 @@ from ..diagnostics import Note, Reporter, did_you_mean
 from ..loader import Loader
 from ..robots import ProfileError, available_profiles, frame_table
 from ..source import Source, Span
-from . import components, imports, masses, modes, params, places, ranges, templates, warn
+from . import components, imports, masses, modes, params, places, ranges, samples, templates, warn
 from .builtins import BUILTINS
 from .report import Report
 from .scope import BUILTIN_NAMES, SYMBOL_KINDS, Instance, Names, Scope, Sym
@@ -23,7 +23,7 @@ DECLARATIONS = {
     "param": params.check_param, "let": params.check_let, "paramset": params.check_paramset,
     "frame": places.check_frame, "point": places.check_point, "ref": places.check_ref,
     "mass": masses.check_mass, "component": components.check_component, "instance": templates.check_use,
-    "tparam": lambda checker, sym: sym.bound,
+    "samples": samples.check_samples, "tparam": lambda checker, sym: sym.bound,
 }
 
 

@@ -20,6 +20,7 @@ BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
 SYMBOL_KINDS = {
     n.FrameDecl: "frame", n.ParamDecl: "param", n.LetDecl: "let", n.PointDecl: "point",
     n.RefDecl: "ref", n.MassDecl: "mass", n.ComponentDecl: "component", n.UseDecl: "instance",
+    n.SamplesDecl: "samples",
 }
 
 
@@ -136,6 +137,10 @@ class Names:
             self.report.error("E302", f"'{shown}' is a template instance; name one of its members: "
                               f"{shown}.<name>", span)
             return error_value(span)
+        if kind == "samples":
+            self.report.error("E202", f"'{shown}' is a table of samples; name one of its columns: {shown}.<column>",
+                              span)
+            return error_value(span)
         words = {"component": "a component", "template": "a template", "paramset": "a parameter set"}
         self.report.error("E202", f"'{shown}' is {words.get(kind, kind)} and has no value here", span)
         return error_value(span)
@@ -197,6 +202,8 @@ class Names:
         for sub in ir.walk(e):
             if isinstance(sub, ir.Builtin):
                 return sub.name
+            if isinstance(sub, ir.Sampled):
+                return f"time (samples '{sub.table}')"
             if isinstance(sub, ir.CounterRef):
                 return f"the counter '{sub.name}'"
             if isinstance(sub, ir.Op) and sub.op == "rate":
@@ -219,6 +226,8 @@ class Names:
             if isinstance(sub, ir.Builtin):
                 if sub.name != "time":
                     return False
+                found = True
+            elif isinstance(sub, ir.Sampled):
                 found = True
             elif isinstance(sub, (ir.CounterRef, ir.RobotFrame, ir.JointCoord)) or (
                     isinstance(sub, ir.Op) and sub.op == "rate") or (

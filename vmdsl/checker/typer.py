@@ -207,6 +207,8 @@ class Typer:
             sym = names.lookup(node.value.id, scope)
             if sym is not None and sym.kind == "robot":
                 return names.robot_frame(node, sym)
+            if sym is not None and sym.kind == "samples":
+                return self.sampled(node, sym)
             profile = names.profile_with_frame(node.value.id, node.name, scope) if sym is None else None
             if profile is not None:
                 self.error("E402", f"'{node.value.id}.{node.name}' is a robot frame, but this file has no robot",
@@ -277,6 +279,18 @@ class Typer:
         prismatic = getattr(profile, "prismatic", ())
         dim = LENGTH if i < len(prismatic) and prismatic[i] else NONE
         return ir.JointCoord(Type(SCALAR, dim), Var.STATE, node.span, i, joints[i])
+
+    def sampled(self, node: n.Attr, sym) -> ir.E:
+        """``traj.x``: a column of a table of samples at the current time. Emits: E206."""
+        table = self.names.resolve(sym)
+        if table is None:  # the file could not be used: reported
+            return error_value(node.span)
+        self.names.used.add(sym.name)
+        if node.name not in table.columns:
+            self.error("E206", f"samples '{sym.name}' ({table.path}) has no column '{node.name}'", node.name_span,
+                       hint=did_you_mean(node.name, list(table.columns)) or f"columns: {', '.join(table.columns)}")
+            return error_value(node.span)
+        return ir.Sampled(Type(SCALAR, table.dims[node.name]), Var.STATE, node.span, table.name, node.name)
 
     def x_Vector(self, node: n.Vector, scope) -> ir.E:
         """``(x, y, z) unit``. Emits: E302, E300."""

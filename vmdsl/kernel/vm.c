@@ -111,6 +111,7 @@ static int check_nodes(const vm_program *pr, char *err, size_t n) {
         case VM_OP_POW: ok = ok && within(nd->b, 1, L->np); break;
         case VM_OP_COUNTER: ok = ok && nd->a >= 0 && nd->a < L->ncounter; break;
         case VM_OP_JOINT: ok = ok && nd->a >= 0 && nd->a < L->nq && nd->b >= 0 && nd->b < L->nq; break;
+        case VM_OP_SAMPLE: ok = ok && within(nd->a, 2, L->np) && within(nd->b, 1, L->np); break;
         case VM_OP_ROTVEC:  /* the three axis nodes of each frame are consecutive */
             ok = ok && nd->a + 2 < i && nd->b + 2 < i;
             for (int ax = 1; ok && ax < 3; ax++) ok = pr->nodes[nd->a + ax].dim == 3 && pr->nodes[nd->b + ax].dim == 3;
@@ -791,6 +792,22 @@ static void eval_nodes(const vm_program *pr, double *buf, const double *dq, cons
             val[0] = kin && kin->q ? kin->q[a] : NAN;
             if (jac) COLS(k) jac[k] = k == b ? 1.0 : 0.0;
             break;
+        case VM_OP_SAMPLE: { /* P[a] = n, P[a+1..] the times, P[b..] the values; n clamped to the block */
+            const double *ts = P + a + 1, *vs = P + b, tt = buf[L->t];
+            long n = (long)P[a];
+            if (n > L->np - a - 1) n = L->np - a - 1;
+            if (n > L->np - b) n = L->np - b;
+            if (n < 1) { val[0] = NAN; break; }
+            if (!(tt > ts[0])) val[0] = vs[0];
+            else if (!(tt < ts[n - 1])) val[0] = vs[n - 1];
+            else {
+                long lo = 0, hi = n - 1;  /* ts[lo] <= tt < ts[hi] */
+                while (hi - lo > 1) { const long mid = (lo + hi) / 2; if (ts[mid] <= tt) lo = mid; else hi = mid; }
+                const double w = (tt - ts[lo]) / (ts[hi] - ts[lo]);
+                val[0] = vs[lo] + w * (vs[hi] - vs[lo]);
+            }
+            break;
+        }
         case VM_OP_ROTVEC: { /* a, b: the first of the x, y, z axis nodes of frames F and G */
             double R[9] = {0}, Jinv[9];  /* R = R_G R_F^T = sum_i g_i f_i^T */
             for (int ax = 0; ax < 3; ax++) {
