@@ -158,6 +158,7 @@ SAYS = {
     "samples_time_not_seconds": ["the first column is the time, in [s]; 't' is in [m]"],
     "samples_not_a_number": ["not_a_number.csv:3: 'abc' is not a number"],
     "samples_unknown_column": ["has no column 'y'", "columns: x"],
+    "unknown_member_component_output": ["spring 's' has no output 'forse'", "did you mean 'force'?"],
     "template_nesting_too_deep": ["more than 16 levels deep: t16 -> t15", "'use inner = t0(...)'"],
 }
 

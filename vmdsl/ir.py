@@ -115,6 +115,19 @@ class Sampled(E):
 
 
 @dataclass(eq=False)
+class ElementOut(E):
+    """A component's output at the start of the tick (``s.force``), for guards: one of
+    :data:`ELEMENT_FIELDS`, as the element outputs define it (docs/semantics.md)."""
+
+    component: str
+    field: str
+
+
+# the component outputs a guard may read, in the order of vmdsl.table.OUT_FIELDS
+ELEMENT_FIELDS = ("extension", "rate", "force", "power", "energy")
+
+
+@dataclass(eq=False)
 class World(E):
     pass
 

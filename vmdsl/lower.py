@@ -550,6 +550,9 @@ class _Lowering:
             return self.add(Node(e.name, 1, label=e.name))
         if isinstance(e, ir.CounterRef):
             return self.add(Node("counter", 1, self.mech.counters.index(e.name), label=e.name))
+        if isinstance(e, ir.ElementOut):
+            comp = list(self.mech.components).index(e.component)
+            return self.add(Node("element", 1, comp, ir.ELEMENT_FIELDS.index(e.field), label=self.label(e)))
         if isinstance(e, ir.Sampled):
             table = self.mech.samples[e.table]
             times = self.block.const((float(len(table.times)),) + table.times)
@@ -945,6 +948,8 @@ def structural_key(e: ir.E):
         return ("joint", e.joint)
     if isinstance(e, ir.Sampled):
         return ("sampled", e.table, e.column)
+    if isinstance(e, ir.ElementOut):
+        return ("element", e.component, e.field)
     if isinstance(e, ir.RobotFrame):
         return ("robot_frame", e.link, e.xyz, e.rpy)
     if isinstance(e, ir.Op):

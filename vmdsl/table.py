@@ -268,6 +268,9 @@ OPS: tuple[Op, ...] = (
        doc="the rotation vector e = log(R_G R_F^T) [rad] turning frame F onto G (world axes): a, b = the first "
            "of the three consecutive axis nodes (x, y, z) of F and of G"),
     # recorded values
+    Op("element", 58, ">s", INDEX, INDEX, param=False,
+       doc="a component's output at the node values (guards): a = component, b = field (extension, rate, force, "
+           "power, energy; as the element outputs)"),
     Op("sample", 57, ">s", SLOT, SLOT, param=False,
        doc="a column of samples at the tick's time, linear between samples and held at the ends: a = P offset of "
            "[n, t_0 .. t_n-1] (times increasing), b = P offset of the n values"),

@@ -204,6 +204,8 @@ class Names:
                 return sub.name
             if isinstance(sub, ir.Sampled):
                 return f"time (samples '{sub.table}')"
+            if isinstance(sub, ir.ElementOut):
+                return f"the output '{sub.component}.{sub.field}'"
             if isinstance(sub, ir.CounterRef):
                 return f"the counter '{sub.name}'"
             if isinstance(sub, ir.Op) and sub.op == "rate":
@@ -229,7 +231,7 @@ class Names:
                 found = True
             elif isinstance(sub, ir.Sampled):
                 found = True
-            elif isinstance(sub, (ir.CounterRef, ir.RobotFrame, ir.JointCoord)) or (
+            elif isinstance(sub, (ir.CounterRef, ir.RobotFrame, ir.JointCoord, ir.ElementOut)) or (
                     isinstance(sub, ir.Op) and sub.op == "rate") or (
                     isinstance(sub, ir.FrameRef) and sub.var == Var.STATE):
                 return False
@@ -239,6 +241,19 @@ class Names:
                     return False
                 found = True
         return found
+
+    def component_of(self, node: n.Expr, scope: Scope):
+        """The checked component a name (``s``) or instance member (``p3.pull``) names, if any."""
+        sym = None
+        if isinstance(node, n.Name):
+            sym = self.lookup(node.id, scope)
+        elif isinstance(node, n.Attr):
+            outer = self.instance_of(node.value, scope)
+            sym = outer.scope.symbols.get(node.name) if outer is not None else None
+        if sym is None or sym.kind != "component":
+            return None
+        comp = self.resolve(sym)
+        return comp if isinstance(comp, ir.ComponentDef) else None
 
     def depends_on_mass(self, e: ir.E) -> bool:
         """True when ``e`` depends on a virtual mass or a (mode-switched) ref."""

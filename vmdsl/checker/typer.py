@@ -18,7 +18,7 @@ from ..evaluate import ConstEnv, EvalError, compile_expr
 from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_ERROR, T_FRAME,
                   T_PLANE, T_POINT, TRANSFORM, VECTOR, Type, Var)
 from ..source import Span
-from ..units import LENGTH, NONE, TIME, Dim, UnitError, describe, format_dim, parse_unit
+from ..units import LENGTH, NONE, TIME, Dim, J, UnitError, describe, format_dim, parse_unit
 from . import operators
 from .builtins import BUILTINS, GUARD_ONLY_OPS, call_builtin
 from .report import Report, error_value
@@ -100,6 +100,8 @@ class Typer:
                 bad = sub.name
             elif isinstance(sub, ir.CounterRef):
                 bad = f"counter '{sub.name}'"
+            elif isinstance(sub, ir.ElementOut):
+                bad = f"the output '{sub.component}.{sub.field}'"
             if bad:
                 self.error("E305", f"{bad} can only be used in a guard, not in {what}", sub.span)
                 return False
@@ -200,7 +202,7 @@ class Typer:
 
     def x_Attr(self, node: n.Attr, scope: Scope) -> ir.E:
         """``a.b``: a robot frame, an instance's member, a vector's component, a frame's axis, plane
-        or origin. Emits: E402, E206."""
+        or origin, a component's output (``s.force``) or a column of samples. Emits: E402, E206."""
         # robot frames and template members first: they are names, not values
         names = self.names
         if isinstance(node.value, n.Name):
@@ -214,6 +216,9 @@ class Typer:
                 self.error("E402", f"'{node.value.id}.{node.name}' is a robot frame, but this file has no robot",
                            node.value.span, hint=f"declare the robot first: 'robot {node.value.id} = {profile}'")
                 return error_value(node.span)
+        comp = names.component_of(node.value, scope)
+        if comp is not None:
+            return self.element_output(node, comp)
         inst = names.instance_of(node.value, scope)
         if inst is not None:
             member = inst.scope.symbols.get(node.name)
@@ -279,6 +284,17 @@ class Typer:
         prismatic = getattr(profile, "prismatic", ())
         dim = LENGTH if i < len(prismatic) and prismatic[i] else NONE
         return ir.JointCoord(Type(SCALAR, dim), Var.STATE, node.span, i, joints[i])
+
+    def element_output(self, node: n.Attr, comp: ir.ComponentDef) -> ir.E:
+        """``s.force``: a component's output at the start of the tick (guards only).
+        Emits: E206."""
+        if node.name not in ir.ELEMENT_FIELDS:
+            self.error("E206", f"{comp.category} '{comp.name}' has no output '{node.name}'", node.name_span,
+                       hint=did_you_mean(node.name, ir.ELEMENT_FIELDS) or f"outputs: {', '.join(ir.ELEMENT_FIELDS)}")
+            return error_value(node.span)
+        d = comp.coord.type.dim
+        dims = {"extension": d, "rate": d / TIME, "force": J / d, "power": J / TIME, "energy": J}
+        return ir.ElementOut(Type(SCALAR, dims[node.name]), Var.STATE, node.span, comp.name, node.name)
 
     def sampled(self, node: n.Attr, sym) -> ir.E:
         """``traj.x``: a column of a table of samples at the current time. Emits: E206."""

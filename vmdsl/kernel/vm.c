@@ -112,6 +112,10 @@ static int check_nodes(const vm_program *pr, char *err, size_t n) {
         case VM_OP_COUNTER: ok = ok && nd->a >= 0 && nd->a < L->ncounter; break;
         case VM_OP_JOINT: ok = ok && nd->a >= 0 && nd->a < L->nq && nd->b >= 0 && nd->b < L->nq; break;
         case VM_OP_SAMPLE: ok = ok && within(nd->a, 2, L->np) && within(nd->b, 1, L->np); break;
+        case VM_OP_ELEMENT:  /* the component's coordinate is computed before this node */
+            ok = ok && nd->a >= 0 && nd->a < L->ncomp && nd->b >= 0 && nd->b < 5;
+            ok = ok && (pr->comps[nd->a].nlaws == 0 || pr->laws[pr->comps[nd->a].law0].node < i);
+            break;
         case VM_OP_ROTVEC:  /* the three axis nodes of each frame are consecutive */
             ok = ok && nd->a + 2 < i && nd->b + 2 < i;
             for (int ax = 1; ok && ax < 3; ax++) ok = pr->nodes[nd->a + ax].dim == 3 && pr->nodes[nd->b + ax].dim == 3;
@@ -613,6 +617,33 @@ static void node_rate(const vm_program *pr, const vm_node *nd, const double *J, 
     }
 }
 
+static double law_eval(const vm_law *lw, const double *P, const double *z, const double *zd, int dim, double *F,
+                       double *dFz, double *dFv);
+
+/* Component c's outputs extension, rate, force, power, energy (OUT_FIELDS) at the current node
+ * values, as finish() computes them; force, power and energy 0 when it is disabled */
+static void component_outputs(const vm_program *pr, const double *buf, int c, const double *dq, double *o) {
+    const vm_layout *L = pr->L;
+    const vm_comp *cm = pr->comps + c;
+    const double *V = buf + L->val, *P = buf + L->params;
+    for (int r = 0; r < 5; r++) o[r] = 0.0;
+    if (cm->nlaws == 0) return;
+    const vm_node *nd = pr->nodes + pr->laws[cm->law0].node;
+    const int dim = nd->dim;
+    const double *z = V + nd->val, *Jz = nd->jac >= 0 ? buf + L->jac + nd->jac : NULL;
+    double zd[3], F[3], dFz[9], dFv[9], Ft[3] = {0, 0, 0};
+    node_rate(pr, nd, Jz, dq, buf + L->v, zd);
+    const double rr = dim == 1 ? fabs(z[0]) : sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+    o[0] = dim == 1 ? z[0] : rr;
+    o[1] = dim == 1 ? zd[0] : (rr > 1e-12 ? (z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2]) / rr : 0.0);
+    if (buf[L->enabled + c] == 0.0 || !Jz) return;
+    for (int l = cm->law0; l < cm->law0 + cm->nlaws; l++) {
+        o[4] += law_eval(pr->laws + l, P, z, zd, dim, F, dFz, dFv);
+        for (int r = 0; r < dim; r++) { Ft[r] += F[r]; o[3] += F[r] * zd[r]; }
+    }
+    o[2] = dim == 1 ? Ft[0] : sqrt(Ft[0] * Ft[0] + Ft[1] * Ft[1] + Ft[2] * Ft[2]);
+}
+
 /* loop k over the node's nonzero Jacobian columns */
 #define COLS(k) for (int seg_ = 0, k; seg_ < 2; seg_++) for (k = seg_ ? lo1 : lo0; k < (seg_ ? hi1 : hi0); k++)
 
@@ -792,6 +823,12 @@ static void eval_nodes(const vm_program *pr, double *buf, const double *dq, cons
             val[0] = kin && kin->q ? kin->q[a] : NAN;
             if (jac) COLS(k) jac[k] = k == b ? 1.0 : 0.0;
             break;
+        case VM_OP_ELEMENT: {
+            double o[5];
+            component_outputs(pr, buf, a, dq, o);
+            val[0] = o[b];
+            break;
+        }
         case VM_OP_SAMPLE: { /* P[a] = n, P[a+1..] the times, P[b..] the values; n clamped to the block */
             const double *ts = P + a + 1, *vs = P + b, tt = buf[L->t];
             long n = (long)P[a];
