@@ -159,6 +159,7 @@ SAYS = {
     "samples_not_a_number": ["not_a_number.csv:3: 'abc' is not a number"],
     "samples_unknown_column": ["has no column 'y'", "columns: x"],
     "unknown_member_component_output": ["spring 's' has no output 'forse'", "did you mean 'force'?"],
+    "cyclic_integral_without_bounds": ["give integral 'push' bounds 'in [low, high]'"],
     "template_nesting_too_deep": ["more than 16 levels deep: t16 -> t15", "'use inner = t0(...)'"],
 }
 

@@ -106,6 +106,13 @@ class JointCoord(E):
 
 
 @dataclass(eq=False)
+class IntegralRef(E):
+    """The value of an integral state at the start of the tick."""
+
+    name: str
+
+
+@dataclass(eq=False)
 class Sampled(E):
     """A column of a table of samples (``traj.x``) at the current time: linear between the
     samples, held before the first and after the last."""
@@ -268,6 +275,18 @@ class SwitchDef:
 
 
 @dataclass(eq=False)
+class IntegralDef:
+    """``integral NAME = EXPR in [lower, upper]``: x(t0) = 0, then x += h * EXPR each tick
+    (EXPR at the tick's start), clamped to the bounds [SI] (None: unbounded)."""
+
+    name: str
+    expr: E  # scalar
+    lower: float | None
+    upper: float | None
+    span: Span
+
+
+@dataclass(eq=False)
 class SamplesDef:
     """A table of samples: strictly increasing times [s] and, per column, its values [SI]."""
 
@@ -310,6 +329,7 @@ class CheckedMechanism:
     templates: list[str] = field(default_factory=list)
     shifted_frames: list[str] = field(default_factory=list)
     samples: dict[str, SamplesDef] = field(default_factory=dict)
+    integrals: dict[str, IntegralDef] = field(default_factory=dict)
 
     def point_kind(self, name: str) -> str:
         """virtual (a mass), reference (a ref, or a point that moves with time only), robot, fixed."""

@@ -480,6 +480,7 @@ class _Lowering:
         self.host_of_joint: dict[int, int] = {}
         self.select: list[int] = []
         self.where = None  # the span of the declaration being lowered: where its slots come from
+        self.pending_integrals: list[tuple[int, ir.IntegralDef]] = []  # integral nodes without integrand
         if profile is not None:
             self.model = profile.pin_model()
             self.nq = self.model.nv
@@ -550,6 +551,8 @@ class _Lowering:
             return self.add(Node(e.name, 1, label=e.name))
         if isinstance(e, ir.CounterRef):
             return self.add(Node("counter", 1, self.mech.counters.index(e.name), label=e.name))
+        if isinstance(e, ir.IntegralRef):
+            return self.integral_node(e)
         if isinstance(e, ir.ElementOut):
             comp = list(self.mech.components).index(e.component)
             return self.add(Node("element", 1, comp, ir.ELEMENT_FIELDS.index(e.field), label=self.label(e)))
@@ -601,6 +604,26 @@ class _Lowering:
             raise LoweringError(f"'{op}' is not available while the robot moves")
         args = [self.node(a) for a in e.args]
         return self.add(Node(name, dim, *args[:2], label=self.label(e)))
+
+    def integral_node(self, e: ir.IntegralRef) -> int:
+        """The node of an integral state: its value, bounds in P (state, lower, upper); its
+        integrand's node is lowered after every component and guard (:meth:`integrands`)."""
+        d = self.mech.integrals[e.name]
+        state = self.block.take(3)
+        big = 1.7976931348623157e308
+        self.block.consts += [ConstRow(state.offset + 1, -big if d.lower is None else d.lower),
+                              ConstRow(state.offset + 2, big if d.upper is None else d.upper)]
+        idx = self.add(Node("integral", 1, state.offset, -1, label=e.name))
+        self.pending_integrals.append((idx, d))
+        return idx
+
+    def integrands(self) -> None:
+        """The integrand nodes of the integral states (they may read any component's outputs,
+        whose coordinates now exist); an integrand may use more integrals."""
+        while self.pending_integrals:
+            idx, d = self.pending_integrals.pop(0)
+            self.where = d.span
+            self.nodes[idx].b = self.node(d.expr)
 
     def const_node(self, value: tuple) -> int:
         return self.node(ir.Const(ir.Type(ir.VECTOR, None), ir.Var.CONST, None, tuple(float(v) for v in value)))
@@ -712,6 +735,7 @@ class _Lowering:
             sw_rows.append(SwitchRow(self.mode_names.index(sw.source), self.mode_names.index(sw.target), guard,
                                      dwell, 0, len(sw.actions), sum(len(p) for p in probes), len(sw.probes)))
             probes.append([Probe(text, self.node(e)) for text, e in sw.probes])
+        self.integrands()
         self.where = None
         checks = self.argument_checks()
         nrefresh = len(self.refresh)
@@ -950,6 +974,8 @@ def structural_key(e: ir.E):
         return ("sampled", e.table, e.column)
     if isinstance(e, ir.ElementOut):
         return ("element", e.component, e.field)
+    if isinstance(e, ir.IntegralRef):
+        return ("integral", e.name)
     if isinstance(e, ir.RobotFrame):
         return ("robot_frame", e.link, e.xyz, e.rpy)
     if isinstance(e, ir.Op):

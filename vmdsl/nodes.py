@@ -174,6 +174,16 @@ class PointDecl(NamedStmt):
 
 
 @dataclass(eq=False)
+class IntegralDecl(NamedStmt):
+    """``integral push = f_target - press.force in [0 N*s, 20 N*s]``: the time integral of an
+    expression, a state of the controller (0 when a context starts), optionally clamped."""
+
+    value: Expr
+    lower: Expr | None = None
+    upper: Expr | None = None
+
+
+@dataclass(eq=False)
 class SamplesDecl(NamedStmt):
     """``samples traj = "recorded.csv"``: columns of values over time, read from a CSV file."""
 

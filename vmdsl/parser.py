@@ -393,6 +393,10 @@ class _Build(Transformer):
     def point_stmt(self, meta, ch):
         return n.PointDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
 
+    def integral_stmt(self, meta, ch):
+        lower, upper = ch[2] if len(ch) > 2 else (None, None)
+        return n.IntegralDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1], lower, upper)
+
     def samples_stmt(self, meta, ch):
         return n.SamplesDecl(self._span(meta), str(ch[0]), self._t(ch[0]), str(ch[1])[1:-1], self._t(ch[1]))
 

@@ -271,6 +271,9 @@ OPS: tuple[Op, ...] = (
     Op("element", 58, ">s", INDEX, INDEX, param=False,
        doc="a component's output at the node values (guards): a = component, b = field (extension, rate, force, "
            "power, energy; as the element outputs)"),
+    Op("integral", 59, ">s", SLOT, INDEX, param=False,
+       doc="an integral state, P[a]: after each tick's forces P[a] += h * (value of node b), clamped to "
+           "[P[a+1], P[a+2]]; 0 when a context starts"),
     Op("sample", 57, ">s", SLOT, SLOT, param=False,
        doc="a column of samples at the tick's time, linear between samples and held at the ends: a = P offset of "
            "[n, t_0 .. t_n-1] (times increasing), b = P offset of the n values"),

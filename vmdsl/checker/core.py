@@ -12,7 +12,7 @@ from ..diagnostics import Note, Reporter, did_you_mean
 from ..loader import Loader
 from ..robots import ProfileError, available_profiles, frame_table
 from ..source import Source, Span
-from . import components, imports, masses, modes, params, places, ranges, samples, templates, warn
+from . import components, imports, integrals, masses, modes, params, places, ranges, samples, templates, warn
 from .builtins import BUILTINS
 from .report import Report
 from .scope import BUILTIN_NAMES, SYMBOL_KINDS, Instance, Names, Scope, Sym
@@ -23,7 +23,7 @@ DECLARATIONS = {
     "param": params.check_param, "let": params.check_let, "paramset": params.check_paramset,
     "frame": places.check_frame, "point": places.check_point, "ref": places.check_ref,
     "mass": masses.check_mass, "component": components.check_component, "instance": templates.check_use,
-    "samples": samples.check_samples, "tparam": lambda checker, sym: sym.bound,
+    "samples": samples.check_samples, "integral": integrals.check_integral, "tparam": lambda checker, sym: sym.bound,
 }
 
 
@@ -35,6 +35,7 @@ class Checker:
         self.loader = loader
         self.report = Report(reporter)
         self.names = Names(self.report, resolve=self.check_sym)
+        self.names.integral_dim = lambda sym: integrals.integral_dim(self, sym)
         self.typer = Typer(self.names)
         self.error = self.report.error
         self.expr = self.typer.expr
@@ -165,7 +166,10 @@ class Checker:
             return self.done[key]
         if sym in self.resolving:
             cycle = self.resolving[self.resolving.index(sym):] + [sym]
-            self.error("E207", "cyclic definition: " + " -> ".join(s.name for s in cycle), sym.span)
+            loops = [s.name for s in cycle if s.kind == "integral"]
+            hint = (f"give integral '{loops[0]}' bounds 'in [low, high]': they fix its unit, so it may feed back "
+                    f"through its own integrand" if loops else None)
+            self.error("E207", "cyclic definition: " + " -> ".join(s.name for s in cycle), sym.span, hint=hint)
             return None
         self.resolving.append(sym)
         try:

@@ -20,7 +20,7 @@ BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
 SYMBOL_KINDS = {
     n.FrameDecl: "frame", n.ParamDecl: "param", n.LetDecl: "let", n.PointDecl: "point",
     n.RefDecl: "ref", n.MassDecl: "mass", n.ComponentDecl: "component", n.UseDecl: "instance",
-    n.SamplesDecl: "samples",
+    n.SamplesDecl: "samples", n.IntegralDecl: "integral",
 }
 
 
@@ -71,6 +71,8 @@ class Names:
         self.robot: ir.RobotBinding | None = None
         self.used: set[str] = set()
         self.by_name: dict[str, tuple[str, object]] = {}  # qualified name -> (kind, checked decl)
+        # the unit of an integral (from its bounds, else its integrand): set by the checker
+        self.integral_dim: Callable[[Sym], object] = _no_declaration
 
     @staticmethod
     def lookup(name: str, scope: Scope) -> Sym | None:
@@ -137,6 +139,11 @@ class Names:
             self.report.error("E302", f"'{shown}' is a template instance; name one of its members: "
                               f"{shown}.<name>", span)
             return error_value(span)
+        if kind == "integral":
+            dim = self.integral_dim(sym)
+            if dim is None:
+                return error_value(span)
+            return ir.IntegralRef(Type(SCALAR, dim), Var.STATE, span, sym.name)
         if kind == "samples":
             self.report.error("E202", f"'{shown}' is a table of samples; name one of its columns: {shown}.<column>",
                               span)
@@ -206,6 +213,8 @@ class Names:
                 return f"time (samples '{sub.table}')"
             if isinstance(sub, ir.ElementOut):
                 return f"the output '{sub.component}.{sub.field}'"
+            if isinstance(sub, ir.IntegralRef):
+                return f"the integral '{sub.name}'"
             if isinstance(sub, ir.CounterRef):
                 return f"the counter '{sub.name}'"
             if isinstance(sub, ir.Op) and sub.op == "rate":
@@ -229,7 +238,7 @@ class Names:
                 if sub.name != "time":
                     return False
                 found = True
-            elif isinstance(sub, ir.Sampled):
+            elif isinstance(sub, (ir.Sampled, ir.IntegralRef)):
                 found = True
             elif isinstance(sub, (ir.CounterRef, ir.RobotFrame, ir.JointCoord, ir.ElementOut)) or (
                     isinstance(sub, ir.Op) and sub.op == "rate") or (
@@ -243,7 +252,8 @@ class Names:
         return found
 
     def component_of(self, node: n.Expr, scope: Scope):
-        """The checked component a name (``s``) or instance member (``p3.pull``) names, if any."""
+        """The checked component a name (``s``) or instance member (``p3.pull``) names, if any
+        (False for a component whose check failed: reported)."""
         sym = None
         if isinstance(node, n.Name):
             sym = self.lookup(node.id, scope)
@@ -253,7 +263,7 @@ class Names:
         if sym is None or sym.kind != "component":
             return None
         comp = self.resolve(sym)
-        return comp if isinstance(comp, ir.ComponentDef) else None
+        return comp if isinstance(comp, ir.ComponentDef) else False
 
     def depends_on_mass(self, e: ir.E) -> bool:
         """True when ``e`` depends on a virtual mass or a (mode-switched) ref."""

@@ -217,6 +217,8 @@ class Typer:
                            node.value.span, hint=f"declare the robot first: 'robot {node.value.id} = {profile}'")
                 return error_value(node.span)
         comp = names.component_of(node.value, scope)
+        if comp is False:  # its check failed and said why
+            return error_value(node.span)
         if comp is not None:
             return self.element_output(node, comp)
         inst = names.instance_of(node.value, scope)

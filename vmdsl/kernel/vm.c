@@ -112,6 +112,9 @@ static int check_nodes(const vm_program *pr, char *err, size_t n) {
         case VM_OP_COUNTER: ok = ok && nd->a >= 0 && nd->a < L->ncounter; break;
         case VM_OP_JOINT: ok = ok && nd->a >= 0 && nd->a < L->nq && nd->b >= 0 && nd->b < L->nq; break;
         case VM_OP_SAMPLE: ok = ok && within(nd->a, 2, L->np) && within(nd->b, 1, L->np); break;
+        case VM_OP_INTEGRAL:  /* P[a]: state, lower, upper; b: the integrand node (anywhere: read after the tick) */
+            ok = ok && within(nd->a, 3, L->np) && nd->b >= 0 && nd->b < L->nnode && pr->nodes[nd->b].dim == 1;
+            break;
         case VM_OP_ELEMENT:  /* the component's coordinate is computed before this node */
             ok = ok && nd->a >= 0 && nd->a < L->ncomp && nd->b >= 0 && nd->b < 5;
             ok = ok && (pr->comps[nd->a].nlaws == 0 || pr->laws[pr->comps[nd->a].law0].node < i);
@@ -619,6 +622,7 @@ static void node_rate(const vm_program *pr, const vm_node *nd, const double *J, 
 
 static double law_eval(const vm_law *lw, const double *P, const double *z, const double *zd, int dim, double *F,
                        double *dFz, double *dFv);
+static void integrate_states(const vm_program *pr, double *buf, int start);
 
 /* Component c's outputs extension, rate, force, power, energy (OUT_FIELDS) at the current node
  * values, as finish() computes them; force, power and energy 0 when it is disabled */
@@ -823,6 +827,7 @@ static void eval_nodes(const vm_program *pr, double *buf, const double *dq, cons
             val[0] = kin && kin->q ? kin->q[a] : NAN;
             if (jac) COLS(k) jac[k] = k == b ? 1.0 : 0.0;
             break;
+        case VM_OP_INTEGRAL: val[0] = P[a]; break;
         case VM_OP_ELEMENT: {
             double o[5];
             component_outputs(pr, buf, a, dq, o);
@@ -1185,6 +1190,7 @@ int vm_init(const vm_program *pr, double *buf, double t0, const vm_kinematics *k
     for (int k = 0; k < L->ninitial; k++) memset(P + pr->initials[k].offset, 0, sizeof(double) * 3);
     memset(buf + L->tau, 0, sizeof(double) * L->nq);
     const double *rest = buf + L->tau;  /* zero joint velocities while the context starts */
+    integrate_states(pr, buf, 1);
     if (vm_refresh(pr, buf)) return VM_PARAM_ERROR;
     eval_nodes(pr, buf, rest, kin);
     if (L->ninitial) {
@@ -1274,6 +1280,22 @@ static int apply_switch(const vm_program *pr, double *buf, int s, double t, cons
     return VM_OK;
 }
 
+/* The integral states advance by h times their integrands' values at the tick's start (clamped);
+ * set: start them at 0 instead */
+static void integrate_states(const vm_program *pr, double *buf, int start) {
+    const vm_layout *L = pr->L;
+    double *P = buf + L->params;
+    const double *V = buf + L->val;
+    for (int i = 0; i < L->nnode; i++) {
+        const vm_node *nd = pr->nodes + i;
+        if (nd->op != VM_OP_INTEGRAL) continue;
+        double x = start ? 0.0 : P[nd->a] + L->h * V[pr->nodes[nd->b].val];
+        if (x < P[nd->a + 1]) x = P[nd->a + 1];
+        if (x > P[nd->a + 2]) x = P[nd->a + 2];
+        P[nd->a] = x;
+    }
+}
+
 int vm_step(const vm_program *pr, double *buf, double t, const double *dq, const vm_kinematics *kin) {
     const vm_layout *L = pr->L;
     if (!inputs_finite(pr, buf, t, dq, kin)) return VM_BAD_INPUT;
@@ -1286,6 +1308,7 @@ int vm_step(const vm_program *pr, double *buf, double t, const double *dq, const
         if (r != VM_OK) return r;
     }
     if (finish(pr, buf, dq)) return VM_UNSTABLE;
+    integrate_states(pr, buf, 0);
     buf[L->tlast] = t;
     return s >= 0 ? VM_SWITCHED : VM_OK;
 }
