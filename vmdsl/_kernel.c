@@ -80,6 +80,7 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds) {
     if (!self->host_R || !self->host_t) { PyErr_NoMemory(); return -1; }
     self->kin.J = NULL;
     self->kin.q = NULL;
+    self->kin.wrench = NULL;
     if (L->nq > 0 && !(self->kin.J = double_ptr(J, 6 * L->nq))) return -1;
     if (!PySequence_Check(hR) || !PySequence_Check(ht) || PySequence_Length(hR) != nhost ||
         PySequence_Length(ht) != nhost) {
@@ -131,67 +132,92 @@ static int kernel_ready(Kernel *K) {
     return 1;
 }
 
-/* step(buf, t, dq[, q]) -> a vm_status: VM_BAD_INPUT when t, dq or q cannot be used as they are
- * (not a float, not nq float64 values, something not finite) or the kinematics are not finite:
- * then the context is untouched. q (the joint positions) is read by joint coordinates; without it
- * they are not finite. */
+/* The optional inputs of a call from argument `at` on: q (nq joint positions, read by joint
+ * coordinates) and the wrench (6 values, read by measured inputs); None or absent: NULL.
+ * 0, or -1 (nothing held) when one is not a C-contiguous float64 buffer of the right size. */
+typedef struct { Py_buffer q, w; int has_q, has_w; } Extras;
+
+static int extras(Kernel *K, PyObject *const *args, Py_ssize_t nargs, Py_ssize_t at, Extras *x) {
+    const Py_ssize_t nq = K->prog.L->nq;
+    x->has_q = x->has_w = 0;
+    if (nargs > at && args[at] != Py_None && nq > 0) {
+        if (state_view(args[at], nq, &x->q) < 0) return -1;
+        x->has_q = 1;
+    }
+    if (nargs > at + 1 && args[at + 1] != Py_None) {
+        if (state_view(args[at + 1], 6, &x->w) < 0) {
+            if (x->has_q) PyBuffer_Release(&x->q);
+            x->has_q = 0;
+            return -1;
+        }
+        x->has_w = 1;
+    }
+    return 0;
+}
+
+static void release_extras(Extras *x) {
+    if (x->has_q) PyBuffer_Release(&x->q);
+    if (x->has_w) PyBuffer_Release(&x->w);
+}
+
+static vm_kinematics with_extras(const Kernel *K, const Extras *x) {
+    vm_kinematics kin = K->kin;
+    kin.q = x->has_q ? x->q.buf : NULL;
+    kin.wrench = x->has_w ? x->w.buf : NULL;
+    return kin;
+}
+
+/* step(buf, t, dq[, q[, wrench]]) -> a vm_status: VM_BAD_INPUT when t, dq, q or the wrench cannot
+ * be used as they are (not a float, not nq (6) float64 values, something not finite) or the
+ * kinematics are not finite: then the context is untouched. q is read by joint coordinates, the
+ * wrench by measured inputs; without them those are not finite. */
 static PyObject *Kernel_step(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 3 && nargs != 4) { PyErr_SetString(PyExc_TypeError, "step(buf, t, dq[, q])"); return NULL; }
+    if (nargs < 3 || nargs > 5) { PyErr_SetString(PyExc_TypeError, "step(buf, t, dq[, q[, wrench]])"); return NULL; }
     if (!kernel_ready(K)) return NULL;
     const double t = PyFloat_AsDouble(args[1]);
     if (t == -1.0 && PyErr_Occurred()) { PyErr_Clear(); return PyLong_FromLong(VM_BAD_INPUT); }
     const Py_ssize_t nq = K->prog.L->nq;
-    Py_buffer dv, qv, bv;
+    Py_buffer dv, bv;
     const double *dq = NULL;
-    int has_q = 0;
     if (nq > 0) {
         if (state_view(args[2], nq, &dv) < 0) return PyLong_FromLong(VM_BAD_INPUT);
         dq = dv.buf;
-        if (nargs == 4) {
-            if (state_view(args[3], nq, &qv) < 0) { PyBuffer_Release(&dv); return PyLong_FromLong(VM_BAD_INPUT); }
-            has_q = 1;
-        }
+    }
+    Extras x;
+    if (extras(K, args, nargs, 3, &x) < 0) {
+        if (nq > 0) PyBuffer_Release(&dv);
+        return PyLong_FromLong(VM_BAD_INPUT);
     }
     int status = VM_BAD_INPUT;
     if (context(K, args[0], &bv) == 0) {
-        vm_kinematics kin = K->kin;
-        kin.q = has_q ? qv.buf : NULL;
+        const vm_kinematics kin = with_extras(K, &x);
         status = vm_step(&K->prog, (double *)bv.buf, t, dq, &kin);
         PyBuffer_Release(&bv);
     }
-    if (has_q) PyBuffer_Release(&qv);
+    release_extras(&x);
     if (nq > 0) PyBuffer_Release(&dv);
     if (PyErr_Occurred()) return NULL;
     return PyLong_FromLong(status);
 }
 
-/* the joint positions q of a call (a C-contiguous float64 buffer of nq values) or NULL (None or
- * absent); -1 with a Python error when q is something else */
-static int joint_positions(Kernel *K, PyObject *const *args, Py_ssize_t nargs, Py_ssize_t at, Py_buffer *view) {
-    const Py_ssize_t nq = K->prog.L->nq;
-    if (nargs <= at || args[at] == Py_None || nq == 0) return 0;
-    if (state_view(args[at], nq, view) < 0) {
-        PyErr_Format(PyExc_ValueError, "q must be %zd float64 values", nq);
-        return -1;
-    }
-    return 1;
-}
-
-/* init(buf, t0[, q0]) -> a vm_status: start a context (after reset and any parameter values written) */
+/* init(buf, t0[, q0[, wrench]]) -> a vm_status: start a context (after reset and any parameter
+ * values written) */
 static PyObject *Kernel_init_context(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 2 && nargs != 3) { PyErr_SetString(PyExc_TypeError, "init(buf, t0[, q0])"); return NULL; }
+    if (nargs < 2 || nargs > 4) { PyErr_SetString(PyExc_TypeError, "init(buf, t0[, q0[, wrench]])"); return NULL; }
     if (!kernel_ready(K)) return NULL;
     const double t0 = PyFloat_AsDouble(args[1]);
     if (t0 == -1.0 && PyErr_Occurred()) return NULL;
-    Py_buffer bv, qv;
-    const int has_q = joint_positions(K, args, nargs, 2, &qv);
-    if (has_q < 0) return NULL;
-    if (context(K, args[0], &bv) < 0) { if (has_q) PyBuffer_Release(&qv); return NULL; }
-    vm_kinematics kin = K->kin;
-    kin.q = has_q ? qv.buf : NULL;
+    Py_buffer bv;
+    Extras x;
+    if (extras(K, args, nargs, 2, &x) < 0) {
+        PyErr_SetString(PyExc_ValueError, "q0 must be nq and the wrench 6 float64 values");
+        return NULL;
+    }
+    if (context(K, args[0], &bv) < 0) { release_extras(&x); return NULL; }
+    const vm_kinematics kin = with_extras(K, &x);
     const int status = vm_init(&K->prog, (double *)bv.buf, t0, &kin);
     PyBuffer_Release(&bv);
-    if (has_q) PyBuffer_Release(&qv);
+    release_extras(&x);
     return PyLong_FromLong(status);
 }
 
@@ -227,28 +253,30 @@ static PyObject *Kernel_stored_energy(Kernel *K, PyObject *const *args, Py_ssize
     return context_call(K, args, nargs, CALL_ENERGY);
 }
 
-/* evaluate(buf, dq[, q]): node values only (tests, and after changing a context by hand) */
+/* evaluate(buf, dq[, q[, wrench]]): node values only (tests, and after changing a context by hand) */
 static PyObject *Kernel_evaluate(Kernel *K, PyObject *const *args, Py_ssize_t nargs) {
-    if (nargs != 2 && nargs != 3) { PyErr_SetString(PyExc_TypeError, "evaluate(buf, dq[, q])"); return NULL; }
+    if (nargs < 2 || nargs > 4) { PyErr_SetString(PyExc_TypeError, "evaluate(buf, dq[, q[, wrench]])"); return NULL; }
     if (!kernel_ready(K)) return NULL;
     const Py_ssize_t nq = K->prog.L->nq;
-    Py_buffer bv, dv, qv;
-    const int has_q = joint_positions(K, args, nargs, 2, &qv);
-    if (has_q < 0) return NULL;
-    if (context(K, args[0], &bv) < 0) { if (has_q) PyBuffer_Release(&qv); return NULL; }
+    Py_buffer bv, dv;
+    Extras x;
+    if (extras(K, args, nargs, 2, &x) < 0) {
+        PyErr_SetString(PyExc_ValueError, "q must be nq and the wrench 6 float64 values");
+        return NULL;
+    }
+    if (context(K, args[0], &bv) < 0) { release_extras(&x); return NULL; }
     if (PyObject_GetBuffer(args[1], &dv, PyBUF_C_CONTIGUOUS) < 0) {
-        PyBuffer_Release(&bv); if (has_q) PyBuffer_Release(&qv);
+        PyBuffer_Release(&bv); release_extras(&x);
         return NULL;
     }
     if (dv.len < (Py_ssize_t)(nq * sizeof(double))) {
-        PyBuffer_Release(&bv); PyBuffer_Release(&dv); if (has_q) PyBuffer_Release(&qv);
+        PyBuffer_Release(&bv); PyBuffer_Release(&dv); release_extras(&x);
         PyErr_SetString(PyExc_ValueError, "dq has too few values");
         return NULL;
     }
-    vm_kinematics kin = K->kin;
-    kin.q = has_q ? qv.buf : NULL;
+    const vm_kinematics kin = with_extras(K, &x);
     vm_evaluate(&K->prog, (double *)bv.buf, (const double *)dv.buf, &kin);
-    PyBuffer_Release(&bv); PyBuffer_Release(&dv); if (has_q) PyBuffer_Release(&qv);
+    PyBuffer_Release(&bv); PyBuffer_Release(&dv); release_extras(&x);
     Py_RETURN_NONE;
 }
 
@@ -311,11 +339,11 @@ static PyObject *kernel_record_sizes(PyObject *mod, PyObject *unused) {
 }
 
 static PyMethodDef Kernel_methods[] = {
-    {"step", (PyCFunction)(void (*)(void))Kernel_step, METH_FASTCALL, "step(buf, t, dq[, q]) -> status"},
-    {"init", (PyCFunction)(void (*)(void))Kernel_init_context, METH_FASTCALL, "init(buf, t0[, q0]) -> status"},
+    {"step", (PyCFunction)(void (*)(void))Kernel_step, METH_FASTCALL, "step(buf, t, dq[, q[, wrench]]) -> status"},
+    {"init", (PyCFunction)(void (*)(void))Kernel_init_context, METH_FASTCALL, "init(buf, t0[, q0[, wrench]]) -> status"},
     {"reset", (PyCFunction)(void (*)(void))Kernel_reset, METH_FASTCALL, "reset(buf): zero, constants, parameter values"},
     {"refresh", (PyCFunction)(void (*)(void))Kernel_refresh, METH_FASTCALL, "refresh(buf) -> status"},
-    {"evaluate", (PyCFunction)(void (*)(void))Kernel_evaluate, METH_FASTCALL, "evaluate(buf, dq[, q])"},
+    {"evaluate", (PyCFunction)(void (*)(void))Kernel_evaluate, METH_FASTCALL, "evaluate(buf, dq[, q[, wrench]])"},
     {"stored_energy", (PyCFunction)(void (*)(void))Kernel_stored_energy, METH_FASTCALL, "stored_energy(buf)"},
     {NULL, NULL, 0, NULL},
 };

@@ -106,6 +106,17 @@ class JointCoord(E):
 
 
 @dataclass(eq=False)
+class Measured(E):
+    """A measured input of the backend at the tick: ``measured.force`` [N] or ``measured.torque``
+    [N*m], the wrench the tool exerts on the wrist, world axes."""
+
+    field: str  # "force" or "torque"
+
+
+MEASURED_FIELDS = ("force", "torque")
+
+
+@dataclass(eq=False)
 class IntegralRef(E):
     """The value of an integral state at the start of the tick."""
 

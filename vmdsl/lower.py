@@ -553,6 +553,8 @@ class _Lowering:
             return self.add(Node("counter", 1, self.mech.counters.index(e.name), label=e.name))
         if isinstance(e, ir.IntegralRef):
             return self.integral_node(e)
+        if isinstance(e, ir.Measured):
+            return self.add(Node("measured", 3, ir.MEASURED_FIELDS.index(e.field), label=self.label(e)))
         if isinstance(e, ir.ElementOut):
             comp = list(self.mech.components).index(e.component)
             return self.add(Node("element", 1, comp, ir.ELEMENT_FIELDS.index(e.field), label=self.label(e)))
@@ -976,6 +978,8 @@ def structural_key(e: ir.E):
         return ("element", e.component, e.field)
     if isinstance(e, ir.IntegralRef):
         return ("integral", e.name)
+    if isinstance(e, ir.Measured):
+        return ("measured", e.field)
     if isinstance(e, ir.RobotFrame):
         return ("robot_frame", e.link, e.xyz, e.rpy)
     if isinstance(e, ir.Op):

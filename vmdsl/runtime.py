@@ -205,6 +205,7 @@ class Mechanism:
         self.kernel = _kernel.Kernel(self.image, J, host_R, host_t)
         self._kstep = self.kernel.step
         self._no_dq = np.zeros(max(program.nq, 1))
+        self._no_wrench = np.zeros(6)  # a context starts as if the wrist measured nothing
         lay = self.lay
         self._val = lay["val"]
         self._tau = slice(lay["tau"], lay["tau"] + program.nq)
@@ -214,6 +215,7 @@ class Mechanism:
         self._params = {p.name: p for p in program.params}
         self._log_plans: dict[int, tuple] = {}
         self.warnings: list = []  # Diagnostics found when compiling (vmdsl.compile: W103)
+        self.reads_wrench = any(nd.op == "measured" for nd in program.nodes)  # measured.force, .torque
 
     def save(self, path) -> None:
         """Write the compiled program (a .vmp, docs/program.md) to ``path``, atomically."""
@@ -227,7 +229,7 @@ class Mechanism:
     def new_context(self, q0=None, t0: float = 0.0, params: dict[str, object] | None = None) -> Context:
         """A fresh context at configuration ``q0`` [rad] and time ``t0`` [s]: initial mode,
         ``initial()`` points frozen at q0, virtual masses at the projections of their
-        ``near`` points and at rest."""
+        ``near`` points and at rest (a measured wrench reads 0 while it starts)."""
         ctx = Context(np.zeros(self.lay["size"]), mechanism=self)
         self.kernel.reset(ctx.buf)
         if params:
@@ -235,7 +237,7 @@ class Mechanism:
         q0 = self._q(q0)
         if self._cjj is not None:
             self._cjj(self.model, self.data, q0)
-        status = self.kernel.init(ctx.buf, finite_time(t0), q0 if self.program.nq else None)
+        status = self.kernel.init(ctx.buf, finite_time(t0), q0 if self.program.nq else None, self._no_wrench)
         if status != STATUS["OK"]:
             raise self._parameter_error(ctx)
         return ctx
@@ -293,28 +295,33 @@ class Mechanism:
 
     # ------------------------------------------------------------ the tick
 
-    def step(self, ctx: Context, t: float, q, dq) -> np.ndarray:
+    def step(self, ctx: Context, t: float, q, dq, wrench=None) -> np.ndarray:
         """Joint torques [N*m] at time t [s] for joint positions q [rad] and velocities dq
         [rad/s] (array-likes of nq numbers; float64 arrays are used as they are). Evaluates
         the switch rules first, then the forces, then advances the virtual masses by one
         control period. Returns a view into the context, overwritten by the next step (copy
         it to keep it). An input that is not nq finite numbers raises :class:`StateError`
-        and leaves the context as it was. Without a robot, q and dq are ignored."""
+        and leaves the context as it was. Without a robot, q and dq are ignored.
+        wrench: the measured wrist wrench, 6 numbers in world axes (force [N], torque [N*m]
+        the tool exerts on the wrist), which ``measured.force`` and ``measured.torque`` read;
+        a mechanism that reads them needs it (:class:`StateError` otherwise)."""
+        if wrench is None and self.reads_wrench:
+            return self._step_checked(ctx, t, q, dq, wrench)  # says what is missing
         if self._cjj is not None:
             try:
                 self._cjj(self.model, self.data, q)
             except Exception:  # not a q pinocchio takes (a list, another length): say why
-                return self._step_checked(ctx, t, q, dq)
+                return self._step_checked(ctx, t, q, dq, wrench)
         else:
             dq = self._no_dq
-        status = self._kstep(ctx.buf, t, dq, q)  # checks t, dq, q and the kinematics of q before any change
+        status = self._kstep(ctx.buf, t, dq, q, wrench)  # checks t, dq, q, the wrench and the kinematics first
         if status == 0:
             return ctx.buf[self._tau]
         if status == STATUS["BAD_INPUT"]:  # an input the kernel cannot use as it is: convert it, or say why not
-            return self._step_checked(ctx, t, q, dq)
+            return self._step_checked(ctx, t, q, dq, wrench)
         return self._after(ctx, status)
 
-    def _step_checked(self, ctx: Context, t, q, dq) -> np.ndarray:
+    def _step_checked(self, ctx: Context, t, q, dq, wrench=None) -> np.ndarray:
         """The step on converted inputs (lists, integer or float32 arrays, non-contiguous
         views), or :class:`StateError` for inputs that are not nq finite numbers."""
         t = finite_time(t)
@@ -324,7 +331,12 @@ class Mechanism:
             self._cjj(self.model, self.data, q)
         else:
             q = dq = self._no_dq
-        status = self._kstep(ctx.buf, t, dq, q)
+        if wrench is not None or self.reads_wrench:
+            if wrench is None:
+                raise StateError("wrench", "the measured wrist wrench (6 numbers: force [N], torque [N*m], world "
+                                 "axes), which this mechanism reads (measured.force, measured.torque)", "None")
+            wrench = joint_vector("wrench", wrench, 6, "wrench components (force [N], torque [N*m])")
+        status = self._kstep(ctx.buf, t, dq, q, wrench)
         if status == STATUS["BAD_INPUT"]:  # finite inputs, and still non-finite kinematics
             raise StateError("q", "joint positions with finite kinematics", f"non-finite Jacobians at q = {q}")
         return self._after(ctx, status)

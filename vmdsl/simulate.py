@@ -414,7 +414,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     # after the physics step: the command actually applied (clipped, rate-limited)
     applied_fill = row_gather([data.ctrl], [(0, 0, sl["tau"].start, nq)]).run
     step, pstep, fill, table = mech.step, plant.step, gather.run, log.data
-    q, dq = plant.q, plant.dq
+    q, dq, wrench = plant.q, plant.dq, plant.wrench  # the wrist sensor's wrench: measured.force, .torque
     streamer = _live_stream(mech, log, scene, live) if live else None
     sent = 0
     bar = stream  # a Progress (simulate makes one)
@@ -425,7 +425,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None) -> Sim
     try:
         for k in range(n + 1):
             t = k * dt
-            tau = step(ctx, t, q, dq)
+            tau = step(ctx, t, q, dq, wrench)
             fill(table, k, t)
             if k == n:
                 applied_fill(table, k, t)

@@ -24,7 +24,8 @@ if TYPE_CHECKING:
 
 def first_torques(mech: "Mechanism", q0=None, t0: float = 0.0, only: int | None = None) -> np.ndarray:
     """The joint torques [N*m] of the first tick at the start pose ``q0`` [rad] (the profile's
-    start pose by default), at rest; with ``only`` a component index, of that component alone."""
+    start pose by default), at rest, nothing measured at the wrist; with ``only`` a component
+    index, of that component alone."""
     ctx = mech.new_context(q0, t0)
     if only is not None:
         lay = mech.lay
@@ -32,7 +33,7 @@ def first_torques(mech: "Mechanism", q0=None, t0: float = 0.0, only: int | None 
         enabled[:] = 0.0
         enabled[only] = 1.0
     q = mech._q(q0)
-    return np.array(mech.step(ctx, t0, q, np.zeros(mech.program.nq)), dtype=float)
+    return np.array(mech.step(ctx, t0, q, np.zeros(mech.program.nq), np.zeros(6)), dtype=float)
 
 
 def start_warnings(mech: "Mechanism", q0=None, t0: float = 0.0) -> list[Diagnostic]:
@@ -71,5 +72,5 @@ def start_warnings(mech: "Mechanism", q0=None, t0: float = 0.0) -> list[Diagnost
 def _started(mech: "Mechanism", q0, t0: float):
     """A context after its first tick (the element outputs of that tick)."""
     ctx = mech.new_context(q0, t0)
-    mech.step(ctx, t0, mech._q(q0), np.zeros(mech.program.nq))
+    mech.step(ctx, t0, mech._q(q0), np.zeros(mech.program.nq), np.zeros(6))
     return ctx

@@ -274,6 +274,8 @@ OPS: tuple[Op, ...] = (
     Op("integral", 59, ">s", SLOT, INDEX, param=False,
        doc="an integral state, P[a]: after each tick's forces P[a] += h * (value of node b), clamped to "
            "[P[a+1], P[a+2]]; 0 when a context starts"),
+    Op("measured", 60, ">v", INDEX, param=False,
+       doc="a measured input of the backend (the wrist wrench, world axes): a = 0 the force [N], 1 the torque [N*m]"),
     Op("sample", 57, ">s", SLOT, SLOT, param=False,
        doc="a column of samples at the tick's time, linear between samples and held at the ends: a = P offset of "
            "[n, t_0 .. t_n-1] (times increasing), b = P offset of the n values"),

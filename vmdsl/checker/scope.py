@@ -15,7 +15,7 @@ from ..units import NONE, UNITS
 from .builtins import BUILTINS
 from .report import Report, error_value
 
-BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
+BUILTIN_NAMES = ("world", "pi", "time", "mode_time", "measured")
 # the kind of symbol each named statement declares
 SYMBOL_KINDS = {
     n.FrameDecl: "frame", n.ParamDecl: "param", n.LetDecl: "let", n.PointDecl: "point",
@@ -215,6 +215,8 @@ class Names:
                 return f"the output '{sub.component}.{sub.field}'"
             if isinstance(sub, ir.IntegralRef):
                 return f"the integral '{sub.name}'"
+            if isinstance(sub, ir.Measured):
+                return f"the measured {sub.field}"
             if isinstance(sub, ir.CounterRef):
                 return f"the counter '{sub.name}'"
             if isinstance(sub, ir.Op) and sub.op == "rate":
@@ -238,7 +240,7 @@ class Names:
                 if sub.name != "time":
                     return False
                 found = True
-            elif isinstance(sub, (ir.Sampled, ir.IntegralRef)):
+            elif isinstance(sub, (ir.Sampled, ir.IntegralRef, ir.Measured)):
                 found = True
             elif isinstance(sub, (ir.CounterRef, ir.RobotFrame, ir.JointCoord, ir.ElementOut)) or (
                     isinstance(sub, ir.Op) and sub.op == "rate") or (

@@ -19,6 +19,8 @@ from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T
                   T_PLANE, T_POINT, TRANSFORM, VECTOR, Type, Var)
 from ..source import Span
 from ..units import LENGTH, NONE, TIME, Dim, J, UnitError, describe, format_dim, parse_unit
+
+FORCE = J / LENGTH
 from . import operators
 from .builtins import BUILTINS, GUARD_ONLY_OPS, call_builtin
 from .report import Report, error_value
@@ -193,6 +195,10 @@ class Typer:
                 return ir.Const(Type(SCALAR, NONE), Var.CONST, node.span, math.pi)
             if name in ("time", "mode_time"):
                 return ir.Builtin(Type(SCALAR, TIME), Var.STATE, node.span, name)
+            if name == "measured":
+                self.error("E302", "'measured' holds the backend's measurements: measured.force [N] or "
+                           "measured.torque [N*m]", node.span)
+                return error_value(node.span)
             if name in BUILTINS:
                 self.error("E302", f"'{name}' is a function; call it: {name}(...)", node.span)
                 return error_value(node.span)
@@ -211,6 +217,8 @@ class Typer:
                 return names.robot_frame(node, sym)
             if sym is not None and sym.kind == "samples":
                 return self.sampled(node, sym)
+            if sym is None and node.value.id == "measured":
+                return self.measured(node)
             profile = names.profile_with_frame(node.value.id, node.name, scope) if sym is None else None
             if profile is not None:
                 self.error("E402", f"'{node.value.id}.{node.name}' is a robot frame, but this file has no robot",
@@ -297,6 +305,20 @@ class Typer:
         d = comp.coord.type.dim
         dims = {"extension": d, "rate": d / TIME, "force": J / d, "power": J / TIME, "energy": J}
         return ir.ElementOut(Type(SCALAR, dims[node.name]), Var.STATE, node.span, comp.name, node.name)
+
+    def measured(self, node: n.Attr) -> ir.E:
+        """``measured.force`` [N], ``measured.torque`` [N*m]: the wrist wrench the backend
+        measures, world axes. Emits: E206, E402."""
+        if node.name not in ir.MEASURED_FIELDS:
+            self.error("E206", f"the measured inputs are force and torque, not '{node.name}'", node.name_span,
+                       hint=did_you_mean(node.name, ir.MEASURED_FIELDS))
+            return error_value(node.span)
+        if self.names.robot is None:
+            self.error("E402", "measured inputs come from a robot's sensors, but this file has no robot", node.span,
+                       hint="declare the robot first: 'robot arm = fr3'")
+            return error_value(node.span)
+        dim = FORCE if node.name == "force" else J
+        return ir.Measured(Type(VECTOR, dim), Var.STATE, node.span, node.name)
 
     def sampled(self, node: n.Attr, sym) -> ir.E:
         """``traj.x``: a column of a table of samples at the current time. Emits: E206."""

@@ -112,6 +112,7 @@ static int check_nodes(const vm_program *pr, char *err, size_t n) {
         case VM_OP_COUNTER: ok = ok && nd->a >= 0 && nd->a < L->ncounter; break;
         case VM_OP_JOINT: ok = ok && nd->a >= 0 && nd->a < L->nq && nd->b >= 0 && nd->b < L->nq; break;
         case VM_OP_SAMPLE: ok = ok && within(nd->a, 2, L->np) && within(nd->b, 1, L->np); break;
+        case VM_OP_MEASURED: ok = ok && nd->dim == 3 && (nd->a == 0 || nd->a == 1); break;
         case VM_OP_INTEGRAL:  /* P[a]: state, lower, upper; b: the integrand node (anywhere: read after the tick) */
             ok = ok && within(nd->a, 3, L->np) && nd->b >= 0 && nd->b < L->nnode && pr->nodes[nd->b].dim == 1;
             break;
@@ -828,6 +829,9 @@ static void eval_nodes(const vm_program *pr, double *buf, const double *dq, cons
             if (jac) COLS(k) jac[k] = k == b ? 1.0 : 0.0;
             break;
         case VM_OP_INTEGRAL: val[0] = P[a]; break;
+        case VM_OP_MEASURED:
+            for (int r = 0; r < 3; r++) val[r] = kin && kin->wrench ? kin->wrench[3 * a + r] : NAN;
+            break;
         case VM_OP_ELEMENT: {
             double o[5];
             component_outputs(pr, buf, a, dq, o);
@@ -1226,6 +1230,7 @@ static int inputs_finite(const vm_program *pr, const double *buf, double t, cons
     for (int i = 0; i < nq; i++) ok &= isfinite(dq[i]) != 0;
     for (int i = 0; i < 6 * nq; i++) ok &= isfinite(kin->J[i]) != 0;
     if (kin->q) for (int i = 0; i < nq; i++) ok &= isfinite(kin->q[i]) != 0;
+    if (kin->wrench) for (int i = 0; i < 6; i++) ok &= isfinite(kin->wrench[i]) != 0;
     for (int k = 0; k < nhost; k++) {
         for (int i = 0; i < 9; i++) ok &= isfinite(kin->host_R[k][i]) != 0;
         for (int i = 0; i < 3; i++) ok &= isfinite(kin->host_t[k][i]) != 0;

@@ -16,7 +16,9 @@
  *   host_R  per host joint of the program (section 'host'): its world rotation, 3x3 column-major;
  *   host_t  per host joint: its world position [m];
  *   q       the joint positions (nq values [rad, m for prismatic joints], pinocchio's q), read by
- *           the joint coordinates arm.q[i] (op 'joint'); NULL makes them NaN (a non-finite state).
+ *           the joint coordinates arm.q[i] (op 'joint'); NULL makes them NaN (a non-finite state);
+ *   wrench  the measured wrist wrench, 6 values in world axes: the force [N] and torque [N*m] the
+ *           tool exerts on the wrist (op 'measured': measured.force, measured.torque); NULL: NaN.
  * With nq = 0 (no robot) kin may be NULL and dq is not read.
  *
  * Conventions (docs/semantics.md): generalised coordinates u = [q; x_virtual] (N = nq + nv); a
@@ -62,6 +64,7 @@ typedef struct vm_kinematics {
     const double *const *host_R;
     const double *const *host_t;
     const double *q;
+    const double *wrench;
 } vm_kinematics;
 
 /* Load a program from the bytes of a .vmp file (copied) or from a file: 0, or -1 with a message

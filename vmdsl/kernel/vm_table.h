@@ -4,7 +4,7 @@
 #include <stdint.h>
 
 #define VM_FORMAT_VERSION 1
-#define VM_SCHEMA_HASH 0x71b6545eu
+#define VM_SCHEMA_HASH 0x7a3a71bcu
 #define VM_MAX_LAW_PARAMS 4
 #define VM_OUT_WIDTH 8
 #define VM_STATUS_WIDTH 6
@@ -70,8 +70,9 @@ enum vm_op {
     VM_OP_ROTVEC = 56,
     VM_OP_ELEMENT = 58,
     VM_OP_INTEGRAL = 59,
+    VM_OP_MEASURED = 60,
     VM_OP_SAMPLE = 57,
-    VM_OP_COUNT = 60
+    VM_OP_COUNT = 61
 };
 
 /* per op: VM_A_NODE / VM_B_NODE (node operands), VM_STATE (a kernel node), VM_PARAM (an instruction) */
@@ -141,6 +142,7 @@ static const unsigned char VM_OP_FLAGS[VM_OP_COUNT] = {
     [VM_OP_ROTVEC] = VM_A_NODE | VM_B_NODE | VM_STATE | VM_JAC,
     [VM_OP_ELEMENT] = VM_STATE,
     [VM_OP_INTEGRAL] = VM_STATE,
+    [VM_OP_MEASURED] = VM_STATE,
     [VM_OP_SAMPLE] = VM_STATE,
 };
 /* per op: the widths of operands a, b, c and of the value (0: none; -1: 1 or 3, all alike) */
@@ -203,6 +205,7 @@ static const signed char VM_OP_SHAPE[VM_OP_COUNT][4] = {
     [VM_OP_ROTVEC] = {3, 3, 0, 3},
     [VM_OP_ELEMENT] = {0, 0, 0, 1},
     [VM_OP_INTEGRAL] = {0, 0, 0, 1},
+    [VM_OP_MEASURED] = {0, 0, 0, 3},
     [VM_OP_SAMPLE] = {0, 0, 0, 1},
 };
 
