@@ -107,6 +107,9 @@ class RobotProfile(_NamedFrames):
     # effector [N] above which the arm stops; None: no reflex
     reflex_torque: float | None = None
     reflex_force: float | None = None
+    # what drives the robot in `vmdsl run`: a name of vmdsl.hardware.registry.BACKENDS or a
+    # module path defining open_backend (``[control] backend``); None: the profile names none
+    backend: str | None = None
 
     @property
     def nq(self) -> int:
@@ -234,11 +237,50 @@ def _load(text: str) -> RobotProfile:
     return _load_profile_file(path.resolve())
 
 
+#: Every key a profile file may hold, per table (docs/robots.md documents each); a frame table
+#: ``[frames.NAME]`` holds FRAME_KEYS.
+PROFILE_KEYS: dict[str, frozenset[str] | None] = {
+    "name": None, "description": None,
+    "urdf": frozenset({"package", "path", "mesh_root", "cmeel_share", "file", "locked_joints"}),
+    "joints": frozenset({"names", "lower", "upper", "velocity", "effort", "torque_rate"}),
+    "dynamics": frozenset({"damping", "armature", "frictionloss"}),
+    "control": frozenset({"rate", "gravity_compensated", "backend"}),
+    "frames": None,
+    "start": frozenset({"q"}),
+    "reflex": frozenset({"torque_threshold", "force_threshold"}),
+}
+FRAME_KEYS = frozenset({"link", "xyz", "rpy"})
+
+
+def _check_keys(data: dict, path: Path) -> None:
+    """A key the loader would ignore is a mistake (a typo would silently do nothing)."""
+    def unknown(key: str, allowed, where: str) -> ProfileError:
+        import difflib
+
+        near = difflib.get_close_matches(key, sorted(allowed), n=1)
+        hint = f"; did you mean '{near[0]}'?" if near else f" (allowed: {', '.join(sorted(allowed))})"
+        return ProfileError(f"{path}: unknown key '{key}' in {where}{hint}")
+
+    for key, value in data.items():
+        if key not in PROFILE_KEYS:
+            raise unknown(key, PROFILE_KEYS, "the profile")
+        allowed = PROFILE_KEYS[key]
+        if allowed is not None and isinstance(value, dict):
+            for sub in value:
+                if sub not in allowed:
+                    raise unknown(sub, allowed, f"[{key}]")
+    for name, frame in data.get("frames", {}).items():
+        for sub in frame if isinstance(frame, dict) else ():
+            if sub not in FRAME_KEYS:
+                raise unknown(sub, FRAME_KEYS, f"[frames.{name}]")
+
+
 @functools.lru_cache(maxsize=None)
 def _load_profile_file(path: Path) -> RobotProfile:
     import numpy as np
 
     data = _read_toml(path)
+    _check_keys(data, path)
     try:
         urdf_tab = data["urdf"]
         urdf_path, mesh_root, package_dirs = _locate_urdf(urdf_tab, path.parent)
@@ -287,6 +329,7 @@ def _load_profile_file(path: Path) -> RobotProfile:
             links=tuple(links),
             reflex_torque=_optional_positive(data.get("reflex", {}), "torque_threshold", path),
             reflex_force=_optional_positive(data.get("reflex", {}), "force_threshold", path),
+            backend=_backend_name(control, path),
         )
     except KeyError as exc:
         raise ProfileError(f"{path}: missing key {exc}") from None
@@ -300,6 +343,17 @@ def _optional_positive(table: dict, key: str, path) -> float | None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
         raise ProfileError(f"{path}: [reflex] {key} = {value!r} must be a positive number")
     return float(value)
+
+
+def _backend_name(control: dict, path) -> str | None:
+    """``[control] backend``: a backend name or module path (None when absent)."""
+    value = control.get("backend")
+    if value is None:
+        return None
+    if not isinstance(value, str) or not all(part.isidentifier() for part in value.split(".")):
+        raise ProfileError(f"{path}: [control] backend = {value!r} must be a backend name (franka, mujoco) "
+                           "or a Python module path such as \"mypkg.ur_rtde\"")
+    return value
 
 
 def _table_name(table: dict, data: dict) -> str:
