@@ -64,6 +64,16 @@ def test_no_warning_for_the_rock_chop_at_its_scene_start():
 
     scene = load_scene("rock_chop")
     mech = vmdsl.compile(MECHANISMS / "rock_chop.vm", overrides={"x0": scene.slice_x0})
-    q0 = start_pose(mech.profile, scene)
+    q0 = start_pose(scene)
     assert start_warnings(mech, q0) == []
     assert np.all(np.abs(first_torques(mech, q0)) <= mech.profile.tau_max)
+
+
+def test_a_first_tick_that_cannot_run_gives_no_warning_and_compiles():
+    """The unstable stiffness is the run's to report (UnstableError at its first tick)."""
+    from vmdsl.runtime import UnstableError
+
+    mech = vmdsl.compile(MECHANISMS / "rock_chop.vm", overrides={"kb": 1e7})
+    assert start_warnings(mech) == [] and mech.warnings == []
+    with pytest.raises(UnstableError):
+        first_torques(mech)

@@ -38,13 +38,17 @@ def first_torques(mech: "Mechanism", q0=None, t0: float = 0.0, only: int | None 
 
 def start_warnings(mech: "Mechanism", q0=None, t0: float = 0.0) -> list[Diagnostic]:
     """W103 for each component that causes most of a first-tick torque above the profile's
-    effort limit (``tau_max``), naming the joints, the torques and the limits.
+    effort limit (``tau_max``), naming the joints, the torques and the limits. None when the
+    first tick cannot run (unstable, a value that cannot be computed): running says why.
     Emits: W103."""
     profile = mech.profile
     if profile is None or mech.program.nq == 0:
         return []
     limits = np.asarray(profile.tau_max, dtype=float)
-    tau = first_torques(mech, q0, t0)
+    try:
+        tau = first_torques(mech, q0, t0)
+    except (FloatingPointError, ValueError):  # an unstable or uncomputable first tick: the run reports it
+        return []
     over = [j for j in range(len(tau)) if abs(tau[j]) > limits[j]]
     if not over:
         return []
