@@ -45,13 +45,15 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
     per group of coupled DoFs (the same result; the reference of tests and benchmarks);
     checked: the :class:`vmdsl.checker.CheckResult` of this file for this robot, when the caller
     has one (the file is then not parsed and checked again).
-    Raises :class:`CompileError` with located diagnostics.
+    Raises :class:`CompileError` with located diagnostics. The mechanism's ``warnings`` list the
+    first tick's torques beyond the robot's limits at its start pose (W103, :mod:`vmdsl.startload`).
     """
     from .checker import check as _check
     from .lower import LoweringError, lower
     from .overrides import resolve_params
     from .robots import ProfileError, load_profile
     from .runtime import Mechanism, ParameterError
+    from .startload import start_warnings
 
     result = checked if checked is not None else _check(path, robot=robot, import_path=import_path)
     errors = [d for d in result.diagnostics if d.severity == "error"]
@@ -72,6 +74,7 @@ def compile(path, *, robot: str | None = None, params: str | None = None, overri
         program = lower(mech, profile, dense=dense)
         mechanism = Mechanism(program, values, control_rate=control_rate)
         mechanism.new_context()  # validates parameter-dependent values once
+        mechanism.warnings = start_warnings(mechanism)
     except ParameterError as exc:
         if exc.span is None:
             raise CompileError([], f"{path}: {exc}") from None

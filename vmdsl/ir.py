@@ -97,6 +97,55 @@ class RobotFrame(E):
 
 
 @dataclass(eq=False)
+class JointCoord(E):
+    """A joint coordinate of the robot, ``arm.q[4]``: the joint's position [rad, or m for a
+    prismatic joint]."""
+
+    index: int  # 0-based, in the profile's joint order
+    joint: str  # the URDF joint name
+
+
+@dataclass(eq=False)
+class Measured(E):
+    """A measured input of the backend at the tick: ``measured.force`` [N] or ``measured.torque``
+    [N*m], the wrench the tool exerts on the wrist, world axes."""
+
+    field: str  # "force" or "torque"
+
+
+MEASURED_FIELDS = ("force", "torque")
+
+
+@dataclass(eq=False)
+class IntegralRef(E):
+    """The value of an integral state at the start of the tick."""
+
+    name: str
+
+
+@dataclass(eq=False)
+class Sampled(E):
+    """A column of a table of samples (``traj.x``) at the current time: linear between the
+    samples, held before the first and after the last."""
+
+    table: str  # the samples declaration
+    column: str
+
+
+@dataclass(eq=False)
+class ElementOut(E):
+    """A component's output at the start of the tick (``s.force``), for guards: one of
+    :data:`ELEMENT_FIELDS`, as the element outputs define it (docs/semantics.md)."""
+
+    component: str
+    field: str
+
+
+# the component outputs a guard may read, in the order of vmdsl.table.OUT_FIELDS
+ELEMENT_FIELDS = ("extension", "rate", "force", "power", "energy")
+
+
+@dataclass(eq=False)
 class World(E):
     pass
 
@@ -237,6 +286,30 @@ class SwitchDef:
 
 
 @dataclass(eq=False)
+class IntegralDef:
+    """``integral NAME = EXPR in [lower, upper]``: x(t0) = 0, then x += h * EXPR each tick
+    (EXPR at the tick's start), clamped to the bounds [SI] (None: unbounded)."""
+
+    name: str
+    expr: E  # scalar
+    lower: float | None
+    upper: float | None
+    span: Span
+
+
+@dataclass(eq=False)
+class SamplesDef:
+    """A table of samples: strictly increasing times [s] and, per column, its values [SI]."""
+
+    name: str
+    path: str  # as the file names it
+    times: tuple[float, ...]
+    columns: dict[str, tuple[float, ...]]
+    dims: dict[str, Dim]
+    span: Span
+
+
+@dataclass(eq=False)
 class RobotBinding:
     name: str  # the name used in the file (``arm``)
     target: str  # profile name, profile .toml path or URDF path
@@ -266,10 +339,26 @@ class CheckedMechanism:
     counters: list[str] = field(default_factory=list)
     templates: list[str] = field(default_factory=list)
     shifted_frames: list[str] = field(default_factory=list)
+    samples: dict[str, SamplesDef] = field(default_factory=dict)
+    integrals: dict[str, IntegralDef] = field(default_factory=dict)
 
     def point_kind(self, name: str) -> str:
+        """virtual (a mass), reference (a ref, or a point that moves with time only), robot, fixed."""
         if name in self.masses:
             return "virtual"
         if name in self.refs:
             return "reference"
-        return "robot" if self.points[name].expr.var == Var.STATE else "fixed"
+        if self.points[name].expr.var != Var.STATE:
+            return "fixed"
+        return "robot" if self.on_robot(self.points[name].expr) else "reference"
+
+    def on_robot(self, e: E) -> bool:
+        """True when ``e`` moves with the robot (a robot frame, a joint, a robot point)."""
+        for sub in walk(e):
+            if isinstance(sub, (RobotFrame, JointCoord)):
+                return True
+            if isinstance(sub, FrameRef) and sub.var == Var.STATE:
+                return True
+            if isinstance(sub, PointRef) and sub.name in self.points and self.on_robot(self.points[sub.name].expr):
+                return True
+        return False

@@ -501,6 +501,7 @@ class _Lowering:
         self.host_of_joint: dict[int, int] = {}
         self.select: list[int] = []
         self.where = None  # the span of the declaration being lowered: where its slots come from
+        self.pending_integrals: list[tuple[int, ir.IntegralDef]] = []  # integral nodes without integrand
         if profile is not None:
             self.model = profile.pin_model()
             self.nq = self.model.nv
@@ -571,9 +572,28 @@ class _Lowering:
             return self.add(Node(e.name, 1, label=e.name))
         if isinstance(e, ir.CounterRef):
             return self.add(Node("counter", 1, self.mech.counters.index(e.name), label=e.name))
+        if isinstance(e, ir.IntegralRef):
+            return self.integral_node(e)
+        if isinstance(e, ir.Measured):
+            return self.add(Node("measured", 3, ir.MEASURED_FIELDS.index(e.field), label=self.label(e)))
+        if isinstance(e, ir.ElementOut):
+            comp = list(self.mech.components).index(e.component)
+            return self.add(Node("element", 1, comp, ir.ELEMENT_FIELDS.index(e.field), label=self.label(e)))
+        if isinstance(e, ir.Sampled):
+            table = self.mech.samples[e.table]
+            times = self.block.const((float(len(table.times)),) + table.times)
+            values = self.block.const(table.columns[e.column])
+            return self.add(Node("sample", 1, times.offset, values.offset, label=self.label(e)))
+        if isinstance(e, ir.JointCoord):
+            return self.add(Node("joint", 1, *self.joint_columns(e), label=self.label(e)))
         if not isinstance(e, ir.Op):
             raise LoweringError(f"cannot lower {type(e).__name__}")
         op = e.op
+        if op == "point_in" and e.args[1].var == ir.Var.STATE:  # in a fixed frame, moving with time
+            return self.moving_point_in(e)
+        if op == "vector":  # of scalars that change during the run
+            return self.combination([self.node(a) for a in e.args], [self.const_node((1.0, 0.0, 0.0)),
+                                    self.const_node((0.0, 1.0, 0.0)), self.const_node((0.0, 0.0, 1.0))], e)
         if op in ("point_in", "origin", "axis", "plane"):
             host, local = self.moving_frame(e.args[0])
             if op == "point_in":
@@ -599,11 +619,79 @@ class _Lowering:
             return self.add(Node("scale", 3, self.node(s), self.node(v), label=self.label(e)))
         if op == "initial":
             raise LoweringError("initial() of a moving point is a slot, not a node")
+        if op == "rotvec":
+            return self.add(Node("rotvec", 3, self.frame_axes(e.args[0]), self.frame_axes(e.args[1]),
+                                 label=self.label(e)))
         name = ALIASES.get(op, op)
         if name not in OP or not OP[name].state or OP[name].a != NODE:
             raise LoweringError(f"'{op}' is not available while the robot moves")
         args = [self.node(a) for a in e.args]
         return self.add(Node(name, dim, *args[:2], label=self.label(e)))
+
+    def integral_node(self, e: ir.IntegralRef) -> int:
+        """The node of an integral state: its value, bounds in P (state, lower, upper); its
+        integrand's node is lowered after every component and guard (:meth:`integrands`)."""
+        d = self.mech.integrals[e.name]
+        state = self.block.take(3)
+        big = 1.7976931348623157e308
+        self.block.consts += [ConstRow(state.offset + 1, -big if d.lower is None else d.lower),
+                              ConstRow(state.offset + 2, big if d.upper is None else d.upper)]
+        idx = self.add(Node("integral", 1, state.offset, -1, label=e.name))
+        self.pending_integrals.append((idx, d))
+        return idx
+
+    def integrands(self) -> None:
+        """The integrand nodes of the integral states (they may read any component's outputs,
+        whose coordinates now exist); an integrand may use more integrals."""
+        while self.pending_integrals:
+            idx, d = self.pending_integrals.pop(0)
+            self.where = d.span
+            self.nodes[idx].b = self.node(d.expr)
+
+    def const_node(self, value: tuple) -> int:
+        return self.node(ir.Const(ir.Type(ir.VECTOR, None), ir.Var.CONST, None, tuple(float(v) for v in value)))
+
+    def combination(self, scalars: list[int], vectors: list[int], e: ir.E, start: int | None = None) -> int:
+        """The node of ``start + sum_k scalars[k] * vectors[k]`` (scale and add nodes)."""
+        total = start
+        for s_node, v_node in zip(scalars, vectors):
+            term = self.add(Node("scale", 3, s_node, v_node, label=self.label(e)))
+            total = term if total is None else self.add(Node("add", 3, total, term, label=self.label(e)))
+        return total
+
+    def moving_point_in(self, e: ir.Op) -> int:
+        """``F(x, y, z)`` with coordinates that change with time, in a fixed frame F: its origin
+        plus the coordinates along its axes."""
+        frame, coords = e.args
+        if coords.type.kind == ir.VECTOR and isinstance(coords, ir.Op) and coords.op == "vector":
+            scalars = [self.node(c) for c in coords.args]
+        else:
+            vec = self.node(coords)
+            scalars = [self.add(Node("comp", 1, vec, k, label=self.label(e))) for k in range(3)]
+        axes = [self.node(ir.Op(ir.T_AXIS, frame.var, frame.span, "axis", (frame,), k)) for k in range(3)]
+        origin = self.node(ir.Op(ir.T_POINT, frame.var, frame.span, "origin", (frame,)))
+        return self.combination(scalars, axes, e, start=origin)
+
+    def frame_axes(self, frame: ir.E) -> int:
+        """The first of three new consecutive nodes holding the x, y, z axes of ``frame`` (what
+        a 'rotvec' node reads)."""
+        first = len(self.nodes)
+        for k in range(3):
+            axis = ir.Op(ir.T_AXIS, frame.var, frame.span, "axis", (frame,), k)
+            idx = self._node(axis)
+            assert idx == first + k, "the axis nodes of a frame must be consecutive"
+        return first
+
+    def joint_columns(self, e: ir.JointCoord) -> tuple[int, int]:
+        """(index in q, velocity column) of a joint coordinate's joint."""
+        model = self.model
+        if model is None or not model.existJointName(e.joint):
+            raise LoweringError(f"the robot model has no joint '{e.joint}' for '{self.label(e)}'")
+        joint = model.joints[model.getJointId(e.joint)]
+        if joint.nq != 1 or joint.nv != 1 or model.nq != model.nv:
+            raise LoweringError(f"'{self.label(e)}': joint coordinates need joints with one position each "
+                                f"(revolute or prismatic); this model has {model.nq} positions for {model.nv} velocities")
+        return int(joint.idx_q), int(joint.idx_v)
 
     def named_point(self, name: str) -> int:
         if name in self.point_nodes:
@@ -670,6 +758,7 @@ class _Lowering:
             sw_rows.append(SwitchRow(self.mode_names.index(sw.source), self.mode_names.index(sw.target), guard,
                                      dwell, 0, len(sw.actions), sum(len(p) for p in probes), len(sw.probes)))
             probes.append([Probe(text, self.node(e)) for text, e in sw.probes])
+        self.integrands()
         self.where = None
         checks = self.argument_checks()
         nrefresh = len(self.refresh)
@@ -808,6 +897,12 @@ class _Lowering:
             if nd.op in ("robot_point", "robot_axis"):
                 cols = [k for k in range(nq) if prog.support[nd.a, k]]
                 c = (min(cols), max(cols) + 1, nq, nq) if cols else empty
+            elif nd.op == "joint":
+                c = (nd.b, nd.b + 1, nq, nq)
+            elif nd.op == "rotvec":
+                c = empty
+                for axis in (nd.a, nd.a + 1, nd.a + 2, nd.b, nd.b + 1, nd.b + 2):
+                    c = union(c, prog.nodes[axis].cols)
             elif nd.op == "vpoint":
                 m = prog.masses[nd.a]
                 c = (0, 0, nq + m.dof, nq + m.dof + m.ndof)
@@ -833,6 +928,9 @@ class _Lowering:
             spec = OP[nd.op]
             if nd.op == "select":
                 need.update(self.select[nd.a:nd.a + len(self.mode_names)])
+            elif nd.op == "rotvec":
+                need.update(range(nd.a, nd.a + 3))
+                need.update(range(nd.b, nd.b + 3))
             elif spec.jacobian and spec.a == NODE:
                 need.add(nd.a)
                 if spec.b == NODE:
@@ -957,6 +1055,16 @@ def structural_key(e: ir.E):
         return (type(e).__name__, e.name)
     if isinstance(e, ir.World):
         return ("world",)
+    if isinstance(e, ir.JointCoord):
+        return ("joint", e.joint)
+    if isinstance(e, ir.Sampled):
+        return ("sampled", e.table, e.column)
+    if isinstance(e, ir.ElementOut):
+        return ("element", e.component, e.field)
+    if isinstance(e, ir.IntegralRef):
+        return ("integral", e.name)
+    if isinstance(e, ir.Measured):
+        return ("measured", e.field)
     if isinstance(e, ir.RobotFrame):
         return ("robot_frame", e.link, e.xyz, e.rpy)
     if isinstance(e, ir.Op):

@@ -39,6 +39,14 @@ class Blank(Expr):
 
 
 @dataclass(eq=False)
+class Index(Expr):
+    """``value[index]``: a joint coordinate of the robot (``arm.q[4]``)."""
+
+    value: Expr
+    index: Expr
+
+
+@dataclass(eq=False)
 class Attr(Expr):
     """``value.name``: a component (``p1.z``), an axis or plane (``task.y``, ``task.yz``), a
     robot frame (``arm.flange``) or a name in a template instance (``p3.mass``)."""
@@ -163,6 +171,24 @@ class ParamSet(NamedStmt):
 @dataclass(eq=False)
 class PointDecl(NamedStmt):
     value: Expr
+
+
+@dataclass(eq=False)
+class IntegralDecl(NamedStmt):
+    """``integral push = f_target - press.force in [0 N*s, 20 N*s]``: the time integral of an
+    expression, a state of the controller (0 when a context starts), optionally clamped."""
+
+    value: Expr
+    lower: Expr | None = None
+    upper: Expr | None = None
+
+
+@dataclass(eq=False)
+class SamplesDecl(NamedStmt):
+    """``samples traj = "recorded.csv"``: columns of values over time, read from a CSV file."""
+
+    path: str
+    path_span: Span
 
 
 @dataclass(eq=False)

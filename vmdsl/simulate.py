@@ -402,6 +402,15 @@ class _Interrupted(Exception):
     """Internal: a stop request (SIGINT, SIGTERM) seen at a check of the loop."""
 
 
+def _warn_first_tick(mech, q0, scene) -> None:
+    """W103 on stderr where the first tick from the scene's start pose asks the robot for more
+    torque than its limits (the run then saturates or faults at once)."""
+    from .startload import start_warnings
+
+    for warning in start_warnings(mech, q0, where=f"the scene {scene.name!r}'s start pose"):
+        print(warning.render(color=False), file=sys.stderr)
+
+
 def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None, partial=None) -> SimResult:
     from .sim.plant import Plant, PlantFault
     from .sim.startpose import start_pose
@@ -410,6 +419,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None, partia
     plant = Plant(scene, seed=seed)
     q0 = start_pose(plant.spec)
     plant.reset(q0)
+    _warn_first_tick(mech, q0, scene)
     ctx = mech.new_context(q0)
     dt = plant.dt
     n = int(round(duration / dt))
@@ -428,7 +438,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None, partia
     # after the physics step: the command actually applied (clipped, rate-limited)
     applied_fill = row_gather([data.ctrl], [(0, 0, sl["tau"].start, nq)]).run
     step, pstep, fill, table = mech.step, plant.step, gather.run, log.data
-    q, dq = plant.q, plant.dq
+    q, dq, wrench = plant.q, plant.dq, plant.wrench  # the wrist sensor's wrench: measured.force, .torque
     streamer = _live_stream(mech, log, scene, live) if live else None
     sent = 0
     bar = stream  # a Progress (simulate makes one)
@@ -440,7 +450,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None, partia
         try:
             for k in range(n + 1):
                 t = k * dt
-                tau = step(ctx, t, q, dq)
+                tau = step(ctx, t, q, dq, wrench)
                 fill(table, k, t)
                 if k == n:
                     applied_fill(table, k, t)

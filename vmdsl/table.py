@@ -259,6 +259,26 @@ OPS: tuple[Op, ...] = (
     Op("compose", 52, "ff>f", state=False, reference=compose, doc="frame or transform, then a transform"),
     Op("shift", 53, "fv>f", state=False, reference=_shifted, doc="a frame moved by its shift vector"),
     Op("splat", 54, "s>v", state=False, reference=lambda a: (a, a, a), doc="a scalar as a per-axis vector"),
+    # robot joints
+    Op("joint", 55, ">s", INDEX, INDEX, param=False, jacobian="1 in the joint's velocity column b",
+       doc="a joint coordinate (arm.q[i]): a = its index in the host's q, b = its velocity column"),
+    # orientation
+    Op("rotvec", 56, "vv>v", NODE, NODE, param=False,
+       jacobian="J_l^-1(e) (omega_G - R omega_F), omega = 1/2 sum_i a_i x J_ai over each frame's axes",
+       doc="the rotation vector e = log(R_G R_F^T) [rad] turning frame F onto G (world axes): a, b = the first "
+           "of the three consecutive axis nodes (x, y, z) of F and of G"),
+    # recorded values
+    Op("element", 58, ">s", INDEX, INDEX, param=False,
+       doc="a component's output at the node values (guards): a = component, b = field (extension, rate, force, "
+           "power, energy; as the element outputs)"),
+    Op("integral", 59, ">s", SLOT, INDEX, param=False,
+       doc="an integral state, P[a]: after each tick's forces P[a] += h * (value of node b), clamped to "
+           "[P[a+1], P[a+2]]; 0 when a context starts"),
+    Op("measured", 60, ">v", INDEX, param=False,
+       doc="a measured input of the backend (the wrist wrench, world axes): a = 0 the force [N], 1 the torque [N*m]"),
+    Op("sample", 57, ">s", SLOT, SLOT, param=False,
+       doc="a column of samples at the tick's time, linear between samples and held at the ends: a = P offset of "
+           "[n, t_0 .. t_n-1] (times increasing), b = P offset of the n values"),
 )
 
 OP = {op.name: op for op in OPS}

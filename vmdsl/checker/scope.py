@@ -15,11 +15,12 @@ from ..units import NONE, UNITS
 from .builtins import BUILTINS
 from .report import Report, error_value
 
-BUILTIN_NAMES = ("world", "pi", "time", "mode_time")
+BUILTIN_NAMES = ("world", "pi", "time", "mode_time", "measured")
 # the kind of symbol each named statement declares
 SYMBOL_KINDS = {
     n.FrameDecl: "frame", n.ParamDecl: "param", n.LetDecl: "let", n.PointDecl: "point",
     n.RefDecl: "ref", n.MassDecl: "mass", n.ComponentDecl: "component", n.UseDecl: "instance",
+    n.SamplesDecl: "samples", n.IntegralDecl: "integral",
 }
 
 
@@ -70,6 +71,8 @@ class Names:
         self.robot: ir.RobotBinding | None = None
         self.used: set[str] = set()
         self.by_name: dict[str, tuple[str, object]] = {}  # qualified name -> (kind, checked decl)
+        # the unit of an integral (from its bounds, else its integrand): set by the checker
+        self.integral_dim: Callable[[Sym], object] = _no_declaration
 
     @staticmethod
     def lookup(name: str, scope: Scope) -> Sym | None:
@@ -136,6 +139,15 @@ class Names:
             self.report.error("E302", f"'{shown}' is a template instance; name one of its members: "
                               f"{shown}.<name>", span)
             return error_value(span)
+        if kind == "integral":
+            dim = self.integral_dim(sym)
+            if dim is None:
+                return error_value(span)
+            return ir.IntegralRef(Type(SCALAR, dim), Var.STATE, span, sym.name)
+        if kind == "samples":
+            self.report.error("E202", f"'{shown}' is a table of samples; name one of its columns: {shown}.<column>",
+                              span)
+            return error_value(span)
         words = {"component": "a component", "template": "a template", "paramset": "a parameter set"}
         self.report.error("E202", f"'{shown}' is {words.get(kind, kind)} and has no value here", span)
         return error_value(span)
@@ -150,8 +162,11 @@ class Names:
         if spec is None:
             names = profile.frame_names()
             shown = ", ".join(names[:24]) + (", ..." if len(names) > 24 else "")
+            hint = did_you_mean(node.name, names)
+            if node.name in ("q", "dq", "joint", "joints") and profile.joint_names:
+                hint = f"a joint coordinate is indexed: {sym.name}.q[1] ... {sym.name}.q[{len(profile.joint_names)}]"
             self.report.error("E401", f"robot '{sym.name}' ({profile.name}) has no frame '{node.name}'",
-                              node.name_span, hint=did_you_mean(node.name, names),
+                              node.name_span, hint=hint,
                               notes=(Note(f"available frames: {shown}"),))
             return error_value(node.span)
         return ir.RobotFrame(T_FRAME, Var.STATE, node.span, node.name, spec.link, spec.xyz, spec.rpy)
@@ -187,6 +202,70 @@ class Names:
                 if member is not None and member.kind == "instance":
                     return self.resolve(member)
         return None
+
+    def state_cause(self, e: ir.E) -> str:
+        """What makes ``e`` change during a run, in words for "must not depend on ...": 'time',
+        'the counter 'cuts'', 'virtual mass 'z'', 'the robot state' (the first cause found)."""
+        for sub in ir.walk(e):
+            if isinstance(sub, ir.Builtin):
+                return sub.name
+            if isinstance(sub, ir.Sampled):
+                return f"time (samples '{sub.table}')"
+            if isinstance(sub, ir.ElementOut):
+                return f"the output '{sub.component}.{sub.field}'"
+            if isinstance(sub, ir.IntegralRef):
+                return f"the integral '{sub.name}'"
+            if isinstance(sub, ir.Measured):
+                return f"the measured {sub.field}"
+            if isinstance(sub, ir.CounterRef):
+                return f"the counter '{sub.name}'"
+            if isinstance(sub, ir.Op) and sub.op == "rate":
+                return "rate()"
+            if isinstance(sub, ir.PointRef) and sub.var == Var.STATE:
+                kind, decl = self.by_name.get(sub.name, (None, None))
+                if kind in ("mass", "ref"):
+                    return f"{'virtual mass' if kind == 'mass' else 'ref'} '{sub.name}'"
+                if kind == "point" and decl is not None:
+                    inner = self.state_cause(decl.expr)
+                    if inner != "the robot state":
+                        return inner
+        return "the robot state"
+
+    def varies_with_time_only(self, e: ir.E) -> bool:
+        """True when ``e`` changes during a run only because ``time`` does (no robot, mass,
+        ref, mode time, counter or rate()): a reference that moves with time."""
+        found = False
+        for sub in ir.walk(e):
+            if isinstance(sub, ir.Builtin):
+                if sub.name != "time":
+                    return False
+                found = True
+            elif isinstance(sub, (ir.Sampled, ir.IntegralRef, ir.Measured)):
+                found = True
+            elif isinstance(sub, (ir.CounterRef, ir.RobotFrame, ir.JointCoord, ir.ElementOut)) or (
+                    isinstance(sub, ir.Op) and sub.op == "rate") or (
+                    isinstance(sub, ir.FrameRef) and sub.var == Var.STATE):
+                return False
+            elif isinstance(sub, ir.PointRef) and sub.var == Var.STATE:
+                kind, decl = self.by_name.get(sub.name, (None, None))
+                if kind != "point" or decl is None or not self.varies_with_time_only(decl.expr):
+                    return False
+                found = True
+        return found
+
+    def component_of(self, node: n.Expr, scope: Scope):
+        """The checked component a name (``s``) or instance member (``p3.pull``) names, if any
+        (False for a component whose check failed: reported)."""
+        sym = None
+        if isinstance(node, n.Name):
+            sym = self.lookup(node.id, scope)
+        elif isinstance(node, n.Attr):
+            outer = self.instance_of(node.value, scope)
+            sym = outer.scope.symbols.get(node.name) if outer is not None else None
+        if sym is None or sym.kind != "component":
+            return None
+        comp = self.resolve(sym)
+        return comp if isinstance(comp, ir.ComponentDef) else False
 
     def depends_on_mass(self, e: ir.E) -> bool:
         """True when ``e`` depends on a virtual mass or a (mode-switched) ref."""

@@ -110,6 +110,20 @@ static int check_nodes(const vm_program *pr, char *err, size_t n) {
         case VM_OP_COMP: ok = ok && nd->b >= 0 && nd->b < 3; break;
         case VM_OP_POW: ok = ok && within(nd->b, 1, L->np); break;
         case VM_OP_COUNTER: ok = ok && nd->a >= 0 && nd->a < L->ncounter; break;
+        case VM_OP_JOINT: ok = ok && nd->a >= 0 && nd->a < L->nq && nd->b >= 0 && nd->b < L->nq; break;
+        case VM_OP_SAMPLE: ok = ok && within(nd->a, 2, L->np) && within(nd->b, 1, L->np); break;
+        case VM_OP_MEASURED: ok = ok && nd->dim == 3 && (nd->a == 0 || nd->a == 1); break;
+        case VM_OP_INTEGRAL:  /* P[a]: state, lower, upper; b: the integrand node (anywhere: read after the tick) */
+            ok = ok && within(nd->a, 3, L->np) && nd->b >= 0 && nd->b < L->nnode && pr->nodes[nd->b].dim == 1;
+            break;
+        case VM_OP_ELEMENT:  /* the component's coordinate is computed before this node */
+            ok = ok && nd->a >= 0 && nd->a < L->ncomp && nd->b >= 0 && nd->b < 5;
+            ok = ok && (pr->comps[nd->a].nlaws == 0 || pr->laws[pr->comps[nd->a].law0].node < i);
+            break;
+        case VM_OP_ROTVEC:  /* the three axis nodes of each frame are consecutive */
+            ok = ok && nd->a + 2 < i && nd->b + 2 < i;
+            for (int ax = 1; ok && ax < 3; ax++) ok = pr->nodes[nd->a + ax].dim == 3 && pr->nodes[nd->b + ax].dim == 3;
+            break;
         default: break;
         }
         if (!ok) return fail(err, n, "node %d (op %d) is malformed", i, op);
@@ -594,6 +608,36 @@ static inline void cross(const double *a, const double *b, double *out) {
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* The rotation vector e = log(R) of a rotation R (row-major), |e| in [0, pi], and J_l^-1(e), the
+ * inverse left Jacobian of SO(3) (row-major): for dR/dt = [w]x R, de/dt = J_l^-1(e) w. */
+static void rotation_log(const double *R, double *e, double *Jinv) {
+    const double v[3] = {R[7] - R[5], R[2] - R[6], R[3] - R[1]};  /* 2 sin(theta) axis */
+    const double s = 0.5 * sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+    const double c = 0.5 * (R[0] + R[4] + R[8] - 1.0);
+    const double theta = atan2(s, c);
+    if (c > -0.99) {
+        const double f = theta < 1e-6 ? 0.5 * (1.0 + theta * theta / 6.0) : 0.5 * theta / s;
+        for (int r = 0; r < 3; r++) e[r] = f * v[r];
+    } else {  /* near pi: the axis from the symmetric part (R + I) / 2 = a a^T (1 - cos) / 2 + cos-ish */
+        int k = 0;
+        for (int r = 1; r < 3; r++) if (R[4 * r] > R[4 * k]) k = r;
+        double a[3];
+        for (int r = 0; r < 3; r++) a[r] = 0.5 * (R[3 * r + k] + R[3 * k + r]) - (r == k ? c : 0.0);
+        const double n = sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+        const double sign = a[0] * v[0] + a[1] * v[1] + a[2] * v[2] < 0.0 ? -1.0 : 1.0;
+        for (int r = 0; r < 3; r++) e[r] = n > 0.0 ? sign * theta * a[r] / n : 0.0;
+    }
+    const double beta = theta < 1e-4 ? 1.0 / 12.0 + theta * theta / 720.0
+                                     : 1.0 / (theta * theta) - (1.0 + c) / (2.0 * theta * (s > 1e-12 ? s : 1e-12));
+    const double E[9] = {0, -e[2], e[1], e[2], 0, -e[0], -e[1], e[0], 0};  /* [e]x */
+    for (int r = 0; r < 3; r++)
+        for (int q = 0; q < 3; q++) {
+            double e2 = 0.0;
+            for (int m = 0; m < 3; m++) e2 += E[3 * r + m] * E[3 * m + q];
+            Jinv[3 * r + q] = (r == q) - 0.5 * E[3 * r + q] + beta * e2;
+        }
+}
+
 /* the time derivative J [dq; v] of a node's value (J its Jacobian, NULL: zero) */
 static void node_rate(const vm_program *pr, const vm_node *nd, const double *J, const double *dq, const double *v,
                       double *out) {
@@ -606,6 +650,34 @@ static void node_rate(const vm_program *pr, const vm_node *nd, const double *J, 
         }
         out[r] = s;
     }
+}
+
+static double law_eval(const vm_law *lw, const double *P, const double *z, const double *zd, int dim, double *F,
+                       double *dFz, double *dFv);
+static void integrate_states(const vm_program *pr, double *buf, int start);
+
+/* Component c's outputs extension, rate, force, power, energy (OUT_FIELDS) at the current node
+ * values, as finish() computes them; force, power and energy 0 when it is disabled */
+static void component_outputs(const vm_program *pr, const double *buf, int c, const double *dq, double *o) {
+    const vm_layout *L = pr->L;
+    const vm_comp *cm = pr->comps + c;
+    const double *V = buf + L->val, *P = buf + L->params;
+    for (int r = 0; r < 5; r++) o[r] = 0.0;
+    if (cm->nlaws == 0) return;
+    const vm_node *nd = pr->nodes + pr->laws[cm->law0].node;
+    const int dim = nd->dim;
+    const double *z = V + nd->val, *Jz = nd->jac >= 0 ? buf + L->jac + nd->jac : NULL;
+    double zd[3], F[3], dFz[9], dFv[9], Ft[3] = {0, 0, 0};
+    node_rate(pr, nd, Jz, dq, buf + L->v, zd);
+    const double rr = dim == 1 ? fabs(z[0]) : sqrt(z[0] * z[0] + z[1] * z[1] + z[2] * z[2]);
+    o[0] = dim == 1 ? z[0] : rr;
+    o[1] = dim == 1 ? zd[0] : (rr > 1e-12 ? (z[0] * zd[0] + z[1] * zd[1] + z[2] * zd[2]) / rr : 0.0);
+    if (buf[L->enabled + c] == 0.0 || !Jz) return;
+    for (int l = cm->law0; l < cm->law0 + cm->nlaws; l++) {
+        o[4] += law_eval(pr->laws + l, P, z, zd, dim, F, dFz, dFv);
+        for (int r = 0; r < dim; r++) { Ft[r] += F[r]; o[3] += F[r] * zd[r]; }
+    }
+    o[2] = dim == 1 ? Ft[0] : sqrt(Ft[0] * Ft[0] + Ft[1] * Ft[1] + Ft[2] * Ft[2]);
 }
 
 /* loop k over the node's nonzero Jacobian columns */
@@ -783,6 +855,63 @@ static void eval_nodes(const vm_program *pr, double *buf, const double *dq, cons
         case VM_OP_TIME: val[0] = buf[L->t]; break;
         case VM_OP_MODE_TIME: val[0] = buf[L->t] - buf[L->mode_t0]; break;
         case VM_OP_COUNTER: val[0] = buf[L->counters + a]; break;
+        case VM_OP_JOINT:
+            val[0] = kin && kin->q ? kin->q[a] : NAN;
+            if (jac) COLS(k) jac[k] = k == b ? 1.0 : 0.0;
+            break;
+        case VM_OP_INTEGRAL: val[0] = P[a]; break;
+        case VM_OP_MEASURED:
+            for (int r = 0; r < 3; r++) val[r] = kin && kin->wrench ? kin->wrench[3 * a + r] : NAN;
+            break;
+        case VM_OP_ELEMENT: {
+            double o[5];
+            component_outputs(pr, buf, a, dq, o);
+            val[0] = o[b];
+            break;
+        }
+        case VM_OP_SAMPLE: { /* P[a] = n, P[a+1..] the times, P[b..] the values; n clamped to the block */
+            const double *ts = P + a + 1, *vs = P + b, tt = buf[L->t];
+            long n = (long)P[a];
+            if (n > L->np - a - 1) n = L->np - a - 1;
+            if (n > L->np - b) n = L->np - b;
+            if (n < 1) { val[0] = NAN; break; }
+            if (!(tt > ts[0])) val[0] = vs[0];
+            else if (!(tt < ts[n - 1])) val[0] = vs[n - 1];
+            else {
+                long lo = 0, hi = n - 1;  /* ts[lo] <= tt < ts[hi] */
+                while (hi - lo > 1) { const long mid = (lo + hi) / 2; if (ts[mid] <= tt) lo = mid; else hi = mid; }
+                const double w = (tt - ts[lo]) / (ts[hi] - ts[lo]);
+                val[0] = vs[lo] + w * (vs[hi] - vs[lo]);
+            }
+            break;
+        }
+        case VM_OP_ROTVEC: { /* a, b: the first of the x, y, z axis nodes of frames F and G */
+            double R[9] = {0}, Jinv[9];  /* R = R_G R_F^T = sum_i g_i f_i^T */
+            for (int ax = 0; ax < 3; ax++) {
+                const double *f = V + pr->nodes[a + ax].val, *g = V + pr->nodes[b + ax].val;
+                for (int r = 0; r < 3; r++) for (int q = 0; q < 3; q++) R[3 * r + q] += g[r] * f[q];
+            }
+            rotation_log(R, val, Jinv);
+            if (jac) {
+                COLS(k) {
+                    double wF[3] = {0, 0, 0}, wG[3] = {0, 0, 0}, w[3], d[3];
+                    for (int ax = 0; ax < 3; ax++) {  /* omega = 1/2 sum_i a_i x da_i */
+                        for (int side = 0; side < 2; side++) {
+                            const vm_node *X = pr->nodes + (side ? b : a) + ax;
+                            if (X->jac < 0) continue;
+                            const double *x = V + X->val, *jx = JB + X->jac;
+                            const double dx[3] = {jx[k], jx[N + k], jx[2 * N + k]};
+                            cross(x, dx, d);
+                            double *om = side ? wG : wF;
+                            for (int r = 0; r < 3; r++) om[r] += 0.5 * d[r];
+                        }
+                    }
+                    for (int r = 0; r < 3; r++) w[r] = wG[r] - (R[3 * r] * wF[0] + R[3 * r + 1] * wF[1] + R[3 * r + 2] * wF[2]);
+                    for (int r = 0; r < 3; r++) jac[r * N + k] = Jinv[3 * r] * w[0] + Jinv[3 * r + 1] * w[1] + Jinv[3 * r + 2] * w[2];
+                }
+            }
+            break;
+        }
         default: break;  /* excluded by the loader */
         }
 #undef JA
@@ -1134,6 +1263,7 @@ int vm_init(const vm_program *pr, double *buf, double t0, const vm_kinematics *k
     for (int k = 0; k < L->ninitial; k++) memset(P + pr->initials[k].offset, 0, sizeof(double) * 3);
     memset(buf + L->tau, 0, sizeof(double) * L->nq);
     const double *rest = buf + L->tau;  /* zero joint velocities while the context starts */
+    integrate_states(pr, buf, 1);
     if (vm_refresh(pr, buf)) return VM_PARAM_ERROR;
     eval_nodes(pr, buf, rest, kin);
     if (L->ninitial) {
@@ -1168,6 +1298,8 @@ static int inputs_finite(const vm_program *pr, const double *buf, double t, cons
     if (!dq || !kin || !kin->J || (nhost && (!kin->host_R || !kin->host_t))) return 0;
     for (int i = 0; i < nq; i++) ok &= isfinite(dq[i]) != 0;
     for (int i = 0; i < 6 * nq; i++) ok &= isfinite(kin->J[i]) != 0;
+    if (kin->q) for (int i = 0; i < nq; i++) ok &= isfinite(kin->q[i]) != 0;
+    if (kin->wrench) for (int i = 0; i < 6; i++) ok &= isfinite(kin->wrench[i]) != 0;
     for (int k = 0; k < nhost; k++) {
         for (int i = 0; i < 9; i++) ok &= isfinite(kin->host_R[k][i]) != 0;
         for (int i = 0; i < 3; i++) ok &= isfinite(kin->host_t[k][i]) != 0;
@@ -1222,6 +1354,22 @@ static int apply_switch(const vm_program *pr, double *buf, int s, double t, cons
     return VM_OK;
 }
 
+/* The integral states advance by h times their integrands' values at the tick's start (clamped);
+ * set: start them at 0 instead */
+static void integrate_states(const vm_program *pr, double *buf, int start) {
+    const vm_layout *L = pr->L;
+    double *P = buf + L->params;
+    const double *V = buf + L->val;
+    for (int i = 0; i < L->nnode; i++) {
+        const vm_node *nd = pr->nodes + i;
+        if (nd->op != VM_OP_INTEGRAL) continue;
+        double x = start ? 0.0 : P[nd->a] + L->h * V[pr->nodes[nd->b].val];
+        if (x < P[nd->a + 1]) x = P[nd->a + 1];
+        if (x > P[nd->a + 2]) x = P[nd->a + 2];
+        P[nd->a] = x;
+    }
+}
+
 int vm_step(const vm_program *pr, double *buf, double t, const double *dq, const vm_kinematics *kin) {
     const vm_layout *L = pr->L;
     if (!inputs_finite(pr, buf, t, dq, kin)) return VM_BAD_INPUT;
@@ -1234,6 +1382,7 @@ int vm_step(const vm_program *pr, double *buf, double t, const double *dq, const
         if (r != VM_OK) return r;
     }
     if (finish(pr, buf, dq)) return VM_UNSTABLE;
+    integrate_states(pr, buf, 0);
     buf[L->tlast] = t;
     return s >= 0 ? VM_SWITCHED : VM_OK;
 }
