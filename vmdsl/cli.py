@@ -64,15 +64,20 @@ def cmd_check(args) -> int:
     return EXIT_INPUT if errors else EXIT_OK
 
 
-def compile_or_report(args):
-    """Compile the mechanism of a command, or print its diagnostics; None on failure."""
+def compile_or_report(args, checked=None, checked_for: str | None = None):
+    """Compile the mechanism of a command, or print its diagnostics; None on failure. checked:
+    the file's CheckResult from :func:`_check_only` for the robot ``checked_for`` (reused when
+    it is what checking for ``args.robot`` gives)."""
     import vmdsl
     from .diagnostics import render_all
 
+    robot = getattr(args, "robot", None)
+    if checked is not None and not _same_robot(checked, checked_for, robot):
+        checked = None
     try:
-        return vmdsl.compile(args.file, robot=getattr(args, "robot", None), params=getattr(args, "params", None),
+        return vmdsl.compile(args.file, robot=robot, params=getattr(args, "params", None),
                              overrides=getattr(args, "set", None) or None,
-                             control_rate=getattr(args, "control_rate", None))
+                             control_rate=getattr(args, "control_rate", None), checked=checked)
     except vmdsl.CompileError as exc:
         if exc.diagnostics:
             print(render_all(exc.diagnostics, "text", color=_color(sys.stderr)), file=sys.stderr)
@@ -98,6 +103,8 @@ def cmd_compile(args) -> int:
     mech = compile_or_report(args)
     if mech is None:
         return EXIT_INPUT
+    for warning in mech.warnings:  # W103: the first tick beyond the robot's limits at its start pose
+        print(warning.render(color=_color(sys.stderr)), file=sys.stderr)
     out = Path(args.output) if args.output else Path(Path(args.file).stem + ".vmp")
     try:
         mech.save(out)
@@ -195,9 +202,11 @@ def _simulate(args, bar) -> int:
     from .stopsignals import StopRequests
 
     scene = None
-    checked = _check_only(args)
-    if checked is None:
+    checked_for = args.robot
+    result = _check_only(args)
+    if result is None:
         return EXIT_INPUT
+    checked = result.mechanism
     robot = args.robot
     if checked.robot is not None:
         from .sim.scene import load_scene
@@ -213,7 +222,7 @@ def _simulate(args, bar) -> int:
             return EXIT_INPUT
     args.robot = robot
     bar.stage(f"compiling {args.file}" + (f" for {robot}" if robot else ""))
-    mech = compile_or_report(args)
+    mech = compile_or_report(args, result, checked_for)
     if mech is None:
         return EXIT_INPUT
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
@@ -222,7 +231,7 @@ def _simulate(args, bar) -> int:
         with StopRequests(sys.stderr) as stop:  # Ctrl-C and SIGTERM stop the run, which saves what it has
             result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
                               live=args.live, cut_mode=args.cut_mode, progress=bar, meta=meta,
-                              force=args.force, stop=stop)
+                              force=args.force, stop=stop, log_level=args.log_level)
             bar.stage("summarizing")
             text = summary_table(result, mech, cycles=args.cycles)
     except SceneError as exc:
@@ -422,6 +431,8 @@ def _add_compare_parser(sub) -> None:
 
 
 def _check_only(args):
+    """The CheckResult of the command's file for ``args.robot``, or None after printing its
+    errors."""
     from .checker import check
     from .diagnostics import render_all
 
@@ -430,7 +441,14 @@ def _check_only(args):
         print(render_all([d for d in result.diagnostics if d.severity == "error"], color=_color(sys.stderr)),
               file=sys.stderr)
         return None
-    return result.mechanism
+    return result
+
+
+def _same_robot(checked, before: str | None, robot: str | None) -> bool:
+    """Whether the file ``checked`` for the robot ``before`` is what checking it for ``robot``
+    gives: the same override, or none and the robot the file names."""
+    named = checked.mechanism.robot.target if checked.mechanism.robot is not None else None
+    return robot == before or (before is None and robot == named)
 
 
 def _scene_overrides(items: list[str]) -> dict:
@@ -499,6 +517,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--live", nargs="?", const="spawn", default=None, metavar="URL",
                    help="stream to a rerun viewer while running: spawn one, or connect to URL")
     p.add_argument("--no-record", dest="record", action="store_false", help="do not write a rerun recording")
+    p.add_argument("--log", dest="log_level", choices=("default", "elements", "full"), default="default",
+                   help="what timeseries.parquet holds: default (state float64, geometry float32), elements "
+                        "(also element details), full (every column in float64); docs/cli.md")
     p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
     p.add_argument("--cycles", action="store_true", help="print every cycle (period, forces, work)")
     p.set_defaults(func=cmd_simulate)

@@ -52,6 +52,7 @@ CODES: dict[str, tuple[str, str]] = {
     "E402": ("no-robot", "a robot frame used in a mechanism without a robot"),
     "E403": ("robot-twice", "more than one robot statement"),
     "E404": ("moving-frame-shift", "shifting a frame that moves with the robot"),
+    "E405": ("unknown-joint", "a joint coordinate arm.q[i] whose index is not a joint of the robot"),
     # modes and switches
     "E500": ("undefined-mode", "a switch names a mode that does not exist"),
     "E501": ("initial-mode", "no initial mode, or more than one"),
@@ -69,6 +70,7 @@ CODES: dict[str, tuple[str, str]] = {
     "E605": ("bad-template-parameter", "a template parameter with an unknown type or a bad default"),
     "E606": ("template-too-large", "templates that expand to more declarations, or nest deeper, than the limit"),
     "E607": ("import-outside-roots", "an import that is absolute or leads outside the import roots"),
+    "E608": ("bad-samples", "a samples file that cannot be read, or is not a CSV table of values over time"),
     # parameters
     "E700": ("out-of-bounds", "a parameter value outside its declared bounds"),
     "E701": ("bad-bounds", "bounds that are not constant or not ordered"),
@@ -80,6 +82,7 @@ CODES: dict[str, tuple[str, str]] = {
     "W100": ("unused", "a declared parameter, point or mass that nothing uses"),
     "W101": ("no-effect", "a component whose two ends are the same point, so it never acts"),
     "W102": ("too-stiff-for-rate", "springs on a virtual mass stiffer than the control rate can integrate"),
+    "W103": ("start-beyond-limits", "the first tick's joint torques exceed the robot's limits at the start pose"),
 }
 
 

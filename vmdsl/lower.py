@@ -76,6 +76,21 @@ class MassRow:
 
 
 @dataclass
+class BlockRow:
+    pos: int  # first position in block order
+    ndof: int
+    a: int  # offset of its ndof x ndof matrix in the A block
+
+
+@dataclass
+class VdofRow:
+    mass: int
+    block: int
+    pos: int  # position of this DoF in block order
+    dof: int  # the DoF at position i (the inverse of pos)
+
+
+@dataclass
 class CompRow:
     out: int
     law0: int
@@ -207,6 +222,8 @@ class Program:
     laws: list[LawRow]
     masses: list[MassRow]
     mass_names: list[str]
+    blocks: list[BlockRow]  # the diagonal blocks of the virtual step's matrix
+    vdofs: list[VdofRow]  # per virtual DoF
     components: list[ir.ComponentDef]
     comps: list[CompRow]
     switches: list[ir.SwitchDef]
@@ -260,6 +277,7 @@ class Program:
         laws = [dict(vars(lw), p=tuple(lw.p) + (0,) * (MAX_LAW_PARAMS - len(lw.p))) for lw in self.laws]
         tables = {
             "node": records("node", nodes), "law": records("law", laws), "mass": records("mass", self.masses),
+            "block": records("block", self.blocks), "vdof": records("vdof", self.vdofs),
             "comp": records("comp", self.comps), "switch": records("switch", self.switch_rows),
             "action": records("action", self.actions), "mode": records("mode", modes),
             "toggle": records("toggle", toggles), "probe": records("probe", probes),
@@ -334,8 +352,11 @@ def _display_path(name, main) -> str:
     return path.as_posix()
 
 
-def lower(mech: ir.CheckedMechanism, profile=None) -> Program:
-    return _Lowering(mech, profile).run()
+def lower(mech: ir.CheckedMechanism, profile=None, dense: bool = False) -> Program:
+    """The program of ``mech`` for ``profile`` (a robots.RobotProfile, None: no robot).
+    dense: the virtual step in one block of all virtual DoFs, the dense solve the kernel
+    did before it exploited the coupling structure (the reference of tests and benchmarks)."""
+    return _Lowering(mech, profile).run(dense)
 
 
 # ---------------------------------------------------------------- parameter-level values
@@ -480,6 +501,7 @@ class _Lowering:
         self.host_of_joint: dict[int, int] = {}
         self.select: list[int] = []
         self.where = None  # the span of the declaration being lowered: where its slots come from
+        self.pending_integrals: list[tuple[int, ir.IntegralDef]] = []  # integral nodes without integrand
         if profile is not None:
             self.model = profile.pin_model()
             self.nq = self.model.nv
@@ -550,9 +572,28 @@ class _Lowering:
             return self.add(Node(e.name, 1, label=e.name))
         if isinstance(e, ir.CounterRef):
             return self.add(Node("counter", 1, self.mech.counters.index(e.name), label=e.name))
+        if isinstance(e, ir.IntegralRef):
+            return self.integral_node(e)
+        if isinstance(e, ir.Measured):
+            return self.add(Node("measured", 3, ir.MEASURED_FIELDS.index(e.field), label=self.label(e)))
+        if isinstance(e, ir.ElementOut):
+            comp = list(self.mech.components).index(e.component)
+            return self.add(Node("element", 1, comp, ir.ELEMENT_FIELDS.index(e.field), label=self.label(e)))
+        if isinstance(e, ir.Sampled):
+            table = self.mech.samples[e.table]
+            times = self.block.const((float(len(table.times)),) + table.times)
+            values = self.block.const(table.columns[e.column])
+            return self.add(Node("sample", 1, times.offset, values.offset, label=self.label(e)))
+        if isinstance(e, ir.JointCoord):
+            return self.add(Node("joint", 1, *self.joint_columns(e), label=self.label(e)))
         if not isinstance(e, ir.Op):
             raise LoweringError(f"cannot lower {type(e).__name__}")
         op = e.op
+        if op == "point_in" and e.args[1].var == ir.Var.STATE:  # in a fixed frame, moving with time
+            return self.moving_point_in(e)
+        if op == "vector":  # of scalars that change during the run
+            return self.combination([self.node(a) for a in e.args], [self.const_node((1.0, 0.0, 0.0)),
+                                    self.const_node((0.0, 1.0, 0.0)), self.const_node((0.0, 0.0, 1.0))], e)
         if op in ("point_in", "origin", "axis", "plane"):
             host, local = self.moving_frame(e.args[0])
             if op == "point_in":
@@ -578,11 +619,79 @@ class _Lowering:
             return self.add(Node("scale", 3, self.node(s), self.node(v), label=self.label(e)))
         if op == "initial":
             raise LoweringError("initial() of a moving point is a slot, not a node")
+        if op == "rotvec":
+            return self.add(Node("rotvec", 3, self.frame_axes(e.args[0]), self.frame_axes(e.args[1]),
+                                 label=self.label(e)))
         name = ALIASES.get(op, op)
         if name not in OP or not OP[name].state or OP[name].a != NODE:
             raise LoweringError(f"'{op}' is not available while the robot moves")
         args = [self.node(a) for a in e.args]
         return self.add(Node(name, dim, *args[:2], label=self.label(e)))
+
+    def integral_node(self, e: ir.IntegralRef) -> int:
+        """The node of an integral state: its value, bounds in P (state, lower, upper); its
+        integrand's node is lowered after every component and guard (:meth:`integrands`)."""
+        d = self.mech.integrals[e.name]
+        state = self.block.take(3)
+        big = 1.7976931348623157e308
+        self.block.consts += [ConstRow(state.offset + 1, -big if d.lower is None else d.lower),
+                              ConstRow(state.offset + 2, big if d.upper is None else d.upper)]
+        idx = self.add(Node("integral", 1, state.offset, -1, label=e.name))
+        self.pending_integrals.append((idx, d))
+        return idx
+
+    def integrands(self) -> None:
+        """The integrand nodes of the integral states (they may read any component's outputs,
+        whose coordinates now exist); an integrand may use more integrals."""
+        while self.pending_integrals:
+            idx, d = self.pending_integrals.pop(0)
+            self.where = d.span
+            self.nodes[idx].b = self.node(d.expr)
+
+    def const_node(self, value: tuple) -> int:
+        return self.node(ir.Const(ir.Type(ir.VECTOR, None), ir.Var.CONST, None, tuple(float(v) for v in value)))
+
+    def combination(self, scalars: list[int], vectors: list[int], e: ir.E, start: int | None = None) -> int:
+        """The node of ``start + sum_k scalars[k] * vectors[k]`` (scale and add nodes)."""
+        total = start
+        for s_node, v_node in zip(scalars, vectors):
+            term = self.add(Node("scale", 3, s_node, v_node, label=self.label(e)))
+            total = term if total is None else self.add(Node("add", 3, total, term, label=self.label(e)))
+        return total
+
+    def moving_point_in(self, e: ir.Op) -> int:
+        """``F(x, y, z)`` with coordinates that change with time, in a fixed frame F: its origin
+        plus the coordinates along its axes."""
+        frame, coords = e.args
+        if coords.type.kind == ir.VECTOR and isinstance(coords, ir.Op) and coords.op == "vector":
+            scalars = [self.node(c) for c in coords.args]
+        else:
+            vec = self.node(coords)
+            scalars = [self.add(Node("comp", 1, vec, k, label=self.label(e))) for k in range(3)]
+        axes = [self.node(ir.Op(ir.T_AXIS, frame.var, frame.span, "axis", (frame,), k)) for k in range(3)]
+        origin = self.node(ir.Op(ir.T_POINT, frame.var, frame.span, "origin", (frame,)))
+        return self.combination(scalars, axes, e, start=origin)
+
+    def frame_axes(self, frame: ir.E) -> int:
+        """The first of three new consecutive nodes holding the x, y, z axes of ``frame`` (what
+        a 'rotvec' node reads)."""
+        first = len(self.nodes)
+        for k in range(3):
+            axis = ir.Op(ir.T_AXIS, frame.var, frame.span, "axis", (frame,), k)
+            idx = self._node(axis)
+            assert idx == first + k, "the axis nodes of a frame must be consecutive"
+        return first
+
+    def joint_columns(self, e: ir.JointCoord) -> tuple[int, int]:
+        """(index in q, velocity column) of a joint coordinate's joint."""
+        model = self.model
+        if model is None or not model.existJointName(e.joint):
+            raise LoweringError(f"the robot model has no joint '{e.joint}' for '{self.label(e)}'")
+        joint = model.joints[model.getJointId(e.joint)]
+        if joint.nq != 1 or joint.nv != 1 or model.nq != model.nv:
+            raise LoweringError(f"'{self.label(e)}': joint coordinates need joints with one position each "
+                                f"(revolute or prismatic); this model has {model.nq} positions for {model.nv} velocities")
+        return int(joint.idx_q), int(joint.idx_v)
 
     def named_point(self, name: str) -> int:
         if name in self.point_nodes:
@@ -632,7 +741,7 @@ class _Lowering:
 
     # ------------------------------------------------------------ the program
 
-    def run(self) -> Program:
+    def run(self, dense: bool = False) -> Program:
         mech = self.mech
         masses = [self.mass_row(i, name) for i, name in enumerate(self.mass_names)]
         # every named point gets a node (for logging and drawing)
@@ -649,6 +758,7 @@ class _Lowering:
             sw_rows.append(SwitchRow(self.mode_names.index(sw.source), self.mode_names.index(sw.target), guard,
                                      dwell, 0, len(sw.actions), sum(len(p) for p in probes), len(sw.probes)))
             probes.append([Probe(text, self.node(e)) for text, e in sw.probes])
+        self.integrands()
         self.where = None
         checks = self.argument_checks()
         nrefresh = len(self.refresh)
@@ -662,7 +772,7 @@ class _Lowering:
         self.mark_jacobians(roots)
         program = Program(
             mech=mech, profile=self.profile, nq=self.nq, nv=self.nv, nodes=self.nodes, laws=laws, masses=masses,
-            mass_names=self.mass_names, components=list(mech.components.values()), comps=comps,
+            mass_names=self.mass_names, blocks=[], vdofs=[], components=list(mech.components.values()), comps=comps,
             switches=list(mech.switches), switch_rows=sw_rows, actions=actions,
             mode_toggles=[[ToggleRow(list(mech.components).index(c), int(on)) for c, on in m.toggles]
                           for m in mech.modes.values()],
@@ -674,6 +784,8 @@ class _Lowering:
             points=dict(self.point_nodes), initials=initials, nears=nears, counters=list(mech.counters),
         )
         self.column_ranges(program)
+        groups = [list(range(len(masses)))] if dense and masses else coupled_groups(program)
+        program.blocks, program.vdofs = virtual_blocks(masses, groups)
         program.layout = self.layout(program)
         return program
 
@@ -785,6 +897,12 @@ class _Lowering:
             if nd.op in ("robot_point", "robot_axis"):
                 cols = [k for k in range(nq) if prog.support[nd.a, k]]
                 c = (min(cols), max(cols) + 1, nq, nq) if cols else empty
+            elif nd.op == "joint":
+                c = (nd.b, nd.b + 1, nq, nq)
+            elif nd.op == "rotvec":
+                c = empty
+                for axis in (nd.a, nd.a + 1, nd.a + 2, nd.b, nd.b + 1, nd.b + 2):
+                    c = union(c, prog.nodes[axis].cols)
             elif nd.op == "vpoint":
                 m = prog.masses[nd.a]
                 c = (0, 0, nq + m.dof, nq + m.dof + m.ndof)
@@ -810,6 +928,9 @@ class _Lowering:
             spec = OP[nd.op]
             if nd.op == "select":
                 need.update(self.select[nd.a:nd.a + len(self.mode_names)])
+            elif nd.op == "rotvec":
+                need.update(range(nd.a, nd.a + 3))
+                need.update(range(nd.b, nd.b + 3))
             elif spec.jacobian and spec.a == NODE:
                 need.add(nd.a)
                 if spec.b == NODE:
@@ -842,25 +963,87 @@ class _Lowering:
         ncomp, nv = len(prog.components), prog.nv
         lay = {
             "nq": prog.nq, "nv": nv, "nnode": len(prog.nodes), "nlaw": len(prog.laws), "nmass": len(prog.masses),
-            "nswitch": len(prog.switch_rows), "ncomp": ncomp, "nmode": len(prog.mode_names),
+            "nblock": len(prog.blocks), "nswitch": len(prog.switch_rows), "ncomp": ncomp, "nmode": len(prog.mode_names),
             "nhost": len(prog.hosts), "ncounter": len(prog.counters), "nparam": len(prog.params),
             "nconst": len(prog.consts), "npinstr": len(prog.instrs), "nrefresh": prog.nrefresh,
             "ncheck": len(prog.checks), "nslot": len(prog.slots), "naction": len(prog.actions),
             "ntoggle": sum(len(t) for t in prog.mode_toggles), "nprobe": sum(len(p) for p in prog.probes),
             "ninitial": len(prog.initials), "nnear": len(prog.nears), "nselect": len(prog.select),
             "initial_mode": prog.initial_mode, "maxprobe": max((len(p) for p in prog.probes), default=0),
-            "nval": val, "njac": jac, "pvalue": 0, "pshift": prog.pshift, "pderived": prog.pderived, "np": prog.np,
+            "nval": val, "njac": jac, "na": sum(b.ndof * b.ndof for b in prog.blocks), "pvalue": 0, "pshift": prog.pshift, "pderived": prog.pderived, "np": prog.np,
         }
         off = 0
         for name, size in (("t", 1), ("tlast", 1), ("mode", 1), ("mode_t0", 1), ("status", STATUS_WIDTH),
                            ("event", EVENT_WIDTH), ("probes", lay["maxprobe"]), ("x", nv), ("v", nv),
                            ("enabled", ncomp), ("counters", len(prog.counters)), ("energy", len(ENERGY_FIELDS)),
                            ("params", prog.np), ("out", OUT_WIDTH * ncomp), ("tau", prog.nq), ("val", val),
-                           ("jac", jac), ("A", nv * nv), ("b", nv), ("g", nv), ("d", nv)):
+                           ("jac", jac), ("A", lay["na"]), ("b", nv), ("g", nv), ("d", nv)):
             lay[name] = off
             off += size
         lay["size"] = off
         return lay
+
+
+def node_masses(prog: Program) -> list[frozenset[int]]:
+    """Per node, the virtual masses whose coordinates its Jacobian can have nonzero columns
+    for (the rules of :data:`vmdsl.table.OPS`: a mass's point, the candidates of a ref in
+    every mode, the operands of an operation with a Jacobian)."""
+    out: list[frozenset[int]] = []
+    for nd in prog.nodes:
+        spec = OP[nd.op]
+        if nd.op == "vpoint":
+            found = frozenset((nd.a,))
+        elif nd.op == "select":
+            found = frozenset().union(*(out[c] for c in prog.select[nd.a:nd.a + len(prog.mode_names)]))
+        elif not spec.jacobian or spec.a != NODE:
+            found = frozenset()
+        else:
+            found = out[nd.a] | (out[nd.b] if spec.b == NODE else frozenset())
+        out.append(found)
+    return out
+
+
+def coupled_groups(prog: Program) -> list[list[int]]:
+    """The masses in groups that no component couples: a component whose coordinate depends
+    on several masses puts nonzero entries of the virtual step's matrix between all of their
+    DoFs (J^T K J and J^T D J), so they share a group. Groups in the order of their first mass."""
+    parent = list(range(len(prog.masses)))
+
+    def root(m: int) -> int:
+        while parent[m] != m:
+            parent[m] = parent[parent[m]]
+            m = parent[m]
+        return m
+
+    on = node_masses(prog)
+    for law in prog.laws:
+        for m in on[law.node]:
+            parent[root(m)] = root(min(on[law.node]))
+    groups: dict[int, list[int]] = {}
+    for m in range(len(prog.masses)):
+        groups.setdefault(root(m), []).append(m)
+    return list(groups.values())
+
+
+def virtual_blocks(masses: list[MassRow], groups: list[list[int]]) -> tuple[list[BlockRow], list[VdofRow]]:
+    """The block table (per group of masses one block of their DoFs in ascending order, the
+    blocks one after the other in block order) and the per-DoF table."""
+    nv = sum(m.ndof for m in masses)
+    vdofs = [VdofRow(0, 0, 0, 0) for _ in range(nv)]
+    for m, row in enumerate(masses):
+        for k in range(row.ndof):
+            vdofs[row.dof + k].mass = m
+    blocks: list[BlockRow] = []
+    pos = a = 0
+    for b, group in enumerate(groups):
+        dofs = sorted(masses[m].dof + k for m in group for k in range(masses[m].ndof))
+        blocks.append(BlockRow(pos, len(dofs), a))
+        for i in dofs:
+            vdofs[i].block, vdofs[i].pos = b, pos
+            vdofs[pos].dof = i
+            pos += 1
+        a += len(dofs) ** 2
+    return blocks, vdofs
 
 
 def structural_key(e: ir.E):
@@ -872,6 +1055,16 @@ def structural_key(e: ir.E):
         return (type(e).__name__, e.name)
     if isinstance(e, ir.World):
         return ("world",)
+    if isinstance(e, ir.JointCoord):
+        return ("joint", e.joint)
+    if isinstance(e, ir.Sampled):
+        return ("sampled", e.table, e.column)
+    if isinstance(e, ir.ElementOut):
+        return ("element", e.component, e.field)
+    if isinstance(e, ir.IntegralRef):
+        return ("integral", e.name)
+    if isinstance(e, ir.Measured):
+        return ("measured", e.field)
     if isinstance(e, ir.RobotFrame):
         return ("robot_frame", e.link, e.xyz, e.rpy)
     if isinstance(e, ir.Op):

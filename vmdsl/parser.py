@@ -393,6 +393,13 @@ class _Build(Transformer):
     def point_stmt(self, meta, ch):
         return n.PointDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1])
 
+    def integral_stmt(self, meta, ch):
+        lower, upper = ch[2] if len(ch) > 2 else (None, None)
+        return n.IntegralDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1], lower, upper)
+
+    def samples_stmt(self, meta, ch):
+        return n.SamplesDecl(self._span(meta), str(ch[0]), self._t(ch[0]), str(ch[1])[1:-1], self._t(ch[1]))
+
     def ref_stmt(self, meta, ch):
         return n.RefDecl(self._span(meta), str(ch[0]), self._t(ch[0]), ch[1] if len(ch) > 1 else None)
 
@@ -550,6 +557,9 @@ class _Build(Transformer):
 
     def attr(self, meta, ch):
         return n.Attr(self._span(meta), ch[0], str(ch[1]), self._t(ch[1]))
+
+    def index(self, meta, ch):
+        return n.Index(self._span(meta), ch[0], ch[1])
 
     def number(self, meta, ch):
         unit = ch[1] if len(ch) > 1 else None

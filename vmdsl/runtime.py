@@ -20,7 +20,8 @@ import numpy as np
 
 from . import _kernel, ir
 from .lower import Program
-from .table import ENERGY_FIELDS, EVAL_ERRORS, OUT_FIELDS, OUT_WIDTH, STATUS, STATUS_WIDTH, check_kernel
+from .table import (ENERGY_FIELDS, EVAL_ERRORS, OUT_FIELDS, OUT_WIDTH, STATUS, STATUS_WIDTH, UNSTABLE_KINDS,
+                    check_kernel)
 
 check_kernel(_kernel)  # the kernel was built from this vmdsl/table.py
 
@@ -205,6 +206,7 @@ class Mechanism:
         self.kernel = _kernel.Kernel(self.image, J, host_R, host_t)
         self._kstep = self.kernel.step
         self._no_dq = np.zeros(max(program.nq, 1))
+        self._no_wrench = np.zeros(6)  # a context starts as if the wrist measured nothing
         lay = self.lay
         self._val = lay["val"]
         self._tau = slice(lay["tau"], lay["tau"] + program.nq)
@@ -213,6 +215,8 @@ class Mechanism:
         self.mode_names = list(program.mode_names)
         self._params = {p.name: p for p in program.params}
         self._log_plans: dict[int, tuple] = {}
+        self.warnings: list = []  # Diagnostics found when compiling (vmdsl.compile: W103)
+        self.reads_wrench = any(nd.op == "measured" for nd in program.nodes)  # measured.force, .torque
 
     def save(self, path) -> None:
         """Write the compiled program (a .vmp, docs/program.md) to ``path``, atomically."""
@@ -226,7 +230,7 @@ class Mechanism:
     def new_context(self, q0=None, t0: float = 0.0, params: dict[str, object] | None = None) -> Context:
         """A fresh context at configuration ``q0`` [rad] and time ``t0`` [s]: initial mode,
         ``initial()`` points frozen at q0, virtual masses at the projections of their
-        ``near`` points and at rest."""
+        ``near`` points and at rest (a measured wrench reads 0 while it starts)."""
         ctx = Context(np.zeros(self.lay["size"]), mechanism=self)
         self.kernel.reset(ctx.buf)
         if params:
@@ -234,7 +238,7 @@ class Mechanism:
         q0 = self._q(q0)
         if self._cjj is not None:
             self._cjj(self.model, self.data, q0)
-        status = self.kernel.init(ctx.buf, finite_time(t0))
+        status = self.kernel.init(ctx.buf, finite_time(t0), q0 if self.program.nq else None, self._no_wrench)
         if status != STATUS["OK"]:
             raise self._parameter_error(ctx)
         return ctx
@@ -292,28 +296,33 @@ class Mechanism:
 
     # ------------------------------------------------------------ the tick
 
-    def step(self, ctx: Context, t: float, q, dq) -> np.ndarray:
+    def step(self, ctx: Context, t: float, q, dq, wrench=None) -> np.ndarray:
         """Joint torques [N*m] at time t [s] for joint positions q [rad] and velocities dq
         [rad/s] (array-likes of nq numbers; float64 arrays are used as they are). Evaluates
         the switch rules first, then the forces, then advances the virtual masses by one
         control period. Returns a view into the context, overwritten by the next step (copy
         it to keep it). An input that is not nq finite numbers raises :class:`StateError`
-        and leaves the context as it was. Without a robot, q and dq are ignored."""
+        and leaves the context as it was. Without a robot, q and dq are ignored.
+        wrench: the measured wrist wrench, 6 numbers in world axes (force [N], torque [N*m]
+        the tool exerts on the wrist), which ``measured.force`` and ``measured.torque`` read;
+        a mechanism that reads them needs it (:class:`StateError` otherwise)."""
+        if wrench is None and self.reads_wrench:
+            return self._step_checked(ctx, t, q, dq, wrench)  # says what is missing
         if self._cjj is not None:
             try:
                 self._cjj(self.model, self.data, q)
             except Exception:  # not a q pinocchio takes (a list, another length): say why
-                return self._step_checked(ctx, t, q, dq)
+                return self._step_checked(ctx, t, q, dq, wrench)
         else:
             dq = self._no_dq
-        status = self._kstep(ctx.buf, t, dq)  # checks t, dq and the kinematics of q before any change
+        status = self._kstep(ctx.buf, t, dq, q, wrench)  # checks t, dq, q, the wrench and the kinematics first
         if status == 0:
             return ctx.buf[self._tau]
         if status == STATUS["BAD_INPUT"]:  # an input the kernel cannot use as it is: convert it, or say why not
-            return self._step_checked(ctx, t, q, dq)
+            return self._step_checked(ctx, t, q, dq, wrench)
         return self._after(ctx, status)
 
-    def _step_checked(self, ctx: Context, t, q, dq) -> np.ndarray:
+    def _step_checked(self, ctx: Context, t, q, dq, wrench=None) -> np.ndarray:
         """The step on converted inputs (lists, integer or float32 arrays, non-contiguous
         views), or :class:`StateError` for inputs that are not nq finite numbers."""
         t = finite_time(t)
@@ -322,8 +331,13 @@ class Mechanism:
             dq = joint_vector("dq", dq, self.program.nq, "joint velocities [rad/s]")
             self._cjj(self.model, self.data, q)
         else:
-            dq = self._no_dq
-        status = self._kstep(ctx.buf, t, dq)
+            q = dq = self._no_dq
+        if wrench is not None or self.reads_wrench:
+            if wrench is None:
+                raise StateError("wrench", "the measured wrist wrench (6 numbers: force [N], torque [N*m], world "
+                                 "axes), which this mechanism reads (measured.force, measured.torque)", "None")
+            wrench = joint_vector("wrench", wrench, 6, "wrench components (force [N], torque [N*m])")
+        status = self._kstep(ctx.buf, t, dq, q, wrench)
         if status == STATUS["BAD_INPUT"]:  # finite inputs, and still non-finite kinematics
             raise StateError("q", "joint positions with finite kinematics", f"non-finite Jacobians at q = {q}")
         return self._after(ctx, status)
@@ -345,36 +359,27 @@ class Mechanism:
         return buf[self._tau]
 
     def _unstable(self, ctx: Context, t: float) -> UnstableError:
-        """The fault of a refused virtual step, from the bounds the kernel left in the context:
-        per virtual DoF i, g_i = sum_j |K_ij| / m_i (a bound of the squared angular frequencies
-        [1/s^2]) and d_i = sum_j |D_ij| / m_i (of the damping rates [1/s]); an infinite g_i
-        marks a state that would not be finite."""
-        lay, h, nv = self.lay, self.control_period, self.program.nv
-        g = ctx.buf[lay["g"]:lay["g"] + nv]
-        d = ctx.buf[lay["d"]:lay["d"] + nv]
-        names = list(self.mech.masses)
-        owner = [names[i] for i, row in enumerate(self.program.masses) for _ in range(row.ndof)]
-        rate = 1.0 / h
-        if not np.all(np.isfinite(g)):
-            i = int(np.flatnonzero(~np.isfinite(g))[0])
-            return UnstableError(f"unstable: the state of virtual mass '{owner[i]}' would not be finite at "
-                                 f"t = {t:.3f} s", mass=owner[i], kind="non_finite", ratio=math.inf,
-                                 limit=0.0, t=t)
-        i = int(np.argmax(g * h * h))
-        if g[i] * h * h > 4.0:
-            limit = 4.0 / (h * h)
+        """The fault of a refused virtual step, from what the kernel left in the status block:
+        the kind, the virtual DoF, its ratio and the limit (per virtual DoF i the g block holds
+        g_i = sum_j |K_ij| / m_i, a bound of the squared angular frequencies [1/s^2], the d
+        block d_i = sum_j |D_ij| / m_i, of the damping rates [1/s])."""
+        st = ctx.buf[self.lay["status"]:self.lay["status"] + STATUS_WIDTH]
+        kind, dof, ratio, limit = UNSTABLE_KINDS[int(st[1]) - 1], int(st[2]), float(st[3]), float(st[4])
+        mass = self.program.mass_names[self.program.vdofs[dof].mass]
+        rate = 1.0 / self.control_period
+        if kind == "non_finite":
+            return UnstableError(f"unstable: the state of virtual mass '{mass}' would not be finite at "
+                                 f"t = {t:.3f} s", mass=mass, kind=kind, ratio=math.inf, limit=0.0, t=t)
+        if kind == "stiffness":
             return UnstableError(
-                f"unstable: virtual mass '{owner[i]}' at t = {t:.3f} s: stiffness/mass {g[i]:.3g} 1/s^2 "
-                f"(omega h = {math.sqrt(g[i]) * h:.3g}) is above {limit:.3g} 1/s^2 (omega h = 2), what the "
-                f"{rate:g} Hz control rate can integrate; soften the springs on it, give it more mass, or "
-                f"raise the control rate", mass=owner[i], kind="stiffness", ratio=float(g[i]), limit=limit, t=t)
-        i = int(np.argmax(d))
-        limit = 2.0 / h
+                f"unstable: virtual mass '{mass}' at t = {t:.3f} s: stiffness/mass {ratio:.3g} 1/s^2 "
+                f"(omega h = {math.sqrt(ratio) * self.control_period:.3g}) is above {limit:.3g} 1/s^2 (omega h = 2), "
+                f"what the {rate:g} Hz control rate can integrate; soften the springs on it, give it more mass, or "
+                f"raise the control rate", mass=mass, kind=kind, ratio=ratio, limit=limit, t=t)
         return UnstableError(
-            f"unstable: virtual mass '{owner[i]}' at t = {t:.3f} s: damping/mass {d[i]:.3g} 1/s is above "
+            f"unstable: virtual mass '{mass}' at t = {t:.3f} s: damping/mass {ratio:.3g} 1/s is above "
             f"{limit:.3g} 1/s, what the {rate:g} Hz control rate can integrate explicitly (a negative tangent "
-            f"stiffness made the implicit step unsolvable)", mass=owner[i], kind="damping", ratio=float(d[i]),
-            limit=limit, t=t)
+            f"stiffness made the implicit step unsolvable)", mass=mass, kind=kind, ratio=ratio, limit=limit, t=t)
 
     # ------------------------------------------------------------ reading a context
 

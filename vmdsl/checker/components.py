@@ -10,10 +10,11 @@ from .. import ir
 from .. import nodes as n
 from ..components import CATEGORIES, REGISTRY, kinds_of
 from ..diagnostics import did_you_mean
-from ..ir import ANY, ERROR, POINT, SCALAR, VECTOR, Type, Var
-from ..units import LENGTH, describe, format_dim
+from ..ir import ANY, ERROR, FRAME, POINT, SCALAR, VECTOR, Type, Var
+from ..units import LENGTH, NONE, describe, format_dim
 from .binder import Parameter, Signature, argument_span, bind
 from .params import unit_suffix
+from .ranges import PASSIVE_HINT, out_of_range, range_word
 
 if TYPE_CHECKING:
     from .core import Checker
@@ -66,8 +67,8 @@ def check_component(ck: "Checker", sym: "Sym"):
     if args is None:
         return None
     names = [a.name for a in spec.args]
-    spec.check(args, coord, lambda msg, arg: ck.error(
-        "E301", f"{node.category} '{node.name}': {msg}", argument_span(node.args, names, arg, node.kind_span)))
+    spec.check(args, coord, lambda msg, arg, code="E301": ck.error(  # E308 for a value out of range
+        code, f"{node.category} '{node.name}': {msg}", argument_span(node.args, names, arg, node.kind_span)))
     if ends is not None and ends[0] == ends[1] and not scope.dry:  # placeholders all look alike
         ck.report.pending.append(("W101", f"{node.category} '{node.name}' connects '{ends[0]}' to itself: "
                                   f"its coordinate is always zero, so it has no effect", span))
@@ -84,8 +85,14 @@ def coordinate(ck: "Checker", sym: "Sym") -> tuple[ir.E, tuple[str, str] | None]
     ends = None
     if node.attach.kind == "between":
         a_node, b_node = node.attach.exprs
-        a = ck.typer.point_expr(a_node, scope, f"the first end of {node.category} '{node.name}'")
-        b = ck.typer.point_expr(b_node, scope, f"the second end of {node.category} '{node.name}'")
+        a, b = ck.expr(a_node, scope), ck.expr(b_node, scope)
+        if ERROR in (a.type.kind, b.type.kind):  # reported
+            return None
+        if a.type.kind == FRAME and b.type.kind == FRAME:  # a rotational component: the rotation F -> G
+            coord = frame_pair(ck, node, a, b)
+            return None if coord is None else (coord, None)
+        a = ck.typer.expect_point(a, a_node.span, f"the first end of {node.category} '{node.name}'")
+        b = ck.typer.expect_point(b, b_node.span, f"the second end of {node.category} '{node.name}'")
         if a is None or b is None:
             return None
         if not scope.dry:
@@ -130,6 +137,18 @@ def coordinate(ck: "Checker", sym: "Sym") -> tuple[ir.E, tuple[str, str] | None]
     return coord, ends
 
 
+def frame_pair(ck: "Checker", node: n.ComponentDecl, a: ir.E, b: ir.E) -> ir.E | None:
+    """``from F to G`` between two frames: the rotation vector turning F onto G [rad], at
+    least one of them moving with the robot. Emits: E304."""
+    if a.var != Var.STATE and b.var != Var.STATE:
+        span = node.attach.exprs[0].span.to(node.attach.exprs[1].span)
+        ck.error("E304", f"{node.category} '{node.name}' turns '{node.attach.exprs[0].span.text}' onto "
+                 f"'{node.attach.exprs[1].span.text}', frames that never move", span,
+                 hint="at least one frame must move with the robot")
+        return None
+    return ir.Op(Type(VECTOR, NONE), Var.STATE, node.attach.span, "rotvec", (a, b))
+
+
 def signature(ck: "Checker", node: n.ComponentDecl, spec, coord: ir.E) -> Signature:
     """The kind's arguments, their dimensions fixed by the coordinate's."""
     order = [a.name for a in spec.args]
@@ -167,20 +186,19 @@ def accepting(ck: "Checker", node: n.ComponentDecl, a, coord: ir.E, want):
                      f"got {describe(e.type.dim)}", arg.value.span, hint=hint)
             return None
         if e.var == Var.STATE:
-            ck.error("E303", f"{where} must not depend on the robot state", arg.value.span)
+            ck.error("E303", f"{where} must not depend on {ck.names.state_cause(e)}", arg.value.span)
             return None
         value = ck.default_value(e) if a.minimum != "any" else None
         if value is None:
             return e
-        values = value if isinstance(value, tuple) else (value,)
-        bad = any(v <= 0 for v in values) if a.minimum == "positive" else any(v < 0 for v in values)
-        if not bad:
+        if not out_of_range(value, a.minimum):
             return e
-        word = "positive" if a.minimum == "positive" else "zero or positive"
+        word = range_word(a.minimum)
         if a.role in ("stiffness", "damping"):
-            hint = "negative stiffness or damping would inject energy (the mechanism must be passive)"
+            hint = PASSIVE_HINT
         else:
             hint = f"{a.name} is the {a.role}: {a.doc}" if a.doc else None
+        values = value if isinstance(value, tuple) else (value,)
         if not isinstance(e, ir.Const):
             shown = ", ".join(f"{v:g}" for v in values)
             shown = (f"({shown})" if len(values) > 1 else shown) + unit_suffix(e.type.dim)

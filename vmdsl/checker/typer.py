@@ -13,12 +13,14 @@ import sys
 
 from .. import ir
 from .. import nodes as n
-from ..diagnostics import Reporter, did_you_mean
-from ..evaluate import EvalError, evaluate_const
+from ..diagnostics import Note, Reporter, did_you_mean
+from ..evaluate import ConstEnv, EvalError, compile_expr
 from ..ir import (ANY, AXIS, BOOL, ERROR, FRAME, PLANE, POINT, SCALAR, T_AXIS, T_ERROR, T_FRAME,
                   T_PLANE, T_POINT, TRANSFORM, VECTOR, Type, Var)
 from ..source import Span
-from ..units import LENGTH, NONE, TIME, Dim, UnitError, describe, format_dim, parse_unit
+from ..units import LENGTH, NONE, TIME, Dim, J, UnitError, describe, format_dim, parse_unit
+
+FORCE = J / LENGTH
 from . import operators
 from .builtins import BUILTINS, GUARD_ONLY_OPS, call_builtin
 from .report import Report, error_value
@@ -36,6 +38,7 @@ class Typer:
         self.names = names
         self.report = names.report
         self.error = names.report.error
+        self.constants = _Constants(names)
 
     @classmethod
     def alone(cls, reporter: Reporter) -> "Typer":
@@ -71,18 +74,21 @@ class Typer:
             self.error("E301", f"{what} must be {describe(dim)}, got {describe(e.type.dim)}", span)
             return False
         if e.var > max_var:
-            self.error("E303", f"{what} must not depend on the robot state", span)
+            self.error("E303", f"{what} must not depend on {self.names.state_cause(e)}", span)
             return False
         return True
 
     def point_expr(self, node: n.Expr, scope: Scope, what: str) -> ir.E | None:
-        """The value of ``node`` when it is a point, else None after an error. Emits: E302."""
-        e = self.expr(node, scope)
+        """The value of ``node`` when it is a point, else None after an error."""
+        return self.expect_point(self.expr(node, scope), node.span, what)
+
+    def expect_point(self, e: ir.E, span: Span, what: str) -> ir.E | None:
+        """``e`` when it is a point, else None after an error. Emits: E302."""
         if e.type.kind == ERROR:
             return None
         if e.type.kind != POINT:
             hint = "a vector becomes a point in a frame: world(...) m" if e.type.kind == VECTOR else None
-            self.error("E302", f"{what} must be a point, got {self.tdesc(e)}", node.span, hint=hint)
+            self.error("E302", f"{what} must be a point, got {self.tdesc(e)}", span, hint=hint)
             return None
         return e
 
@@ -92,10 +98,12 @@ class Typer:
             bad = None
             if isinstance(sub, ir.Op) and sub.op in GUARD_ONLY_OPS:
                 bad = f"{GUARD_ONLY_OPS[sub.op]}()"
-            elif isinstance(sub, ir.Builtin):
+            elif isinstance(sub, ir.Builtin) and sub.name != "time":  # time may move references
                 bad = sub.name
             elif isinstance(sub, ir.CounterRef):
                 bad = f"counter '{sub.name}'"
+            elif isinstance(sub, ir.ElementOut):
+                bad = f"the output '{sub.component}.{sub.field}'"
             if bad:
                 self.error("E305", f"{bad} can only be used in a guard, not in {what}", sub.span)
                 return False
@@ -131,7 +139,7 @@ class Typer:
         if e.var != Var.CONST or e.type.kind not in (SCALAR, VECTOR, BOOL):
             return e
         try:
-            value = evaluate_const(e)
+            value = compile_expr(e, self.constants)()
         except (EvalError, ZeroDivisionError, OverflowError, ValueError) as exc:
             why = "it is too large" if isinstance(exc, OverflowError) else exc
             self.error("E308", f"cannot compute this value: {why}", e.span)
@@ -187,6 +195,10 @@ class Typer:
                 return ir.Const(Type(SCALAR, NONE), Var.CONST, node.span, math.pi)
             if name in ("time", "mode_time"):
                 return ir.Builtin(Type(SCALAR, TIME), Var.STATE, node.span, name)
+            if name == "measured":
+                self.error("E302", "'measured' holds the backend's measurements: measured.force [N] or "
+                           "measured.torque [N*m]", node.span)
+                return error_value(node.span)
             if name in BUILTINS:
                 self.error("E302", f"'{name}' is a function; call it: {name}(...)", node.span)
                 return error_value(node.span)
@@ -196,18 +208,27 @@ class Typer:
 
     def x_Attr(self, node: n.Attr, scope: Scope) -> ir.E:
         """``a.b``: a robot frame, an instance's member, a vector's component, a frame's axis, plane
-        or origin. Emits: E402, E206."""
+        or origin, a component's output (``s.force``) or a column of samples. Emits: E402, E206."""
         # robot frames and template members first: they are names, not values
         names = self.names
         if isinstance(node.value, n.Name):
             sym = names.lookup(node.value.id, scope)
             if sym is not None and sym.kind == "robot":
                 return names.robot_frame(node, sym)
+            if sym is not None and sym.kind == "samples":
+                return self.sampled(node, sym)
+            if sym is None and node.value.id == "measured":
+                return self.measured(node)
             profile = names.profile_with_frame(node.value.id, node.name, scope) if sym is None else None
             if profile is not None:
                 self.error("E402", f"'{node.value.id}.{node.name}' is a robot frame, but this file has no robot",
                            node.value.span, hint=f"declare the robot first: 'robot {node.value.id} = {profile}'")
                 return error_value(node.span)
+        comp = names.component_of(node.value, scope)
+        if comp is False:  # its check failed and said why
+            return error_value(node.span)
+        if comp is not None:
+            return self.element_output(node, comp)
         inst = names.instance_of(node.value, scope)
         if inst is not None:
             member = inst.scope.symbols.get(node.name)
@@ -241,6 +262,75 @@ class Typer:
             return error_value(node.span)
         self.error("E206", f"{self.tdesc(value)} has no field '{name}'", node.name_span)
         return error_value(node.span)
+
+    def x_Index(self, node: n.Index, scope: Scope) -> ir.E:
+        """``arm.q[4]``: the position of the robot's 4th joint [rad] (a length for a prismatic
+        joint). Emits: E302, E405."""
+        base = node.value
+        sym = self.names.lookup(base.value.id, scope) if isinstance(base, n.Attr) and isinstance(
+            base.value, n.Name) else None
+        if sym is None or sym.kind != "robot" or base.name != "q":
+            value = self.expr(base, scope)
+            if value.type.kind != ERROR:
+                self.error("E302", f"only the joints of a robot are indexed ('arm.q[1]'), not {self.tdesc(value)}",
+                           node.span)
+            return error_value(node.span)
+        profile = self.names.robot.profile if self.names.robot else None
+        if profile is None:
+            return error_value(node.span)
+        joints = profile.joint_names
+        index = self.expr(node.index, scope)
+        if index.type.kind == ERROR:
+            return index
+        shown = f"robot '{sym.name}' ({profile.name}) has {len(joints)} joints: {sym.name}.q[1] ... {sym.name}.q[{len(joints)}]"
+        value = index.value if isinstance(index, ir.Const) and index.type.kind == SCALAR and \
+            index.type.dim in (ANY, NONE) else None
+        if value is None or value != int(value) or not 1 <= value <= len(joints):
+            what = (f"{value:g}" if value is not None else f"{self.tdesc(index)}")
+            self.error("E405", f"a joint index is a whole number from 1 to {len(joints)}, got {what}",
+                       node.index.span, notes=(Note(shown + " (" + ", ".join(joints) + ")"),))
+            return error_value(node.span)
+        i = int(value) - 1
+        prismatic = getattr(profile, "prismatic", ())
+        dim = LENGTH if i < len(prismatic) and prismatic[i] else NONE
+        return ir.JointCoord(Type(SCALAR, dim), Var.STATE, node.span, i, joints[i])
+
+    def element_output(self, node: n.Attr, comp: ir.ComponentDef) -> ir.E:
+        """``s.force``: a component's output at the start of the tick (guards only).
+        Emits: E206."""
+        if node.name not in ir.ELEMENT_FIELDS:
+            self.error("E206", f"{comp.category} '{comp.name}' has no output '{node.name}'", node.name_span,
+                       hint=did_you_mean(node.name, ir.ELEMENT_FIELDS) or f"outputs: {', '.join(ir.ELEMENT_FIELDS)}")
+            return error_value(node.span)
+        d = comp.coord.type.dim
+        dims = {"extension": d, "rate": d / TIME, "force": J / d, "power": J / TIME, "energy": J}
+        return ir.ElementOut(Type(SCALAR, dims[node.name]), Var.STATE, node.span, comp.name, node.name)
+
+    def measured(self, node: n.Attr) -> ir.E:
+        """``measured.force`` [N], ``measured.torque`` [N*m]: the wrist wrench the backend
+        measures, world axes. Emits: E206, E402."""
+        if node.name not in ir.MEASURED_FIELDS:
+            self.error("E206", f"the measured inputs are force and torque, not '{node.name}'", node.name_span,
+                       hint=did_you_mean(node.name, ir.MEASURED_FIELDS))
+            return error_value(node.span)
+        if self.names.robot is None:
+            self.error("E402", "measured inputs come from a robot's sensors, but this file has no robot", node.span,
+                       hint="declare the robot first: 'robot arm = fr3'")
+            return error_value(node.span)
+        dim = FORCE if node.name == "force" else J
+        return ir.Measured(Type(VECTOR, dim), Var.STATE, node.span, node.name)
+
+    def sampled(self, node: n.Attr, sym) -> ir.E:
+        """``traj.x``: a column of a table of samples at the current time. Emits: E206."""
+        table = self.names.resolve(sym)
+        if table is None:  # the file could not be used: reported
+            return error_value(node.span)
+        self.names.used.add(sym.name)
+        if node.name not in table.columns:
+            self.error("E206", f"samples '{sym.name}' ({table.path}) has no column '{node.name}'", node.name_span,
+                       hint=did_you_mean(node.name, list(table.columns)) or f"columns: {', '.join(table.columns)}")
+            return error_value(node.span)
+        return ir.Sampled(Type(SCALAR, table.dims[node.name]), Var.STATE, node.span, table.name, node.name)
 
     def x_Vector(self, node: n.Vector, scope) -> ir.E:
         """``(x, y, z) unit``. Emits: E302, E300."""
@@ -349,8 +439,27 @@ class Typer:
             self.error("E301", f"coordinates of a point must be lengths [m], got {self.tdesc(coords)}", node.span,
                        hint=hint)
             return error_value(node.span)
-        if coords.var == Var.STATE:
-            self.error("E303", "the coordinates of a point in a frame must not depend on the robot state",
-                       node.span)
+        if coords.var == Var.STATE and not self.names.varies_with_time_only(coords):
+            self.error("E303", "the coordinates of a point in a frame must not depend on "
+                       f"{self.names.state_cause(coords)}", node.span,
+                       hint="only time may move a point given in a frame: world(0.5 m, 0.1 m * sin(time * 1 Hz), 0)")
+            return error_value(node.span)
+        if coords.var == Var.STATE and frame.var == Var.STATE:
+            self.error("E303", "a point that moves with time must be given in a fixed frame, not in one that moves "
+                       "with the robot", node.span)
             return error_value(node.span)
         return ir.Op(T_POINT, max(frame.var, coords.var), node.span, "point_in", (frame, coords))
+
+
+class _Constants(ConstEnv):
+    """What constant folding may read besides literals: points declared with constant
+    coordinates in the world frame (``point p = world(0, 0, 0.5) m``: ``p.z`` is 0.5 m)."""
+
+    def __init__(self, names: Names):
+        self.names = names
+
+    def point(self, name):
+        kind, decl = self.names.by_name.get(name, (None, None))
+        if kind == "point" and decl is not None and decl.expr.var == Var.CONST:
+            return compile_expr(decl.expr, self)
+        return super().point(name)

@@ -4,7 +4,7 @@
 #include <stdint.h>
 
 #define VM_FORMAT_VERSION 1
-#define VM_SCHEMA_HASH 0x3ded741bu
+#define VM_SCHEMA_HASH 0x706a5a36u
 #define VM_MAX_LAW_PARAMS 4
 #define VM_OUT_WIDTH 8
 #define VM_STATUS_WIDTH 6
@@ -66,7 +66,13 @@ enum vm_op {
     VM_OP_COMPOSE = 52,
     VM_OP_SHIFT = 53,
     VM_OP_SPLAT = 54,
-    VM_OP_COUNT = 55
+    VM_OP_JOINT = 55,
+    VM_OP_ROTVEC = 56,
+    VM_OP_ELEMENT = 58,
+    VM_OP_INTEGRAL = 59,
+    VM_OP_MEASURED = 60,
+    VM_OP_SAMPLE = 57,
+    VM_OP_COUNT = 61
 };
 
 /* per op: VM_A_NODE / VM_B_NODE (node operands), VM_STATE (a kernel node), VM_PARAM (an instruction) */
@@ -132,6 +138,12 @@ static const unsigned char VM_OP_FLAGS[VM_OP_COUNT] = {
     [VM_OP_COMPOSE] = VM_PARAM,
     [VM_OP_SHIFT] = VM_PARAM,
     [VM_OP_SPLAT] = VM_PARAM,
+    [VM_OP_JOINT] = VM_STATE | VM_JAC,
+    [VM_OP_ROTVEC] = VM_A_NODE | VM_B_NODE | VM_STATE | VM_JAC,
+    [VM_OP_ELEMENT] = VM_STATE,
+    [VM_OP_INTEGRAL] = VM_STATE,
+    [VM_OP_MEASURED] = VM_STATE,
+    [VM_OP_SAMPLE] = VM_STATE,
 };
 /* per op: the widths of operands a, b, c and of the value (0: none; -1: 1 or 3, all alike) */
 static const signed char VM_OP_SHAPE[VM_OP_COUNT][4] = {
@@ -189,6 +201,12 @@ static const signed char VM_OP_SHAPE[VM_OP_COUNT][4] = {
     [VM_OP_COMPOSE] = {12, 12, 0, 12},
     [VM_OP_SHIFT] = {12, 3, 0, 12},
     [VM_OP_SPLAT] = {1, 0, 0, 3},
+    [VM_OP_JOINT] = {0, 0, 0, 1},
+    [VM_OP_ROTVEC] = {3, 3, 0, 3},
+    [VM_OP_ELEMENT] = {0, 0, 0, 1},
+    [VM_OP_INTEGRAL] = {0, 0, 0, 1},
+    [VM_OP_MEASURED] = {0, 0, 0, 3},
+    [VM_OP_SAMPLE] = {0, 0, 0, 1},
 };
 
 /* force laws (vmdsl/components/laws.py LAWS): X(code, name, dissipative, widths of its 4 parameters) */
@@ -241,6 +259,13 @@ enum {
     VM_ERR_SLOT_NOT_FINITE = 9,
 };
 
+/* why a virtual step was refused (status block: code, what, virtual DoF, ratio, limit) */
+enum {
+    VM_UNSTABLE_STIFFNESS = 1,
+    VM_UNSTABLE_DAMPING = 2,
+    VM_UNSTABLE_NON_FINITE = 3,
+};
+
 /* energy block */
 enum {
     VM_E_STORED = 0,
@@ -259,6 +284,7 @@ typedef struct vm_layout {
     int32_t nnode;
     int32_t nlaw;
     int32_t nmass;
+    int32_t nblock;
     int32_t nswitch;
     int32_t ncomp;
     int32_t nmode;
@@ -302,6 +328,7 @@ typedef struct vm_layout {
     int32_t size;
     int32_t nval;
     int32_t njac;
+    int32_t na;
     int32_t pvalue;
     int32_t pshift;
     int32_t pderived;
@@ -338,6 +365,19 @@ typedef struct vm_mass {
     int32_t rot;
     int32_t fixed;
 } vm_mass;
+/* block: a diagonal block of the virtual step's matrix: a group of coupled virtual DoFs, solved alone: its first position in block order, its DoF count, the offset of its ndof x ndof matrix in A */
+typedef struct vm_block {
+    int32_t pos;
+    int32_t ndof;
+    int32_t a;
+} vm_block;
+/* vdof: per virtual DoF i: its mass, its block, its position in block order (its row of the block's matrix and of b); dof: the virtual DoF at position i (the inverse of pos) */
+typedef struct vm_vdof {
+    int32_t mass;
+    int32_t block;
+    int32_t pos;
+    int32_t dof;
+} vm_vdof;
 /* comp: a component: its outputs' offset in the out block, its laws [law0, law0 + nlaws) */
 typedef struct vm_comp {
     int32_t out;
@@ -445,12 +485,14 @@ typedef struct vm_const {
 } vm_const;
 
 /* the sections of a .vmp file, in file order (plus 'meta': UTF-8 JSON) */
-#define VM_SECTION_COUNT 20
+#define VM_SECTION_COUNT 22
 #define VM_SECTIONS(X) \
     X(layout) \
     X(node) \
     X(law) \
     X(mass) \
+    X(block) \
+    X(vdof) \
     X(comp) \
     X(switch) \
     X(action) \
