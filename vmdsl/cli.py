@@ -197,6 +197,7 @@ def cmd_simulate(args) -> int:
 
 
 def _simulate(args, bar) -> int:
+    from .robots import ProfileError, load_profile
     from .sim.scene import SceneError
     from .simulate import simulate, summary_table
     from .stopsignals import StopRequests
@@ -212,10 +213,21 @@ def _simulate(args, bar) -> int:
         from .sim.scene import load_scene
 
         bar.stage(f"loading the scene {args.scene}")
+        # the robot is the mechanism's (its `robot` statement, or --robot): the scene is built
+        # for it; a scene robot given with --scene-set must be the same one
+        overrides = _scene_overrides(args.scene_set)
+        wanted = robot or checked.robot.target
+        chosen = overrides.setdefault("robot", wanted)
         try:
-            scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set), origin="--scene-set")
-        except SceneError as exc:
+            scene = load_scene(args.scene, overrides=overrides, origin="--scene-set")
+            mech_profile = load_profile(wanted)
+        except (SceneError, ProfileError) as exc:
             print(f"vmdsl simulate: error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        if scene.profile.source != mech_profile.source or scene.profile.name != mech_profile.name:
+            print(f"vmdsl simulate: error: --scene-set robot={chosen} builds the scene for "
+                  f"{scene.profile.name!r}, but the mechanism is compiled for {mech_profile.name!r}; "
+                  f"hint: --robot {chosen} compiles the file for the scene's robot", file=sys.stderr)
             return EXIT_INPUT
         robot = robot or scene.profile.name
         if not _provide(args, scene, checked):
