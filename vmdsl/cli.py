@@ -428,6 +428,99 @@ def _add_compare_parser(sub) -> None:
     p.set_defaults(func=cmd_compare)
 
 
+def _load_for(args, command: str):
+    """(mechanism, scene) of a command as ``vmdsl simulate`` loads them (the scene's first
+    slice as x0), or None after printing why not."""
+    from .sim.scene import SceneError, load_scene
+
+    checked = _check_only(args)
+    if checked is None:
+        return None
+    scene = None
+    if checked.robot is not None:
+        try:
+            scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set), origin="--scene-set")
+        except SceneError as exc:
+            print(f"vmdsl {command}: error: {exc}", file=sys.stderr)
+            return None
+        args.robot = args.robot or scene.profile.name
+        if "x0" in checked.params and not any(s.split("=")[0].strip() == "x0" for s in args.set):
+            args.set = [f"x0={scene.slice_x0!r} m"] + list(args.set)
+    mech = compile_or_report(args)
+    return None if mech is None else (mech, scene)
+
+
+def cmd_poincare(args) -> int:
+    """The stability certificate: eigenvalues of the linearised Poincare map (vmdsl.poincare)."""
+    import json
+
+    from .outputs import write_text
+    from .poincare import NoCrossing, certify, report
+    from .runlog import to_json
+
+    loaded = _load_for(args, "poincare")
+    if loaded is None:
+        return EXIT_INPUT
+    mech, scene = loaded
+    qbar = None if args.qbar == "auto" else _qbar(args.qbar)
+    say = (lambda text: print(text, file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
+    try:
+        cert = certify(mech, scene, joint=args.joint, qbar=qbar, eps=args.eps, settle=args.settle,
+                       check=not args.no_check, seed=args.seed, progress=say)
+    except NoCrossing as exc:
+        raise UserError(f"no periodic motion to certify: {exc}",
+                        "check that the mechanism cycles (vmdsl simulate), or choose another --joint/--qbar",
+                        outcome="no_cycles") from None
+    out = Path(args.out) if args.out else Path("runs") / f"{Path(args.file).stem}-poincare"
+    data = dict(cert.to_dict(), mechanism=args.file, params=args.params, set=args.set,
+                scene=getattr(scene, "name", None), scene_set=args.scene_set, argv=sys.argv[1:])
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        path = write_text(out / "poincare.json", json.dumps(data, indent=1, default=to_json) + "\n")
+    except OSError as exc:
+        from .outputs import OutputError
+
+        raise OutputError(f"cannot write {out / 'poincare.json'}: {exc.strerror or exc}") from None
+    print(report(cert))
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _qbar(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise UsageError(f"--qbar {text!r} is not 'auto' or a finite number (rad for a joint, m for a virtual DoF)")
+    return value
+
+
+def _add_poincare_parser(sub) -> None:
+    p = sub.add_parser("poincare", help="the stability certificate: eigenvalues of the linearised Poincare map")
+    _add_mechanism_args(p)
+    _add_scene_args(p)
+    p.add_argument("--joint", type=int, default=1, metavar="J",
+                   help="section coordinate: 1-based, the robot's joints then the virtual DoFs (default 1)")
+    p.add_argument("--qbar", default="auto", metavar="auto|VALUE",
+                   help="section value [rad or m] (default auto: the middle of the coordinate's range)")
+    p.add_argument("--eps", type=finite_number(True, "a perturbation: a finite number > 0, e.g. 0.01"),
+                   default=0.01, help="perturbation of each tangent coordinate (default 0.01, the paper's)")
+    p.add_argument("--settle", type=parse_duration, default=10.0, help="free run before the crossings (default 10 s)")
+    p.add_argument("--no-check", action="store_true", help="skip the eps/3 and 3 eps robustness check")
+    p.add_argument("--seed", type=parse_seed, default=0, help="seed of the sensor noise (0 .. 2**32 - 1)")
+    p.add_argument("--control-rate", type=parse_rate, metavar="HZ",
+                   help="without a robot: ticks per second of the virtual masses (default 1000)")
+    p.add_argument("--out", help="output folder for poincare.json (default runs/<mechanism name>-poincare)")
+    p.set_defaults(func=cmd_poincare)
+
+
+def _add_scene_args(p) -> None:
+    p.add_argument("--scene", default="rock_chop", help="scene name in robots/scenes/ or a .toml path")
+    p.add_argument("--scene-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene value, e.g. --scene-set board.height_offset=0.04 or knife=knife2")
+
+
 def _check_only(args):
     """The CheckResult of the command's file for ``args.robot``, or None after printing its
     errors."""
@@ -525,6 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_summary_parser(sub)
     _add_plot_parser(sub)
     _add_compare_parser(sub)
+    _add_poincare_parser(sub)
 
     p = sub.add_parser("run", help="drive a Franka arm (libfranka protocol) with a mechanism at 1 kHz")
     _add_mechanism_args(p)

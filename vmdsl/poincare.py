@@ -1,0 +1,315 @@
+"""The numerical stability certificate of a periodic motion (the paper's section "Stability
+certificates"): the eigenvalues of the linearised Poincare map on the section
+``{q_j = qbar, dq_j > 0}``, with the state holding the robot's and the virtual mechanism's
+positions and velocities.
+
+Steps (docs/poincare.md):
+
+1. free run from the start pose (``settle`` [s]) to pick ``qbar`` (the middle of q_j's range,
+   unless given) and then crossing after crossing until the section state converges;
+2. refine the fixed point x* = P(x*) by Newton steps on the return map;
+3. the Jacobian over all 2m-1 tangent coordinates by forward differences of size ``eps``
+   (each perturbed run restored from the same exact snapshot of plant and controller);
+4. the same at eps/3 and 3 eps, and the decay rate of the free-run transient: a warning when
+   they disagree.
+
+The loop is made a smooth map for the differences: section crossings and switch instants are
+located inside the tick (:mod:`vmdsl.rollout`) and the slicing plane is held fixed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .exitcodes import UserError
+from .rollout import Rollout, Snapshot
+
+#: eps/3 and 3 eps agreeing within this share of max|lambda|; the decay rate within this much.
+EPS_AGREEMENT = 0.10
+DECAY_AGREEMENT = 0.10
+
+
+class NoCrossing(RuntimeError):
+    """The run did not come back to the section (the motion stopped or left the orbit)."""
+
+    reason = "no_crossing"
+
+
+@dataclass
+class Section:
+    """``{q[index] = qbar, dq[index] > 0}``; index into q (robot joints, then virtual DoFs)."""
+
+    index: int
+    qbar: float  # [rad] or [m]
+    name: str
+
+
+@dataclass
+class Crossing:
+    """One crossing of the section: the interpolated state, its time [s] and the snapshot of
+    the first tick after it (the discrete state the map restarts from)."""
+
+    x: np.ndarray
+    t: float
+    snapshot: Snapshot
+
+
+@dataclass
+class Certificate:
+    """What ``vmdsl poincare`` computes (written as poincare.json)."""
+
+    section: Section
+    coordinates: list[str]  # names of the 2m state coordinates
+    tangent: list[int]  # indices of the 2m-1 tangent coordinates in the state
+    eps: float
+    fixed_point: np.ndarray
+    period: float  # [s] return time of the fixed point
+    residual: float  # max |P(x*) - x*| over the tangent coordinates
+    jacobian: np.ndarray
+    eigenvalues: np.ndarray
+    free_run: list[dict]  # per crossing: t [s], step max|x_{n+1} - x_n|
+    decay_rate: float | None  # per crossing, from the free run's transient
+    checks: dict[str, float]  # max|lambda| at other eps: {"eps/3": .., "3eps": ..}
+    warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    runs: int = 0  # return-map evaluations
+    located_switches: int = 0
+
+    @property
+    def max_abs(self) -> float:
+        return float(np.max(np.abs(self.eigenvalues))) if len(self.eigenvalues) else math.nan
+
+    @property
+    def stable(self) -> bool:
+        return self.max_abs < 1.0
+
+    def to_dict(self) -> dict:
+        ev = self.eigenvalues
+        order = np.argsort(-np.abs(ev))
+        return {
+            "max_abs_eigenvalue": self.max_abs,
+            "stable": self.stable,
+            "section": {"coordinate": self.section.name, "index": self.section.index, "qbar": self.section.qbar,
+                        "direction": "increasing"},
+            "eps": self.eps,
+            "checks": self.checks,
+            "decay_rate": self.decay_rate,
+            "warnings": self.warnings,
+            "notes": self.notes,
+            "period": self.period,
+            "residual": self.residual,
+            "coordinates": self.coordinates,
+            "tangent_coordinates": [self.coordinates[i] for i in self.tangent],
+            "fixed_point": self.fixed_point.tolist(),
+            "eigenvalues": [{"re": float(ev[i].real), "im": float(ev[i].imag), "abs": float(abs(ev[i]))}
+                            for i in order],
+            "jacobian": self.jacobian.tolist(),
+            "free_run": self.free_run,
+            "return_map_runs": self.runs,
+            "located_switches": self.located_switches,
+        }
+
+
+def coordinate_names(mech) -> list[str]:
+    """Names of the state [q, dq]: robot joints, then virtual DoFs (mass or mass[i])."""
+    names = list(mech.profile.joint_names) if mech.profile is not None else []
+    program = mech.program
+    for name, row in zip(program.mass_names, program.masses):
+        names += [name] if row.ndof == 1 else [f"{name}[{i}]" for i in range(row.ndof)]
+    return names + [f"d({n})" for n in names]
+
+
+class ReturnMap:
+    """P: the section state -> the state at the next crossing, from one base snapshot.
+
+    min_time: a crossing counts only after this long [s] (half a period: not the start);
+    max_time: give up (:class:`NoCrossing`) after this long [s]."""
+
+    def __init__(self, rollout: Rollout, section: Section, base: Snapshot, min_time: float, max_time: float):
+        self.rollout, self.section, self.base = rollout, section, base
+        self.min_ticks = int(min_time / rollout.dt)
+        self.max_ticks = int(max_time / rollout.dt)
+        self.runs = 0
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """The state at the next crossing and the time it took [s]."""
+        ro = self.rollout
+        ro.restore(self.base)
+        ro.set_state(x)
+        self.runs += 1
+        crossing = next_crossing(ro, self.section, self.min_ticks, self.max_ticks)
+        return crossing.x, crossing.t - self.base.tick * ro.dt
+
+
+def next_crossing(ro: Rollout, section: Section, min_ticks: int, max_ticks: int) -> Crossing:
+    """Tick until q[index] passes qbar upwards (after ``min_ticks``); the state there by linear
+    interpolation inside the tick. Raises :class:`NoCrossing` after ``max_ticks``."""
+    i, qbar = section.index, section.qbar
+    x_prev = ro.state()
+    for k in range(max_ticks):
+        ro.tick()
+        x = ro.state()
+        if k + 1 >= min_ticks and x_prev[i] < qbar <= x[i]:
+            s = (qbar - x_prev[i]) / (x[i] - x_prev[i])
+            xc = x_prev + s * (x - x_prev)
+            xc[i] = qbar
+            return Crossing(xc, (ro.tick_count - 1 + s) * ro.dt, ro.save())
+        x_prev = x
+    raise NoCrossing(f"no crossing of {section.name} = {qbar:.6g} upwards within "
+                     f"{max_ticks * ro.dt:g} s from t = {(ro.tick_count - max_ticks) * ro.dt:.3f} s")
+
+
+def pick_section(ro: Rollout, joint: int, qbar: float | None, settle: float, names: list[str]) -> Section:
+    """Run ``settle`` [s] and put the section at ``qbar`` (default: the middle of the joint's
+    range over the settle run's second half)."""
+    index = joint - 1
+    if not 0 <= index < ro.size:
+        raise UserError(f"--joint {joint} is outside 1 .. {ro.size} (the robot's joints, then the "
+                        f"virtual DoFs: {', '.join(names[:ro.size])})")
+    n = int(round(settle / ro.dt))
+    seen = np.empty(n)
+    for k in range(n):
+        ro.tick()
+        seen[k] = ro.state()[index]
+    tail = seen[n // 2:]
+    lo, hi = float(tail.min()), float(tail.max())
+    if qbar is None:
+        qbar = 0.5 * (lo + hi)
+        if hi - lo < 1e-9:
+            raise UserError(f"{names[index]} does not move in the last {settle / 2:g} s of the settle run "
+                            f"(range {lo:.6g} .. {hi:.6g}): no periodic motion to certify")
+    return Section(index, float(qbar), names[index])
+
+
+def free_run(ro: Rollout, section: Section, max_cycles: int, tol: float, max_period: float) -> list[Crossing]:
+    """Crossings until two in a row differ by less than ``tol`` (max norm), or ``max_cycles``."""
+    crossings = [next_crossing(ro, section, 1, int(max_period / ro.dt))]
+    while len(crossings) <= max_cycles:
+        prev = crossings[-1]
+        period = prev.t - crossings[-2].t if len(crossings) > 1 else max_period / 4
+        crossings.append(next_crossing(ro, section, int(0.5 * period / ro.dt), int(max_period / ro.dt)))
+        if np.max(np.abs(crossings[-1].x - prev.x)) < tol:
+            break
+    return crossings
+
+
+def decay_rate(steps: list[float], floor: float = 1e-9) -> float | None:
+    """The per-crossing decay factor of the free-run transient: exp of the slope of a least
+    squares line through log |x_{n+1} - x_n| (the steps above ``floor``)."""
+    d = np.asarray(steps, dtype=float)
+    keep = np.flatnonzero(d > floor)
+    if len(keep) < 3:
+        return None
+    n = keep.astype(float)
+    slope = np.polyfit(n, np.log(d[keep]), 1)[0]
+    return float(math.exp(slope))
+
+
+def jacobian(P: ReturnMap, x0: np.ndarray, tangent: list[int], eps: float,
+             base: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """J[:, c] = ([P(x0 + eps e_i)] - [P(x0)]) / eps over the tangent coordinates i (the
+    paper's forward differences); also P(x0) and its return time [s] (``base``: both known)."""
+    Px, period = base if base is not None else P(x0)
+    J = np.empty((len(tangent), len(tangent)))
+    for c, i in enumerate(tangent):
+        x = x0.copy()
+        x[i] += eps
+        J[:, c] = (P(x)[0][tangent] - Px[tangent]) / eps
+    return J, Px, period
+
+
+def certify(mech, scene=None, *, joint: int = 1, qbar: float | None = None, eps: float = 0.01,
+            settle: float = 10.0, max_cycles: int = 40, tol: float = 1e-10, newton: int = 3,
+            check: bool = True, seed: int = 0, progress=None) -> Certificate:
+    """The certificate of the periodic motion of ``mech`` (a compiled Mechanism) on ``scene``.
+    progress: a callable taking one line of text (what it is doing), or None. Raises
+    :class:`NoCrossing` when the motion does not return to the section, and what the loop
+    raises (a plant fault, an unstable virtual step)."""
+    say = progress or (lambda text: None)
+    ro = Rollout(mech, scene, seed=seed, locate_switches=True, fixed_shifts=True)
+    names = coordinate_names(mech)
+    say(f"free run: {settle:g} s to settle")
+    section = pick_section(ro, joint, qbar, settle, names)
+    max_period = max(settle, 5.0)
+    say(f"free run: crossings of {section.name} = {section.qbar:.6g}")
+    crossings = free_run(ro, section, max_cycles, tol, max_period)
+    steps = [float(np.max(np.abs(b.x - a.x))) for a, b in zip(crossings, crossings[1:])]
+    last = crossings[-1]
+    period = last.t - crossings[-2].t
+    P = ReturnMap(ro, section, last.snapshot, 0.5 * period, max(3.0 * period, 1.0))
+    n = 2 * ro.size
+    tangent = [i for i in range(n) if i != section.index]
+    x = last.x.copy()
+    notes = ["the slicing plane is held fixed (shift actions undone after each switch)"
+             if mech.program.shifts else "no shift actions: nothing to hold fixed",
+             "section crossings and switch instants located inside the tick (linear interpolation)",
+             "forward differences, one run per tangent coordinate from the same snapshot of plant and controller"]
+    # Newton on x = P(x): (I - J) dx = P(x) - x, J at the free run's end (then chord steps)
+    say(f"Newton: Jacobian over {len(tangent)} tangent coordinates")
+    J, Px, _ = jacobian(P, x, tangent, eps)
+    residual = float(np.max(np.abs(Px[tangent] - x[tangent])))
+    eye = np.eye(len(tangent))
+    for _ in range(newton):
+        try:
+            dx = np.linalg.solve(eye - J, Px[tangent] - x[tangent])
+        except np.linalg.LinAlgError:
+            break
+        trial = x.copy()
+        trial[tangent] += dx
+        P_trial, _ = P(trial)
+        r = float(np.max(np.abs(P_trial[tangent] - trial[tangent])))
+        if not r < residual:
+            break
+        x, Px, residual = trial, P_trial, r
+        if residual < 1e-9:
+            break
+    say(f"Jacobian at the fixed point (eps = {eps:g})")
+    J, Px, T = jacobian(P, x, tangent, eps)
+    cert = Certificate(section, names, tangent, eps, x, T, residual, J, np.linalg.eigvals(J),
+                       [{"t": c.t, "step": s} for c, s in zip(crossings[1:], steps)], decay_rate(steps),
+                       {}, notes=notes)
+    if check:
+        for label, e in (("eps/3", eps / 3.0), ("3eps", 3.0 * eps)):
+            say(f"robustness: Jacobian at {label} = {e:g}")
+            Je, _, _ = jacobian(P, x, tangent, e, base=(Px, T))
+            cert.checks[label] = float(np.max(np.abs(np.linalg.eigvals(Je))))
+    cert.runs = P.runs
+    cert.located_switches = len(ro.located)
+    cert.warnings = agreement_warnings(cert)
+    return cert
+
+
+def agreement_warnings(cert: Certificate) -> list[str]:
+    """Warnings when max|lambda| depends on eps, or disagrees with the free run's decay."""
+    out = []
+    m = cert.max_abs
+    for label, value in cert.checks.items():
+        if abs(value - m) > EPS_AGREEMENT * m:
+            out.append(f"max|lambda| at {label} is {value:.4g}, at eps {m:.4g}: they differ by more than "
+                       f"{EPS_AGREEMENT:.0%} (the return map is not smooth at this scale)")
+    rate = cert.decay_rate
+    if rate is None:
+        out.append("the free run converged too fast (or stayed at its noise floor) to measure a decay rate")
+    elif abs(rate - m) > DECAY_AGREEMENT:
+        out.append(f"the free run's transient decays by {rate:.4g} per crossing, max|lambda| is {m:.4g}: "
+                   f"they differ by more than {DECAY_AGREEMENT:g}")
+    if cert.residual > 10 * cert.eps:
+        out.append(f"the fixed point is not converged: |P(x*) - x*| = {cert.residual:.3g}")
+    return out
+
+
+def report(cert: Certificate) -> str:
+    """The terminal summary."""
+    lines = [f"section: {cert.section.name} = {cert.section.qbar:.6g}, increasing; "
+             f"period {cert.period:.4f} s; |P(x*) - x*| = {cert.residual:.2e}",
+             f"max|lambda| = {cert.max_abs:.4f} ({'stable' if cert.stable else 'NOT stable'}) at eps = {cert.eps:g}, "
+             f"{len(cert.tangent)} tangent coordinates, {cert.runs} return-map runs"]
+    if cert.checks:
+        lines.append("robustness: " + ", ".join(f"max|lambda| at {k} = {v:.4f}" for k, v in cert.checks.items())
+                     + (f"; free-run decay {cert.decay_rate:.4f} per crossing" if cert.decay_rate is not None else ""))
+    lines += [f"note: {n}" for n in cert.notes]
+    lines += [f"warning: {w}" for w in cert.warnings]
+    return "\n".join(lines)
