@@ -515,6 +515,72 @@ def _add_poincare_parser(sub) -> None:
     p.set_defaults(func=cmd_poincare)
 
 
+def cmd_sweep(args) -> int:
+    """One simulation (and certificate) per parameter variation (vmdsl.sweep)."""
+    from .sweep import Settings, compare, run_sweep, variations
+
+    checked = _check_only(args)
+    if checked is None:
+        return EXIT_INPUT
+    settings = Settings(args.file, args.params, list(args.set), args.scene, list(args.scene_set),
+                        args.duration, args.seeds, args.poincare)
+    vary = [v for item in args.vary for v in _split_vary(item)]
+    rows = variations(checked, settings, vary, args.by)
+    if args.ray is not None and args.workers != 1:
+        raise UsageError("give --workers N (local processes) or --ray ADDRESS, not both")
+    table = run_sweep(settings, rows, Path(args.out), workers=args.workers, ray_address=args.ray, stream=sys.stderr)
+    failed = sum(bool(r["reason"]) for r in table)
+    print(f"{len(table)} rows ({failed} failed): {Path(args.out) / 'sweep.md'}, sweep.csv, sweep.parquet, sweep.png")
+    if args.compare:
+        print(compare(table))
+    return EXIT_OK
+
+
+def _split_vary(item: str) -> list[str]:
+    """'k1,k2' -> ['k1', 'k2']; a listed-values item (k1=10|20) stays whole."""
+    return [item] if "=" in item else [v.strip() for v in item.split(",") if v.strip()]
+
+
+def parse_share(text: str) -> float:
+    """'20%' or '0.2' -> 0.2 (a share in (0, 1))."""
+    t = text.strip()
+    try:
+        value = float(t[:-1]) / 100.0 if t.endswith("%") else float(t)
+    except ValueError:
+        value = math.nan
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a variation: a share in (0, 1) or a percentage, e.g. 20%")
+    return value
+
+
+def parse_workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 256:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of worker processes: 1 .. 256")
+    return value
+
+
+def _add_sweep_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="one simulation (and certificate) per parameter variation: the sensitivity table")
+    _add_mechanism_args(p)
+    _add_scene_args(p)
+    p.add_argument("--vary", action="append", required=True, metavar="K1,K2|K=V1|V2",
+                   help="parameters to vary by --by (k1,k2), listed values (k1=20N/m|40N/m) or scene values "
+                        "(scene.board.height_offset=0.02|0.04); repeatable")
+    p.add_argument("--by", type=parse_share, default=0.2, help="the variation of each parameter (default 20%%)")
+    p.add_argument("--duration", type=parse_duration, default=20.0, help="simulated time per row (default 20 s)")
+    p.add_argument("--poincare", action="store_true", help="also the stability certificate (max|lambda|) per row")
+    p.add_argument("--seeds", type=parse_workers, default=1, metavar="N", help="sensor-noise seeds per row (mean)")
+    p.add_argument("--workers", type=parse_workers, default=1, metavar="N", help="local worker processes (default 1)")
+    p.add_argument("--ray", metavar="ADDRESS|auto|local", help="run the rows on a Ray cluster (local: start one here)")
+    p.add_argument("--compare", action="store_true", help="print our rows beside the paper's Table 5b")
+    p.add_argument("--out", required=True, help="the sweep's folder; rows kept there are skipped on a rerun")
+    p.set_defaults(func=cmd_sweep)
+
+
 def _add_scene_args(p) -> None:
     p.add_argument("--scene", default="rock_chop", help="scene name in robots/scenes/ or a .toml path")
     p.add_argument("--scene-set", action="append", default=[], metavar="KEY=VALUE",
@@ -619,6 +685,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plot_parser(sub)
     _add_compare_parser(sub)
     _add_poincare_parser(sub)
+    _add_sweep_parser(sub)
 
     p = sub.add_parser("run", help="drive a Franka arm (libfranka protocol) with a mechanism at 1 kHz")
     _add_mechanism_args(p)

@@ -274,11 +274,19 @@ def certify(mech, scene=None, *, joint: int = 1, qbar: float | None = None, eps:
     if check:
         for label, e in (("eps/3", eps / 3.0), ("3eps", 3.0 * eps)):
             say(f"robustness: Jacobian at {label} = {e:g}")
-            Je, _, _ = jacobian(P, x, tangent, e, base=(Px, T))
+            try:
+                Je, _, _ = jacobian(P, x, tangent, e, base=(Px, T))
+            except Exception as exc:  # a perturbed run that faults (the reflex, no return): say so
+                if not isinstance(exc, (NoCrossing, FloatingPointError, ValueError)) and \
+                        type(exc).__name__ != "PlantFault":
+                    raise
+                cert.checks[label] = math.nan
+                cert.warnings.append(f"the check at {label} = {e:g} failed: {exc}")
+                continue
             cert.checks[label] = float(np.max(np.abs(np.linalg.eigvals(Je))))
     cert.runs = P.runs
     cert.located_switches = len(ro.located)
-    cert.warnings = agreement_warnings(cert)
+    cert.warnings += agreement_warnings(cert)
     return cert
 
 
@@ -287,7 +295,7 @@ def agreement_warnings(cert: Certificate) -> list[str]:
     out = []
     m = cert.max_abs
     for label, value in cert.checks.items():
-        if abs(value - m) > EPS_AGREEMENT * m:
+        if math.isfinite(value) and abs(value - m) > EPS_AGREEMENT * m:
             out.append(f"max|lambda| at {label} is {value:.4g}, at eps {m:.4g}: they differ by more than "
                        f"{EPS_AGREEMENT:.0%} (the return map is not smooth at this scale)")
     rate = cert.decay_rate

@@ -1,0 +1,112 @@
+"""vmdsl poincare and vmdsl.rollout: the certificate of the paper's switched 1-DoF model against
+its closed-form return map (tests/switching_reference.py), and exact save/restore."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import vmdsl
+from vmdsl.cli import main
+from vmdsl.poincare import certify, decay_rate
+from vmdsl.rollout import Rollout
+
+import switching_reference as ref
+
+ONE_DOF = "mechanisms/switching_1dof.vm"
+
+
+@pytest.fixture(scope="module")
+def one_dof():
+    return vmdsl.compile(ONE_DOF)
+
+
+def test_multiplier_matches_the_closed_form_return_map(one_dof):
+    cert = certify(one_dof, qbar=0.0, settle=30.0, check=False)
+    expected = ref.multiplier(qbar=0.0)
+    assert len(cert.eigenvalues) == 1  # 2m - 1 = 1: the velocity on the section z = 0
+    assert abs(cert.max_abs - expected) < 1e-3, (cert.max_abs, expected)
+    assert abs(cert.fixed_point[1] - ref.fixed_point()) < 5e-3  # z' at the fixed point [m/s]
+    assert abs(cert.period - ref.return_map(ref.fixed_point())[1]) < 2e-3  # [s]
+    assert cert.located_switches > 0
+
+
+@pytest.mark.slow
+def test_without_locating_switches_the_differences_do_not_give_the_multiplier(one_dof):
+    """The tick-quantised switch makes the map non-smooth at the scale of eps (why the
+    locating exists): the forward differences are far from the closed form's."""
+    from vmdsl.poincare import ReturnMap, coordinate_names, free_run, jacobian, pick_section
+
+    ro = Rollout(one_dof, locate_switches=False)
+    section = pick_section(ro, 1, 0.0, 30.0, coordinate_names(one_dof))
+    last = free_run(ro, section, 40, 1e-10, 30.0)[-1]
+    J, _, _ = jacobian(ReturnMap(ro, section, last.snapshot, 2.0, 10.0), last.x, [1], 0.01)
+    assert abs(J[0, 0] - ref.multiplier(qbar=0.0)) > 1e-2
+
+
+@pytest.mark.parametrize("locate", [False, True])
+def test_restore_repeats_a_run_bit_for_bit(one_dof, locate):
+    ro = Rollout(one_dof, locate_switches=locate)
+    ro.run(1.3)
+    snap = ro.save()
+    ro.run(3.0)
+    first, events = ro.state(), len(ro.ctx.events)
+    ro.restore(snap)
+    ro.run(3.0)
+    assert np.array_equal(ro.state(), first) and len(ro.ctx.events) == events > 0
+
+
+@pytest.mark.slow
+def test_restore_repeats_a_rock_chop_run_bit_for_bit():
+    from vmdsl.sim.scene import load_scene
+
+    scene = load_scene("rock_chop")
+    mech = vmdsl.compile("mechanisms/rock_chop.vm", params="sim", overrides={"x0": scene.slice_x0})
+    ro = Rollout(mech, scene, fixed_shifts=True)
+    ro.run(0.2)
+    snap = ro.save()
+    ro.run(0.4)
+    first = ro.state()
+    assert ro.size == 7 + mech.program.nv
+    ro.restore(snap)
+    ro.run(0.4)
+    assert np.array_equal(ro.state(), first)
+
+
+def test_set_state_changes_only_the_continuous_state(one_dof):
+    ro = Rollout(one_dof)
+    ro.run(0.5)
+    x = ro.state() + np.array([0.01, -0.02])
+    mode = ro.ctx.mode
+    ro.set_state(x)
+    assert np.array_equal(ro.state(), x) and ro.ctx.mode == mode
+
+
+@pytest.mark.parametrize("steps, expected", [
+    ([0.9 ** n for n in range(12)], 0.9),
+    ([2.0 * 0.5 ** n for n in range(10)], 0.5),
+    ([1e-3, 1e-12, 1e-13], None),  # at the noise floor: no rate
+])
+def test_decay_rate_of_a_geometric_transient(steps, expected):
+    rate = decay_rate(steps)
+    assert (rate is None) if expected is None else math.isclose(rate, expected, rel_tol=1e-9)
+
+
+@pytest.mark.slow
+def test_cli_writes_poincare_json(tmp_path, capsys):
+    code = main(["poincare", ONE_DOF, "--qbar", "0", "--settle", "30s", "--no-check", "--out", str(tmp_path)])
+    assert code == 0
+    data = json.loads((tmp_path / "poincare.json").read_text())
+    assert abs(data["max_abs_eigenvalue"] - ref.multiplier(qbar=0.0)) < 1e-3
+    assert data["tangent_coordinates"] == ["d(z)"] and data["eps"] == 0.01
+    assert "max|lambda| = " in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--joint", "3"], "--joint 3 is outside 1 .. 1"),
+    (["--qbar", "up"], "--qbar 'up' is not 'auto' or a finite number"),
+])
+def test_cli_user_errors(argv, message, capsys, tmp_path):
+    code = main(["poincare", ONE_DOF, "--settle", "1s", "--out", str(tmp_path), *argv])
+    assert code != 0 and message in capsys.readouterr().err
