@@ -23,7 +23,7 @@ def one_dof():
 
 
 def test_multiplier_matches_the_closed_form_return_map(one_dof):
-    cert = certify(one_dof, qbar=0.0, settle=30.0, check=False)
+    cert = certify(one_dof, qbar=0.0, settle=10.0, check=False)
     expected = ref.multiplier(qbar=0.0)
     assert len(cert.eigenvalues) == 1  # 2m - 1 = 1: the velocity on the section z = 0
     assert abs(cert.max_abs - expected) < 1e-3, (cert.max_abs, expected)
