@@ -13,9 +13,10 @@ from conftest import ROOT
 
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 REQUIREMENT = re.compile(r"^(?P<name>[A-Za-z0-9_.-]+)>=(?P<floor>[0-9][0-9.]*)(?:,<(?P<cap>[0-9][0-9.]*))?$")
-CAPPED = {"rerun-sdk": "0.47", "mujoco": "5", "pin": "5"}
+CAPPED = {"rerun-sdk": "0.47", "mujoco": "5", "pin": "5", "ray": "3"}
 """Upper bounds: the next rerun minor (its blueprint API changed in 0.45), the next major of
-MuJoCo and pinocchio (4.0 of each moved APIs vmdsl uses). matplotlib has none: vmdsl.plot uses
+MuJoCo and pinocchio (4.0 of each moved APIs vmdsl uses), the next Ray major (vmdsl.sweep uses
+ray.init, ray.remote, ray.wait and ray.get). matplotlib has none: vmdsl.plot uses
 its long-stable Figure/Axes calls, matplotlib deprecates for two minors before it removes, and
 CI's newest stage runs the plot tests on the newest release."""
 
@@ -86,4 +87,4 @@ def test_ci_runs_the_readme_commands():
     assert setup in readme and tests in readme
     assert "\n" + tests + "\n" in ci
     assert "PIP_CONSTRAINT=\"$repo/constraints.txt\"" in ci
-    assert "install -q --upgrade -e '.[test,hardware,panda]'" in ci  # the newest, no constraints
+    assert "install -q --upgrade -e '.[test,hardware,panda,cluster]'" in ci  # the newest, no constraints
