@@ -466,7 +466,7 @@ def cmd_poincare(args) -> int:
     say = (lambda text: print(text, file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
     try:
         cert = certify(mech, scene, joint=args.joint, qbar=qbar, eps=args.eps, settle=args.settle,
-                       check=not args.no_check, seed=args.seed, progress=say)
+                       check=not args.no_check, seed=args.seed, central=args.central, progress=say)
     except NoCrossing as exc:
         raise UserError(f"no periodic motion to certify: {exc}",
                         "check that the mechanism cycles (vmdsl simulate), or choose another --joint/--qbar",
@@ -508,6 +508,8 @@ def _add_poincare_parser(sub) -> None:
                    default=0.01, help="perturbation of each tangent coordinate (default 0.01, the paper's)")
     p.add_argument("--settle", type=parse_duration, default=10.0, help="free run before the crossings (default 10 s)")
     p.add_argument("--no-check", action="store_true", help="skip the eps/3 and 3 eps robustness check")
+    p.add_argument("--central", action="store_true",
+                   help="central differences (twice the runs) instead of the paper's forward ones")
     p.add_argument("--seed", type=parse_seed, default=0, help="seed of the sensor noise (0 .. 2**32 - 1)")
     p.add_argument("--control-rate", type=parse_rate, metavar="HZ",
                    help="without a robot: ticks per second of the virtual masses (default 1000)")

@@ -209,25 +209,33 @@ def decay_rate(steps: list[float], floor: float = 1e-9) -> float | None:
 
 
 def jacobian(P: ReturnMap, x0: np.ndarray, tangent: list[int], eps: float,
-             base: tuple[np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+             base: tuple[np.ndarray, float] | None = None,
+             central: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
     """J[:, c] = ([P(x0 + eps e_i)] - [P(x0)]) / eps over the tangent coordinates i (the
-    paper's forward differences); also P(x0) and its return time [s] (``base``: both known)."""
+    paper's forward differences; ``central``: ([P(x0 + eps e_i)] - [P(x0 - eps e_i)]) / 2 eps,
+    twice the runs); also P(x0) and its return time [s] (``base``: both known)."""
     Px, period = base if base is not None else P(x0)
     J = np.empty((len(tangent), len(tangent)))
     for c, i in enumerate(tangent):
         x = x0.copy()
         x[i] += eps
-        J[:, c] = (P(x)[0][tangent] - Px[tangent]) / eps
+        if central:
+            y = x0.copy()
+            y[i] -= eps
+            J[:, c] = (P(x)[0][tangent] - P(y)[0][tangent]) / (2.0 * eps)
+        else:
+            J[:, c] = (P(x)[0][tangent] - Px[tangent]) / eps
     return J, Px, period
 
 
 def certify(mech, scene=None, *, joint: int = 1, qbar: float | None = None, eps: float = 0.01,
             settle: float = 10.0, max_cycles: int = 40, tol: float = 1e-10, newton: int = 3,
-            check: bool = True, seed: int = 0, progress=None) -> Certificate:
+            check: bool = True, seed: int = 0, central: bool = False, progress=None) -> Certificate:
     """The certificate of the periodic motion of ``mech`` (a compiled Mechanism) on ``scene``.
     progress: a callable taking one line of text (what it is doing), or None. Raises
     :class:`NoCrossing` when the motion does not return to the section, and what the loop
-    raises (a plant fault, an unstable virtual step)."""
+    raises (a plant fault, an unstable virtual step). central: central differences for the
+    certificate's Jacobians (the paper's are forward; Newton always uses forward ones)."""
     say = progress or (lambda text: None)
     ro = Rollout(mech, scene, seed=seed, locate_switches=True, fixed_shifts=True)
     names = coordinate_names(mech)
@@ -243,10 +251,10 @@ def certify(mech, scene=None, *, joint: int = 1, qbar: float | None = None, eps:
     n = 2 * ro.size
     tangent = [i for i in range(n) if i != section.index]
     x = last.x.copy()
-    notes = ["the slicing plane is held fixed (shift actions undone after each switch)"
+    notes = ["the slicing plane is held fixed (shift actions move nothing)"
              if mech.program.shifts else "no shift actions: nothing to hold fixed",
              "section crossings and switch instants located inside the tick (linear interpolation)",
-             "forward differences, one run per tangent coordinate from the same snapshot of plant and controller"]
+             ("central" if central else "forward") + " differences, from one snapshot of plant and controller"]
     # Newton on x = P(x): (I - J) dx = P(x) - x, J at the free run's end (then chord steps)
     say(f"Newton: Jacobian over {len(tangent)} tangent coordinates")
     J, Px, _ = jacobian(P, x, tangent, eps)
@@ -267,7 +275,7 @@ def certify(mech, scene=None, *, joint: int = 1, qbar: float | None = None, eps:
         if residual < 1e-9:
             break
     say(f"Jacobian at the fixed point (eps = {eps:g})")
-    J, Px, T = jacobian(P, x, tangent, eps)
+    J, Px, T = jacobian(P, x, tangent, eps, central=central)
     cert = Certificate(section, names, tangent, eps, x, T, residual, J, np.linalg.eigvals(J),
                        [{"t": c.t, "step": s} for c, s in zip(crossings[1:], steps)], decay_rate(steps),
                        {}, notes=notes)
@@ -275,7 +283,7 @@ def certify(mech, scene=None, *, joint: int = 1, qbar: float | None = None, eps:
         for label, e in (("eps/3", eps / 3.0), ("3eps", 3.0 * eps)):
             say(f"robustness: Jacobian at {label} = {e:g}")
             try:
-                Je, _, _ = jacobian(P, x, tangent, e, base=(Px, T))
+                Je, _, _ = jacobian(P, x, tangent, e, base=(Px, T), central=central)
             except Exception as exc:  # a perturbed run that faults (the reflex, no return): say so
                 if not isinstance(exc, (NoCrossing, FloatingPointError, ValueError)) and \
                         type(exc).__name__ != "PlantFault":

@@ -20,8 +20,9 @@ Two options make the discrete-time loop a smooth map of its initial state (docs/
   ``s X_k(old mode) + (1 - s) X_k(new mode)``: to first order, the state the loop would have had
   if the switch had happened at the crossing, and continuous where the crossing moves from
   one tick to the next.
-- ``fixed_shifts``: shift actions (``shift task by ...``) are undone after each switch, so
-  the slicing plane stays where it started and the orbit can be periodic.
+- ``fixed_shifts``: shift actions (``shift task by ...``) move nothing (the mechanism is run
+  from a copy of its program whose shifts add to a scratch slot), so the slicing plane stays
+  where it started and the orbit can be periodic.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ import numpy as np
 #: Comparison operators of a guard and the sign of their margin (positive: the guard holds).
 _LESS = ("lt", "le")
 _GREATER = ("gt", "ge")
+#: Ticks after a located switch at which the two runs are blended (Rollout._relocate).
+BLEND_TICKS = 3
 #: The mode start time [s] that keeps every dwell unfinished (the twin kernel of Rollout).
 _FAR_FUTURE = 1e300
 
@@ -82,9 +85,8 @@ class Rollout:
         self.fixed_shifts = fixed_shifts
         self._margins = _GuardMargins(mech) if locate_switches else None
         lay = mech.lay
-        self._shift_slots = [slice(lay["params"] + off, lay["params"] + off + 3)
-                             for off in mech.program.shifts.values()]
-        self._shift_home = [self.ctx.buf[s].copy() for s in self._shift_slots]
+        self._stepper = _variant(mech, fixed_shifts=True) if fixed_shifts and mech.program.shifts else mech
+        self.blend_ticks = BLEND_TICKS
         self._mode_t0 = lay["mode_t0"]
         self._twin_mech = None
         self._forget_history()
@@ -165,14 +167,14 @@ class Rollout:
         before = self.save()
         switched = self._step()
         margins = self._margins.values(self.ctx.buf)  # at the state the step evaluated
-        if switched and self._prev_snap is not None:
-            self._relocate(self.ctx.events[-1].index, margins, before)
+        if switched and self._prev_snap is not None and self._relocate(self.ctx.events[-1].index, margins):
+            return switched  # (the history restarts after the blend)
         self._prev_snap, self._prev_margin = before, margins
         return switched
 
     def _step(self, hold_mode: bool = False) -> bool:
         """One tick; ``hold_mode``: with the twin kernel whose rules cannot fire."""
-        ctx, mech = self.ctx, self.mech
+        ctx, mech = self.ctx, self._stepper
         if hold_mode:
             mech, t0 = self._twin(), ctx.buf[self._mode_t0]
             ctx.buf[self._mode_t0] = _FAR_FUTURE
@@ -186,41 +188,35 @@ class Rollout:
         self.tick_count += 1
         if hold_mode:
             ctx.buf[self._mode_t0] = t0
-        switched = len(ctx.events) > n_events
-        if switched and self.fixed_shifts:
-            self._undo_shifts()
-        return switched
+        return len(ctx.events) > n_events
 
     def run(self, duration: float) -> None:
-        """Tick for ``duration`` [s]."""
-        for _ in range(int(round(duration / self.dt))):
+        """Tick for ``duration`` [s] (a located switch advances several ticks at once)."""
+        end = self.tick_count + int(round(duration / self.dt))
+        while self.tick_count < end:
             self.tick()
 
-    def _undo_shifts(self) -> None:
-        buf = self.ctx.buf
-        moved = False
-        for s, home in zip(self._shift_slots, self._shift_home):
-            if not np.array_equal(buf[s], home):
-                buf[s] = home
-                moved = True
-        if moved:
-            self.mech.refresh(self.ctx)
-
-    def _relocate(self, rule: int, margins: list, at_switch: Snapshot) -> None:
+    def _relocate(self, rule: int, margins: list) -> bool:
         """The switch of tick k fired on the state X_k; its guard's margin crossed zero at the
-        fraction s of the tick before. Redo that tick (from X_{k-1}) in the new mode, take
-        X_k = s X_k(old mode) + (1 - s) X_k(new mode), and redo tick k from there: the state
-        the loop has if the switch happened at the crossing, to first order in the tick, and
-        continuous where the crossing moves from one tick to the next."""
+        fraction s of the tick before. Two runs on to tick k + L (L = ``blend_ticks``): A, the
+        loop as it ran (switch at tick k), and B, the switch one tick earlier (tick k-1 redone
+        in the new mode, its rules held from firing); the state there is s A + (1 - s) B, the
+        held torque too. To first order in the tick, the switch at the crossing; continuous
+        where the crossing moves from one tick to the next (s = 0 is the run switching a tick
+        earlier); after L ticks the fast virtual transients of a switch (a follower jumping
+        to its new reference) have settled in both runs, so the blend is of two smooth states.
+        True when the state was moved."""
         before, after = self._prev_margin[rule], margins[rule]
         if before is None or after is None or not before < 0.0 <= after:
-            return  # the margin did not cross zero in the tick before (a guard without a margin)
+            return False  # the margin did not cross zero in the tick before (a guard without a margin)
         s = before / (before - after)
         lay = self.mech.lay
         switched_buf = self.ctx.buf.copy()  # the new mode, its actions done
         event = self.ctx.events[-1]
-        x_old = self._state_of(at_switch)
         start = self._prev_snap
+        for _ in range(self.blend_ticks):
+            self._step()
+        a = self.save()
         self.restore(start)
         keep = [slice(lay["t"], lay["t"] + 1), slice(lay["tlast"], lay["tlast"] + 1),
                 slice(lay["x"], lay["x"] + self.nv), slice(lay["v"], lay["v"] + self.nv)]
@@ -228,24 +224,24 @@ class Rollout:
         self.ctx.buf[:] = switched_buf
         for k, values in zip(keep, own):
             self.ctx.buf[k] = values
-        self._step(hold_mode=True)  # tick k-1 in the new mode (no switch back)
-        self.set_state(s * x_old + (1.0 - s) * self.state())
         self.ctx.events.append(event)
-        self._step()  # tick k from the blended state
+        self._step(hold_mode=True)  # tick k-1 in the new mode (no switch back)
+        for _ in range(self.blend_ticks + 1):  # ticks k .. k + L
+            self._step()
+        x = s * self._state_of(a) + (1.0 - s) * self.state()
+        if self.with_plant:  # the torque limiter's state: the command held from the last tick
+            b = self.plant.get_state()
+            b.applied = s * a.plant.applied + (1.0 - s) * b.applied
+            self.plant.set_state(b)
+        self.set_state(x)
         self.located.append(s)
+        return True
 
     def _twin(self):
-        """The mechanism with every switch rule behind a dwell: with the mode's start time
-        in the far future, no rule can fire (the new mode held through a redone tick)."""
+        """The stepping mechanism with every switch rule behind a dwell: with the mode's start
+        time in the far future, no rule can fire (the new mode held through a redone tick)."""
         if self._twin_mech is None:
-            import dataclasses
-
-            from .runtime import Mechanism
-
-            program = self.mech.program
-            rows = [r if r.dwell >= 0 else dataclasses.replace(r, dwell=0) for r in program.switch_rows]
-            twin = dataclasses.replace(program, switch_rows=rows)
-            self._twin_mech = Mechanism(twin, self.mech.defaults, control_rate=1.0 / self.mech.control_period)
+            self._twin_mech = _variant(self._stepper, hold_mode=True)
         return self._twin_mech
 
     def _state_of(self, snap: Snapshot) -> np.ndarray:
@@ -257,6 +253,30 @@ class Rollout:
             return np.concatenate([x, v])
         mj = snap.plant.mj_state
         return np.concatenate([mj[self._qpos], x, mj[self._qvel], v])
+
+
+def _variant(mech, *, fixed_shifts: bool = False, hold_mode: bool = False):
+    """The mechanism compiled from a changed copy of its program, with the same context
+    layout: ``fixed_shifts``: each shift action adds its amount to its own value slot (which
+    nothing reads and the action recomputes before each use) instead of the frame's shift;
+    ``hold_mode``: every rule without a dwell gets one (at P offset 0), so that a mode start
+    time in the far future keeps every rule from firing."""
+    import dataclasses
+
+    from .runtime import Mechanism
+    from .table import ACTIONS
+
+    program = mech.program
+    changes = {}
+    if fixed_shifts:
+        shift = ACTIONS.index("shift") + 1
+        changes["actions"] = [dataclasses.replace(a, target=a.value) if a.kind == shift else a
+                              for a in program.actions]
+    if hold_mode:
+        changes["switch_rows"] = [r if r.dwell >= 0 else dataclasses.replace(r, dwell=0)
+                                  for r in program.switch_rows]
+    return Mechanism(dataclasses.replace(program, **changes), mech.defaults,
+                     control_rate=1.0 / mech.control_period)
 
 
 class _GuardMargins:

@@ -26,6 +26,11 @@ from .exitcodes import UserError
 #: The metrics of a row, in table order: name, heading, format.
 COLUMNS = (("f_cut", "f_cut [Hz]", ".3f"), ("f_cycle", "1/period [Hz]", ".3f"), ("f_avg", "F_avg [N]", ".1f"), ("f_peak", "F_peak [N]", ".1f"),
            ("cycles", "cycles", "d"), ("max_abs_lambda", "max|lambda|", ".3f"))
+#: A row whose cycles last fewer control periods than this on average is a failure: the two
+#: guards hold together and the mode switches (nearly) every tick (the paper's r22(z) -20%).
+FAST_SWITCHING_TICKS = 20
+#: Free-run crossings before a row's certificate refines its fixed point (certify's default: 40).
+SWEEP_CYCLES = 20
 #: A change smaller than this share of the nominal value counts as flat in --compare.
 FLAT = 0.02
 
@@ -148,6 +153,11 @@ def run_row(settings: Settings, variation: Variation) -> dict:
         if result.status != "completed" or m is None or m.n_cycles == 0:
             row["reason"] = result.reason if result.status != "completed" else "no_cycles"
             break
+        period = scene.physics.control_period if scene is not None else mech.control_period
+        if m.period.n and m.period.mean < FAST_SWITCHING_TICKS * period:
+            row["reason"] = (f"fast_switching: cycles of {m.period.mean * 1e3:.3g} ms on average "
+                             f"({m.n_switch} cuts in {settings.duration:g} s); both guards hold")
+            break
         f_cut.append(m.f_cut)
         f_cycle.append(1.0 / m.period.mean if m.period.n else math.nan)
         f_avg.append(m.f_avg_mean)
@@ -160,7 +170,7 @@ def run_row(settings: Settings, variation: Variation) -> dict:
         from .poincare import certify
 
         try:
-            cert = certify(mech, scene, check=False)
+            cert = certify(mech, scene, check=False, max_cycles=SWEEP_CYCLES)
             row["max_abs_lambda"] = cert.max_abs
             row["decay_rate"] = cert.decay_rate if cert.decay_rate is not None else math.nan
         except Exception as exc:  # the certificate's own failure (no return, a fault): the row says why
