@@ -110,3 +110,9 @@ def test_cli_writes_poincare_json(tmp_path, capsys):
 def test_cli_user_errors(argv, message, capsys, tmp_path):
     code = main(["poincare", ONE_DOF, "--settle", "1s", "--out", str(tmp_path), *argv])
     assert code != 0 and message in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_central_differences_match_the_closed_form_too(one_dof):
+    cert = certify(one_dof, qbar=0.0, settle=10.0, check=False, central=True)
+    assert abs(cert.max_abs - ref.multiplier(qbar=0.0)) < 1e-3

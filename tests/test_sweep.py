@@ -142,3 +142,13 @@ def test_small_sweep_on_a_local_ray_instance(tmp_path):
         check_small_sweep(tmp_path, run_sweep(settings, rows, tmp_path, ray_address="auto"))
     finally:
         ray.shutdown()
+
+
+@pytest.mark.slow
+def test_r22z_minus_20_percent_fails_by_fast_switching():
+    """The paper's only failure: r22(z) -20% lets both guards hold together."""
+    from vmdsl.sweep import run_row
+
+    settings = Settings(ROCK, "sim", duration=6.0)
+    row = run_row(settings, Variation("r22z", "-20%", set=[["r22z", 0.8 * 0.35]]))
+    assert row["reason"].startswith("fast_switching"), row

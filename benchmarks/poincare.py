@@ -1,0 +1,74 @@
+"""What makes the rock chop's return map non-smooth (docs/poincare.md): the certificate and the
+free run's convergence with the plant as it is and with parts of it lifted, in a diagnostic
+copy of the plant (never in vmdsl itself):
+
+- ``limit``: the FR3's torque rate limit (1 N*m per tick) lifted;
+- ``friction``: MuJoCo's joint friction (``dof_frictionloss``) set to zero;
+- ``locate``: the switch instants left on the 1 ms tick (no locating inside the tick).
+
+For each: the free run's last steps max|x_{n+1} - x_n| (a smooth map settles geometrically),
+max|lambda| at eps/3, eps and 3 eps, and the free-run decay factor.
+
+    python benchmarks/poincare.py [--params sim] [--lift none,limit,friction,limit+friction] [--central]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+def lifted_rollout(lift: set[str]):
+    """A Rollout class whose plant has the ``lift`` parts removed after it is built."""
+    from vmdsl.rollout import Rollout
+
+    class Diagnostic(Rollout):
+        def __init__(self, *args, **kwargs):
+            if "locate" in lift:
+                kwargs["locate_switches"] = False
+            super().__init__(*args, **kwargs)
+            if "limit" in lift:
+                self.plant._step_max[:] = 1e9  # diagnostic only: the plant's private limiter state
+            if "friction" in lift:
+                self.plant.model.dof_frictionloss[:] = 0.0
+
+    return Diagnostic
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--params", default="sim")
+    ap.add_argument("--lift", default="none,limit,friction,limit+friction,locate")
+    ap.add_argument("--central", action="store_true")
+    args = ap.parse_args()
+    import vmdsl
+    from vmdsl import poincare
+    from vmdsl.sim.scene import load_scene
+
+    scene = load_scene("rock_chop")
+    params = None if args.params == "default" else args.params
+    mech = vmdsl.compile(ROOT / "mechanisms" / "rock_chop.vm", params=params, overrides={"x0": scene.slice_x0})
+    print(f"{'lifted':<16} {'wall':>5} {'last free-run steps':<30} {'eps/3':>7} {'eps':>7} {'3eps':>7} {'decay':>7}")
+    for combo in args.lift.split(","):
+        lift = set() if combo == "none" else set(combo.split("+"))
+        real = poincare.Rollout
+        poincare.Rollout = lifted_rollout(lift)
+        try:
+            t0 = time.perf_counter()
+            cert = poincare.certify(mech, scene, central=args.central)
+        finally:
+            poincare.Rollout = real
+        steps = " ".join(f"{f['step']:.0e}" for f in cert.free_run[-5:])
+        decay = f"{cert.decay_rate:.3f}" if cert.decay_rate is not None else "-"
+        c = cert.checks
+        print(f"{combo:<16} {time.perf_counter() - t0:>4.0f}s {steps:<30} {c.get('eps/3', float('nan')):>7.3f} "
+              f"{cert.max_abs:>7.3f} {c.get('3eps', float('nan')):>7.3f} {decay:>7}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
