@@ -116,3 +116,19 @@ def test_cli_user_errors(argv, message, capsys, tmp_path):
 def test_central_differences_match_the_closed_form_too(one_dof):
     cert = certify(one_dof, qbar=0.0, settle=10.0, check=False, central=True)
     assert abs(cert.max_abs - ref.multiplier(qbar=0.0)) < 1e-3
+
+
+def test_guard_margins_are_the_hand_written_ones(one_dof):
+    """switching_1dof.vm: high -> low when (v >= 0 and z >= z2) or (v <= 0 and z >= z1), low ->
+    high when (v >= 0 and z <= z2) or (v <= 0 and z <= z1), z1 = -0.8, z2 = 0.8."""
+    from vmdsl.rollout import _GuardMargins
+
+    ro = Rollout(one_dof)
+    margins = _GuardMargins(one_dof)
+    for _ in range(40):
+        z, v = ro.state()  # the state the next step evaluates its guards on
+        ro.tick()
+        high_low, low_high = margins.values(ro.ctx.buf)
+        assert math.isclose(high_low, max(min(v, z - 0.8), min(-v, z + 0.8)), abs_tol=1e-12)
+        assert math.isclose(low_high, max(min(v, 0.8 - z), min(-v, -0.8 - z)), abs_tol=1e-12)
+        ro.run(0.25)

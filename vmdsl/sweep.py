@@ -224,9 +224,14 @@ class SweepProgress:
             eta = f"{_clock(per * left / self.workers)} left"
         else:
             eta = "time left: after the first computed row"
-        what = "kept" if kept else (row["reason"] or f"f_cut {row['f_cut']:.3f} Hz")
+        what = "kept" if kept else (row["reason"] or _summary(row))
         if self.stream is not None:
             print(f"[{self.done}/{self.total}] {row['key']}: {what}; {eta}", file=self.stream, flush=True)
+
+
+def _summary(row: dict) -> str:
+    text = f"1/period {row['f_cycle']:.3f} Hz, F_avg {row['f_avg']:.1f} N"
+    return text + (f", max|lambda| {row['max_abs_lambda']:.3f}" if not _missing(row.get("max_abs_lambda")) else "")
 
 
 def _clock(seconds: float) -> str:
