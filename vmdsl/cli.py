@@ -525,7 +525,7 @@ def cmd_sweep(args) -> int:
     if checked is None:
         return EXIT_INPUT
     settings = Settings(args.file, args.params, list(args.set), args.scene, list(args.scene_set),
-                        args.duration, args.seeds, args.poincare)
+                        args.duration, args.seeds, args.poincare, args.robot)
     vary = [v for item in args.vary for v in _split_vary(item)]
     rows = variations(checked, settings, vary, args.by)
     if args.ray is not None and args.workers != 1:

@@ -90,6 +90,7 @@ class Settings:
     duration: float = 20.0  # [s]
     seeds: int = 1
     poincare: bool = False
+    robot: str | None = None  # another robot profile than the file's
 
     def digest(self, variation: Variation) -> str:
         text = json.dumps([vars(self), vars(variation)], sort_keys=True)
@@ -185,7 +186,7 @@ def _load(settings: Settings, variation: Variation):
     from .checker import check
     from .sim.scene import load_scene
 
-    checked = check(settings.mechanism).mechanism
+    checked = check(settings.mechanism, robot=settings.robot).mechanism
     scene = None
     sets = dict(_split_set(s) for s in settings.set)
     sets.update((name, tuple(v) if isinstance(v, list) else v) for name, v in variation.set)
@@ -196,7 +197,8 @@ def _load(settings: Settings, variation: Variation):
                            origin="--scene-set")
         if "x0" in checked.params and "x0" not in sets:
             sets["x0"] = scene.slice_x0
-    mech = vmdsl.compile(settings.mechanism, params=settings.params, overrides=sets or None)
+    robot = settings.robot or (scene.profile.name if scene is not None else None)
+    mech = vmdsl.compile(settings.mechanism, robot=robot, params=settings.params, overrides=sets or None)
     return mech, scene
 
 
