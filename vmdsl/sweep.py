@@ -394,7 +394,7 @@ def compare(table: list[dict]) -> str:
     ours = {(r["name"], r["variation"]): r for r in table}
     nominal = ours.get(("nominal", ""))
     paper_nominal = PAPER[("nominal", "")]
-    lines = [f"{'parameter':<10} {'var':>5} | {'f_cut ours':>10} {'paper':>6} {'sign':>5} | "
+    lines = [f"{'parameter':<10} {'var':>5} | {'1/T ours':>10} {'f_cut':>6} {'sign':>5} | "
              f"{'F_avg ours':>10} {'paper':>6} | {'F_peak ours':>11} {'paper':>6} | {'max|l| ours':>11} {'paper':>6} | f_cut sign"]
     counts = {"agrees": 0, "disagrees": 0, "flat": 0}
     for (name, var), ref in PAPER.items():
