@@ -33,7 +33,7 @@ def lifted_rollout(lift: set[str]):
                 kwargs["locate_switches"] = False
             super().__init__(*args, **kwargs)
             if "limit" in lift:
-                self.plant._step_max[:] = 1e9  # diagnostic only: the plant's private limiter state
+                self.plant.guard.step_max[:] = 1e9  # diagnostic only: the limiter of the plant
             if "friction" in lift:
                 self.plant.model.dof_frictionloss[:] = 0.0
 

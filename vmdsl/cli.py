@@ -429,24 +429,25 @@ def _add_compare_parser(sub) -> None:
 
 
 def _load_for(args, command: str):
-    """(mechanism, scene) of a command as ``vmdsl simulate`` loads them (the scene's first
-    slice as x0), or None after printing why not."""
+    """(mechanism, scene) of a command as ``vmdsl simulate`` loads them (the scene's provided
+    values before ``--set``), or None after printing why not."""
     from .sim.scene import SceneError, load_scene
 
-    checked = _check_only(args)
-    if checked is None:
+    checked_for = args.robot
+    result = _check_only(args)
+    if result is None:
         return None
     scene = None
-    if checked.robot is not None:
+    if result.mechanism.robot is not None:
         try:
             scene = load_scene(args.scene, overrides=_scene_overrides(args.scene_set), origin="--scene-set")
         except SceneError as exc:
             print(f"vmdsl {command}: error: {exc}", file=sys.stderr)
             return None
         args.robot = args.robot or scene.profile.name
-        if "x0" in checked.params and not any(s.split("=")[0].strip() == "x0" for s in args.set):
-            args.set = [f"x0={scene.slice_x0!r} m"] + list(args.set)
-    mech = compile_or_report(args)
+        if not _provide(args, scene, result.mechanism):
+            return None
+    mech = compile_or_report(args, result, checked_for)
     return None if mech is None else (mech, scene)
 
 
@@ -521,9 +522,10 @@ def cmd_sweep(args) -> int:
     """One simulation (and certificate) per parameter variation (vmdsl.sweep)."""
     from .sweep import Settings, compare, run_sweep, variations
 
-    checked = _check_only(args)
-    if checked is None:
+    result = _check_only(args)
+    if result is None:
         return EXIT_INPUT
+    checked = result.mechanism
     settings = Settings(args.file, args.params, list(args.set), args.scene, list(args.scene_set),
                         args.duration, args.seeds, args.poincare, args.robot)
     vary = [v for item in args.vary for v in _split_vary(item)]

@@ -29,6 +29,8 @@ from .rollout import Rollout, Snapshot
 
 #: eps/3 and 3 eps agreeing within this share of max|lambda|; the decay rate within this much.
 EPS_AGREEMENT = 0.10
+#: The shortest return to the section counted [s] before a period is known.
+MIN_RETURN = 0.05
 DECAY_AGREEMENT = 0.10
 
 
@@ -189,8 +191,9 @@ def free_run(ro: Rollout, section: Section, max_cycles: int, tol: float, max_per
     crossings = [next_crossing(ro, section, 1, int(max_period / ro.dt))]
     while len(crossings) <= max_cycles:
         prev = crossings[-1]
-        period = prev.t - crossings[-2].t if len(crossings) > 1 else max_period / 4
-        crossings.append(next_crossing(ro, section, int(0.5 * period / ro.dt), int(max_period / ro.dt)))
+        # a crossing counts half a period after the last one (the first: MIN_RETURN after it)
+        wait = 0.5 * (prev.t - crossings[-2].t) if len(crossings) > 1 else MIN_RETURN
+        crossings.append(next_crossing(ro, section, int(wait / ro.dt), int(max_period / ro.dt)))
         if np.max(np.abs(crossings[-1].x - prev.x)) < tol:
             break
     return crossings

@@ -68,7 +68,7 @@ class Rollout:
 
             scene = scene or load_scene("rock_chop")
             self.plant = Plant(scene, seed=seed)
-            q0 = start_pose(self.plant.profile, scene)
+            q0 = start_pose(self.plant.spec)
             self.plant.reset(q0)
             self.ctx = mech.new_context(q0)
             self.dt = self.plant.dt

@@ -155,12 +155,12 @@ def run_row(settings: Settings, variation: Variation) -> dict:
             row["reason"] = result.reason if result.status != "completed" else "no_cycles"
             break
         period = scene.physics.control_period if scene is not None else mech.control_period
-        if m.period.n and m.period.mean < FAST_SWITCHING_TICKS * period:
+        if m.period is not None and m.period.n and m.period.mean < FAST_SWITCHING_TICKS * period:
             row["reason"] = (f"fast_switching: cycles of {m.period.mean * 1e3:.3g} ms on average "
                              f"({m.n_switch} cuts in {settings.duration:g} s); both guards hold")
             break
         f_cut.append(m.f_cut)
-        f_cycle.append(1.0 / m.period.mean if m.period.n else math.nan)
+        f_cycle.append(1.0 / m.period.mean if m.period is not None and m.period.n else math.nan)
         f_avg.append(m.f_avg_mean)
         f_peak.append(m.f_peak_mean)
         cycles.append(m.n_cycles)
@@ -181,22 +181,28 @@ def run_row(settings: Settings, variation: Variation) -> dict:
 
 
 def _load(settings: Settings, variation: Variation):
-    """(mechanism, scene) of a row, as ``vmdsl simulate`` loads them (x0 from the scene)."""
+    """(mechanism, scene) of a row, as ``vmdsl simulate`` loads them (the values the scene
+    provides, then --set, then the variation)."""
     import vmdsl
     from .checker import check
     from .sim.scene import load_scene
 
     checked = check(settings.mechanism, robot=settings.robot).mechanism
     scene = None
-    sets = dict(_split_set(s) for s in settings.set)
-    sets.update((name, tuple(v) if isinstance(v, list) else v) for name, v in variation.set)
+    user = list(settings.set) + [f"{name}=0" for name, _ in variation.set]  # (names only, for clashes)
+    sets = {}
     if checked is not None and checked.robot is not None:
         from .cli import _scene_overrides
+        from .sim.provides import scene_parameters
 
         scene = load_scene(settings.scene, overrides=_scene_overrides(settings.scene_set + variation.scene_set),
                            origin="--scene-set")
-        if "x0" in checked.params and "x0" not in sets:
-            sets["x0"] = scene.slice_x0
+        provided, clashes = scene_parameters(scene, checked.params, user)
+        if clashes:
+            raise UserError(clashes[0].message)
+        sets.update(_split_set(s) for s in provided)
+    sets.update(_split_set(s) for s in settings.set)
+    sets.update((name, tuple(v) if isinstance(v, list) else v) for name, v in variation.set)
     robot = settings.robot or (scene.profile.name if scene is not None else None)
     mech = vmdsl.compile(settings.mechanism, robot=robot, params=settings.params, overrides=sets or None)
     return mech, scene
