@@ -181,7 +181,10 @@ class Rollout:
         n_events = len(ctx.events)
         if self.with_plant:
             p = self.plant
-            tau = mech.step(ctx, self.t, p.q, p.dq)
+            if getattr(mech, "reads_wrench", False):  # measured.force/.torque: the wrist sensor's sample
+                tau = mech.step(ctx, self.t, p.q, p.dq, p.wrench)
+            else:
+                tau = mech.step(ctx, self.t, p.q, p.dq)
             p.step(tau)
         else:
             mech.step(ctx, self.t, None, None)
