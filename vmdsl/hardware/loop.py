@@ -36,7 +36,7 @@ from typing import Callable, TextIO
 import numpy as np
 
 from vmdsl import exitcodes
-from vmdsl.hardware.backend import Backend, BackendError, Controller
+from vmdsl.hardware.backend import Backend, BackendError, Controller, RobotState
 from vmdsl.runlog import RunLog
 from vmdsl.safety import Guard, Limits, position_problem, velocity_problem
 from vmdsl.stopsignals import holding_signals
@@ -340,6 +340,14 @@ def run(
     return result
 
 
+def wrist_wrench(st: RobotState) -> np.ndarray:
+    """What a mechanism's ``measured.force`` / ``measured.torque`` read [N, N*m], world (base)
+    axes: the wrench the tool exerts on the wrist, i.e. minus ``wrench_ext`` (the wrench the
+    robot applies to the environment); zeros when the state carries none."""
+    w = st.wrench_ext
+    return np.zeros(6) if w is None else -np.asarray(w, dtype=float)
+
+
 class _Runner:
     def __init__(self, controller, backend, duration, out_dir, *, limits, energy_bound,
                  max_deadline_misses, miss_window, period_deadline, compute_deadline,
@@ -420,6 +428,12 @@ class _Runner:
                 "bad_config",
                 f"the controller's robot {profile.name!r} has {profile.nq} joints, "
                 f"the backend {b.nq}",
+            )
+        if getattr(c, "reads_wrench", False) and not getattr(b, "has_wrench", False):
+            raise _Stop(
+                "bad_config",
+                "the mechanism reads the wrist wrench (measured.force, measured.torque), but "
+                f"the backend {type(b).__name__} gives none",
             )
         if self.limits is None:
             self.limits = Limits.from_profile(profile)
@@ -526,7 +540,8 @@ class _Runner:
             )
         try:
             probe = c.new_context(q0)
-            tau0 = np.asarray(c.step(probe, 0.0, q0.copy(), dq0.copy()), dtype=float)
+            extra = (np.zeros(6),) if getattr(c, "reads_wrench", False) else ()
+            tau0 = np.asarray(c.step(probe, 0.0, q0.copy(), dq0.copy(), *extra), dtype=float)
         except Exception as exc:
             raise self._controller_fault(exc, "on the first step") from None
         if tau0.shape != (b.nq,):
@@ -556,6 +571,7 @@ class _Runner:
         b, c, log, lim = self.backend, self.controller, self.log, self.limits
         read, write = b.read_state, b.write_torque
         step, write_log, energy_of = c.step, c.write_log, _energy_bound_of(c)
+        reads_wrench = getattr(c, "reads_wrench", False)
         new_row = log.new_row
         perf = self.clock
         nq = b.nq
@@ -610,7 +626,10 @@ class _Runner:
 
                 c0 = perf()
                 try:
-                    req = step(ctx, t, q, dq)
+                    if reads_wrench:  # measured.*: what the tool exerts on the wrist, the opposite
+                        req = step(ctx, t, q, dq, wrist_wrench(st))  # of the robot's push
+                    else:
+                        req = step(ctx, t, q, dq)
                 except Exception as exc:
                     raise self._controller_fault(exc, f"at t={t:.3f} s") from None
                 c1 = perf()

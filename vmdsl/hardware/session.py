@@ -65,6 +65,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
                 """The mechanism, remembering the context the loop runs on (for the switch log)."""
 
                 profile = mech.profile
+                reads_wrench = mech.reads_wrench  # measured.*: the loop passes the wrist wrench
 
                 def new_context(self, q0):
                     ctx = mech.new_context(q0)

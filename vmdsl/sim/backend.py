@@ -24,11 +24,13 @@ class MujocoBackend(Backend):
     plant: the plant (its profile's limits clip and rate-limit the torque again, as the arm's
     own torque interface would: a no-op for the loop's already limited command); q0: joint
     positions [rad] ``connect`` resets the plant to (None: the plant's automatic start pose).
-    States carry no external wrench (the plant's wrist sensor is a different quantity).
+    States carry the plant's wrist sensor as ``wrench_ext``, negated to the contract's sign (the
+    wrench the robot applies to the environment); it is a force/torque sensor under the knife,
+    not the Franka's estimate from joint torques, so it also feels the tool's inertia.
     A plant fault (a reflex, a joint beyond its range) ends the run as ``robot_error``."""
 
     realtime = False
-    has_wrench = False
+    has_wrench = True
     has_tau_ext = False
     max_deadline_misses = None  # simulated time: a slow tick skips no cycle
 
@@ -49,7 +51,7 @@ class MujocoBackend(Backend):
 
     def read_state(self) -> RobotState:
         plant = self.plant
-        return RobotState(plant.time, plant.tick, plant.q, plant.dq)
+        return RobotState(plant.time, plant.tick, plant.q, plant.dq, wrench_ext=-plant.wrench)
 
     def start_torque_control(self) -> None:
         pass  # the plant holds zero torque after reset
