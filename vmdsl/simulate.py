@@ -21,6 +21,7 @@ from . import exitcodes
 from .exitcodes import UserError
 from .hardware.loop import collector_paused
 from .runlog import DEFAULT_LOG_LEVEL, RunLog, check_log_size, column_type
+from .food.model import OUT_FRACTURE
 from .stopsignals import StopRequests
 
 #: Seeds of the sensor noise: numpy's generators take any non-negative integer; we keep
@@ -46,6 +47,7 @@ class SimResult:
     timing: dict[str, float] = field(default_factory=dict)  # [s] e.g. "post": the kinematics after the loop
     write_errors: list[str] = field(default_factory=list)
     section: float | None = None  # the Poincare section q1 [rad] of the analyses (vmdsl.analysis)
+    food: dict | None = None  # the cutting model's report (FoodState.report()) when the scene has food
 
     @property
     def ok(self) -> bool:
@@ -239,7 +241,7 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
 
         scene = load_scene("rock_chop")
     rate = 1.0 / (scene.physics.control_period if with_plant else mech.control_period)
-    width = sum(log_groups(mech, with_plant).values())
+    width = sum(log_groups(mech, with_plant, with_food=with_plant and scene.food.cutting is not None).values())
     rows = check_log_size(duration, rate, width, "--duration")
     column_type("t", log_level)  # a bad level: ValueError before the run
     check_seed(seed)
@@ -329,9 +331,10 @@ def _write(result: SimResult, folder, mech, scene, record: bool, bar: Progress |
     result.files, result.write_errors = written.files, written.errors
 
 
-def log_groups(mech, with_plant: bool) -> dict[str, int]:
+def log_groups(mech, with_plant: bool, with_food: bool = False) -> dict[str, int]:
     """The run log's columns: per tick, then (plant) the wrist and knife points filled in
-    after the run from the logged joint states."""
+    after the run from the logged joint states; ``with_food``: the cutting model's
+    :data:`FOOD_GROUPS`."""
     groups = {"t": 1}
     if with_plant:
         n = mech.profile.nq
@@ -345,7 +348,15 @@ def log_groups(mech, with_plant: bool) -> dict[str, int]:
     if with_plant:
         groups.update({"wrench_fresh": 1, "wrist_pos": 3, "wrist_vel": 3, "knife_tip": 3, "knife_heel": 3})
         groups.update(CONTACT_GROUPS)
+    if with_food:
+        groups.update(FOOD_GROUPS)
     return groups
+
+
+#: The cutting model's columns (docs/food.md), per tick from its output of the last physics
+#: step: ``force`` the food's force on the knife, world [N]; ``energy`` what it has taken so
+#: far as toughness x crack area and as flank friction [J].
+FOOD_GROUPS = {"food/force": 3, "food/energy": 2}
 
 
 #: Blade-board contact columns (docs/simulation.md, "Contact as data"): per tick, from MuJoCo's
@@ -363,18 +374,23 @@ CONTACT_GROUPS = {"contact/found": 1, "contact/force": 3, "contact/point": 3, "c
 
 
 def plant_pieces(mech, plant, ctx, sl) -> list[tuple[int, int, int, int]]:
-    """The copy plan of one plant log row: sources ``[qpos, qvel, ctx.buf, wrench, contact]``."""
+    """The copy plan of one plant log row: sources ``[qpos, qvel, ctx.buf, wrench, contact]``
+    and, with food (:data:`FOOD_GROUPS` in the log), the food's output."""
     nq = mech.profile.nq
     return ([(-1, 0, sl["t"].start, 1), (0, 0, sl["q"].start, nq), (1, 0, sl["dq"].start, nq),
              (2, mech.lay["tau"], sl["tau_cmd"].start, nq), (3, 0, sl["wrench"].start, 6),
              (4, 0, sl["contact/found"].start, 1), (4, 1, sl["contact/force"].start, 3),
              (4, 4, sl["contact/point"].start, 3)]
-            + mechanism_pieces(mech, 2, sl))
+            + mechanism_pieces(mech, 2, sl)
+            + ([(5, 0, sl["food/force"].start, 3), (5, OUT_FRACTURE, sl["food/energy"].start, 2)]
+               if "food/force" in sl else []))
 
 
 def plant_sources(plant, ctx) -> list:
+    """The arrays a plant log row is copied from; with food, the cutting model's output last."""
     data = plant.data
-    return [data.qpos, data.qvel, ctx.buf, plant.wrench, plant._contact]
+    food = [plant.food.out] if plant.food is not None else []
+    return [data.qpos, data.qvel, ctx.buf, plant.wrench, plant._contact, *food]
 
 
 def row_gather(sources: list, pieces: list[tuple[int, int, int, int]]):
@@ -424,7 +440,7 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None, partia
     dt = plant.dt
     n = int(round(duration / dt))
     nq = mech.profile.nq
-    groups = log_groups(mech, True)
+    groups = log_groups(mech, True, with_food=plant.food is not None)
     log = RunLog(groups, capacity=n + 1, meta={"scene": scene.name, "scene_values": dict(scene.values),
                                                "q0": q0.tolist(), "control_period": dt,
                                                "contact_link": scene.knife_link})
@@ -493,10 +509,16 @@ def _simulate_plant(mech, scene, duration, seed, stream, live, stop=None, partia
     wrist_and_knife(plant, log, scene)
     post = clock() - a
     log.events.extend(ev.to_dict() for ev in ctx.events)
+    food = None
+    if plant.food is not None:
+        food = plant.food.report()
+        log.events.extend({"t": ev["time"], "kind": "separation", "plane": ev["plane"], "x": ev["x"]}
+                          for ev in food["events"])
+        log.events.sort(key=lambda e: e.get("t", 0.0))
     if status != "completed":
         kind = "stop" if status == "interrupted" else "fault"
         log.events.append({"t": k * dt, "kind": kind, "reason": reason, "message": message})
-    return SimResult(status, reason, message, log, k * dt, wall, timing={"post": post})
+    return SimResult(status, reason, message, log, k * dt, wall, timing={"post": post}, food=food)
 
 
 def wrist_and_knife(plant, log: RunLog, scene) -> None:

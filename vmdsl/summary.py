@@ -511,6 +511,23 @@ def result_line(run: Run) -> str | None:
     return f"result at t = {t[last]:.2f} s: {where}energy: {', '.join(energy) or '-'}{fault}"
 
 
+def food_line(food: dict) -> str:
+    """One line on the cutting model's food (metrics.json ``food``, docs/food.md): slices
+    separated of those between cut planes, planes severed, the mean thickness Delta and the
+    two variances, the energy taken."""
+    planes = food.get("planes") or []
+    severed = sum(1 for p in planes if p.get("separated"))
+    acc = food.get("accuracy") or {}
+    delta, var, within = acc.get("delta"), acc.get("sigma2_delta"), acc.get("mean_within_variance")
+    slices = (f"Delta {1e3 * delta:.2f} mm, sigma^2_Delta {1e6 * (var or 0.0):.3f} mm^2, within-slice "
+              f"{1e6 * (within or 0.0):.3f} mm^2" if delta is not None else "no slice measured")
+    taken = (food.get("energy") or {}).get("taken")
+    energy = f"; energy taken {taken:.3g} J" if taken is not None else ""
+    return (f"food ({food.get('food')}): {food.get('separated_slices', 0)} of "
+            f"{len(food.get('slices') or [])} slices separated, {severed} of {len(planes)} cut planes "
+            f"severed; {slices}{energy}")
+
+
 def _length(d: float) -> str:
     return f"{1000 * d:.2f} mm" if d < 0.1 else f"{d:.3f} m"
 
@@ -543,6 +560,8 @@ def report(run: Run, *, cycles: bool = False, unicode: bool | None = None) -> st
         line = result_line(run)
         if line:
             lines.append(line)
+    if info.get("food"):
+        lines.append(food_line(info["food"]))
     lines += _speed_and_files(run)
     return "\n".join(lines)
 

@@ -145,6 +145,7 @@ def food_report(state) -> dict:
         "events": [{"time": ev.time, "x": ev.x, "plane": ev.plane} for ev in state.events],
         "accuracy": {k: _num(v) if k != "slices" else v
                      for k, v in accuracy([s.thickness for s in pieces if s.separated]).items()},
-        "energy": {"fracture": e.fracture, "friction": e.friction, "stored": e.stored, "realized": e.realized,
-                   "crack_area": state.crack_area()},
+        "energy": {"taken": e.total, "fracture": e.fracture, "friction": e.friction, "stored": e.stored,
+                   "realized": e.realized, "crack_area": state.crack_area(),
+                   "fracture_from_map": state.crack_energy_from_map()},
     }

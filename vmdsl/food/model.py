@@ -219,6 +219,21 @@ class FoodState:
                                            for e in self._events):
                 self._events.append(SeparationEvent(plane.time, plane.x, len(self._events)))
 
+    def snapshot(self) -> tuple:
+        """A copy of the cracks, the books and the events (for :meth:`restore`)."""
+        arrays = tuple(a.copy() for a in (self.zc, self.S, self.xcut, self.tsev, self.out))
+        return arrays, self.time, list(self._events), None if self._pending is None else list(self._pending), \
+            self._next_check
+
+    def restore(self, snap: tuple) -> None:
+        """Go back to a :meth:`snapshot` of this food exactly (in place: the kernel keeps
+        the arrays)."""
+        arrays, self.time, events, pending, self._next_check = snap
+        for dst, src in zip((self.zc, self.S, self.xcut, self.tsev, self.out), arrays):
+            dst[:] = src
+        self._events = list(events)
+        self._pending = None if pending is None else list(pending)
+
     def report(self) -> dict:
         """Planes, slices, events and the paper's accuracy metrics as plain data (for
         metrics.json); see :func:`vmdsl.food.metrics.food_report`."""

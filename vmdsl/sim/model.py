@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vmdsl.food.loader import PlacedFood
+from vmdsl.food.model import KnifeEdge
 from vmdsl.geometry import Shape
 from vmdsl.robots import RobotProfile
 from vmdsl.sim.knife import MassProperties
@@ -59,6 +61,19 @@ class StartTarget:
     seed: tuple[float, ...] = ()
 
 
+#: Points the knife's edge is sampled at for the cutting model (docs/food.md: 50-100).
+EDGE_POINTS = 80
+
+
+@dataclass(frozen=True)
+class FoodSpec:
+    """The food the knife cuts (docs/food.md, "Coupling to the plant"): the placed item and
+    the knife's edge, (n, 3) points heel to tip in the knife body's frame [m]."""
+
+    placed: PlacedFood
+    edge: np.ndarray
+
+
 @dataclass(frozen=True)
 class ModelSpec:
     """One plant, as data (see the module docstring).
@@ -70,7 +85,8 @@ class ModelSpec:
     board, contact: the board and the blade-board contact; sensor, physics: the wrist sensor
     and the MuJoCo options; reflex: the profile's collision reflex stops the arm;
     tool_gravity_compensated: the arm compensates the tool's weight; start: the start target;
-    values: the scene's resolved values (for run metadata)."""
+    values: the scene's resolved values (for run metadata); food: the cutting model's food
+    (None: the food is drawn only and costs nothing)."""
 
     name: str
     profile: RobotProfile
@@ -88,6 +104,7 @@ class ModelSpec:
     tool_gravity_compensated: bool
     start: StartTarget
     values: dict = field(default_factory=dict)
+    food: FoodSpec | None = None
 
     def body(self, name: str) -> ToolBody:
         return next(b for b in self.bodies if b.name == name)
@@ -146,7 +163,16 @@ def model_spec(scene: Scene) -> ModelSpec:
         bodies=(sensor, knife), sites=sites, world=tuple(world_shapes(scene)), board=scene.board,
         contact=scene.contact, sensor=scene.sensor, physics=scene.physics, reflex=scene.reflex,
         tool_gravity_compensated=scene.tool_gravity_compensated, start=start_target(scene),
-        values=dict(scene.values))
+        values=dict(scene.values), food=food_spec(scene))
+
+
+def food_spec(scene: Scene) -> FoodSpec | None:
+    """The scene's cutting-model food with the knife's edge in the knife body's frame (the
+    spine frame S), or None."""
+    placed = scene.food.cutting
+    if placed is None:
+        return None
+    return FoodSpec(placed, KnifeEdge(scene.knife, EDGE_POINTS).local)
 
 
 #: Rotation taking a shape's local z axis onto the parent's x axis (the edge disk's axis).

@@ -82,6 +82,7 @@ class PlantState:
     noise_next: int
     window_sum: np.ndarray | None = None
     window_steps: int = 0
+    food: object | None = None  # the food's cracks (FoodState.snapshot), with a cutting model
 
 
 class Plant(SiteQueries):
@@ -92,7 +93,9 @@ class Plant(SiteQueries):
     (raising :class:`PlantFault`).
 
     Attributes: ``spec`` (the model specification), ``model``, ``data`` (MuJoCo), ``dt``
-    control period [s], ``nq`` joints, ``sensor`` (the :class:`~vmdsl.sim.sensor.WristSensor`).
+    control period [s], ``nq`` joints, ``sensor`` (the :class:`~vmdsl.sim.sensor.WristSensor`),
+    ``food`` (the :class:`~vmdsl.food.FoodState` the knife cuts when the spec has food, else
+    None; docs/food.md, "Coupling to the plant").
     """
 
     def __init__(self, model, seed: int = 0, *, check_faults: bool = True):
@@ -150,6 +153,9 @@ class Plant(SiteQueries):
         self._tick = 0
         self._kin_tick = -1
         self._fault: PlantFault | None = None
+        self.food = None
+        if spec.food is not None:
+            self._food_setup(spec.food)
 
         self.q = _readonly(d.qpos)
         self.dq = _readonly(d.qvel)
@@ -198,6 +204,8 @@ class Plant(SiteQueries):
         self._fault = None
         mujoco.mj_forward(self.model, self.data)
         self._kin_tick = 0
+        if self.food is not None:  # uncut food
+            self.food = self._new_food()
         self.sensor.reset()  # the state at reset (mj_forward evaluated the sensor)
         self.check()
 
@@ -207,7 +215,8 @@ class Plant(SiteQueries):
         buf = np.zeros(size)
         mujoco.mj_getState(self.model, self.data, buf, mujoco.mjtState.mjSTATE_INTEGRATION)
         wrench, fresh, rng, noise, noise_next, window, steps = self.sensor.get_state()
-        return PlantState(buf, self._tick, self.data.ctrl.copy(), wrench, fresh, rng, noise, noise_next, window, steps)
+        return PlantState(buf, self._tick, self.data.ctrl.copy(), wrench, fresh, rng, noise, noise_next, window, steps,
+                          None if self.food is None else self.food.snapshot())
 
     def set_state(self, state: PlantState) -> None:
         """Restore a state from :meth:`get_state` (of a plant of the same model)."""
@@ -217,8 +226,38 @@ class Plant(SiteQueries):
         self.sensor.set_state(state.wrench, state.wrench_fresh, state.rng_state, state.noise, state.noise_next,
                               state.window_sum, state.window_steps)
         self._fault = None
+        if self.food is not None and state.food is not None:
+            self.food.restore(state.food)
         mujoco.mj_forward(self.model, self.data)
         self._kin_tick = self._tick
+
+    # --- food -----------------------------------------------------------------------------
+    def _food_setup(self, food) -> None:
+        """The cutting model's fixed data: the edge in the knife body's frame relative to its
+        centre of mass (so the food's torque is about the point ``xfrc_applied`` takes it at)."""
+        self._food_spec = food
+        self._food_edge = np.ascontiguousarray(food.edge - self.model.body_ipos[self.knife_body])
+        self._food_twist = np.zeros(6)
+        self._food_dt = float(self.model.opt.timestep)
+        self._knife_xfrc = self.data.xfrc_applied[self.knife_body]  # view
+        self._user_xfrc = np.zeros(6)
+        self.food = self._new_food()
+
+    def _new_food(self):
+        return self._food_spec.placed.state(edge_local=self._food_edge)
+
+    def _food_step(self) -> None:
+        """One physics step with the food (docs/food.md, "Coupling to the plant"): the
+        position and velocity stage at the state about to be stepped (``mj_step1``), the
+        food's wrench on the knife from the knife body's pose and twist (at its centre of
+        mass), applied with the user's wrench during the step (``mj_step2``: the wrist sensor
+        feels it)."""
+        m, d, kb = self.model, self.data, self.knife_body
+        mujoco.mj_step1(m, d)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, kb, self._food_twist, 0)
+        w = self.food.step_rigid(d.xmat[kb], d.xipos[kb], self._food_twist, self._food_dt)
+        np.add(self._user_xfrc, w, out=self._knife_xfrc)
+        mujoco.mj_step2(m, d)
 
     # --- stepping -------------------------------------------------------------------------
     def step(self, tau_user) -> None:
@@ -236,7 +275,12 @@ class Plant(SiteQueries):
         if _limit_torque(cmd, self._ctrl, self._tau_max, self._step_max) >= 0:
             self._bad_command(cmd.tolist())
         model, data, sensor = self.model, self.data, self.sensor
-        if self._substeps == 1:
+        if self.food is not None:
+            for _ in range(self._substeps):
+                self._food_step()
+                if self._mean:
+                    _accumulate(self._window_sum, self._ft)
+        elif self._substeps == 1:
             mujoco.mj_step(model, data)
             if self._mean:
                 _accumulate(self._window_sum, self._ft)
@@ -253,6 +297,8 @@ class Plant(SiteQueries):
             sensor.fresh = False
         if self._xfrc_set:
             data.xfrc_applied[self.knife_body] = 0.0
+            if self.food is not None:
+                self._user_xfrc[:] = 0.0
             self._xfrc_set = False
         if self.check_faults:
             self.check()
@@ -333,6 +379,9 @@ class Plant(SiteQueries):
             tau += cross(np.asarray(point, dtype=float) - com, f)
         self.data.xfrc_applied[self.knife_body, :3] += f
         self.data.xfrc_applied[self.knife_body, 3:] += tau
+        if self.food is not None:  # the food's step adds its own wrench to it
+            self._user_xfrc[:3] += f
+            self._user_xfrc[3:] += tau
         self._xfrc_set = True
 
     # --- geometry -------------------------------------------------------------------------

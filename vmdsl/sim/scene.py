@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from vmdsl import datapath
+from vmdsl.food.items import FoodError, parameter_names
+from vmdsl.food.loader import PlacedFood, food_from_table
 from vmdsl.robots import ProfileError, RobotProfile, load_profile
 from vmdsl.sim.knife import KNIFE_SCHEMA, Knife, load_knife
 from vmdsl.sim.schema import (
@@ -147,12 +149,14 @@ class Board:
 
 @dataclass(frozen=True)
 class FoodRegion:
-    """Placeholder volume on the board where food goes (no physics yet).
-    center: x, y [m]; size: extent x, y and height [m]; bottom: world z [m]."""
+    """The volume on the board where the food lies. center: x, y [m]; size: extent x, y and
+    height [m]; bottom: world z [m]; cutting: the cutting model's food when the scene's
+    ``[food]`` names a ``kind`` (docs/food.md), else None (the food is drawn only)."""
 
     center: tuple[float, float]
     size: tuple[float, float, float]
     bottom: float
+    cutting: PlacedFood | None = None
 
     @property
     def top(self) -> float:
@@ -264,9 +268,38 @@ class Scene:
         return rot, pos + rot @ np.array([0.0, 0.0, self.spine_offset()])
 
 
+#: The ``[food]`` keys of the cutting model (vmdsl.food.loader), beside the schema's region keys.
+FOOD_KIND, FOOD_MODEL = "food.kind", "food.model."
+
+
 def scene_keys() -> list[str]:
-    """Every key an override may name: scene keys, then ``knife.<knife key>``."""
-    return list(SCENE_SCHEMA) + [f"knife.{k}" for k in KNIFE_SCHEMA]
+    """Every key an override may name: scene keys, the food's ``food.kind`` and
+    ``food.model.<parameter>``, then ``knife.<knife key>``."""
+    return (list(SCENE_SCHEMA) + [FOOD_KIND] + [FOOD_MODEL + p for p in parameter_names()]
+            + [f"knife.{k}" for k in KNIFE_SCHEMA])
+
+
+def _food_keys(path: Path, table: dict, overrides: dict) -> tuple[dict, str]:
+    """The cutting model's ``kind`` and ``model`` from the file's ``[food]`` table (removed
+    from it) and the overrides (``food.kind``, ``food.model.<parameter>``), and where they
+    came from for error messages."""
+    food = table.get("food")
+    out: dict = {}
+    if isinstance(food, dict):
+        for key in ("kind", "model"):
+            if key in food:
+                out[key] = food.pop(key)
+    where = str(path)
+    for key, value in overrides.items():
+        if key == FOOD_KIND:
+            out["kind"] = value
+        elif key.startswith(FOOD_MODEL):
+            model = out.get("model")
+            out["model"] = {**(model if isinstance(model, dict) else {}), key[len(FOOD_MODEL):]: value}
+        else:
+            continue
+        where = f"{path} with the overrides"
+    return out, where
 
 
 def available_scenes() -> list[str]:
@@ -287,10 +320,13 @@ def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = N
     table = read_toml(path)
     analyses = _analyses(path, table.pop("analyses", None))
     provides = table.pop("provides", {})
+    cutting, cutting_where = _food_keys(path, table, overrides or {})
     raw = flatten(table)
     scene_over: dict[str, object] = {}
     knife_over: dict[str, object] = {}
     for key, value in (overrides or {}).items():
+        if key == FOOD_KIND or key.startswith(FOOD_MODEL):
+            continue
         if key.startswith("knife."):
             sub = key[len("knife."):]
             if sub not in KNIFE_SCHEMA:
@@ -302,7 +338,7 @@ def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = N
             raise SceneError(unknown_key_message(origin, key, scene_keys()))
     for key in raw:
         if key not in SCENE_SCHEMA:
-            raise SceneError(unknown_key_message(str(path), key, list(SCENE_SCHEMA)))
+            raise SceneError(unknown_key_message(str(path), key, list(SCENE_SCHEMA) + [FOOD_KIND, "food.model"]))
     v = resolve(str(path), SCENE_SCHEMA, raw, scene_over, origin)
     try:
         profile = load_profile(v["robot"])
@@ -316,7 +352,25 @@ def load_scene(name_or_path: str | Path, overrides: dict[str, object] | None = N
     _check_seed(origin if "start.seed" in scene_over else str(path), v["start.seed"], profile)
     knife = load_knife(v["knife"], knife_over, base=path.parent)
     scene = _build(path, v, profile, knife)
+    if cutting:
+        scene = replace(scene, food=replace(scene.food, cutting=_cutting_food(cutting_where, cutting, scene)))
+        scene.values.update({FOOD_KIND: cutting.get("kind"),
+                             **{FOOD_MODEL + k: val for k, val in dict(cutting.get("model") or {}).items()}})
     return replace(scene, analyses=analyses, provides=_provides(path, provides))
+
+
+def _cutting_food(where: str, keys: dict, scene: Scene) -> PlacedFood | None:
+    """The cutting model's food (vmdsl.food.loader.food_from_table) from the food region and
+    the ``kind``/``model`` keys; a bad value is a :class:`SceneError` naming it and its range."""
+    region = scene.food
+    table = {"center": list(region.center), "size": list(region.size), **keys}
+    if "kind" not in table:
+        raise SceneError(f"{where}: [food.model] needs food.kind, the vegetable it modifies "
+                         f"(e.g. kind = \"carrot\")")
+    try:
+        return food_from_table(table, region.bottom, where)
+    except FoodError as exc:
+        raise SceneError(str(exc)) from None
 
 
 def _analyses(path: Path, names) -> tuple[str, ...]:
@@ -340,7 +394,7 @@ def _provides(path: Path, table) -> dict[str, str]:
     example = 'e.g. x0 = "slice.x0"'
     if not isinstance(table, dict):
         raise SceneError(f"{path}: [provides] must be a table of parameter = \"scene key\", {example}")
-    numeric = [k for k in scene_keys() if _field(k).kind == "float" and _field(k).si_unit]
+    numeric = [k for k in list(SCENE_SCHEMA) + [f"knife.{k}" for k in KNIFE_SCHEMA] if _field(k).kind == "float" and _field(k).si_unit]
     out = {}
     for param, key in table.items():
         if not isinstance(key, str) or not param.isidentifier():
