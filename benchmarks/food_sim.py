@@ -23,15 +23,9 @@ sys.path.insert(0, str(ROOT))
 
 def replay(scene, log) -> float:
     """Wall time per tick [s] of Plant.step with the logged commands from the same start."""
-    from vmdsl.sim.plant import Plant
+    from sim import replay_physics  # benchmarks/sim.py
 
-    plant = Plant(scene, seed=0)
-    plant.reset(log["q"][0].copy())
-    cmds = log["tau_cmd"].copy()
-    a = time.perf_counter()
-    for k in range(len(cmds) - 1):
-        plant.step(cmds[k])
-    return (time.perf_counter() - a) / (len(cmds) - 1)
+    return replay_physics(None, scene, log) / (len(log["tau_cmd"]) - 1)
 
 
 def main() -> None:
