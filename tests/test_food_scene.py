@@ -148,16 +148,19 @@ def test_the_food_books_balance_in_a_run():
     assert 0.0 < e["realized"] < e["taken"] * 1.2
 
 
-def test_metrics_json_and_the_summary_have_the_food(tmp_path):
+def test_metrics_json_the_summary_and_the_recording_have_the_food(tmp_path):
     out = tmp_path / "run"
     r = run_cli("simulate", str(ROCK_CHOP), "--scene", "rock_chop_carrot", "--duration", "1s",
-                "--out", str(out), "--no-record")
+                "--out", str(out))
     assert r.returncode == 0, r.stdout + r.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     food = metrics["food"]
     assert food["food"] == "carrot" and food["energy"]["taken"] > 0.0
     assert set(food["accuracy"]) == {"slices", "delta", "sigma2_delta", "mean_within_variance"}
     assert "food (carrot):" in r.stdout and "cut planes severed" in r.stdout
+    from test_record import read_store, store_rows
+
+    assert "/series/wrench/food_force" in store_rows(read_store(out / "recording.rrd"))
 
 
 def test_the_default_scene_has_no_food_columns_or_report():

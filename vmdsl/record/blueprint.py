@@ -110,7 +110,7 @@ def default_blueprint(layout: MechanismLayout, *, energy_terms: Sequence[str] = 
         *energy,
         rrb.TimeSeriesView(name="wrist force [N]", origin="/series/wrench",
                            contents=["+ /series/wrench/force", "+ /series/wrench/force_norm",
-                                     "+ /series/wrench/contact_normal"]),
+                                     "+ /series/wrench/contact_normal", "+ /series/wrench/food_force"]),
         rrb.Vertical(
             rrb.StateTimelineView(name="mode", origin="/mode"),
             rrb.TimeSeriesView(name="mode index", origin="/series/mode"),

@@ -75,7 +75,8 @@ def write_series(w: RunWriter) -> None:
 
 
 def _wrench(w: RunWriter, rows: np.ndarray) -> None:
-    """Wrist force (components and norm) and torque; the board's normal force beside them."""
+    """Wrist force (components and norm) and torque; the board's normal force and the food's
+    force (a scene with food) beside them."""
     if w.column("wrench") is None:
         return
     wrench = w.block("wrench")[rows]
@@ -86,6 +87,9 @@ def _wrench(w: RunWriter, rows: np.ndarray) -> None:
     if "contact/normal_force" in w.log:  # the board's push, for comparison
         w.series("/series/wrench/contact_normal", w.block("contact/normal_force")[rows, 0],
                  ["board normal force"])
+    if "food/force" in w.log:  # the food's resistance (docs/food.md), felt by the wrist
+        w.series("/series/wrench/food_force", np.linalg.norm(w.block("food/force")[rows], axis=1),
+                 ["|food force|"])
 
 
 def _mode(w: RunWriter, mode: np.ndarray) -> None:
