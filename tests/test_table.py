@@ -3,6 +3,7 @@ every operation says how it is evaluated, and the C header generated from it is 
 
 from __future__ import annotations
 
+from conftest import ROOT
 from vmdsl import table
 from vmdsl.components.laws import LAWS
 
@@ -34,7 +35,7 @@ def test_aliases_name_operations():
 
 
 def test_docs_tables_are_generated_from_the_table():
-    text = table.DOCS.read_text(encoding="utf-8")
+    text = (ROOT / "docs" / "program.md").read_text(encoding="utf-8")  # the repo's (also for a wheel)
     assert text == table.render_docs(text), "docs/program.md's tables are stale: run python -m vmdsl.table --write"
     for op in table.OPS:
         assert f"| `{op.name}` | {op.code} |" in text
