@@ -112,7 +112,14 @@ def test_a_carrot_run_separates_a_plane_and_the_wrist_feels_it():
     food = cut.food
     separations = [e for e in cut.log.events if e["kind"] == "separation"]
     assert separations and separations == sorted(separations, key=lambda e: e["t"])
-    assert len(separations) == sum(p["separated"] for p in food["planes"]) >= 1
+    # an event marks a plane the first time it is severed across the food; planes whose cracks
+    # later merge (the blade moves along x inside the food) are one plane in the final report, so
+    # there are at least as many events as separated planes, and each of those has its events
+    separated = [p for p in food["planes"] if p["separated"]]
+    assert len(separations) >= len(separated) >= 1
+    assert [(e["time"], e["x"]) for e in food["events"]] == [(e["t"], e["x"]) for e in separations]
+    for plane in separated:
+        assert plane["time"] >= min(e["t"] for e in separations)
     # the food's force is in the log, and the wrist sensor feels it: each sample (the mean over
     # its 10 ms window) balances the board's and the food's forces on the knife (the rest:
     # the knife's inertia and weight less the tare) far better with the food's force than without

@@ -41,7 +41,9 @@ class CutPlane:
 
 
 def cut_planes(state, window: tuple[int, int] | None = None) -> list[CutPlane]:
-    """The cut planes of a :class:`~vmdsl.food.model.FoodState`, ordered by x; ``window``: only
+    """The cut planes of a :class:`~vmdsl.food.model.FoodState`, ordered by x (adjacent cracked
+    columns are one plane, so planes severed apart and merged later are one here, while the
+    separation events keep each first severing); ``window``: only
     those within cells ``ix0 <= ix < ix1`` (a plane reaching past it is cut short)."""
     ny = state.grid.ny
     a0, a1 = window if window is not None else (0, state.grid.nx)
