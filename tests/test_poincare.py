@@ -101,6 +101,9 @@ def test_cli_writes_poincare_json(tmp_path, capsys):
     assert abs(data["max_abs_eigenvalue"] - ref.multiplier(qbar=0.0)) < 1e-3
     assert data["tangent_coordinates"] == ["d(z)"] and data["eps"] == 0.01
     assert "max|lambda| = " in capsys.readouterr().out
+    from runs import assert_picture
+
+    assert_picture(tmp_path / "poincare.png", min_ink=0.005)  # the eigenvalues on the unit circle
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -492,12 +492,17 @@ def cmd_poincare(args) -> int:
     try:
         out.mkdir(parents=True, exist_ok=True)
         path = write_text(out / "poincare.json", json.dumps(data, indent=1, default=to_json) + "\n")
+        from .outputs import atomic_file
+        from .poincare import certificate_figure
+
+        with atomic_file(out / "poincare.png") as tmp:
+            certificate_figure(cert).savefig(tmp, format="png", dpi=110)
     except OSError as exc:
         from .outputs import OutputError
 
-        raise OutputError(f"cannot write {out / 'poincare.json'}: {exc.strerror or exc}") from None
+        raise OutputError(f"cannot write in {out}: {exc.strerror or exc}") from None
     print(report(cert))
-    print(f"wrote {path}")
+    print(f"wrote {path}, {out / 'poincare.png'}")
     return EXIT_OK
 
 

@@ -332,3 +332,32 @@ def report(cert: Certificate) -> str:
     lines += [f"note: {n}" for n in cert.notes]
     lines += [f"warning: {w}" for w in cert.warnings]
     return "\n".join(lines)
+
+
+def certificate_figure(cert: "Certificate"):
+    """The certificate as the paper reads it: the Poincare map's eigenvalues in the complex
+    plane with the unit circle (inside: contracting), max|lambda| and, with the robustness
+    check, max|lambda| at the other eps. A matplotlib Figure."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.0, 5.6), layout="constrained")
+    ax = fig.add_subplot()
+    phi = np.linspace(0.0, 2.0 * np.pi, 361)
+    ax.plot(np.cos(phi), np.sin(phi), color="0.5", lw=1.0, ls="--", label="|lambda| = 1")
+    ev = np.asarray(cert.eigenvalues, dtype=complex)
+    ax.scatter(ev.real, ev.imag, s=36, color="tab:red" if not cert.stable else "tab:blue", zorder=3,
+               label=f"eigenvalues (eps = {cert.eps:g})")
+    checks = ", ".join(f"{k}: {v:.3g}" for k, v in (cert.checks or {}).items() if v is not None)
+    title = f"max|lambda| = {cert.max_abs:.3g} ({'contracting' if cert.stable else 'not contracting'})"
+    ax.set_title(title + (f"\nat {checks}" if checks else ""), fontsize=10)
+    reach = max(1.2, 1.1 * float(np.max(np.abs(ev))) if ev.size else 1.2)
+    ax.set_xlim(-reach, reach)
+    ax.set_ylim(-reach, reach)
+    ax.set_aspect("equal")
+    ax.axhline(0.0, color="0.8", lw=0.8)
+    ax.axvline(0.0, color="0.8", lw=0.8)
+    ax.set_xlabel("Re lambda")
+    ax.set_ylabel("Im lambda")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
+    return fig
