@@ -7,7 +7,8 @@ in the cutting model (docs/food.md, "Success table").
     PYTHONPATH=. python benchmarks/food_success.py --only potato --at 0.43,0.135 --films
         # the food's centre moved (x, y [m]); the planes not severed across it, with their films
     PYTHONPATH=. python benchmarks/food_success.py --sway   # the blade's x against its plane
-    PYTHONPATH=. python benchmarks/food_success.py --accuracy   # courgette at 1, 3, 5, 7 mm, fast/slow
+    PYTHONPATH=. python benchmarks/food_success.py --accuracy [--keepers stiffer]
+        # courgette at 1, 3, 5, 7 mm, fast/slow, each set's courgette under its blade
 
 Each row is one run of ``vmdsl simulate`` on ``robots/scenes/rock_chop_<vegetable>.toml``
 (seed 0); a slice counts when it separated (both its cut planes severed across the food, a film
@@ -29,7 +30,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 VEGETABLES = ("spring_onion", "cucumber", "courgette", "carrot", "potato")
-KEEPERS = {"stiff": ["k_ori=4000 N/m", "c_ori=60 N*s/m"], "paper": []}
+KEEPERS = {"stiff": ["k_ori=4000 N/m", "c_ori=60 N*s/m"], "stiffer": ["k_ori=8000 N/m", "c_ori=120 N*s/m"],
+           "paper": []}
+#: Where the courgette lies for each set of the accuracy experiment (x, y [m]): under the part
+#: of the edge that set rocks onto the board. The sets' raise references differ (r22y 0.73 m
+#: fast, 0.58 m slow, 0.83 m the courgette's own), so each rocks the edge onto the board at
+#: another y: without food the slow set's contact point stays at y = 0.114-0.120 m, short of the
+#: courgette scene's food (y 0.155-0.19 m), which it never severs. Measured (stiff keepers,
+#: 24 s, x = 0.475 m, slices separated of 10): slow at 7 mm: y 0.10 -> 5, 0.11 -> 9, 0.115 -> 9,
+#: 0.13 -> 0; at 3 mm: 0.11 -> 9, 0.115 -> 3, 0.12 -> 0; fast at 3 mm: 0.12 -> 1, 0.145 -> 5,
+#: 0.15 -> 7, 0.155 -> 8, 0.16 -> 7, 0.18 -> 3, 0.20 -> 2 (docs/food.md, "Accuracy").
+ACCURACY_AT = {"fast": (0.475, 0.155), "slow": (0.475, 0.11)}
 PAPER = "10/10"  # every vegetable, both sets (the paper's table)
 
 
@@ -98,12 +109,13 @@ def sway(keepers: str, food: bool, duration: float = 6.0) -> tuple[float, float,
 
 def accuracy_rows(keepers: str, duration: float, slices: int) -> list[dict]:
     """The paper's accuracy experiment: the courgette at 1, 3, 5, 7 mm with the ``fast`` and
-    ``slow`` sets (its Table 6: about 0.94 and 0.51 cut/s), the metrics over the separated ones
-    of the first ``slices`` slices."""
+    ``slow`` sets (its Table 6: about 0.94 and 0.51 cut/s), placed under each set's blade
+    (:data:`ACCURACY_AT`), the metrics over the separated ones of the first ``slices`` slices."""
     rows = []
     for target in (1, 3, 5, 7):
         for params in ("fast", "slow"):
-            row = run_row("courgette", params, keepers, duration, slices, (f"thickness={target} mm",))
+            row = run_row("courgette", params, keepers, duration, slices, (f"thickness={target} mm",),
+                          at=ACCURACY_AT[params])
             row["target"] = target * 1e-3
             rows.append(row)
             print(f"courgette {params} {target} mm: {row['separated']}/{row['of']} {row['cut_rate']:.2f} cut/s "
@@ -151,17 +163,24 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--slices", type=int, default=10, help="slices counted per row (default 10)")
     ap.add_argument("--keepers", choices=sorted(KEEPERS), default="stiff",
-                    help="plane keepers: stiff (k_ori 4000 N/m, c_ori 60 N*s/m) or the paper's")
-    ap.add_argument("--duration", type=float, default=22.0, help="simulated time per row [s] (default 22)")
+                    help="plane keepers: stiff (k_ori 4000 N/m, c_ori 60 N*s/m), stiffer (8000 N/m, "
+                         "120 N*s/m) or the paper's")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="simulated time per row [s] (default 22; 36 with --accuracy: the slow set's "
+                         "ten slices at 0.36-0.5 cut/s)")
     ap.add_argument("--only", default="", help="comma-separated vegetables (default: all five)")
     ap.add_argument("--at", default="", help="X,Y: the food's centre [m] (one vegetable in --only)")
     ap.add_argument("--films", action="store_true", help="also print the planes not severed and their films")
     ap.add_argument("--sway", action="store_true", help="only the blade's x against its plane (carrot)")
     ap.add_argument("--accuracy", action="store_true", help="only the courgette at 1, 3, 5, 7 mm, fast and slow")
     args = ap.parse_args(argv)
+    if args.duration is None:
+        args.duration = 36.0 if args.accuracy else 22.0
     if args.accuracy:
         rows = accuracy_rows(args.keepers, args.duration, args.slices)
-        print(f"keepers: {args.keepers}; {args.duration:g} s per row, seed 0; the first {args.slices} slices\n")
+        places = "; ".join(f"{p} at x, y = {x:g}, {y:g} m" for p, (x, y) in ACCURACY_AT.items())
+        print(f"keepers: {args.keepers} ({', '.join(KEEPERS[args.keepers]) or 'the sets own k_ori, c_ori'}); "
+              f"the courgette {places}; {args.duration:g} s per row, seed 0; the first {args.slices} slices\n")
         print(accuracy_table(rows))
         return 0
     if args.sway:

@@ -91,3 +91,34 @@ def test_placed_where_the_blade_cuts_them_the_tuned_set_separates_nine_of_ten(na
     assert len(first) == 10 and len(separated) >= 9, [s["separated"] for s in first]
     thickness = np.array([s["thickness"] for s in separated])
     assert np.abs(thickness.mean(axis=1) - 0.002).max() < 0.0006
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("params, target, seconds", [("slow", 5, 12.0), ("fast", 7, 6.0)])
+def test_the_accuracy_courgette_under_each_sets_blade_gives_slices_of_the_target(params, target, seconds):
+    """A small version of the accuracy experiment (benchmarks/food_success.py --accuracy,
+    docs/food.md "Accuracy"): the courgette where the set rocks its edge onto the board, the
+    first slices separated and each as thick as the plane's advance, within the crack's
+    capture; at the courgette scene's own place the slow set severs nothing."""
+    import sys
+
+    sys.path.insert(0, str(MECHANISMS.parent / "benchmarks"))
+    from food_success import ACCURACY_AT
+
+    def run(at):
+        scene = load_scene("rock_chop_courgette", {"food.center": list(at)})
+        mech = vmdsl.compile(MECHANISMS / "rock_chop.vm", params=params,
+                             overrides=[f"x0={scene.slice_x0} m", *STIFF_KEEPERS, f"thickness={target} mm"])
+        result = simulate(mech, scene, seconds, seed=0, record=False)
+        assert result.ok, result.message
+        return result.food
+
+    food = run(ACCURACY_AT[params])
+    separated = [s for s in food["slices"] if s["separated"]]
+    assert len(separated) >= 3, [s["separated"] for s in food["slices"]]
+    thickness = np.array([s["thickness"] for s in separated])  # four measurements a slice [m]
+    assert np.abs(thickness.mean(axis=1) - target * 1e-3).max() < 0.3e-3  # each slice's mean
+    assert np.abs(thickness - target * 1e-3).max() < 1e-3  # each measurement
+    assert abs(food["accuracy"]["delta"] - target * 1e-3) < 0.05e-3
+    if params == "slow":
+        assert run(load_scene("rock_chop_courgette").food.center)["separated_slices"] == 0
