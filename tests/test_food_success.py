@@ -38,14 +38,15 @@ def test_each_vegetable_has_a_scene_with_its_food_on_the_board(name):
     assert start - lead < scene.slice_x0 < scene.slice_x0 + lead + 0.02 < cx + item.length / 2
 
 
-def test_the_hardened_carrot_is_twenty_times_tougher_from_54_mm_on():
+def test_the_hardened_carrot_is_five_times_tougher_from_33_mm_on():
     scene = load_scene("rock_chop_carrot_hard")
     state = scene.food.cutting.state()
     tough = state.R.reshape(state.grid.nx, state.grid.ny, -1).max(axis=(1, 2))  # [J/m^2] along x
     x = state.grid.x0 + (np.arange(state.grid.nx) + 0.5) * state.grid.dx
     start = scene.food.center[0] - scene.food.size[0] / 2
-    assert set(tough[x - start < 0.054]) == {300.0} and set(tough[x - start >= 0.054]) == {6000.0}
-    assert scene.slice_x0 + 24 * 0.002 < start + 0.054 < scene.slice_x0 + 26 * 0.002  # reached after ~25 cuts
+    assert set(tough[x - start < 0.033]) == {300.0} and set(tough[x - start >= 0.033]) == {1500.0}
+    # reached after ~14 cuts: at k2 = 45 N/m (1.37 s a cycle) about t = 20 s
+    assert scene.slice_x0 + 13 * 0.002 < start + 0.033 < scene.slice_x0 + 15 * 0.002
 
 
 def _carrot(keepers: list[str], seconds: float) -> dict:
@@ -122,3 +123,24 @@ def test_the_accuracy_courgette_under_each_sets_blade_gives_slices_of_the_target
     assert abs(food["accuracy"]["delta"] - target * 1e-3) < 0.05e-3
     if params == "slow":
         assert run(load_scene("rock_chop_courgette").food.center)["separated_slices"] == 0
+
+
+@pytest.mark.slow
+def test_the_k2_law_restores_separation_in_the_hardened_carrot():
+    """The paper's adaptation experiment (benchmarks/food_adapt.py, docs/food.md "Adaptation"):
+    from k2 = 45 N/m the carrot stops separating once its harder part (x 5, from the 14th cut,
+    about 20 s) is reached; with the law in the cut -> raise rule k2 rises at the next update,
+    separation resumes within 10 s of it, and k2's trajectory is in the log."""
+    import sys
+
+    sys.path.insert(0, str(MECHANISMS.parent / "benchmarks"))
+    import food_adapt
+
+    without = food_adapt.run(False, 5.0, 34.0, 15.0)
+    assert without["status"] == "completed" and without["before"] >= 12 and without["after"] <= 1
+    adapted = food_adapt.run(True, 5.0, 34.0, 15.0)
+    assert adapted["status"] == "completed" and adapted["before"] == without["before"]
+    rise = [(t, k2) for t, k2 in adapted["k2"] if t > 20.0]
+    assert rise and rise[0][1] > 60.0, adapted["k2"]  # the first update after the hardening
+    assert adapted["resumed"] is not None and rise[0][0] < adapted["resumed"] < rise[0][0] + 10.0
+    assert adapted["after"] >= 4, adapted

@@ -935,3 +935,25 @@ def test_other_robot_and_collision_meshes(tmp_path):
     rows = store_rows(read_store(write_recording(tmp_path / "coll.rrd", fr3, layout, "fr3",
                                                  robot_meshes="collision")))
     assert any(k.startswith("/robot/fr3_link4/mesh_") for k in rows)
+
+
+def test_a_param_set_by_switches_is_plotted_in_its_own_tab(tmp_path, run):
+    """``param/<name>`` (the trajectory of a param a switch action sets: the adapted k2 of
+    docs/food.md "Adaptation") is a series at the series rate, in a "parameters" tab; a run
+    without one has no such tab."""
+    log, layout, cycles, shapes = run
+    adapted = RunLog({**log.groups, "param/k2": 1}, capacity=len(log), meta=dict(log.meta), events=list(log.events))
+    for _ in range(len(log)):
+        adapted.new_row()
+    for name, cols in log.slices.items():
+        adapted.data[: len(log), adapted.slices[name]] = log.data[: len(log), cols]
+    t = adapted.data[: len(log), adapted.slices["t"]][:, 0]
+    k2 = np.where(t < 2.0, 45.0, 84.0)  # [N/m] one update at 2 s
+    adapted.data[: len(log), adapted.slices["param/k2"]] = k2[:, None]
+    path = write_recording(tmp_path / "adapted.rrd", adapted, layout, "fr3", robot_meshes="none")
+    rows = store_rows(read_store(path))
+    assert rows["/series/params/k2"]["rows"] == len(decimation_indices(log["t"], 250.0))
+    views = blueprint_views(path)
+    assert views["parameters set by switches"]["origin"] == "/series/params"
+    plain = write_recording(tmp_path / "plain.rrd", log, layout, "fr3", robot_meshes="none")
+    assert "parameters set by switches" not in blueprint_views(plain)

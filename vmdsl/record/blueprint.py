@@ -53,14 +53,15 @@ def all_time_ranges():
 
 
 def default_blueprint(layout: MechanismLayout, *, energy_terms: Sequence[str] = (),
-                      has_cycles: bool = True, has_crossings: bool = True,
+                      has_cycles: bool = True, has_crossings: bool = True, has_params: bool = False,
                       look_at: tuple[float, float, float] | None = None):
     """A ``rerun.blueprint.Blueprint`` for a recording written by ``write_recording``.
 
     energy_terms: the run's ``energy/<term>`` names, plotted one panel per unit
     (:func:`~vmdsl.record.layout.energy_panels`); look_at: point the 3D camera looks at [m]
     (e.g. the mechanism's centroid); the eye sits at ``look_at + CAMERA_OFFSET``. None
-    leaves the viewer's automatic camera.
+    leaves the viewer's automatic camera. has_params: a "parameters" tab for the params that
+    switch actions set (``param/<name>`` in the log, e.g. an adapted k2).
     """
     import rerun.blueprint as rrb
 
@@ -101,6 +102,7 @@ def default_blueprint(layout: MechanismLayout, *, energy_terms: Sequence[str] = 
         rrb.TimeSeriesView(name="element energy [J]", origin="/series/elements/energy"),
         rrb.TimeSeriesView(name="element power [W]", origin="/series/elements/power"),
         rrb.TimeSeriesView(name="joints q [rad]", origin="/series/joints/q"),
+        *([rrb.TimeSeriesView(name="parameters set by switches", origin="/series/params")] if has_params else []),
         name="elements",
     )
     energy = [rrb.TimeSeriesView(name=title, origin=entity)

@@ -274,7 +274,8 @@ class _Sender:
         self.rec = rr.RecordingStream(config.application_id,
                                       recording_id=config.recording_id or None)
         bp = default_blueprint(config.layout, energy_terms=energy_terms(config.groups, after_run=False),
-                               has_cycles=False, has_crossings=False)
+                               has_cycles=False, has_crossings=False,
+                               has_params=any(name.startswith("param/") for name in config.groups))
         kind, arg = config.sink
         self.memory = None
         if kind == "spawn":

@@ -88,7 +88,8 @@ def write_recording(
     path.parent.mkdir(parents=True, exist_ok=True)
     blueprint = default_blueprint(
         layout, energy_terms=energy_terms(log.groups), has_cycles=bool(cycles),
-        has_crossings=cross is not None and len(cross) > 0, look_at=mechanism_centroid(log, layout))
+        has_crossings=cross is not None and len(cross) > 0, look_at=mechanism_centroid(log, layout),
+        has_params=any(name.startswith("param/") for name in log.groups))
     rec = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4().hex)
     try:
         rec.save(path, default_blueprint=blueprint)

@@ -45,7 +45,7 @@ STEP_AFTER = 2
 def write_series(w: RunWriter) -> None:
     """Element quantities (one entity per quantity and category, one instance per element
     in layout order: ``/series/elements/force/spring`` holds k1, k2, ...), energy and power
-    terms, the wrist wrench, joint values and the mode."""
+    terms, the wrist wrench, joint values, the params switch actions set and the mode."""
     rows = w.iscalar
     categories: dict[str, list[ElementSpec]] = {}
     for e in w.layout.elements:
@@ -69,6 +69,10 @@ def write_series(w: RunWriter) -> None:
             labels = (joints if len(joints) == v.shape[1]
                       else [f"{group}{i + 1}" for i in range(v.shape[1])])
             w.series(f"/series/joints/{group}", v, labels)
+    for name in w.log.groups:  # params that switch actions set (an adapted k2), one entity each
+        if name.startswith("param/"):
+            w.series("/series/params/" + w.rr.escape_entity_path_part(name[len("param/"):]),
+                     w.block(name)[rows, 0], [name[len("param/"):]])
     mode = w.column("mode")
     if mode is not None:
         _mode(w, mode)
