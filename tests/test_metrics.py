@@ -15,6 +15,7 @@ from vmdsl.runlog import RunLog
 from vmdsl.sim.metrics import (
     ON_BOARD_TOL,
     MetricsError,
+    beyond_board_rows,
     cut_mode_indices,
     cut_switches,
     cutting_metrics,
@@ -275,6 +276,31 @@ def test_contact_metrics_known_answers():
     assert "1 onsets (0.33 a cycle)" in text and "largest gap 5.0 mm" in text
     assert m.f_ratio_median == pytest.approx(1.0)  # a constant force: F_peak = F_avg
     assert json.loads(json.dumps(m.to_dict()))["contact"]["onsets"] == 1
+
+
+def test_a_contact_beyond_the_boards_edge_is_not_on_the_board():
+    """A half-space board holds the blade up beyond its edge: the rows whose contact point lies
+    outside the board's top face (the scene values in the log's meta) are not on the board, and
+    the summary says from when, how far past and how much of the run."""
+    base = with_contact(make_log(cycles(4)))
+    log = RunLog({**base.groups, "contact/point": 3}, capacity=len(base),
+                 meta={"scene_values": {"board.center": [0.5, 0.24], "board.size": [0.3, 0.5, 0.025]}})
+    x = 0.55 + 0.15 * np.arange(len(base)) / (len(base) - 1)  # the contact walks to x = 0.70 m
+    for k in range(len(base)):
+        log.append(**{name: base[name][k] for name in base.groups}, **{"contact/point": [x[k], 0.2, 0.025]})
+    found = np.asarray(base["contact/found"]).ravel() > 0
+    beyond, past = beyond_board_rows(log)
+    assert np.array_equal(beyond, found & (x > 0.651))
+    assert past.max() == pytest.approx(0.05, abs=1e-6)
+    m, plain = cutting_metrics(log, CUT), cutting_metrics(base, CUT)
+    c = m.contact
+    first = int(np.argmax(beyond))
+    assert c.t_beyond_edge == pytest.approx(first * DT)
+    assert c.beyond_edge == pytest.approx(beyond[200:].mean())
+    assert c.on_board == pytest.approx(plain.contact.on_board - c.beyond_edge)
+    assert "beyond its edge (up to 50 mm past it" in format_summary(m)
+    log.meta = {}  # no board known: nothing is judged beyond it
+    assert beyond_board_rows(log) is None and cutting_metrics(log, CUT).contact.on_board == plain.contact.on_board
 
 
 # ------------------------------------------------------------------------------------------

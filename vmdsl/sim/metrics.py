@@ -48,7 +48,7 @@ from vmdsl.runlog import RunLog
 
 __all__ = [
     "ContactSummary", "Crossings", "CuttingMetrics", "CycleMetrics", "MetricsError", "PhaseMetrics",
-    "Spread", "cut_mode_indices", "cut_switches", "cutting_metrics", "format_summary", "mode_rows",
+    "Spread", "beyond_board_rows", "cut_mode_indices", "cut_switches", "cutting_metrics", "format_summary", "mode_rows",
     "on_board_rows", "period_deviation", "poincare_crossings", "section_crossings", "section_level",
     "switch_rate", "true_runs",
 ]
@@ -112,12 +112,19 @@ class CycleMetrics:
 ON_BOARD_TOL = 0.0002
 
 
+#: A contact point further than this outside the board's top face [m] is beyond its edge.
+EDGE_TOL = 0.001
+
+
 @dataclass
 class ContactSummary:
     """The run's contact after the first touchdown (at ``t_first`` [s]): fractions of the rows
     on the board (MuJoCo contact or the edge within :data:`ON_BOARD_TOL`) and with a MuJoCo
     contact alone; onsets (off -> on the board) after it, also per complete cycle, and the
-    MuJoCo contact's own onsets; the largest gap [m]."""
+    MuJoCo contact's own onsets; the largest gap [m]. Beyond the board's edge
+    (:func:`beyond_board_rows`): the fraction of the rows after the first touchdown whose
+    contact lies outside the board's top face (not counted as on the board), the first such
+    time [s] (NaN: none) and how far past the edge the contact went [m]."""
 
     t_first: float
     contact: float
@@ -126,6 +133,9 @@ class ContactSummary:
     max_gap: float
     onsets_per_cycle: float = math.nan
     contact_onsets: int = 0
+    beyond_edge: float = 0.0
+    t_beyond_edge: float = math.nan
+    max_beyond_edge: float = 0.0
 
 
 @dataclass
@@ -301,6 +311,15 @@ def period_deviation(cycles: list[CycleMetrics], start: int = 2) -> tuple[float,
     return float(periods.std() / periods.mean()), float(np.abs(periods / median - 1.0).max())
 
 
+def beyond_edge_warning(c: ContactSummary) -> str:
+    """The report's line for a run whose blade rocked beyond the board's edge."""
+    return (f"warning: from t = {c.t_beyond_edge:.2f} s the blade touched the board's plane beyond its edge "
+            f"(up to {1e3 * c.max_beyond_edge:.0f} mm past it, {100 * c.beyond_edge:.1f}% of the rows): the "
+            f"board collides as a half-space there (contact.board_collision = \"plane\"), so the rocking "
+            f"went on as if it continued; those rows do not count as on the board. Keep the slicing plane "
+            f"over the board (a shorter run or thinner slices) or set --scene-set contact.board_collision=box")
+
+
 def last_cut_plane(log, cut_mode: int, until: float | None = None, point: str = "r21") -> float:
     """World x [m] of the slicing plane of the last cut (rows of ``cut_mode``) up to time
     ``until`` [s] (None: the whole log), from a mechanism point that lies in that plane (the
@@ -313,12 +332,36 @@ def last_cut_plane(log, cut_mode: int, until: float | None = None, point: str = 
     return float(np.asarray(log[f"point/{point}"])[cutting, 0].max())
 
 
+def beyond_board_rows(log) -> tuple[np.ndarray, np.ndarray] | None:
+    """(beyond the edge, distance past it [m]) per row: a blade-board contact whose point lies
+    more than :data:`EDGE_TOL` outside the board's top face (its x, y extent, from the run's
+    scene values in ``log.meta``). A board that collides as a half-space (the scenes'
+    ``contact.board_collision = "plane"``) holds the blade up there as if it went on, so such a
+    contact is not the blade on the board. None: the log names no board."""
+    values = (getattr(log, "meta", None) or {}).get("scene_values") or {}
+    center, size = values.get("board.center"), values.get("board.size")
+    if center is None or size is None or not values.get("board.enabled", True) or "contact/point" not in log:
+        return None
+    point = np.asarray(log["contact/point"], dtype=float)
+    found = np.asarray(log["contact/found"], dtype=float).ravel() > 0
+    with np.errstate(invalid="ignore"):
+        past = np.maximum(np.abs(point[:, 0] - center[0]) - size[0] / 2,
+                          np.abs(point[:, 1] - center[1]) - size[1] / 2)
+        beyond = found & (past > EDGE_TOL)
+    return beyond, np.where(beyond, past, 0.0)
+
+
 def on_board_rows(log) -> tuple[np.ndarray, np.ndarray]:
     """(MuJoCo contact, on the board) per row: a contact found, or the edge's lowest point
-    within ON_BOARD_TOL of the board."""
+    within ON_BOARD_TOL of the board; a contact beyond the board's edge
+    (:func:`beyond_board_rows`) is not on the board."""
     found = np.asarray(log["contact/found"], dtype=float).ravel() > 0
     gap = np.asarray(log["contact/gap"], dtype=float).ravel()
-    return found, found | (gap <= ON_BOARD_TOL)
+    on = found | (gap <= ON_BOARD_TOL)
+    beyond = beyond_board_rows(log)
+    if beyond is not None:
+        on &= ~beyond[0]
+    return found, on
 
 
 def _add_contact(log, t, switches, cycles) -> ContactSummary | None:
@@ -338,9 +381,16 @@ def _add_contact(log, t, switches, cycles) -> ContactSummary | None:
     if not on.any():
         return None
     first = int(np.argmax(on))
-    return ContactSummary(float(t[first]), float(found[first:].mean()), float(on[first:].mean()),
-                          int(onset[first + 1:].sum()), float(gap[first:].max()),
-                          _mean([c.onsets for c in cycles]), int(found_onset[first + 1:].sum()))
+    summary = ContactSummary(float(t[first]), float(found[first:].mean()), float(on[first:].mean()),
+                             int(onset[first + 1:].sum()), float(gap[first:].max()),
+                             _mean([c.onsets for c in cycles]), int(found_onset[first + 1:].sum()))
+    beyond = beyond_board_rows(log)
+    if beyond is not None and beyond[0][first:].any():
+        rows, past = beyond[0][first:], beyond[1][first:]
+        summary.beyond_edge = float(rows.mean())
+        summary.t_beyond_edge = float(t[first + int(np.argmax(rows))])
+        summary.max_beyond_edge = float(past.max())
+    return summary
 
 
 def _onsets(on: np.ndarray) -> np.ndarray:
@@ -432,6 +482,8 @@ def format_summary(m: CuttingMetrics, *, per_cycle: bool = False) -> str:
                      f"{100 * c.on_board:.1f}% (MuJoCo contact {100 * c.contact:.1f}%), "
                      f"{c.onsets} onsets ({num(c.onsets_per_cycle, '.2f')} a cycle), largest gap "
                      f"{1e3 * c.max_gap:.1f} mm")
+        if c.beyond_edge > 0:
+            lines.append(f"  {beyond_edge_warning(c)}")
     if math.isfinite(m.f_ratio_median):
         lines.append(f"  F_peak / F_avg per cycle: median {m.f_ratio_median:.2f}")
     if per_cycle and m.cycles:
