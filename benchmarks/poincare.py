@@ -4,12 +4,18 @@ copy of the plant (never in vmdsl itself):
 
 - ``limit``: the FR3's torque rate limit (1 N*m per tick) lifted;
 - ``friction``: MuJoCo's joint friction (``dof_frictionloss``) set to zero;
-- ``locate``: the switch instants left on the 1 ms tick (no locating inside the tick).
+- ``locate``: the switch instants left on the 1 ms tick (no locating inside the tick);
+- ``soft<T>``: every joint's friction time constant (``dof_solref[:, 0]``) set to T [s];
+- ``sigmoid`` / ``sigmoid<D>``: each joint's friction time constant set so that MuJoCo's
+  friction transition is as wide as the identified Panda sigmoid's (benchmarks/friction_width.py:
+  F_c / slope at zero = 2 / phi2), with the friction impedance kept (0.9) or set to D
+  (``dof_solimp[:, 0:2]``; a small D removes the inertia the soft constraint adds while it sticks);
+  ``sigmoid<D>x<S>``: the transition S times as wide.
 
 For each: the free run's last steps max|x_{n+1} - x_n| (a smooth map settles geometrically),
 max|lambda| at eps/3, eps and 3 eps, and the free-run decay factor.
 
-    python benchmarks/poincare.py [--params sim] [--lift none,limit,friction,limit+friction,locate]
+    python benchmarks/poincare.py [--params sim] [--lift none,limit,friction,limit+friction,locate,sigmoid0.01]
                                   [--perturb contact|all] [--eps 0.01|1mm] [--central]
 """
 
@@ -22,6 +28,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def lifted_rollout(lift: set[str]):
@@ -35,10 +42,29 @@ def lifted_rollout(lift: set[str]):
             super().__init__(*args, **kwargs)
             if "limit" in lift:
                 self.plant.guard.step_max[:] = 1e9  # diagnostic only: the limiter of the plant
+            model = self.plant.model
+            for tag in lift:
+                if tag.startswith("soft"):
+                    model.dof_solref[:, 0] = float(tag[4:])
+                if tag.startswith("sigmoid"):
+                    impedance, _, scale = tag[7:].partition("x")
+                    if impedance:
+                        model.dof_solimp[:, 0:2] = float(impedance)
+                    model.dof_solref[:, 0] = sigmoid_timeconst(model) * float(scale or 1.0)
             if "friction" in lift:
-                self.plant.model.dof_frictionloss[:] = 0.0
+                model.dof_frictionloss[:] = 0.0
 
     return Diagnostic
+
+
+def sigmoid_timeconst(model) -> "np.ndarray":
+    """The friction time constants [s] that make each joint's transition width
+    F_c / slope at zero equal the identified sigmoid's 2 / phi2 (MuJoCo's soft friction: slope
+    d / (1 - d) / invweight0 * 2 / (dmax tc) [N*m*s/rad])."""
+    from friction_width import sigmoid_width
+
+    d, dmax = model.dof_solimp[:, 0], model.dof_solimp[:, 1]
+    return 2 * d * sigmoid_width() / (model.dof_frictionloss * dmax * (1 - d) * model.dof_invweight0)
 
 
 def main() -> None:

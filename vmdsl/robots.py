@@ -112,6 +112,10 @@ class RobotProfile(_NamedFrames):
     # what drives the robot in `vmdsl run`: a name of vmdsl.hardware.registry.BACKENDS or a
     # module path defining open_backend (``[control] backend``); None: the profile names none
     backend: str | None = None
+    # the velocity [rad/s] over which the simulated dry friction rises to its Coulomb level
+    # (frictionloss / its slope at zero velocity), per joint (``[dynamics] friction_width``);
+    # None: MuJoCo's default soft friction (1-7 mrad/s on the FR3, a near-Coulomb kink)
+    friction_width: np.ndarray | None = None
 
     @property
     def nq(self) -> int:
@@ -258,7 +262,7 @@ PROFILE_KEYS: dict[str, frozenset[str] | None] = {
     "name": None, "description": None,
     "urdf": frozenset({"package", "path", "mesh_root", "cmeel_share", "file", "locked_joints"}),
     "joints": frozenset({"names", "lower", "upper", "velocity", "effort", "torque_rate"}),
-    "dynamics": frozenset({"damping", "armature", "frictionloss"}),
+    "dynamics": frozenset({"damping", "armature", "frictionloss", "friction_width"}),
     "control": frozenset({"rate", "gravity_compensated", "backend"}),
     "frames": None,
     "start": frozenset({"q"}),
@@ -345,9 +349,25 @@ def _load_profile_file(path: Path) -> RobotProfile:
             reflex_torque=_optional_positive(data.get("reflex", {}), "torque_threshold", path),
             reflex_force=_optional_positive(data.get("reflex", {}), "force_threshold", path),
             backend=_backend_name(control, path),
+            friction_width=_friction_width(dyn, n, path),
         )
     except KeyError as exc:
         raise ProfileError(f"{path}: missing key {exc}") from None
+
+
+def _friction_width(dyn: dict, n: int, path) -> np.ndarray | None:
+    """``[dynamics] friction_width`` [rad/s]: one positive value or one per joint (None when absent)."""
+    import numpy as np
+
+    if "friction_width" not in dyn:
+        return None
+    value = dyn["friction_width"]
+    values = value if isinstance(value, list) else [value]
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0 for v in values) \
+            or len(values) not in (1, n):
+        raise ProfileError(f"{path}: [dynamics] friction_width = {value!r} must be one positive number "
+                           f"or {n} of them [rad/s]")
+    return np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
 
 
 def _optional_positive(table: dict, key: str, path) -> float | None:

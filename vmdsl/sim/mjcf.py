@@ -62,7 +62,7 @@ def build_spec(model) -> mujoco.MjSpec:
 
     From the profile's URDF: the bodies below the tool link (hand, fingers) and every
     equality (finger mimic) are deleted; joint damping/armature/frictionloss come from the
-    profile; MuJoCo joint limits are off (the run loop and :meth:`Plant.check` watch them); one
+    profile (its friction_width: :func:`set_friction_width` on the compiled model); MuJoCo joint limits are off (the run loop and :meth:`Plant.check` watch them); one
     motor per joint. Added: the tool's bodies (explicit inertia) with their geoms and sites
     (``flange``, ``wrist``, ``knife_frame``, ``knife_tip``, ``knife_heel``), the board (the only
     thing the blade's edge disk collides with), the world's shapes (visual), the wrist
@@ -141,6 +141,36 @@ def _robot_joints(spec: mujoco.MjSpec, profile: RobotProfile, urdf: Path) -> Non
         act = spec.add_actuator(name=jname, target=jname, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         act.set_to_motor()
         act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
+
+
+#: The dry friction's impedance (MuJoCo dof ``solimp`` dmin = dmax) with a profile's
+#: ``friction_width``: the inertia the soft friction adds to a joint while it sticks, relative
+#: to the joint's own at qpos0, is d / (1 - d) (1%; 9 at MuJoCo's default 0.9).
+FRICTION_IMPEDANCE = 0.01
+
+
+def set_friction_width(model: mujoco.MjModel, profile: RobotProfile) -> None:
+    """Give the compiled ``model``'s dry joint friction the profile's ``friction_width`` [rad/s]
+    (nothing without one; in place, after compiling: it needs ``dof_invweight0``).
+
+    MuJoCo's frictionloss is a soft constraint: below its level F_c the friction torque is
+    ``-D (a + b v)``, ``D = d / (1 - d) / invweight0``, ``b = 2 / (dmax tc)`` (d, dmax the
+    impedance, tc the solref time constant, invweight0 the dof's inverse inertia at qpos0;
+    a, v its acceleration and velocity), clipped at F_c. MuJoCo's default (0.02 s, 0.9, 0.95)
+    reaches F_c within 1-7 mrad/s on the FR3 (benchmarks/friction_width.py), a near-Coulomb
+    kink. With d = dmax = FRICTION_IMPEDANCE it is ``-c v`` up to F_c,
+    ``c = 2 / ((1 - d) tc invweight0)`` [N*m*s/rad], and tc is set so that F_c / c is the
+    width: the slope at zero of a sigmoid ``F_c tanh(v / width)``.
+    """
+    if profile.friction_width is None:
+        return
+    d = FRICTION_IMPEDANCE
+    for name, width, level in zip(profile.joint_names, profile.friction_width, profile.frictionloss):
+        dof = int(model.joint(name).dofadr[0])
+        if level <= 0.0:
+            continue
+        model.dof_solimp[dof, 0:2] = d
+        model.dof_solref[dof, 0] = 2.0 * width / (level * (1.0 - d) * model.dof_invweight0[dof])
 
 
 def _robot_geoms(spec: mujoco.MjSpec, profile: RobotProfile, urdf: Path) -> None:

@@ -36,7 +36,7 @@ import numpy as np
 from vmdsl._kernel import accumulate as _accumulate
 from vmdsl.geometry import Shape
 from vmdsl.safety import Guard, Limits
-from vmdsl.sim.mjcf import BOARD_GEOM, CONTACT_DIM, build_spec
+from vmdsl.sim.mjcf import BOARD_GEOM, CONTACT_DIM, build_spec, set_friction_width
 from vmdsl.sim.model import EDGE_GEOM, KNIFE_BODY, SENSOR_BODY, ModelSpec, as_model
 from vmdsl.sim.reflex import Reflex
 from vmdsl.sim.scene import check_rates
@@ -110,6 +110,7 @@ class Plant(SiteQueries):
             self.model = self.mjspec.compile()
         except Exception as exc:
             raise SceneError(f"MuJoCo cannot compile scene {spec.name!r}: {exc}") from None
+        set_friction_width(self.model, self.profile)
         self.data = mujoco.MjData(self.model)
         m, d = self.model, self.data
         self.nq = self.profile.nq
