@@ -8,7 +8,7 @@ against the joint's velocity. The width is the Coulomb level over the slope at z
 (``F_c / (dF/dv)``; MuJoCo's Huber-shaped friction reaches F_c there, the sigmoid
 ``F_c tanh(v / v_w)`` of the identified model has ``v_w = 2 / phi2``).
 
-    python benchmarks/friction_width.py [--timeconst 0.02,0.1,...] [--solimp 0.9] [--ramp 20]
+    python benchmarks/friction_width.py [--timeconst 0.02,0.1,...] [--solimp 0.9] [--ramp 20] [--sigmoid]
 """
 
 from __future__ import annotations
@@ -49,14 +49,21 @@ def measure(model: mujoco.MjModel, joint: int, ramp: float) -> dict:
                 fmax=float(np.abs(f).max()))
 
 
-def plant_model(timeconst: float | np.ndarray, solimp: float | None) -> mujoco.MjModel:
-    """The rock chop scene's MuJoCo model with the joints' friction time constant [s]."""
-    from vmdsl.sim.mjcf import build_spec
+def plant_model(timeconst: float | np.ndarray, solimp: float | None, sigmoid: bool = False) -> mujoco.MjModel:
+    """The rock chop scene's MuJoCo model with the joints' friction time constant [s] and
+    impedance, or (``sigmoid``) with the profile's ``friction_width`` set to 2 / phi2."""
+    import dataclasses
+
+    from vmdsl.sim.mjcf import build_spec, set_friction_width
     from vmdsl.sim.scene import load_scene
 
-    spec = build_spec(load_scene("rock_chop"))
+    scene = load_scene("rock_chop")
+    spec = build_spec(scene)
     spec.option.gravity = [0.0, 0.0, 0.0]
     model = spec.compile()
+    if sigmoid:
+        set_friction_width(model, dataclasses.replace(scene.profile, friction_width=sigmoid_width()))
+        return model
     model.dof_solref[:, 0] = timeconst
     if solimp is not None:
         model.dof_solimp[:, 0:2] = solimp
@@ -68,19 +75,22 @@ def main() -> None:
     ap.add_argument("--timeconst", default="0.02", help="comma-separated friction time constants [s]")
     ap.add_argument("--solimp", type=float, default=None, help="friction impedance d (dmin = dmax)")
     ap.add_argument("--ramp", type=float, default=20.0, help="ramp duration [s]")
+    ap.add_argument("--sigmoid", action="store_true", help="also the profile's friction_width = 2 / phi2")
     args = ap.parse_args()
     target = sigmoid_width()
     print("joint                   " + " ".join(f"{j + 1:>7}" for j in range(7)))
-    print("sigmoid 2/phi2 [rad/s]  " + " ".join(f"{w:7.3f}" for w in target))
-    for tc in (float(t) for t in args.timeconst.split(",")):
-        model = plant_model(tc, args.solimp)
+    print("sigmoid 2/phi2 [rad/s]  " + " ".join(f"{w:7.4f}" for w in target))
+    for tc in [float(t) for t in args.timeconst.split(",")] + (["width"] if args.sigmoid else []):
+        model = plant_model(tc, args.solimp, sigmoid=tc == "width")
         res = [measure(model, j, args.ramp) for j in range(7)]
-        print(f"tc {tc:<6g} width [rad/s] " + " ".join(f"{r['width']:7.4f}" for r in res))
-        print(f"           v99 [rad/s]   " + " ".join(f"{r['v99']:7.4f}" for r in res))
-        inv = model.dof_invweight0
-        d, dmax = model.dof_solimp[:, 0], model.dof_solimp[:, 1]
-        pred = model.dof_frictionloss / ((d / (1 - d)) / inv * 2 / (dmax * tc))
-        print(f"           predicted     " + " ".join(f"{p:7.4f}" for p in pred))
+        tcs, d, dmax = model.dof_solref[:, 0], model.dof_solimp[:, 0], model.dof_solimp[:, 1]
+        formula = model.dof_frictionloss / ((d / (1 - d)) / model.dof_invweight0 * 2 / (dmax * tcs))
+        print(f"-- {'friction_width = 2/phi2' if tc == 'width' else f'time constant {tc:g} s'}")
+        for label, row in (("time constant [s]", tcs), ("impedance d", d),
+                           ("added inertia d/(1-d)", d / (1 - d)),
+                           ("width [rad/s]", [r["width"] for r in res]), ("formula [rad/s]", formula),
+                           ("99% of F_c at [rad/s]", [r["v99"] for r in res])):
+            print(f"{label:<24}" + " ".join(f"{v:7.4f}" for v in row))
 
 
 if __name__ == "__main__":

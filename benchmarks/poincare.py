@@ -10,19 +10,23 @@ copy of the plant (never in vmdsl itself):
   friction transition is as wide as the identified Panda sigmoid's (benchmarks/friction_width.py:
   F_c / slope at zero = 2 / phi2), with the friction impedance kept (0.9) or set to D
   (``dof_solimp[:, 0:2]``; a small D removes the inertia the soft constraint adds while it sticks);
-  ``sigmoid<D>x<S>``: the transition S times as wide.
+  ``sigmoid<D>x<S>``: the transition S times as wide;
+- ``tanh``: MuJoCo's joint friction replaced by the identified sigmoid itself,
+  ``-F_c tanh(v phi2 / 2)`` applied as a joint torque (``qfrc_applied``) each physics step.
 
 For each: the free run's last steps max|x_{n+1} - x_n| (a smooth map settles geometrically),
 max|lambda| at eps/3, eps and 3 eps, and the free-run decay factor.
 
     python benchmarks/poincare.py [--params sim] [--lift none,limit,friction,limit+friction,locate,sigmoid0.01]
-                                  [--perturb contact|all] [--eps 0.01|1mm] [--central]
+                                  [--perturb contact|all] [--eps 0.01|1mm] [--central] [--settle 10]
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+
+import numpy as np
 import time
 from pathlib import Path
 
@@ -51,13 +55,30 @@ def lifted_rollout(lift: set[str]):
                     if impedance:
                         model.dof_solimp[:, 0:2] = float(impedance)
                     model.dof_solref[:, 0] = sigmoid_timeconst(model) * float(scale or 1.0)
+            if "tanh" in lift:  # the identified sigmoid itself as an applied torque
+                self._tanh_friction()
             if "friction" in lift:
                 model.dof_frictionloss[:] = 0.0
+
+        def _tanh_friction(self):
+            from friction_width import sigmoid_width
+
+            plant, step = self.plant, self.plant.step
+            assert plant._substeps == 1, "the applied friction is held for one physics step"
+            level, width = plant.model.dof_frictionloss.copy(), sigmoid_width()
+            plant.model.dof_frictionloss[:] = 0.0
+            qfrc, qvel = plant.data.qfrc_applied, plant.data.qvel
+
+            def friction_step(tau):
+                qfrc[:] = -level * np.tanh(qvel / width)
+                step(tau)
+
+            plant.step = friction_step
 
     return Diagnostic
 
 
-def sigmoid_timeconst(model) -> "np.ndarray":
+def sigmoid_timeconst(model) -> np.ndarray:
     """The friction time constants [s] that make each joint's transition width
     F_c / slope at zero equal the identified sigmoid's 2 / phi2 (MuJoCo's soft friction: slope
     d / (1 - d) / invweight0 * 2 / (dmax tc) [N*m*s/rad])."""
@@ -74,6 +95,9 @@ def main() -> None:
     ap.add_argument("--perturb", default="contact", choices=("contact", "all"))
     ap.add_argument("--eps", default="0.01", help="as vmdsl poincare --eps: 0.01 (state units) or 1mm (tip motion)")
     ap.add_argument("--central", action="store_true")
+    ap.add_argument("--settle", type=float, default=10.0,
+                    help="free run before the crossings [s] (as vmdsl poincare --settle; 2 keeps a transient "
+                         "to fit the decay on where the motion settles within 10 s)")
     args = ap.parse_args()
     import vmdsl
     from vmdsl import poincare
@@ -84,7 +108,7 @@ def main() -> None:
     scene = load_scene("rock_chop")
     params = None if args.params == "default" else args.params
     mech = vmdsl.compile(ROOT / "mechanisms" / "rock_chop.vm", params=params, overrides={"x0": scene.slice_x0})
-    print(f"--params {args.params} --perturb {args.perturb} --eps {args.eps}")
+    print(f"--params {args.params} --perturb {args.perturb} --eps {args.eps} --settle {args.settle:g}")
     print(f"{'lifted':<16} {'wall':>5} {'last free-run steps':<30} {'eps/3':>7} {'eps':>7} {'3eps':>7} {'decay':>7} "
           f"{'dirs':>4}")
     for combo in args.lift.split(","):
@@ -92,7 +116,7 @@ def main() -> None:
         t0 = time.perf_counter()
         try:
             cert = poincare.certify(mech, scene, central=args.central, perturb=args.perturb, eps=eps,
-                                    eps_unit=unit, rollout=lifted_rollout(lift))
+                                    eps_unit=unit, rollout=lifted_rollout(lift), settle=args.settle)
         except Exception as exc:  # a diagnostic: say what stopped this combination, go on
             print(f"{combo:<16} {time.perf_counter() - t0:>4.0f}s failed: {type(exc).__name__}: {exc}", flush=True)
             continue

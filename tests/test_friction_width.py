@@ -83,3 +83,11 @@ def test_a_friction_width_is_checked(tmp_path):
     path = tmp_path / "good.toml"
     path.write_text(text.replace("[dynamics]", "[dynamics]\nfriction_width = 0.25", 1))
     assert np.allclose(load_profile(str(path)).friction_width, 0.25)
+
+
+def test_the_fr3_profile_documents_the_identified_widths():
+    """robots/fr3.toml's (commented) friction_width is the identified 2 / phi2 to its 4 digits."""
+    text = (ROOT / "robots" / "fr3.toml").read_text()
+    line = re.search(r"^# (friction_width = \[.*?\])", text, re.M).group(1)
+    values = np.array([float(v) for v in re.findall(r"[\d.]+", line.split("=", 1)[1])])
+    assert np.allclose(values, 2.0 / PHI2, atol=5e-5)
