@@ -62,8 +62,9 @@ def build_spec(model) -> mujoco.MjSpec:
 
     From the profile's URDF: the bodies below the tool link (hand, fingers) and every
     equality (finger mimic) are deleted; joint damping/armature/frictionloss come from the
-    profile (its friction_width: :func:`set_friction_width` on the compiled model); MuJoCo joint limits are off (the run loop and :meth:`Plant.check` watch them); one
-    motor per joint. Added: the tool's bodies (explicit inertia) with their geoms and sites
+    profile (its friction_width: :func:`set_friction_width` on the compiled model); MuJoCo
+    joint limits are off (the run loop and :meth:`Plant.check` watch them); one motor per
+    joint. Added: the tool's bodies (explicit inertia) with their geoms and sites
     (``flange``, ``wrist``, ``knife_frame``, ``knife_tip``, ``knife_heel``), the board (the only
     thing the blade's edge disk collides with), the world's shapes (visual), the wrist
     force/torque sensor and the blade-board contact sensor. Without a knife (the empty scene)
