@@ -289,8 +289,11 @@ def test_a_contact_beyond_the_boards_edge_is_not_on_the_board():
     for k in range(len(base)):
         log.append(**{name: base[name][k] for name in base.groups}, **{"contact/point": [x[k], 0.2, 0.025]})
     found = np.asarray(base["contact/found"]).ravel() > 0
+    log["contact/point"][3999] = np.nan  # a contact without force has no point: not beyond
     beyond, past = beyond_board_rows(log)
-    assert np.array_equal(beyond, found & (x > 0.651))
+    expected = found & (x > 0.651)
+    expected[3999] = False
+    assert np.array_equal(beyond, expected)
     assert past.max() == pytest.approx(0.05, abs=1e-6)
     m, plain = cutting_metrics(log, CUT), cutting_metrics(base, CUT)
     c = m.contact

@@ -87,6 +87,9 @@ def wrist_and_knife(plant: Plant, log: RunLog, scene) -> None:
     force *= -1.0  # the sensor gives the force on the board: the blade feels minus it
     found = out[:n, sl["contact/found"].start] > 0
     point = out[:n, sl["contact/point"]]
+    # a contact that carries no force has no net-force point (MuJoCo's sensor writes 0, 0, 0)
+    pointless = found & ~np.any(force != 0.0, axis=1)
+    point[pointless] = np.nan
     jv = np.zeros((n, 3, model.nv))  # the wrist site's Jacobian per row, linear and angular
     jw = np.zeros((n, 3, model.nv))
     kframe = sites.get("knife_frame", wrist)
@@ -132,7 +135,7 @@ def wrist_and_knife(plant: Plant, log: RunLog, scene) -> None:
     wrist_pos = out[:n, sl["wrist_pos"]][seen]
     # the contact point's position along the blade (K's y axis = the spine frame's y)
     rel = point - k_pos
-    s_along = np.where(found, np.einsum("ni,ni->n", rel, k_y), np.nan)
+    s_along = np.where(found & ~pointless, np.einsum("ni,ni->n", rel, k_y), np.nan)
     # what the arm's estimator sees (Plant.external_wrench): the contact force (zero without
     # one) and the weight it does not compensate, as J_p^T f with J_p = J_wrist - [p - wrist]x
     # J_w at each one's point p, and their sum and moment about K
@@ -140,7 +143,8 @@ def wrist_and_knife(plant: Plant, log: RunLog, scene) -> None:
     weight = np.broadcast_to(load_mass * model.opt.gravity, (n, 3))
     tau = np.zeros((n, model.nv))
     total, moment = np.zeros((n, 3)), np.zeros((n, 3))
-    for where, f in ((point, contact), (load_com, weight)):
+    at = np.where(pointless[:, None], wrist_pos, point)  # a force-free contact adds nothing
+    for where, f in ((at, contact), (load_com, weight)):
         tau += np.einsum("nij,ni->nj", jv, f) + np.einsum("nij,ni->nj", jw, np.cross(where - wrist_pos, f))
         total += f
         moment += np.cross(where - k_pos, f)

@@ -376,7 +376,7 @@ def _add_contact(log, t, switches, cycles) -> ContactSummary | None:
         c.on_board = float(on[a:b].mean())
         c.onsets = int(onset[a:b].sum())
         c.airborne = float((~on[a:b]).sum() * dt)
-        touching = s[a:b][found[a:b]]
+        touching = s[a:b][found[a:b] & np.isfinite(s[a:b])]  # a force-free contact has no point
         c.roll_travel = float(np.ptp(touching)) if len(touching) else math.nan
     if not on.any():
         return None
