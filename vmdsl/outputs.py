@@ -50,10 +50,10 @@ TMP_PREFIX = ".tmp-"
 #: The names a run may leave in its folder; ``--force`` removes only these.
 RUN_FILES = (TIMESERIES, PARTIAL, EVENTS, METRICS, RECORDING, TRACEBACK, MARKER)
 #: Disk use of a run: the time series takes at most 1.06 x its raw float64 size (the ``full``
-#: level; the streamed copy a third of that more until the end), a recording a quarter of that
-#: plus its static part, the robot's meshes (measured on rock_chop.vm: 1.85 + 1.84 MB for 1 s,
-#: 38.2 + 9.0 MB for 20 s).
-PARQUET_SHARE, PARTIAL_SHARE, RECORDING_SHARE, RECORDING_STATIC = 1.06, 0.35, 0.25, 2e6  # [-], [-], [-], [B]
+#: level), the streamed parts (every column in float64, fastest zstd) as much again until the
+#: end, a recording a quarter of that plus its static part, the robot's meshes (measured on
+#: rock_chop.vm: 1.85 + 1.84 MB for 1 s, 38.2 + 9.0 MB for 20 s).
+PARQUET_SHARE, PARTIAL_SHARE, RECORDING_SHARE, RECORDING_STATIC = 1.06, 1.0, 0.25, 2e6  # [-], [-], [-], [B]
 
 
 class OutputError(UserError):
@@ -378,7 +378,7 @@ def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record
     if log.stream_error:
         done.errors.append(f"{PARTIAL} was not complete: {log.stream_error}")
     if "timeseries" in done.files:
-        remove_partial(out)
+        log.retire_parts(out / PARTIAL)
     done.attempt("events", out / EVENTS, lambda: write_text(
         out / EVENTS, json.dumps(log.events, indent=1, default=_json_default)))
     if record:

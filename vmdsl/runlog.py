@@ -40,18 +40,23 @@ from __future__ import annotations
 
 import json
 import os
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-#: The run log lives in memory until the run ends: at most this many bytes [B]. Saving
-#: converts one row group at a time, so the peak stays near the log's own size.
-#: rock_chop.vm logs 252 values per tick, 2.0 MB per simulated second at 1 kHz: ~595 s.
+#: The rows a run log holds in memory at once: at most this many bytes [B]. A log that streams
+#: to a folder (:meth:`RunLog.stream_to`) holds one row group (rock_chop.vm: 252 values per
+#: tick, 20 MB), whatever the duration; one that does not (no output folder) holds every row:
+#: rock_chop.vm at 1 kHz 2.0 MB per simulated second, ~595 s.
 MAX_LOG_BYTES = 1.2e9
 LOG_LEVELS = ("default", "elements", "full")
 DEFAULT_LOG_LEVEL = "default"
 ROW_GROUP_ROWS = 10_000  # rows per Parquet row group (10 s at 1 kHz) [-]
+#: What the columns read back from a streamed log's parts may keep in memory together [B].
+READ_CACHE_BYTES = 32e6
+SLACK_ROWS = 64  # rows a streaming log holds beyond one group before its buffer grows [-]
 #: Columns computed from the state, stored in float32 below ``full`` (see the module text).
 SINGLE_PREFIXES = ("point/", "element/", "contact/", "reflex/")
 SINGLE_NAMES = ("wrist_pos", "wrist_vel", "knife_tip", "knife_heel", "wrench_fresh")
@@ -60,24 +65,30 @@ PART_PATTERN = "part-{:06d}.parquet"
 RENAMED = {"tau_cmd": "loop/tau_request"}
 
 
-def check_log_size(duration: float, rate: float, width: int, option: str = "duration") -> int:
+def check_log_size(duration: float, rate: float, width: int, option: str = "duration",
+                   streamed: bool = False) -> int:
     """The rows of a run of ``duration`` [s] at ``rate`` [Hz] with ``width`` values per row;
     raises :class:`vmdsl.exitcodes.UserError` for a negative or non-finite duration and when the
-    log would exceed :data:`MAX_LOG_BYTES`."""
+    rows the log holds would exceed :data:`MAX_LOG_BYTES`: every row, or (``streamed``: the
+    log streams to a folder) one row group."""
     from .exitcodes import UserError
 
     if not (isinstance(duration, (int, float)) and 0 <= duration < float("inf")):
         raise UserError(f"{option} {duration!r} is not a finite time >= 0 [s]",
                         "give seconds or a time with a unit, e.g. 20s, 500ms, 2min")
+    rows = int(round(duration * rate)) + 1
+    held = min(rows, ROW_GROUP_ROWS + SLACK_ROWS) if streamed else rows
     per_second = 8.0 * width * rate  # [B/s]
-    longest = MAX_LOG_BYTES / per_second
-    if not duration <= longest:
+    if not 8.0 * width * held <= MAX_LOG_BYTES:
+        longest = MAX_LOG_BYTES / per_second
         raise UserError(
-            f"{option} {duration:g} s needs {duration * per_second / 1e9:.3g} GB of memory for the "
-            f"run log ({width} values per tick at {rate:g} Hz, {per_second / 1e6:.2f} MB per second); "
-            f"the limit is {MAX_LOG_BYTES / 1e9:g} GB, at most {longest:.0f} s for this mechanism",
-            f"split a longer experiment into runs of at most {longest:.0f} s")
-    return int(round(duration * rate)) + 1
+            f"{option} {duration:g} s needs {8.0 * width * held / 1e9:.3g} GB of memory for the "
+            f"run log ({width} values per tick at {rate:g} Hz, {per_second / 1e6:.2f} MB per second, "
+            f"held in memory without an output folder); the limit is {MAX_LOG_BYTES / 1e9:g} GB, "
+            f"at most {longest:.0f} s for this mechanism",
+            f"give an output folder (its rows are then streamed to disk), or split the run into "
+            f"runs of at most {longest:.0f} s")
+    return rows
 
 
 def column_type(name: str, level: str):
@@ -93,7 +104,43 @@ def column_type(name: str, level: str):
 
 
 @dataclass
+class Chunk:
+    """Rows [start, start + len) of a run log, as its fillers (:attr:`RunLog.fillers`) see them:
+    ``data`` the rows (fill the after-run columns in place), ``slices`` the column groups,
+    ``prev`` a copy of the row just before them (None for the run's first rows)."""
+
+    data: np.ndarray
+    slices: dict[str, slice]
+    start: int
+    prev: np.ndarray | None
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.slices
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        s = self.slices[name]
+        block = self.data[:, s]
+        return block[:, 0] if s.stop - s.start == 1 else block
+
+    def with_prev(self) -> np.ndarray:
+        """The rows with ``prev`` first (a copy; the rows alone when there is no ``prev``)."""
+        return self.data.copy() if self.prev is None else np.vstack([self.prev[None, :], self.data])
+
+
+@dataclass
 class RunLog:
+    """The rows of one run. ``capacity``: rows preallocated (more grow the buffer); ``meta``
+    and ``events`` go into the file's metadata.
+
+    Memory: ``data[:n]`` holds the rows not yet flushed; with :meth:`stream_to`, each complete
+    group of rows gets its after-run columns (the ``fillers``) and is written to a part file,
+    then dropped (``offset`` rows before ``data[0]`` are on disk only). ``len(log)`` counts
+    every row; ``log[name]`` is the whole column either way (read back from the parts, only that
+    column, when rows were dropped)."""
+
     groups: dict[str, int]  # name -> width, in column order
     capacity: int = 1024
     meta: dict = field(default_factory=dict)
@@ -107,14 +154,28 @@ class RunLog:
             start += int(width)
         self.width = start
         self.data = np.full((max(self.capacity, 1), self.width), np.nan)
-        self.n = 0
+        self.n = 0  # rows held: data[:n]
+        self.offset = 0  # rows written to the parts and dropped from memory, before data[0]
+        #: functions ``(chunk: Chunk) -> None`` that fill the after-run columns of a group of
+        #: rows (a plant's kinematics, the energy split), called once per row, in row order
+        self.fillers: list = []
+        self.filled = 0  # rows the fillers have seen (from the run's first)
+        self.fill_errors: list[str] = []  # what a filler raised (once each; the run goes on)
+        self.held_max = 0  # the most rows held at once (the memory bound's counter)
         self.stream_error: str | None = None  # why streaming stopped (see stream_to)
+        self._stream: _Stream | None = None
+        self._prev: np.ndarray | None = None  # the last row handed to the fillers (a copy)
+        self._spare: np.ndarray | None = None  # a buffer of a flushed group, for the next
+        self._written: list[Path] = []  # the part files holding the rows before data[0]
+        self._files: list = []  # the parts opened to read back (pyarrow.parquet.ParquetFile)
+        self._final: _Final | None = None  # the complete file written while running (stream_to)
+        self._cache: OrderedDict = OrderedDict()  # (name, offset) -> a column read back
 
     def new_row(self) -> np.ndarray:
         """The next row (a view to fill in place), growing the buffer when full."""
         if self.n == self.data.shape[0]:
             grown = np.full((2 * self.data.shape[0], self.width), np.nan)
-            grown[: self.n] = self.data
+            grown[: self.n] = self.data[: self.n]
             self.data = grown
         row = self.data[self.n]
         self.n += 1
@@ -127,12 +188,15 @@ class RunLog:
             row[self.slices[name]] = value
 
     def __len__(self) -> int:
-        return self.n
+        return self.offset + self.n
 
     def __getitem__(self, name: str) -> np.ndarray:
-        """The column group as an (n,) or (n, width) view."""
+        """The column group as an (n,) or (n, width) array: a view of the rows in memory, or
+        (rows were flushed) the column read back from the parts followed by the rows held."""
         s = self.slices[name]
         block = self.data[: self.n, s]
+        if self.offset:
+            block = np.concatenate([self._read_back(name), block])
         return block[:, 0] if s.stop - s.start == 1 else block
 
     def __contains__(self, name: str) -> bool:
@@ -143,14 +207,24 @@ class RunLog:
 
     def save(self, path: str | Path, level: str = "full") -> Path:
         """Write the log to ``path`` as Parquet at ``level`` (:data:`LOG_LEVELS`; ``full``: every
-        column in float64) in row groups, with ``meta`` and ``events`` in the file's metadata."""
+        column in float64) in row groups, with ``meta`` and ``events`` in the file's metadata:
+        the parts written while running (one row group each, converted one at a time), then the
+        rows held. Never more than one group in memory beyond the log."""
         import pyarrow.parquet as pq
 
         path = Path(path)
+        self.finish()
+        if self.n == 0 and self._close_final(path, level):  # every row is in it already
+            return path
+        self._drop_final()
         schema = self._schema(level)
         with pq.ParquetWriter(path, schema, **WRITE_OPTIONS) as writer:
-            for start in range(0, max(self.n, 1), ROW_GROUP_ROWS):
+            for part in self._written:
+                writer.write_table(self._convert(pq.read_table(part), schema, level))
+            for start in range(0, self.n, ROW_GROUP_ROWS):
                 writer.write_table(self._rows(schema, level, start, min(start + ROW_GROUP_ROWS, self.n)))
+            if len(self) == 0:
+                writer.write_table(self._rows(schema, level, 0, 0))
         return path
 
     def _schema(self, level: str, meta: dict | None = None, events: list | None = None):
@@ -170,14 +244,16 @@ class RunLog:
             "vmdsl.log_level": level,
         })
 
-    def _rows(self, schema, level: str, start: int, stop: int):
-        """Rows [start, stop) as an Arrow table of ``schema`` (one copy of those rows)."""
+    def _rows(self, schema, level: str, start: int, stop: int, data: np.ndarray | None = None):
+        """Rows [start, stop) of ``data`` (default: the rows held) as an Arrow table of
+        ``schema`` (one copy of those rows)."""
         import pyarrow as pa
 
+        data = self.data if data is None else data
         arrays = []
         for f in schema:
             s = self.slices[f.name]
-            block = np.ascontiguousarray(self.data[start:stop, s], dtype=column_type(f.name, level))
+            block = np.ascontiguousarray(data[start:stop, s], dtype=column_type(f.name, level))
             width = s.stop - s.start
             if width == 1:
                 arrays.append(pa.array(block[:, 0]))
@@ -185,47 +261,247 @@ class RunLog:
                 arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(block.reshape(-1)), width))
         return pa.Table.from_arrays(arrays, schema=schema)
 
+    def _convert(self, table, schema, level: str):
+        """A part's table (every column in float64) as a table of ``schema`` at ``level``."""
+        import pyarrow as pa
+
+        arrays = []
+        for f in schema:
+            col = table.column(f.name).combine_chunks()
+            kind = column_type(f.name, level)
+            if kind is np.float64:
+                arrays.append(col)
+                continue
+            width = self.slices[f.name].stop - self.slices[f.name].start
+            values = np.asarray(col.flatten() if width > 1 else col, dtype=np.float64).astype(kind)
+            arrays.append(pa.array(values) if width == 1 else pa.FixedSizeListArray.from_arrays(pa.array(values), width))
+        return pa.Table.from_arrays(arrays, schema=schema)
+
     # ------------------------------------------------------------ streaming while running
 
-    def stream_to(self, folder: str | Path, level: str = DEFAULT_LOG_LEVEL, rows: int = ROW_GROUP_ROWS) -> None:
-        """From now on, :meth:`stream` writes each completed group of ``rows`` rows into
-        ``folder`` (created; one Parquet file per group at ``level``, each written under a
-        hidden temporary name and renamed, so a killed run loses at most the group being
-        written). The files carry ``meta`` as it is now."""
+    def stream_to(self, folder: str | Path, level: str = DEFAULT_LOG_LEVEL, final: str | Path | None = None, *,
+                  rows: int = ROW_GROUP_ROWS) -> None:
+        """From now on, each completed group of ``rows`` rows (:meth:`flush`) gets its after-run
+        columns and is written into ``folder`` (created) as a Parquet file of its own, every
+        column in float64 (what the analyses read back), under a hidden temporary name and
+        renamed, so a killed run loses at most the group being filled; then the group is
+        dropped from memory. The files carry ``meta`` as it is now.
+
+        final: where :meth:`save` will write the complete file at ``level`` (checked here); each
+        group is then also appended to it as its row group while running, so that saving only
+        adds the last rows and the metadata (a save elsewhere or at another level converts the
+        parts instead)."""
         folder = Path(folder)
         folder.mkdir(exist_ok=True)
         column_type("t", level)  # a bad level fails here, before the run
-        self._stream = _Stream(folder, level, rows, self._schema(level), 0, 0)
+        self._stream = _Stream(folder, int(rows), self._schema("full"), 0)
+        if final is not None:
+            import pyarrow.parquet as pq
 
-    def stream(self, upto: int) -> None:
-        """Write the completed row groups among rows [0, upto) not yet streamed (cheap when
-        there is none: call it as often as is convenient). A write that fails ends the
-        streaming and leaves ``stream_error`` saying why."""
-        st = getattr(self, "_stream", None)
+            schema = self._schema(level)
+            self._final = _Final(Path(final), level, schema, pq.ParquetWriter(final, schema, **WRITE_OPTIONS))
+        if self.data.shape[0] > rows + SLACK_ROWS:  # a group and a few rows more (new_row grows it)
+            self.data = self.data[: max(self.n, rows + SLACK_ROWS)].copy()
+
+    @property
+    def streaming(self) -> bool:
+        return self._stream is not None
+
+    @property
+    def group_rows(self) -> int:
+        """Rows per group while streaming (0: not streaming)."""
+        return self._stream.rows if self._stream is not None else 0
+
+    def take(self) -> "Chunk | None":
+        """The first complete group of the rows held, taken out of the log (None: no complete
+        group or not streaming): the rows behind it move into a fresh buffer. Cheap (the rows
+        of one tick or so are copied): the loop's thread calls it, :meth:`write_chunk` may run
+        in another."""
+        st = self._stream
+        if st is None or self.n < st.rows:
+            return None
+        rows = st.rows
+        spare = self._spare if self._spare is not None and self._spare.shape == self.data.shape else None
+        fresh = np.full_like(self.data, np.nan) if spare is None else spare
+        rest = self.n - rows
+        fresh[:rest] = self.data[rows: self.n]
+        chunk = Chunk(self.data[:rows], self.slices, self.offset, self._prev)
+        self._prev = self.data[rows - 1].copy()
+        self.data, self._spare = fresh, None
+        self.offset += rows
+        self.n = rest
+        return chunk
+
+    def write_chunk(self, chunk: Chunk) -> None:
+        """Fill a taken group's after-run columns and write it as the next part file; its
+        buffer is kept for the next group. A write that fails ends the streaming and leaves
+        ``stream_error`` saying why (the group is then kept in memory, as every later row)."""
+        self._fill(chunk)
+        st = self._stream
         try:
-            while st is not None and upto - st.written >= st.rows:
-                self._write_part(st, st.written + st.rows)
-        except OSError as exc:  # the run goes on; the complete file is still written at the end
-            self.stream_error = f"streaming stopped at row {st.written}: {exc.strerror or exc}"
+            if st is None:
+                raise OSError("streaming had stopped")
+            self._write_part(st, chunk.data)
+            self._append_final(chunk.data)
+        except OSError as exc:
+            self.stream_error = self.stream_error or f"streaming stopped at row {chunk.start}: {exc.strerror or exc}"
             self._stream = None
+            self._keep(chunk)
+            return
+        buffer = chunk.data.base
+        if buffer is not None and buffer.shape == self.data.shape:
+            buffer.fill(np.nan)  # rows a tick leaves unwritten stay NaN, as in a new buffer
+            self._spare = buffer
 
-    def end_stream(self) -> None:
-        """Write the rows not yet streamed as a last, shorter group; no more streaming."""
-        st = getattr(self, "_stream", None)
-        if st is not None and self.n > st.written:
-            self.stream(st.written + st.rows * (self.n > st.written + st.rows))  # whole groups first
-            st.rows = self.n - st.written
-            self.stream(self.n)
+    def flush(self) -> int:
+        """Write and drop every complete group held (a no-op when there is none: call it as
+        often as is convenient); the rows dropped."""
+        self.held_max = max(self.held_max, self.n)
+        dropped = 0
+        while (chunk := self.take()) is not None:
+            self.write_chunk(chunk)
+            dropped += len(chunk)
+        return dropped
+
+    def stream(self, upto: int | None = None) -> None:
+        """:meth:`flush` (``upto`` is ignored; kept for older callers)."""
+        self.flush()
+
+    def finish(self) -> None:
+        """The run ended: streaming, the rows held are written as a last, shorter part;
+        without it, the fillers fill the rows held. Calling it again does nothing."""
+        self.held_max = max(self.held_max, self.n)
+        st = self._stream
+        self.flush()
+        if st is not None and self._stream is not None and self.n:
+            self._stream.rows = self.n
+            self.flush()
         self._stream = None
+        if self.filled < len(self):  # not streamed (or streaming failed): the rows in memory
+            first = self.filled - self.offset
+            self._fill(Chunk(self.data[first: self.n], self.slices, self.filled,
+                             self.data[first - 1].copy() if first > 0 else self._prev))
 
-    def _write_part(self, st: "_Stream", stop: int) -> None:
+    end_stream = finish
+
+    def _fill(self, chunk: Chunk) -> None:
+        if len(chunk) == 0 or chunk.start + len(chunk) <= self.filled:
+            return
+        for filler in self.fillers:
+            try:
+                filler(chunk)
+            except Exception as exc:  # its columns stay NaN; the caller reports it
+                text = f"{type(exc).__name__}: {exc}"
+                if text not in self.fill_errors:
+                    self.fill_errors.append(text)
+        self.filled = chunk.start + len(chunk)
+
+    def _keep(self, chunk: Chunk) -> None:
+        """Put a taken group back in front of the rows held (its part was not written)."""
+        held = self.data[: self.n].copy()
+        self.data = np.full((max(len(chunk) + self.n, self.data.shape[0]), self.width), np.nan)
+        self.data[: len(chunk)] = chunk.data
+        self.data[len(chunk): len(chunk) + len(held)] = held
+        self.n += len(chunk)
+        self.offset -= len(chunk)
+
+    def _append_final(self, rows: np.ndarray) -> None:
+        """``rows`` as the next row group of the complete file being written (if any; a write
+        that fails drops that file: :meth:`save` then converts the parts)."""
+        final = self._final
+        if final is None or final.writer is None:
+            return
+        try:
+            for start in range(0, len(rows), ROW_GROUP_ROWS):
+                final.writer.write_table(self._rows(final.schema, final.level, start,
+                                                    min(start + ROW_GROUP_ROWS, len(rows)), rows))
+        except OSError:
+            self._drop_final()
+
+    def _drop_final(self) -> None:
+        final, self._final = self._final, None
+        if final is not None and final.writer is not None:
+            try:
+                final.writer.close()
+            except OSError:
+                pass
+            final.path.unlink(missing_ok=True)
+
+    def _close_final(self, path: Path, level: str) -> bool:
+        """Complete the file written while running if it is ``path`` at ``level``: the metadata
+        as it is now, then closed (True); else drop it (False)."""
+        import base64
+
+        final = self._final
+        if final is None or final.path != path or final.level != level:
+            self._drop_final()
+            return False
+        schema = self._schema(level)
+        # the schema Arrow reads back is the one stored under ARROW:schema (serialized, base64)
+        md = {k.decode(): v.decode() for k, v in schema.metadata.items()}
+        md["ARROW:schema"] = base64.b64encode(schema.serialize().to_pybytes()).decode()
+        try:
+            final.writer.add_key_value_metadata(md)
+            final.writer.close()
+        finally:
+            final.writer = None
+            self._final = None
+        return True
+
+    def _write_part(self, st: "_Stream", rows: np.ndarray) -> None:
         import pyarrow.parquet as pq
 
         final = st.folder / PART_PATTERN.format(st.parts)
         tmp = final.with_name(f".tmp-{os.getpid()}-{final.name}")
-        pq.write_table(self._rows(st.schema, st.level, st.written, stop), tmp, **WRITE_OPTIONS)
+        pq.write_table(self._rows(st.schema, "full", 0, len(rows), rows), tmp, **PART_OPTIONS)
         os.replace(tmp, final)
-        st.written, st.parts = stop, st.parts + 1
+        st.parts += 1
+        self._written.append(final)
+
+    def _read_back(self, name: str) -> np.ndarray:
+        """Column group ``name`` of the flushed rows, (offset, width) float64, read from the
+        parts (that column only; the files stay open). The last columns read are kept while
+        they take at most :data:`READ_CACHE_BYTES` together (the analyses and the recording
+        read ``t`` and ``mode`` again and again)."""
+        cache = self._cache
+        key = (name, self.offset)
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        width = self.slices[name].stop - self.slices[name].start
+        while len(self._files) < len(self._written):
+            import pyarrow.parquet as pq
+
+            self._files.append(pq.ParquetFile(self._written[len(self._files)]))
+        out = np.empty((self.offset, width))
+        at = 0
+        for part in self._files:
+            col = part.read(columns=[name]).column(0).combine_chunks()
+            values = np.asarray(col.flatten() if width > 1 else col, dtype=np.float64).reshape(-1, width)
+            out[at: at + len(values)] = values
+            at += len(values)
+        cache[key] = out
+        used = sum(v.nbytes for v in cache.values())
+        while used > READ_CACHE_BYTES and len(cache) > 1:
+            used -= cache.popitem(last=False)[1].nbytes
+        return out
+
+    def retire_parts(self, folder: str | Path) -> None:
+        """The complete file is in place: the streamed ``folder`` goes. Its parts still hold
+        the rows this log dropped, so it is renamed to a hidden temporary name beside it
+        (``.tmp-<pid>-<name>``, what a run folder's rules ignore) that the log reads back from
+        and removes when it is dropped or the process exits."""
+        import shutil
+        import weakref
+
+        folder = Path(folder)
+        if not self._written:
+            shutil.rmtree(folder, ignore_errors=True)
+            return
+        hidden = folder.with_name(f".tmp-{os.getpid()}-{id(self):x}-{folder.name}")
+        os.replace(folder, hidden)
+        self._written = [hidden / p.name for p in self._written]
+        weakref.finalize(self, shutil.rmtree, str(hidden), True)
 
     @classmethod
     def load(cls, path: str | Path) -> "RunLog":
@@ -264,25 +540,37 @@ class RunLog:
         if blocks:
             log.data[: table.num_rows] = np.hstack(blocks)
         log.n = table.num_rows
+        log.filled = log.n
         return log
 
 
 #: How every run log file is written: zstd, floats split by byte significance (smooth signals
 #: then compress), no dictionaries (float columns rarely repeat).
 WRITE_OPTIONS = {"compression": "zstd", "use_dictionary": False, "use_byte_stream_split": True}
+#: The parts streamed while running: the same, at zstd's fastest level (they are read back
+#: once and removed when the final file is in place).
+PART_OPTIONS = {**WRITE_OPTIONS, "compression_level": 1}
 
 
 @dataclass
 class _Stream:
-    """Where :meth:`RunLog.stream` writes: the folder, the level, rows per group, the schema,
-    the rows written and the files written."""
+    """Where :meth:`RunLog.flush` writes: the folder, rows per group, the schema (every column
+    in float64), the files written."""
 
     folder: Path
-    level: str
     rows: int
     schema: object
-    written: int
     parts: int
+
+
+@dataclass
+class _Final:
+    """The complete file written while running: its path, level, schema and open writer."""
+
+    path: Path
+    level: str
+    schema: object
+    writer: object
 
 
 def to_json(value):

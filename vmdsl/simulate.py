@@ -7,6 +7,7 @@ the whole system.
 
 from __future__ import annotations
 
+import math
 import sys
 import threading
 import time
@@ -242,7 +243,7 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
         scene = load_scene("rock_chop")
     rate = 1.0 / (scene.physics.control_period if with_plant else mech.control_period)
     width = sum(log_groups(mech, with_plant, with_food=with_plant and getattr(scene.food, "cutting", None) is not None).values())
-    rows = check_log_size(duration, rate, width, "--duration")
+    rows = check_log_size(duration, rate, width, "--duration", streamed=out_dir is not None)
     column_type("t", log_level)  # a bad level: ValueError before the run
     check_seed(seed)
     bar, own_bar = as_progress(progress, duration)
@@ -261,9 +262,11 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
                                     command=" ".join(["vmdsl", *(meta or {}).get("argv", ["simulate"])]))
             bar.println(folder.describe())
         try:
-            from .outputs import PARTIAL
+            from .outputs import PARTIAL, TIMESERIES, temporary_name
 
-            partial = (folder.file(PARTIAL), log_level) if folder is not None else None
+            # streamed: the parts, and timeseries.parquet a row group at a time (under its temporary name)
+            partial = ((folder.file(PARTIAL), log_level, temporary_name(folder.file(TIMESERIES)))
+                       if folder is not None else None)
             result = _run(mech, scene, duration, seed, bar, live, stop, partial)
             if stop is not None:
                 stop.saving()
@@ -299,9 +302,7 @@ def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta, anal
     """The run's metadata, its energy split and its task analyses (:mod:`vmdsl.analysis`: the
     scene's, or ``analyses``)."""
     from .analysis import DEFAULT_ANALYSES, Options, run_analyses
-    from .sim.energy import fill_split
 
-    fill_split(result.log, mech)
     cut = cut_mode or ("cut" if "cut" in mech.mode_names else None)
     result.log.meta.update(meta or {})
     result.log.meta.update({"duration": duration, "seed": seed, "status": result.status, "reason": result.reason,
@@ -372,7 +373,7 @@ def _simulate_plant(mech, scene, duration, seed, bar, live, stop=None, partial=N
     from .hardware.loop import MechanismController, run
     from .safety import Limits
     from .sim.backend import MujocoBackend
-    from .sim.energy import split_groups
+    from .sim.energy import SplitFiller, split_groups
     from .sim.plant import Plant
     from .sim.startpose import start_pose
 
@@ -388,6 +389,7 @@ def _simulate_plant(mech, scene, duration, seed, bar, live, stop=None, partial=N
 
     def on_start(log):
         live_feed["log"] = log
+        log.fillers.append(SplitFiller(mech))  # the energy split, a row group at a time
         if live:
             live_feed["stream"] = _live_stream(mech, log, scene, live)
 
@@ -439,9 +441,15 @@ def _simulate_virtual(mech, duration, stream, stop=None, partial=None) -> SimRes
     dt = mech.control_period
     n = int(round(duration / dt))
     ctx = mech.new_context()
-    log = RunLog(log_groups(mech, False), capacity=n + 1, meta={"scene": None, "control_period": dt})
+    from .runlog import ROW_GROUP_ROWS, SLACK_ROWS
+    from .sim.energy import SplitFiller
+
+    held = n + 1 if partial is None else min(n + 1, ROW_GROUP_ROWS + SLACK_ROWS)  # streaming: one row group
+    log = RunLog(log_groups(mech, False), capacity=held, meta={"scene": None, "control_period": dt})
+    log.fillers.append(SplitFiller(mech))  # the energy split, a row group at a time
     if partial is not None:
         log.stream_to(*partial)
+    due = log.group_rows or math.inf  # the rows held at which a row group is complete
     sl = log.slices
     s_t, s_x, s_v = sl["t"].start, sl["x_virtual"], sl["v_virtual"]
     bar = stream  # a Progress (simulate makes one)
@@ -468,13 +476,14 @@ def _simulate_virtual(mech, duration, stream, stop=None, partial=None) -> SimRes
             if not np.all(np.isfinite(ctx.x_virtual)):
                 status, reason, message = "fault", "non_finite", f"the virtual state is not finite at t = {t:.3f} s"
                 break
+            if log.n >= due:
+                log.flush()  # the completed row group to timeseries.partial, out of memory
             if k % 500 == 0:
-                log.stream(k)  # the completed row groups to timeseries.partial
                 bar.update(t, f"mode {ctx.mode}")
                 if stop is not None and stop.reason and k < n:
                     status, reason, message = "interrupted", "interrupted", f"interrupted by {stop.reason} at t = {t:.3f} s"
                     break
-    log.end_stream()
+    log.finish()  # the last rows: their energy split, their part
     bar.stage("collecting the log")
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":

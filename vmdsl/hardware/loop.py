@@ -43,7 +43,7 @@ import numpy as np
 
 from vmdsl import exitcodes
 from vmdsl.hardware.backend import Backend, BackendError, Controller, RobotState
-from vmdsl.runlog import RunLog
+from vmdsl.runlog import ROW_GROUP_ROWS, SLACK_ROWS, RunLog
 from vmdsl.safety import Guard, Limits, position_problem, velocity_problem
 from vmdsl.stopsignals import holding_signals
 
@@ -297,40 +297,44 @@ def mechanism_plan(mech, ctx, slices: dict[str, slice]) -> Plan:
 
 
 class _GroupWriter:
-    """Hands each completed row group of a run's log to :meth:`RunLog.stream` (when the log
-    streams; else nothing): in the loop's own thread for a backend that does not run in real
-    time (a simulation waits for it), in a thread of its own for a real-time one, so that a
-    group's write (tens of ms for 10 s of rows) never delays a tick. While that thread lives,
-    the interpreter's switch interval is :data:`SWITCH_INTERVAL` [s]: the control thread gets
-    the interpreter back within it when the robot's next state arrives."""
+    """Hands each completed row group of a run's log to the log's part files (when the log
+    streams; else nothing) and drops it from memory (:meth:`RunLog.take`, then
+    :meth:`RunLog.write_chunk`: its after-run columns and its file): in the loop's own thread
+    for a backend that does not run in real time (a simulation waits for it), in a thread of
+    its own for a real-time one, so that a group's write (tens of ms for 10 s of rows) never
+    delays a tick (the loop's thread only swaps the buffer). While that thread lives, the
+    interpreter's switch interval is :data:`SWITCH_INTERVAL` [s]: the control thread gets the
+    interpreter back within it when the robot's next state arrives. ``due``: the rows held at
+    which a group is complete."""
 
     SWITCH_INTERVAL = 1e-4
 
     def __init__(self, log: RunLog, background: bool):
-        stream = getattr(log, "_stream", None)
         self.log = log
-        self.rows = stream.rows if stream is not None else 0
-        self.due = self.rows if stream is not None else math.inf
+        self.rows = log.group_rows
+        self.due = self.rows if log.streaming else math.inf
         self._jobs: queue.SimpleQueue | None = None
-        if stream is not None and background:
+        if log.streaming and background:
             self._jobs = queue.SimpleQueue()
             self._interval = sys.getswitchinterval()
             sys.setswitchinterval(self.SWITCH_INTERVAL)
             self._thread = threading.Thread(target=self._work, name="vmdsl-stream", daemon=True)
             self._thread.start()
 
-    def push(self, upto: int) -> float:
-        """Rows [0, upto) are complete: write the groups among them; the next ``due``."""
-        if self._jobs is not None:
-            self._jobs.put(upto)
-        else:
-            self.log.stream(upto)
-        self.due = upto + self.rows
-        return self.due
+    def push(self) -> int:
+        """The rows held are complete: write the complete groups among them and drop them;
+        the rows dropped (the loop's row counters move back by as many)."""
+        if self._jobs is None:
+            return self.log.flush()
+        dropped = 0
+        while (chunk := self.log.take()) is not None:
+            self._jobs.put(chunk)
+            dropped += len(chunk)
+        return dropped
 
     def _work(self) -> None:
-        while (upto := self._jobs.get()) is not None:
-            self.log.stream(upto)
+        while (chunk := self._jobs.get()) is not None:
+            self.log.write_chunk(chunk)
 
     def close(self) -> None:
         """Wait for the groups handed over (the thread's end)."""
@@ -458,7 +462,7 @@ def run(
     close_backend: bool = True,
     meta: dict | None = None,
     clock: Callable[[], float] = time.perf_counter,
-    partial: tuple[str | Path, str] | None = None,
+    partial: tuple | None = None,
     start_checks: bool = True,
     stop: object | None = None,
     on_check: Callable[[float, object], None] | None = None,
@@ -658,7 +662,12 @@ class _Runner:
         ticks = self.duration * self.rate
         # a simulated backend's clock is exact: its ticks and the row a reflex adds; a robot's drifts
         rows = int(min(math.ceil(ticks) + 2 if not b.realtime else ticks * 1.2 + 64, MAX_PREALLOCATED_ROWS))
+        if self.partial is not None:  # a streaming log holds one row group (RunLog.stream_to)
+            rows = min(rows, ROW_GROUP_ROWS + SLACK_ROWS)
         self.log = RunLog(groups, capacity=rows)
+        filler = getattr(b, "after_run_chunk", None)
+        if filler is not None:  # the columns computed from the logged states (a plant's kinematics)
+            self.log.fillers.append(filler)
         self.log.meta.update(
             {
                 "source": "vmdsl.hardware",
@@ -678,9 +687,8 @@ class _Runner:
             }
         )
         if self.partial is not None:
-            folder, level = self.partial
             try:
-                self.log.stream_to(folder, level)
+                self.log.stream_to(*self.partial)
             except OSError as exc:  # the run goes on; the complete file is still written at the end
                 self.log.stream_error = f"streaming did not start: {exc.strerror or exc}"
 
@@ -923,10 +931,10 @@ class _Runner:
                             f"t={t:.3f} s (last: {1e3 * robot_dt:.0f} ms of robot time since the "
                             f"previous tick, compute {1e3 * compute:.2f} ms)",
                         )
-                if log.n >= due:  # a row group complete: to timeseries.partial
-                    due = writer.push(log.n)
                 if on_tick is not None:
                     on_tick(t, row, ctx)
+                if log.n >= due:  # a row group complete: to timeseries.partial, out of memory
+                    check -= writer.push()
                 if log.n >= check:  # every CHECK_TICKS ticks, from the first on
                     check += CHECK_TICKS
                     self._checkpoint(t, None)
@@ -1012,8 +1020,10 @@ class _Runner:
                     done = perf()
                     put_tau(table, k, done - tick, tick - wall0, tick - last_tick)
                     last_tick = tick
-                    if log.n >= due:  # a row group complete: to timeseries.partial
-                        due = writer.push(log.n)
+                    if log.n >= due:  # a row group complete: to timeseries.partial, out of memory
+                        check -= writer.push()
+                        table = log.data
+                        rows = len(table)
                     if log.n >= check:  # every CHECK_TICKS ticks, from the first on
                         check += CHECK_TICKS
                         self._checkpoint(t, flag)
@@ -1131,12 +1141,11 @@ class _Runner:
             nq = getattr(self.backend, "nq", 7)
             log = RunLog({"t": 1, "q": nq, "dq": nq, "tau": nq}, capacity=1)
             self.log = log
-        after_run = getattr(self.backend, "after_run", None)
-        if after_run is not None and len(log):  # columns computed from the logged states (a plant's kinematics)
-            try:
-                after_run(log)
-            except Exception as exc:
-                result.notes.append(f"could not compute the backend's columns after the run: {exc}")
+        if self.writer is not None:
+            self.writer.close()
+        log.finish()  # the rows since the last complete group: their after-run columns, their part
+        for error in log.fill_errors:
+            result.notes.append(f"could not compute the backend's columns after the run: {error}")
         if len(log) and self.limits is not None and self.hooks.loop_stats:
             try:
                 result.stats = LoopStats.from_log(
@@ -1155,9 +1164,6 @@ class _Runner:
         log.meta["result"] = result.as_dict()
         from vmdsl.outputs import describe_error, save_log
 
-        if self.writer is not None:
-            self.writer.close()
-        log.end_stream()  # the rows since the last complete group
         try:
             if self.out_dir is not None:
                 result.log_path = save_log(log, self.out_dir / TIMESERIES_NAME)
@@ -1165,7 +1171,7 @@ class _Runner:
             result.fail_to_write(f"could not save {self.out_dir / TIMESERIES_NAME}: {describe_error(exc)}")
         else:
             if self.partial is not None and result.log_path is not None:
-                shutil.rmtree(self.partial[0], ignore_errors=True)
+                log.retire_parts(self.partial[0])
         if on_finish is not None:
             try:
                 on_finish(log, result)

@@ -49,7 +49,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
 
     backend_opener(mech.profile, backend)  # an unknown backend: a UserError before the folder is taken
     width = loop_log_width(mech)
-    rows = check_log_size(duration, CONTROL_RATE, width, "--duration")
+    rows = check_log_size(duration, CONTROL_RATE, width, "--duration", streamed=True)
     folder = RunFolder.open(out_dir, force=force, need_bytes=estimate_bytes(rows, width, record),
                             command=" ".join(["vmdsl", *(meta or {}).get("argv", ["run"])]))
     if out is not None:

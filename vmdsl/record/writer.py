@@ -149,7 +149,7 @@ class RunWriter:
 
     def block(self, name: str) -> np.ndarray:
         """Column group ``name`` as an (n, width) float array (also for an empty log)."""
-        return np.asarray(self.log.data[: len(self.log), self.log.slices[name]], dtype=float)
+        return np.asarray(self.log[name], dtype=float).reshape(len(self.log), -1)
 
     def column(self, name: str) -> np.ndarray | None:
         """Column group ``name``, or None (and noted as missing in the summary)."""
@@ -160,8 +160,10 @@ class RunWriter:
 
     def columns_at(self, rows: np.ndarray, names: Sequence[str]) -> np.ndarray:
         """(len(rows), k) values of the width-1 groups ``names`` at log rows ``rows``."""
-        cols = [self.log.slices[n].start for n in names]
-        return np.asarray(self.log.data[: len(self.log)][np.ix_(rows, cols)], dtype=float)
+        out = np.empty((len(rows), len(names)))
+        for j, name in enumerate(names):  # one column at a time (a long run's are read back)
+            out[:, j] = np.asarray(self.log[name], dtype=float).reshape(len(self.log), -1)[rows, 0]
+        return out
 
     def series(self, entity: str, values: np.ndarray, names: Sequence[str]) -> None:
         """One Scalars entity, one instance per name; ``values`` already at the series rate."""

@@ -70,8 +70,24 @@ def plant_plan(plant: Plant, sl: dict[str, slice]) -> tuple[list, list[tuple[int
 
 def wrist_and_knife(plant: Plant, log: RunLog, scene) -> None:
     """Fill the wrist position and velocity, the knife tip and heel, and the sensor-sample
-    flag of every logged row from its joint state (MuJoCo kinematics on a copy of the
-    plant's data; cheaper after the run than inside the 1 kHz loop)."""
+    flag of every row ``log`` holds (a log whose rows are all in memory) from its joint state
+    (:func:`fill_kinematics`)."""
+    fill_kinematics(plant, log.data[: log.n], log.slices, scene, 0)
+
+
+def fill_chunk(plant: Plant, chunk, scene) -> None:
+    """:func:`fill_kinematics` for a group of rows (a :class:`vmdsl.runlog.Chunk`): the row
+    before them comes along, since a row's contact is seen at the pose of the row before."""
+    rows = chunk.with_prev()
+    first = chunk.start - (chunk.prev is not None)
+    fill_kinematics(plant, rows, chunk.slices, scene, first)
+    chunk.data[:] = rows[len(rows) - len(chunk):]
+
+
+def fill_kinematics(plant: Plant, out: np.ndarray, sl: dict[str, slice], scene, first: int) -> None:
+    """Fill the plant's after-run columns of the rows ``out`` (run rows ``first`` on; the first
+    one's contact is seen at its own pose) from their joint states (MuJoCo kinematics on a
+    copy of the plant's data; cheaper after the run than inside the 1 kHz loop), in place."""
     import mujoco
 
     model = plant.model
@@ -79,10 +95,8 @@ def wrist_and_knife(plant: Plant, log: RunLog, scene) -> None:
     sites = plant._site
     wrist = sites["wrist"]
     tip, heel = sites.get("knife_tip", wrist), sites.get("knife_heel", wrist)  # no knife: NaN below
-    q, dq = log["q"], log["dq"]
-    sl = log.slices
-    out = log.data
-    n = len(log)
+    n = len(out)
+    q, dq = out[:, sl["q"]], out[:, sl["dq"]]
     force = out[:n, sl["contact/force"]]
     force *= -1.0  # the sensor gives the force on the board: the blade feels minus it
     found = out[:n, sl["contact/found"].start] > 0
@@ -162,7 +176,7 @@ def wrist_and_knife(plant: Plant, log: RunLog, scene) -> None:
         out[:n, sl["contact/gap"].start] = edge_contact(out[:n, sl["knife_tip"]], out[:n, sl["knife_heel"]],
                                                         scene.knife, scene.board.top).gap
     every = int(round(1.0 / (plant.spec.sensor.rate * plant.dt)))
-    out[:n, sl["wrench_fresh"].start] = (np.arange(n) % every == 0)
+    out[:n, sl["wrench_fresh"].start] = (np.arange(first, first + n) % every == 0)
 
 
 class _PlantState(RobotState):
@@ -255,14 +269,13 @@ class MujocoBackend(Backend):
         """The plant's part of a row's copy plan (:func:`plant_plan`)."""
         return plant_plan(self.plant, slices)
 
-    def after_run(self, log: RunLog) -> None:
-        """The columns computed from the logged joint states (:func:`wrist_and_knife`)."""
+    def after_run_chunk(self, chunk) -> None:
+        """The columns computed from the logged joint states of a group of rows (a
+        :class:`vmdsl.runlog.Chunk`, :func:`fill_chunk`), as each group is complete."""
         if self.scene is not None:
-            if self.stage is not None:
-                self.stage("kinematics of the logged states")
             start = time.perf_counter()
-            wrist_and_knife(self.plant, log, self.scene)
-            self.after_run_time = time.perf_counter() - start
+            fill_chunk(self.plant, chunk, self.scene)
+            self.after_run_time += time.perf_counter() - start
 
     def start_torque_control(self) -> None:
         pass  # the plant holds zero torque after reset

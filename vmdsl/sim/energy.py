@@ -94,45 +94,48 @@ def energy_ledger(log, mech, cut_mode: int = 0) -> list[CycleEnergy]:
     """The ledger of every cycle (cut -> raise switch to the next) of a plant run log.
 
     Integrals are trapezoidal over the 1 kHz rows; the switch jumps are the events' total
-    (exact) split over components by their one-tick energy change."""
+    (exact) split over components by their one-tick energy change. Reads one component's
+    columns at a time (a long run's log is read back from its parts, :class:`vmdsl.runlog.RunLog`)."""
     n = len(log)
     t = _column(log, "t")
     dt = float(t[1] - t[0]) if n > 1 else 0.0
     followers, others = _components(mech)
-    power = {c: _column(log, f"element/{c}/power") for c in followers + others}
-    energy = {c: _column(log, f"element/{c}/energy") for c in followers + others}
     stored = _column(log, "energy/stored")
     kinetic = _column(log, "energy/virtual_kinetic")
-    tau, dq = np.asarray(log["tau"], dtype=float), np.asarray(log["dq"], dtype=float)
-    port = np.einsum("ij,ij->i", tau, dq)
-    jumps = component_jumps(log, mech)
+    port = np.einsum("ij,ij->i", np.asarray(log["tau"], dtype=float), np.asarray(log["dq"], dtype=float))
+    mode = _column(log, "mode")
+    rows = np.flatnonzero(np.diff(mode) != 0) + 1
     event_t = np.array([e["t"] for e in log.events if e.get("kind") == "switch"])
     event_e = np.array([e["energy_jump"] for e in log.events if e.get("kind") == "switch"])
     board = _board_power(log)
-    switches = cut_switches(_column(log, "mode"), cut_mode)
+    switches = cut_switches(mode, cut_mode)
+    # rows a0..b0 of each cycle: from just before its first switch to just before the next
+    spans = [(int(switches[j]) - 1, int(switches[j + 1]) - 1) for j in range(len(switches) - 1)]
 
     def integral(x, a, b):  # trapezoid over rows a..b
         return float(np.sum(0.5 * (x[a:b] + x[a + 1:b + 1])) * dt)
 
+    def flows(names):
+        """Per cycle (jumps, continuous energy change, dissipated) summed over components."""
+        sums = [[0.0, 0.0, 0.0] for _ in spans]
+        for c in names:
+            e = _column(log, f"element/{c}/energy")
+            p = _column(log, f"element/{c}/power")
+            jump = _jumps(e, p, rows, dt)
+            for (a0, b0), acc in zip(spans, sums):
+                jc = float(jump[a0 + 1:b0 + 1].sum())
+                cont = float(e[b0] - e[a0]) - jc
+                acc[0] += jc
+                acc[1] += cont
+                acc[2] += integral(p, a0, b0) - cont
+        return sums
+
+    follower_flows, robot_flows = flows(followers), flows(others)
     out = []
-    for j in range(len(switches) - 1):
-        # rows a0..b0: from just before this cycle's first switch to just before the next
-        a0, b0 = int(switches[j]) - 1, int(switches[j + 1]) - 1
+    for j, (a0, b0) in enumerate(spans):
         injected = float(event_e[(event_t > t[a0]) & (event_t <= t[b0])].sum())
-
-        def flows(names):
-            """(jumps, continuous energy change, dissipated) summed over components."""
-            jump = change = diss = 0.0
-            for c in names:
-                jc = float(jumps[c][a0 + 1:b0 + 1].sum())
-                cont = float(energy[c][b0] - energy[c][a0]) - jc
-                jump += jc
-                change += cont
-                diss += integral(power[c], a0, b0) - cont
-            return jump, change, diss
-
-        f_jump, f_change, d_follow = flows(followers)
-        _, _, d_robot = flows(others)
+        f_jump, f_change, d_follow = follower_flows[j]
+        d_robot = robot_flows[j][2]
         w_port = integral(port, a0, b0)
         d_stored = float(stored[b0] - stored[a0])
         d_kin = float(kinetic[b0] - kinetic[a0])
@@ -145,6 +148,14 @@ def energy_ledger(log, mech, cut_mode: int = 0) -> list[CycleEnergy]:
             board_work=integral(board, a0, b0) if board is not None else math.nan,
         ))
     return out
+
+
+def _jumps(e: np.ndarray, p: np.ndarray, rows: np.ndarray, dt: float) -> np.ndarray:
+    """A component's energy jump [J] at the switch ``rows`` (zero elsewhere), from its energy
+    ``e`` and power ``p`` per row (:func:`component_jumps`)."""
+    jump = np.zeros(len(e))
+    jump[rows] = e[rows] - e[rows - 1] - 0.5 * (p[rows] + p[rows - 1]) * dt
+    return jump
 
 
 #: The per-tick energy split that `vmdsl simulate` adds to its log as ``energy/<term>`` and the
@@ -162,47 +173,75 @@ def split_groups(with_robot: bool) -> dict[str, int]:
 
 
 def fill_split(log, mech) -> None:
-    """Fill the :func:`split_groups` columns of ``log`` from its element and joint columns.
+    """Fill the :func:`split_groups` columns of the rows ``log`` holds (a log whose rows are
+    all in memory) from its element and joint columns (:class:`SplitFiller`)."""
+    from vmdsl.runlog import Chunk
+
+    if log.n:
+        SplitFiller(mech)(Chunk(log.data[: log.n], log.slices, 0, None))
+
+
+class SplitFiller:
+    """Fills the :func:`split_groups` columns of a run log, one group of rows (a
+    :class:`vmdsl.runlog.Chunk`) after the other, in row order (a run log's ``fillers``).
 
     Per component c: dissipation power = power_c - (continuous) d energy_c / dt, where the
     continuous change leaves out the switch jumps (:func:`component_jumps`); the cumulative
     dissipation is its trapezoidal integral, so that over any interval
-    injected = acting_dissipated + follower_dissipated + port_work + change of stored and
-    virtual kinetic energy (the ledger's balance, per tick)."""
-    n = len(log)
-    if n == 0:
-        return
-    t = _column(log, "t")
-    dt = float(t[1] - t[0]) if n > 1 else 0.0
-    followers, others = _components(mech)
-    jumps = component_jumps(log, mech)
+    injected = acting_dissipated + follower_dissipated + port work + change of stored and
+    virtual kinetic energy (the ledger's balance, per tick). The running sums carried from one
+    group to the next are added in row order, so the columns are the same bit for bit however
+    the rows are grouped; dt is the first two rows' time step."""
 
-    def part(names):
-        stored, dissipation = np.zeros(n), np.zeros(n)
-        for c in names:
-            e, p = _column(log, f"element/{c}/energy"), _column(log, f"element/{c}/power")
-            stored += e
-            if n > 1:
-                continuous = np.diff(e) - jumps[c][1:]
-                # the rate over a tick is the trapezoid's: d_k = mean(p) - dE_cont/dt
-                dissipation[1:] += 0.5 * (p[1:] + p[:-1]) - continuous / dt
-        return stored, dissipation
+    def __init__(self, mech):
+        self.followers, self.others = _components(mech)
+        self.dt: float | None = None
+        self.sums = {"acting": 0.0, "follower": 0.0, "port": 0.0}  # running sums [W] (times dt: [J])
 
-    def write(term, values):
-        if f"energy/{term}" in log:
-            log.data[:n, log.slices[f"energy/{term}"].start] = values
+    def __call__(self, chunk) -> None:
+        rows = chunk.with_prev()  # the row before comes along: differences and trapezoids
+        lead = len(rows) - len(chunk)  # 1 with it, 0 for the run's first rows
+        sl = chunk.slices
+        m = len(rows)
 
-    for prefix, names in (("acting", others), ("follower", followers)):
-        stored, power = part(names)
-        write(f"{prefix}_stored", stored)
-        write(f"{prefix}_dissipation_power", power)
-        write(f"{prefix}_dissipated", np.cumsum(power) * dt)
-    if "tau" in log and "dq" in log:
-        port = np.einsum("ij,ij->i", np.asarray(log["tau"], dtype=float), np.asarray(log["dq"], dtype=float))
-        write("port_power", port)
-        cumulative = np.zeros(n)
-        cumulative[1:] = np.cumsum(0.5 * (port[1:] + port[:-1])) * dt
-        write("port_work", cumulative)
+        def col(name):
+            return rows[:, sl[name].start]
+
+        if self.dt is None and m > 1:
+            t = col("t")
+            self.dt = float(t[1] - t[0])
+        dt = self.dt if self.dt is not None else 0.0  # the run's first row alone: every rate is 0
+        switch = np.flatnonzero(np.diff(col("mode")) != 0) + 1
+        terms = {}
+        for prefix, names in (("acting", self.others), ("follower", self.followers)):
+            stored, dissipation = np.zeros(m), np.zeros(m)
+            for c in names:
+                e, p = col(f"element/{c}/energy"), col(f"element/{c}/power")
+                stored += e
+                if m > 1:
+                    continuous = np.diff(e) - _jumps(e, p, switch, dt)[1:]
+                    # the rate over a tick is the trapezoid's: d_k = mean(p) - dE_cont/dt
+                    dissipation[1:] += 0.5 * (p[1:] + p[:-1]) - continuous / dt
+            terms[f"{prefix}_stored"] = stored
+            terms[f"{prefix}_dissipation_power"] = dissipation
+            terms[f"{prefix}_dissipated"] = self._cumulative(prefix, dissipation[lead:]) * dt
+        if "tau" in chunk and "dq" in chunk:
+            port = np.einsum("ij,ij->i", rows[:, sl["tau"]], rows[:, sl["dq"]])
+            terms["port_power"] = port
+            work = np.zeros(m)  # row 0 of the run: 0
+            work[1:] = self._cumulative("port", 0.5 * (port[1:] + port[:-1])) * dt
+            terms["port_work"] = work
+        n = len(chunk)
+        for term, values in terms.items():
+            if f"energy/{term}" in chunk:
+                chunk.data[:, sl[f"energy/{term}"].start] = values[len(values) - n:]
+
+    def _cumulative(self, key: str, values: np.ndarray) -> np.ndarray:
+        """The running sum of ``values`` continued from the earlier groups' (in row order)."""
+        out = np.cumsum(np.concatenate([[self.sums[key]], values]))[1:]
+        if len(out):
+            self.sums[key] = float(out[-1])
+        return out
 
 
 def _board_power(log) -> np.ndarray | None:
