@@ -174,7 +174,7 @@ def test_a_killed_robot_run_leaves_its_row_groups_readable(tmp_path):
     names = {p.name for p in out.iterdir()}
     assert MARKER in names and TIMESERIES not in names
     back = RunLog.load(out / PARTIAL)
-    assert len(back) >= 2 * ROW_GROUP_ROWS and len(back) % ROW_GROUP_ROWS == 0 and back.level == "default"
+    assert len(back) >= 2 * ROW_GROUP_ROWS and len(back) % ROW_GROUP_ROWS == 0 and back.level == "full"
     assert back.meta["backend"]["backend"] == "mujoco" and back.meta["duration"] == 120.0
     assert np.array_equal(back["t"], np.arange(len(back)) * 1e-3)
     assert np.isfinite(back["loop/tau_request"]).all() and np.isfinite(back["q"]).all()
@@ -195,7 +195,7 @@ def test_a_killed_run_leaves_its_row_groups_readable(tmp_path):
     back = RunLog.load(out / PARTIAL)
     n = len(back)
     assert n >= 2 * ROW_GROUP_ROWS and n % ROW_GROUP_ROWS == 0
-    assert back.meta["control_period"] == 1e-3 and back.level == "default"
+    assert back.meta["control_period"] == 1e-3 and back.level == "full"
     mech = vmdsl.compile(MECHANISMS / "switching_1dof.vm")
     same = simulate(mech, duration=n * 1e-3).log  # its rows 0 .. n-1 were stepped as the killed run's
     assert np.array_equal(back["t"], same["t"][:n])

@@ -55,7 +55,10 @@ LOG_LEVELS = ("default", "elements", "full")
 DEFAULT_LOG_LEVEL = "default"
 ROW_GROUP_ROWS = 10_000  # rows per Parquet row group (10 s at 1 kHz) [-]
 #: What the columns read back from a streamed log's parts may keep in memory together [B].
-READ_CACHE_BYTES = 32e6
+READ_CACHE_BYTES = 16e6
+#: Parts a finished log keeps open to read back once their folder is removed (one file each;
+#: 10 h at 1 kHz in groups of 10 s is 3,600), and at most half the files the process may open.
+MAX_OPEN_PARTS = 4096
 SLACK_ROWS = 64  # rows a streaming log holds beyond one group before its buffer grows [-]
 #: Columns computed from the state, stored in float32 below ``full`` (see the module text).
 SINGLE_PREFIXES = ("point/", "element/", "contact/", "reflex/")
@@ -169,6 +172,7 @@ class RunLog:
         self._written: list[Path] = []  # the part files holding the rows before data[0]
         self._files: list = []  # the parts opened to read back (pyarrow.parquet.ParquetFile)
         self._final: _Final | None = None  # the complete file written while running (stream_to)
+        self._limit: int | None = None  # a view's last row (head)
         self._cache: OrderedDict = OrderedDict()  # (name, offset) -> a column read back
 
     def new_row(self) -> np.ndarray:
@@ -188,16 +192,51 @@ class RunLog:
             row[self.slices[name]] = value
 
     def __len__(self) -> int:
-        return self.offset + self.n
+        return self.offset + self.n if self._limit is None else min(self.offset + self.n, self._limit)
 
     def __getitem__(self, name: str) -> np.ndarray:
         """The column group as an (n,) or (n, width) array: a view of the rows in memory, or
-        (rows were flushed) the column read back from the parts followed by the rows held."""
+        (rows were flushed) the column read back from the parts (read-only) followed by the
+        rows held."""
         s = self.slices[name]
         block = self.data[: self.n, s]
         if self.offset:
-            block = np.concatenate([self._read_back(name), block])
+            back = self._read_back(name)
+            block = np.concatenate([back, block]) if self.n else back
+        if self._limit is not None:
+            block = block[: self._limit]
         return block[:, 0] if s.stop - s.start == 1 else block
+
+    def head(self, rows: int) -> "RunLog":
+        """A view of the first ``rows`` rows (for reading: its columns end there)."""
+        import copy
+
+        view = copy.copy(self)
+        view._limit = int(rows) if self._limit is None else min(int(rows), self._limit)
+        return view
+
+    def blocks(self, names: list[str]):
+        """The columns ``names`` a row group at a time: dicts name -> (rows,) or (rows, width)
+        float64 arrays, one per part read back (those columns only), then the rows held. For a
+        quantity computed row by row over a long run without its inputs whole in memory."""
+        left = len(self)
+        if self.offset:
+            for part in self._open_parts():
+                table = part.read(columns=list(names))
+                out = {}
+                for name in names:
+                    col = table.column(name).combine_chunks()
+                    width = self.slices[name].stop - self.slices[name].start
+                    values = np.asarray(col.flatten() if width > 1 else col, dtype=np.float64)
+                    out[name] = values.reshape(-1, width)[:left] if width > 1 else values[:left]
+                left -= len(out[names[0]]) if names else 0
+                yield out
+                if left <= 0:
+                    return
+        if self.n and left > 0:
+            yield {name: self.data[: min(self.n, left), self.slices[name]].reshape(-1, self.slices[name].stop - self.slices[name].start)
+                   if self.slices[name].stop - self.slices[name].start > 1 else self.data[: min(self.n, left), self.slices[name].start]
+                   for name in names}
 
     def __contains__(self, name: str) -> bool:
         return name in self.slices
@@ -219,8 +258,8 @@ class RunLog:
         self._drop_final()
         schema = self._schema(level)
         with pq.ParquetWriter(path, schema, **WRITE_OPTIONS) as writer:
-            for part in self._written:
-                writer.write_table(self._convert(pq.read_table(part), schema, level))
+            for part in self._open_parts():
+                writer.write_table(self._convert(part.read(), schema, level))
             for start in range(0, self.n, ROW_GROUP_ROWS):
                 writer.write_table(self._rows(schema, level, start, min(start + ROW_GROUP_ROWS, self.n)))
             if len(self) == 0:
@@ -469,39 +508,77 @@ class RunLog:
             cache.move_to_end(key)
             return cache[key]
         width = self.slices[name].stop - self.slices[name].start
-        while len(self._files) < len(self._written):
-            import pyarrow.parquet as pq
-
-            self._files.append(pq.ParquetFile(self._written[len(self._files)]))
         out = np.empty((self.offset, width))
         at = 0
-        for part in self._files:
+        for part in self._open_parts():
             col = part.read(columns=[name]).column(0).combine_chunks()
             values = np.asarray(col.flatten() if width > 1 else col, dtype=np.float64).reshape(-1, width)
             out[at: at + len(values)] = values
             at += len(values)
+        out.flags.writeable = False  # kept for the next reader: nobody writes into it
         cache[key] = out
         used = sum(v.nbytes for v in cache.values())
         while used > READ_CACHE_BYTES and len(cache) > 1:
             used -= cache.popitem(last=False)[1].nbytes
         return out
 
+    def chunks(self):
+        """The rows as consecutive in-memory logs: each part read back (every column in float64),
+        then the rows held; each with this log's ``meta`` and no events. A log that never
+        flushed is one chunk, itself. For what goes through a run a group at a time (the
+        recording)."""
+        if not self._written:
+            yield self
+            return
+        import pyarrow as pa
+
+        for f in self._open_parts():
+            rows = f.metadata.num_rows
+            part = RunLog(self.groups, capacity=max(rows, 1), meta=self.meta)
+            for name, s in self.slices.items():  # a column at a time: little beyond the rows
+                col = f.read(columns=[name]).column(0).combine_chunks()
+                values = np.asarray(col.flatten() if s.stop - s.start > 1 else col, dtype=np.float64)
+                part.data[:rows, s] = values.reshape(rows, -1)
+            part.n = part.filled = rows
+            pa.default_memory_pool().release_unused()
+            yield part
+        if self.n:
+            held = RunLog(self.groups, capacity=self.n, meta=self.meta)
+            held.data[: self.n] = self.data[: self.n]
+            held.n = held.filled = self.n
+            yield held
+
     def retire_parts(self, folder: str | Path) -> None:
         """The complete file is in place: the streamed ``folder`` goes. Its parts still hold
-        the rows this log dropped, so it is renamed to a hidden temporary name beside it
-        (``.tmp-<pid>-<name>``, what a run folder's rules ignore) that the log reads back from
-        and removes when it is dropped or the process exits."""
+        the rows this log dropped: they are opened first, and an open file stays readable
+        after its name is removed (the disk space is freed when the log is dropped). With more
+        parts than :data:`MAX_OPEN_PARTS`, the folder is renamed to a hidden temporary name
+        beside it instead (``.tmp-<pid>-...``, what a run folder's rules ignore), removed when
+        the log is dropped or the process exits."""
         import shutil
-        import weakref
+
+        import resource
 
         folder = Path(folder)
-        if not self._written:
+        if len(self._written) <= min(MAX_OPEN_PARTS, resource.getrlimit(resource.RLIMIT_NOFILE)[0] // 2):
+            self._open_parts()
             shutil.rmtree(folder, ignore_errors=True)
             return
+        import weakref
+
         hidden = folder.with_name(f".tmp-{os.getpid()}-{id(self):x}-{folder.name}")
         os.replace(folder, hidden)
         self._written = [hidden / p.name for p in self._written]
+        self._files = []
         weakref.finalize(self, shutil.rmtree, str(hidden), True)
+
+    def _open_parts(self) -> list:
+        """The parts, opened (pyarrow.parquet.ParquetFile, kept open)."""
+        import pyarrow.parquet as pq
+
+        while len(self._files) < len(self._written):
+            self._files.append(pq.ParquetFile(self._written[len(self._files)]))
+        return self._files
 
     @classmethod
     def load(cls, path: str | Path) -> "RunLog":

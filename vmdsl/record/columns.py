@@ -243,16 +243,18 @@ def rotation_quaternions(rot: np.ndarray) -> np.ndarray:
     return row / np.linalg.norm(row, axis=-1, keepdims=True)
 
 
-def decimation_indices(t: np.ndarray, rate: float | None) -> np.ndarray:
+def decimation_indices(t: np.ndarray, rate: float | None, origin: float | None = None) -> np.ndarray:
     """Indices of the first sample in each ``1/rate`` [s] bucket of ``t`` (all indices when
-    ``rate`` is None or 0). With 20,000 ticks at 1 kHz, ``rate=100`` keeps 2,000 rows."""
+    ``rate`` is None or 0), the buckets counted from ``origin`` [s] (None: ``t[0]``; a run's
+    later rows give the run's first time). With 20,000 ticks at 1 kHz, ``rate=100`` keeps
+    2,000 rows."""
     t = np.asarray(t, dtype=float)
     n = t.shape[0]
     if n == 0 or not rate:
         return np.arange(n)
     if rate < 0:
         raise RecordError(f"a sample rate must be positive, got {rate} [Hz]")
-    bucket = np.floor((t - t[0]) * rate + 1e-9).astype(np.int64)
+    bucket = np.floor((t - (t[0] if origin is None else origin)) * rate + 1e-9).astype(np.int64)
     keep = np.ones(n, dtype=bool)
     keep[1:] = bucket[1:] != bucket[:-1]
     return np.flatnonzero(keep)

@@ -94,6 +94,17 @@ def _points(w: RunWriter) -> dict[str, np.ndarray]:
     return pos
 
 
+def mechanism_scales(w: RunWriter) -> tuple[float, float]:
+    """(element force scale [N], arrow scale [m/N]) of the writer's whole log: what
+    :func:`write_mechanism` sets from it (reads the element forces at the 3D samples only)."""
+    ended = [e for e in w.layout.elements if e.ends is not None]
+    vecs = {e.name: np.asarray(w.log[f"element/{e.name}/force_vec"])[w.i3] for e in ended
+            if f"element/{e.name}/force_vec" in w.log}
+    force_scale = _nanmax([force_magnitude(w.log, e, w.i3) for e in ended])
+    vmax = _nanmax([np.sqrt(np.einsum("ij,ij->i", v, v)) for v in _resultants(w, vecs).values()])
+    return force_scale, (ARROW_LENGTH / vmax if vmax > 0 else 0.0)
+
+
 def force_magnitude(log, e: ElementSpec, rows: np.ndarray | None = None) -> np.ndarray | None:
     """|force| of element ``e`` at log ``rows`` (all rows: None) [N]: the norm of its
     ``force_vec``, else the absolute value of its ``force``; None if the log has neither."""

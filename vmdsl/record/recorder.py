@@ -21,7 +21,7 @@ from vmdsl.geometry import Shape
 from vmdsl.periodic import Crossings
 from vmdsl.record.columns import RecordError
 from vmdsl.record.layout import ELEMENT_QUANTITIES, MechanismLayout, energy_terms
-from vmdsl.record.mechanism import write_mechanism
+from vmdsl.record.mechanism import mechanism_scales, write_mechanism
 from vmdsl.record.scene import write_contact, write_scene
 from vmdsl.record.series import (
     section_crossings_of,
@@ -92,11 +92,19 @@ def write_recording(
     rec = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4().hex)
     try:
         rec.save(path, default_blueprint=blueprint)
-        writer = RunWriter(rec, log, layout, profile, opts)
-        write_scene(writer, shapes)
-        write_mechanism(writer)
-        write_contact(writer)
-        write_series(writer)
+        writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its scales, events, cycles
+        scales = writer.force_scale, writer.arrow_scale = mechanism_scales(writer)
+        origin = float(writer.t[0]) if len(writer.t) else None
+        for k, rows in enumerate(log.chunks()):  # the time-varying entities a row group at a time
+            part = RunWriter(rec, rows, layout, profile, opts, statics=k == 0, scales=scales, origin=origin,
+                             robot=writer.robot)
+            write_scene(part, shapes)
+            write_mechanism(part)
+            write_contact(part)
+            write_series(part)
+            if k == 0:  # what the robot's visuals lack, once
+                writer.missing += part.missing
+            rec.flush()  # written to the file before the next group is read (rerun would queue it)
         write_events(writer)
         write_cycles(writer, cycles or [])
         write_poincare(writer, cross)

@@ -78,12 +78,15 @@ NO_ROBOT = NoRobot()
 class RunWriter:
     """Sends one run to one recording stream.
 
-    statics: False sends only time-varying data (the live stream's batches); scales: fixed
-    (element force [N], arrow [m/N]) scales instead of the run's largest values."""
+    statics: False sends only time-varying data (the live stream's batches, a recording's
+    later row groups); scales: fixed (element force [N], arrow [m/N]) scales instead of the
+    log's largest values; origin: the time [s] the 3D and series samples are counted from
+    (None: the log's first); robot: the robot's visuals when already loaded."""
 
     def __init__(self, rec, log: RunLog, layout: MechanismLayout, profile: RobotProfile | NoRobot,
                  opts: RecordOptions, *, statics: bool = True,
-                 scales: tuple[float, float] | None = None) -> None:
+                 scales: tuple[float, float] | None = None, origin: float | None = None,
+                 robot=None) -> None:
         import rerun as rr
 
         self.rr = rr
@@ -93,11 +96,11 @@ class RunWriter:
         self.profile = profile
         self.opts = opts
         self.t = np.asarray(log["t"], dtype=float)
-        self.i3 = decimation_indices(self.t, opts.decimate_3d)
-        self.iscalar = decimation_indices(self.t, opts.scalar_rate)
+        self.i3 = decimation_indices(self.t, opts.decimate_3d, origin)
+        self.iscalar = decimation_indices(self.t, opts.scalar_rate, origin)
         self.times3 = sim_times(self.t[self.i3])
         self.times_scalar = sim_times(self.t[self.iscalar])
-        self.robot = robot_visuals(profile, opts.robot_meshes)
+        self.robot = robot if robot is not None else robot_visuals(profile, opts.robot_meshes)
         self.world = self.robot.root or None  # None: no robot, entity-path frames only
         self.missing: list[str] = []
         self.arrow_scale = 0.0

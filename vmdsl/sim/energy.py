@@ -102,7 +102,7 @@ def energy_ledger(log, mech, cut_mode: int = 0) -> list[CycleEnergy]:
     followers, others = _components(mech)
     stored = _column(log, "energy/stored")
     kinetic = _column(log, "energy/virtual_kinetic")
-    port = np.einsum("ij,ij->i", np.asarray(log["tau"], dtype=float), np.asarray(log["dq"], dtype=float))
+    port = np.concatenate([np.einsum("ij,ij->i", b["tau"], b["dq"]) for b in log.blocks(["tau", "dq"])] or [np.zeros(0)])
     mode = _column(log, "mode")
     rows = np.flatnonzero(np.diff(mode) != 0) + 1
     event_t = np.array([e["t"] for e in log.events if e.get("kind") == "switch"])
@@ -251,13 +251,12 @@ def _board_power(log) -> np.ndarray | None:
     the material velocity is what counts; None without contact columns)."""
     if "contact/force" not in log:
         return None
-    f = np.asarray(log["contact/force"], dtype=float)
-    found = _column(log, "contact/found") > 0
     # material velocity of the blade at the contact: the lowest edge point moves with the
     # knife's translation; use the wrist velocity as the translational part (rotation about
     # a point 0.1-0.2 m below the wrist adds < 10 % at the speeds of a rock chop)
-    v = np.asarray(log["wrist_vel"], dtype=float)
-    return np.where(found, np.einsum("ij,ij->i", f, v), 0.0)
+    power = [np.where(b["contact/found"] > 0, np.einsum("ij,ij->i", b["contact/force"], b["wrist_vel"]), 0.0)
+             for b in log.blocks(["contact/force", "contact/found", "wrist_vel"])]  # a row group at a time
+    return np.concatenate(power) if power else np.zeros(0)
 
 
 def tanh_spring_energy(k: float, sigma: float, length) -> np.ndarray:

@@ -26,7 +26,6 @@ Definitions (Zhang et al., "Periodic robust robotic rock chop via virtual model 
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -222,8 +221,13 @@ def cutting_metrics(
     duration = float(t[-1] - t[0]) if n > 1 else 0.0
     mode = np.asarray(log["mode"], dtype=float)
     cutting, raising = mode_rows(mode, cut_mode, raise_mode)
-    force = np.linalg.norm(np.asarray(log["wrench"], dtype=float)[:, :3], axis=1)
-    speed = np.linalg.norm(np.asarray(log["wrist_vel"], dtype=float), axis=1)
+    force, speed, wrench_f = [], [], []  # a row group at a time: a long run's columns are read back
+    for block in log.blocks(["wrench", "wrist_vel"]):
+        force.append(np.linalg.norm(block["wrench"][:, :3], axis=1))
+        speed.append(np.linalg.norm(block["wrist_vel"], axis=1))
+        wrench_f.append(force_sign * block["wrench"][:, :3])
+    force, speed = (np.concatenate(x) if x else np.zeros(0) for x in (force, speed))
+    wrench_f = np.concatenate(wrench_f) if wrench_f else np.zeros((0, 3))
     fresh = _fresh_rows(log, n, sample_every)
 
     switches = cut_switches(mode, cut_mode, raise_mode)
@@ -237,7 +241,6 @@ def cutting_metrics(
         phases.append(_phase(i, t, a, b, force, speed, fresh, complete))
         phase_by_stop[b] = phases[-1]
 
-    wrench_f = force_sign * np.asarray(log["wrench"], dtype=float)[:, :3]
     pos = np.asarray(log["wrist_pos"], dtype=float)
     cycles = []
     for j in range(n_switch - 1):
@@ -285,10 +288,7 @@ def _up_to_switch(log: RunLog, cut_mode: int, raise_mode: int | None, k: int) ->
     if k < 1:
         raise ValueError("switches must be >= 1")
     rows = cut_switches(log["mode"], cut_mode, raise_mode)
-    view = copy.copy(log)
-    if len(rows) >= k:
-        view.n = int(rows[k - 1]) + 1
-    return view
+    return log.head(int(rows[k - 1]) + 1) if len(rows) >= k else log
 
 
 def period_deviation(cycles: list[CycleMetrics], start: int = 2) -> tuple[float, float]:
