@@ -77,7 +77,7 @@ def section_angle(log) -> float | None:
         return None
     from .periodic import section_level
 
-    return section_level(log["q"][:, 0])
+    return section_level(log.column("q", 0))
 
 
 #: The analyses by name (a scene's ``analyses``; ``vmdsl run`` uses ``poincare``).

@@ -118,6 +118,22 @@ def section_crossings(t, q, qbar: float, *, joint: int = 0, dq=None) -> Crossing
     return Crossings(times, k, frac, qi, dqi, joint, float(qbar))
 
 
+def log_crossings(log, qbar: float, *, joint: int = 0, with_dq: bool = True) -> Crossings:
+    """:func:`section_crossings` of a run log's ``t``, ``q`` and (``with_dq`` and present)
+    ``dq``, reading joint ``joint``'s angle and only the rows around each crossing of the
+    other columns (a long run's ``q`` and ``dq`` never whole in memory); the same numbers."""
+    t = np.asarray(log["t"], dtype=float)
+    x = log.column("q", joint)
+    k = np.flatnonzero((x[:-1] < qbar) & (x[1:] >= qbar))
+    rows = np.unique(np.concatenate([k, k + 1]))  # sorted: each crossing's k and k + 1 side by side
+    q = log.take_rows("q", rows)
+    dq = log.take_rows("dq", rows) if with_dq and "dq" in log else None
+    sub = section_crossings(t[rows], q, qbar, joint=joint, dq=dq)
+    pairs = np.searchsorted(rows, k)  # in the rows taken, crossing k starts at pairs[i]
+    kept = np.isin(pairs, sub.index)
+    return Crossings(sub.times, k[kept], sub.fraction, sub.q, sub.dq, sub.joint, sub.qbar)
+
+
 def section_level(values) -> float | None:
     """The level of a Poincare section through a periodic coordinate: its mean over the
     second half of the samples ``values`` (n,) (a motion settled on its cycle crosses it

@@ -116,6 +116,8 @@ class Chunk:
     slices: dict[str, slice]
     start: int
     prev: np.ndarray | None
+    ext: np.ndarray | None = None  # prev and the rows, one view (a streaming log's buffer), or None
+    buffer: np.ndarray | None = None  # the buffer the rows are in (reused for a later group)
 
     def __len__(self) -> int:
         return len(self.data)
@@ -128,8 +130,16 @@ class Chunk:
         block = self.data[:, s]
         return block[:, 0] if s.stop - s.start == 1 else block
 
+    @property
+    def in_place(self) -> bool:
+        """:meth:`with_prev` is a view of the rows (what is written into it is theirs)."""
+        return self.ext is not None
+
     def with_prev(self) -> np.ndarray:
-        """The rows with ``prev`` first (a copy; the rows alone when there is no ``prev``)."""
+        """The rows with ``prev`` first (the rows alone when there is no ``prev``): a view when
+        the log's buffer keeps the row before in front of them (:attr:`in_place`), else a copy."""
+        if self.ext is not None:
+            return self.ext
         return self.data.copy() if self.prev is None else np.vstack([self.prev[None, :], self.data])
 
 
@@ -173,6 +183,7 @@ class RunLog:
         self._files: list = []  # the parts opened to read back (pyarrow.parquet.ParquetFile)
         self._final: _Final | None = None  # the complete file written while running (stream_to)
         self._limit: int | None = None  # a view's last row (head)
+        self._buf: np.ndarray | None = None  # streaming: data is _buf[1:], _buf[0] the row before
         self._cache: OrderedDict = OrderedDict()  # (name, offset) -> a column read back
 
     def new_row(self) -> np.ndarray:
@@ -214,6 +225,26 @@ class RunLog:
         view = copy.copy(self)
         view._limit = int(rows) if self._limit is None else min(int(rows), self._limit)
         return view
+
+    def column(self, name: str, index: int) -> np.ndarray:
+        """Value ``index`` of column group ``name`` over every row, (n,) float64, read a row
+        group at a time (a long run's whole group never in memory at once)."""
+        parts = [b[name].reshape(len(b[name]), -1)[:, index].copy() for b in self.blocks([name])]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def take_rows(self, name: str, rows: np.ndarray) -> np.ndarray:
+        """Column group ``name`` at the (sorted) ``rows``, (len(rows), width) float64, read a
+        row group at a time."""
+        rows = np.asarray(rows, dtype=np.int64)
+        width = self.slices[name].stop - self.slices[name].start
+        out = np.empty((len(rows), width))
+        start = 0
+        for block in self.blocks([name]):
+            values = block[name].reshape(len(block[name]), width)
+            lo, hi = np.searchsorted(rows, [start, start + len(values)])
+            out[lo:hi] = values[rows[lo:hi] - start]
+            start += len(values)
+        return out
 
     def blocks(self, names: list[str]):
         """The columns ``names`` a row group at a time: dicts name -> (rows,) or (rows, width)
@@ -339,8 +370,10 @@ class RunLog:
 
             schema = self._schema(level)
             self._final = _Final(Path(final), level, schema, pq.ParquetWriter(final, schema, **WRITE_OPTIONS))
-        if self.data.shape[0] > rows + SLACK_ROWS:  # a group and a few rows more (new_row grows it)
-            self.data = self.data[: max(self.n, rows + SLACK_ROWS)].copy()
+        # a group and a few rows more (new_row grows it), after a row for the one before them
+        self._buf = np.full((max(self.n, rows + SLACK_ROWS) + 1, self.width), np.nan)
+        self._buf[1: 1 + self.n] = self.data[: self.n]
+        self.data = self._buf[1:]
 
     @property
     def streaming(self) -> bool:
@@ -360,13 +393,20 @@ class RunLog:
         if st is None or self.n < st.rows:
             return None
         rows = st.rows
-        spare = self._spare if self._spare is not None and self._spare.shape == self.data.shape else None
-        fresh = np.full_like(self.data, np.nan) if spare is None else spare
+        buf = self._buf if self._buf is not None and self.data.base is self._buf else None  # None: grown
+        shape = (self.data.shape[0] + 1, self.width)
+        spare = self._spare if self._spare is not None and self._spare.shape == shape else None
+        fresh = np.full(shape, np.nan) if spare is None else spare
         rest = self.n - rows
-        fresh[:rest] = self.data[rows: self.n]
-        chunk = Chunk(self.data[:rows], self.slices, self.offset, self._prev)
+        fresh[0] = self.data[rows - 1]  # the row before the next group's
+        fresh[1: 1 + rest] = self.data[rows: self.n]
+        if buf is not None:  # its row 0 is the row before this group (the run's first: none)
+            chunk = Chunk(self.data[:rows], self.slices, self.offset, buf[0] if self.offset else None,
+                          buf[: rows + 1] if self.offset else buf[1: rows + 1], buf)
+        else:
+            chunk = Chunk(self.data[:rows], self.slices, self.offset, self._prev)
         self._prev = self.data[rows - 1].copy()
-        self.data, self._spare = fresh, None
+        self._buf, self.data, self._spare = fresh, fresh[1:], None
         self.offset += rows
         self.n = rest
         return chunk
@@ -387,8 +427,8 @@ class RunLog:
             self._stream = None
             self._keep(chunk)
             return
-        buffer = chunk.data.base
-        if buffer is not None and buffer.shape == self.data.shape:
+        buffer = chunk.buffer
+        if buffer is not None and self._buf is not None and buffer.shape == self._buf.shape:
             buffer.fill(np.nan)  # rows a tick leaves unwritten stay NaN, as in a new buffer
             self._spare = buffer
 

@@ -98,9 +98,12 @@ def mechanism_scales(w: RunWriter) -> tuple[float, float]:
     """(element force scale [N], arrow scale [m/N]) of the writer's whole log: what
     :func:`write_mechanism` sets from it (reads the element forces at the 3D samples only)."""
     ended = [e for e in w.layout.elements if e.ends is not None]
-    vecs = {e.name: np.asarray(w.log[f"element/{e.name}/force_vec"])[w.i3] for e in ended
-            if f"element/{e.name}/force_vec" in w.log}
-    force_scale = _nanmax([force_magnitude(w.log, e, w.i3) for e in ended])
+    vecs = {e.name: w.log.take_rows(f"element/{e.name}/force_vec", w.i3) for e in ended
+            if f"element/{e.name}/force_vec" in w.log}  # the 3D samples only, a row group at a time
+    forces = [np.sqrt(np.einsum("ij,ij->i", vecs[e.name], vecs[e.name])) if e.name in vecs
+              else np.abs(w.log.take_rows(f"element/{e.name}/force", w.i3)[:, 0]) if f"element/{e.name}/force" in w.log
+              else None for e in ended]
+    force_scale = _nanmax(forces)
     vmax = _nanmax([np.sqrt(np.einsum("ij,ij->i", v, v)) for v in _resultants(w, vecs).values()])
     return force_scale, (ARROW_LENGTH / vmax if vmax > 0 else 0.0)
 

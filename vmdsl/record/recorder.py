@@ -146,8 +146,9 @@ def mechanism_centroid(log: RunLog, layout: MechanismLayout) -> tuple[float, flo
 
     if len(log) == 0:
         return None
-    rows = [np.asarray(log[f"point/{p.name}"][0], dtype=float) for p in layout.points
-            if f"point/{p.name}" in log]
+    names = [f"point/{p.name}" for p in layout.points if f"point/{p.name}" in log]
+    first = next(log.blocks(names), {}) if names else {}  # the first row group only
+    rows = [np.asarray(first[name][0], dtype=float) for name in names if name in first]
     rows = [r for r in rows if np.all(np.isfinite(r))]
     if not rows:
         return None

@@ -15,7 +15,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from vmdsl.periodic import Crossings, cut_mode_indices, cut_switches, section_crossings, switch_rate
+from vmdsl.periodic import Crossings, cut_mode_indices, cut_switches, log_crossings, section_crossings, switch_rate
 from vmdsl.record.columns import (
     cycle_numbers,
     fixed_column,
@@ -200,14 +200,15 @@ def section_crossings_of(log: RunLog, joint: int = 0, angle: float | None = None
     ``q`` or with fewer than two rows."""
     if "q" not in log or len(log) < 2 or log.groups["q"] <= joint:
         return None
+    if angle is None:
+        x = log.column("q", joint)
+        finite = x[np.isfinite(x)]
+        angle = float((finite.min() + finite.max()) / 2) if finite.size else 0.0
+    if "dq" in log:  # the rows around each crossing only (a long run's q and dq are read back)
+        return log_crossings(log, angle, joint=joint)
     t = np.asarray(log["t"], dtype=float)
     q = np.asarray(log["q"], dtype=float).reshape(len(t), -1)
-    dq = np.asarray(log["dq"], dtype=float).reshape(q.shape) if "dq" in log else \
-        np.gradient(q, t, axis=0)
-    if angle is None:
-        finite = q[np.isfinite(q[:, joint]), joint]
-        angle = float((finite.min() + finite.max()) / 2) if finite.size else 0.0
-    return section_crossings(t, q, angle, joint=joint, dq=dq)
+    return section_crossings(t, q, angle, joint=joint, dq=np.gradient(q, t, axis=0))
 
 
 def write_poincare(w: RunWriter, cross: Crossings | None) -> None:

@@ -152,7 +152,8 @@ class RunWriter:
 
     def block(self, name: str) -> np.ndarray:
         """Column group ``name`` as an (n, width) float array (also for an empty log)."""
-        return np.asarray(self.log[name], dtype=float).reshape(len(self.log), -1)
+        s = self.log.slices[name]
+        return np.asarray(self.log[name], dtype=float).reshape(len(self.log), s.stop - s.start)
 
     def column(self, name: str) -> np.ndarray | None:
         """Column group ``name``, or None (and noted as missing in the summary)."""
@@ -165,7 +166,7 @@ class RunWriter:
         """(len(rows), k) values of the width-1 groups ``names`` at log rows ``rows``."""
         out = np.empty((len(rows), len(names)))
         for j, name in enumerate(names):  # one column at a time (a long run's are read back)
-            out[:, j] = np.asarray(self.log[name], dtype=float).reshape(len(self.log), -1)[rows, 0]
+            out[:, j] = np.asarray(self.log[name], dtype=float).reshape(len(self.log), -1)[rows, 0] if len(self.log) else 0.0
         return out
 
     def series(self, entity: str, values: np.ndarray, names: Sequence[str]) -> None:

@@ -81,7 +81,8 @@ def fill_chunk(plant: Plant, chunk, scene) -> None:
     rows = chunk.with_prev()
     first = chunk.start - (chunk.prev is not None)
     fill_kinematics(plant, rows, chunk.slices, scene, first)
-    chunk.data[:] = rows[len(rows) - len(chunk):]
+    if not chunk.in_place:
+        chunk.data[:] = rows[len(rows) - len(chunk):]
 
 
 def fill_kinematics(plant: Plant, out: np.ndarray, sl: dict[str, slice], scene, first: int) -> None:

@@ -453,5 +453,6 @@ def poincare_crossings(log: RunLog, qbar: float, *, joint: int = 0) -> Crossings
     missing = [c for c in ("t", "q") if c not in log]
     if missing:
         raise MetricsError(f"the run log lacks column(s) {', '.join(missing)}")
-    dq = log["dq"] if "dq" in log else None
-    return section_crossings(log["t"], log["q"], qbar, joint=joint, dq=dq)
+    from vmdsl.periodic import log_crossings
+
+    return log_crossings(log, qbar, joint=joint)
