@@ -122,3 +122,24 @@ def test_a_virtual_run_in_many_groups_equals_the_run_held_whole(tmp_path, small_
     for name in whole.log.groups:
         assert np.array_equal(streamed.log[name], whole.log[name], equal_nan=True), name
     assert len(RunLog.load(tmp_path / "run" / TIMESERIES)) == 5001
+
+
+def test_rows_whose_part_fails_stay_in_the_log(tmp_path, monkeypatch):
+    """The disk fills after the first part: the later groups stay in memory (the run goes on),
+    stream_error says where streaming stopped, and every row reads back in order."""
+    log = RunLog(GROUPS, capacity=10 + SLACK_ROWS)
+    log.stream_to(tmp_path / PARTIAL, "full", rows=10)
+    write = RunLog._write_part
+
+    def full_disk(self, st, rows):
+        if st.parts >= 1:
+            raise OSError(28, "No space left on device")
+        write(self, st, rows)
+
+    monkeypatch.setattr(RunLog, "_write_part", full_disk)
+    for i in range(35):
+        log.new_row()[:] = i
+        log.flush()
+    log.finish()
+    assert log.stream_error == "streaming stopped at row 10: No space left on device"
+    assert log.offset == 10 and len(log) == 35 and np.array_equal(log["t"], np.arange(35.0))

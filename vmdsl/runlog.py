@@ -184,6 +184,7 @@ class RunLog:
         self._final: _Final | None = None  # the complete file written while running (stream_to)
         self._limit: int | None = None  # a view's last row (head)
         self._buf: np.ndarray | None = None  # streaming: data is _buf[1:], _buf[0] the row before
+        self._kept: list[np.ndarray] = []  # groups whose part could not be written (in order)
         self._cache: OrderedDict = OrderedDict()  # (name, offset) -> a column read back
 
     def new_row(self) -> np.ndarray:
@@ -427,6 +428,9 @@ class RunLog:
             self._stream = None
             self._keep(chunk)
             return
+        import pyarrow as pa
+
+        pa.default_memory_pool().release_unused()  # the encoders' buffers: back to the system
         buffer = chunk.buffer
         if buffer is not None and self._buf is not None and buffer.shape == self._buf.shape:
             buffer.fill(np.nan)  # rows a tick leaves unwritten stay NaN, as in a new buffer
@@ -456,6 +460,7 @@ class RunLog:
             self._stream.rows = self.n
             self.flush()
         self._stream = None
+        self._take_back()
         if self.filled < len(self):  # not streamed (or streaming failed): the rows in memory
             first = self.filled - self.offset
             self._fill(Chunk(self.data[first: self.n], self.slices, self.filled,
@@ -476,13 +481,22 @@ class RunLog:
         self.filled = chunk.start + len(chunk)
 
     def _keep(self, chunk: Chunk) -> None:
-        """Put a taken group back in front of the rows held (its part was not written)."""
-        held = self.data[: self.n].copy()
-        self.data = np.full((max(len(chunk) + self.n, self.data.shape[0]), self.width), np.nan)
-        self.data[: len(chunk)] = chunk.data
-        self.data[len(chunk): len(chunk) + len(held)] = held
-        self.n += len(chunk)
-        self.offset -= len(chunk)
+        """Keep a taken group whose part was not written (put back in front of the rows held
+        when the run finishes: the writer may be another thread than the loop's)."""
+        self._kept.append(chunk.data.copy())
+
+    def _take_back(self) -> None:
+        """The kept groups back in front of the rows held (the loop's thread, at the end)."""
+        kept, self._kept = self._kept, []
+        if not kept:
+            return
+        rows = sum(len(k) for k in kept)
+        data = np.full((rows + self.n, self.width), np.nan)
+        data[:rows] = np.concatenate(kept)
+        data[rows:] = self.data[: self.n]
+        self.data, self._buf = data, None
+        self.n += rows
+        self.offset -= rows
 
     def _append_final(self, rows: np.ndarray) -> None:
         """``rows`` as the next row group of the complete file being written (if any; a write

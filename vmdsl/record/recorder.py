@@ -105,6 +105,7 @@ def write_recording(
             if k == 0:  # what the robot's visuals lack, once
                 writer.missing += part.missing
             rec.flush()  # written to the file before the next group is read (rerun would queue it)
+            del rows, part  # before the next group is read
         write_events(writer)
         write_cycles(writer, cycles or [])
         write_poincare(writer, cross)
