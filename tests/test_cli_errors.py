@@ -21,10 +21,10 @@ USAGE, INPUT, OUTPUT, NOT_EMPTY = 2, 1, 4, 6
 
 # argv (``OUT`` is replaced by a fresh folder path), exit code, fragments of stderr
 CASES = [
-    (["simulate", ROCK, "--duration", "1e12"], USAGE,
-     ["--duration 1e+12 s needs 2.02e+09 GB of memory", "252 values per tick at 1000 Hz", "limit is 1.2 GB",
-      "at most 595 s", "hint: split a longer experiment"]),
-    (["simulate", ONE_DOF, "--duration", "1e9"], USAGE, ["--duration 1e+09 s needs", "the limit is 1.2 GB"]),
+    # a streamed run holds one row group whatever its duration: the disk it needs refuses it
+    (["simulate", ROCK, "--duration", "1e12"], OUTPUT,
+     ["free; this run needs about 4.81e+06 TB", "hint: free some space, choose another --out, or shorten --duration"]),
+    (["simulate", ONE_DOF, "--duration", "1e9"], OUTPUT, ["free; this run needs about", "shorten --duration"]),
     (["simulate", ROCK, "--duration", "1e400"], USAGE, ["'1e400' is not a duration: a finite time > 0 s", "e.g. 20s"]),
     (["simulate", ROCK, "--duration", "inf"], USAGE, ["'inf' is not a duration: a finite time > 0 s"]),
     (["simulate", ROCK, "--duration", "nan s"], USAGE, ["'nan s' is not a duration: a finite time > 0 s"]),
@@ -53,7 +53,7 @@ CASES = [
     (["simulate", ROCK, "--scene-set", "slice.x0=0.9"], INPUT, ["slice.x0 = 0.9 m is off the board"]),
     (["simulate", ROCK, "--out", "/dev/null"], OUTPUT, ["--out /dev/null is a file, not a folder", "hint: give a folder"]),
     (["simulate", ROCK, "--out", "/proc/vmdsl-test/out"], OUTPUT, ["cannot create the output folder /proc/vmdsl-test/out"]),
-    (["run", REACH, "--robot-ip", NO_ROBOT, "--duration", "1e9"], USAGE, ["--duration 1e+09 s needs", "at most"]),
+    (["run", REACH, "--robot-ip", NO_ROBOT, "--duration", "1e9"], OUTPUT, ["free; this run needs about", "shorten --duration"]),
     (["run", REACH, "--robot-ip", NO_ROBOT, "--duration=-2s"], USAGE, ["'-2s' is not a duration: a finite time > 0 s"]),
     (["run", REACH, "--robot-ip", NO_ROBOT, "--max-energy", "nan"], USAGE, ["'nan' is not an energy bound"]),
     (["run", REACH, "--robot-ip", NO_ROBOT, "--max-energy", "-1"], USAGE, ["'-1' is not an energy bound"]),

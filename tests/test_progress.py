@@ -93,8 +93,7 @@ def test_stages_from_the_start_to_the_last_file(pty_run):
     _, screen = pty_run
     shown = [visible for visible, _ in screen.frames if visible]
     order = ["checking ", "loading the scene rock_chop", "compiling ", "finding the start pose",
-             "building the MuJoCo plant", "simulating [", "kinematics of the logged states",
-             "computing the metrics", "writing timeseries.parquet", "writing events.json",
+             "building the MuJoCo plant", "simulating [", "computing the metrics", "writing timeseries.parquet", "writing events.json",
              "writing recording.rrd", "writing metrics.json"]
     firsts = [next((i for i, s in enumerate(shown) if s.startswith(stage)), None) for stage in order]
     assert None not in firsts, dict(zip(order, firsts))

@@ -202,3 +202,27 @@ def test_a_killed_run_leaves_its_row_groups_readable(tmp_path):
     assert np.array_equal(back["x_virtual"], same["x_virtual"][:n])
     assert np.array_equal(back["energy/stored"], same["energy/stored"][:n])
     assert math.isclose(back["point/z"][-1, 2], same["point/z"][n - 1, 2], rel_tol=1e-7)
+
+
+def test_a_killed_plant_run_leaves_its_groups_with_their_after_run_columns(tmp_path):
+    """`vmdsl simulate rock_chop.vm` killed (SIGKILL) once two row groups are on disk: the
+    groups read back with every column, the after-run ones included (the wrist and knife
+    points, the contact geometry, the energy split: filled as each group completed), equal
+    bit for bit to the same rows of a run done in this process."""
+    import vmdsl
+    from vmdsl.simulate import simulate
+
+    out = tmp_path / "killed"
+    kill_after_two_groups(["simulate", str(MECHANISMS / "rock_chop.vm"), "--duration", "120s", "--no-record",
+                           "--out", str(out)], out)
+    names = {p.name for p in out.iterdir()}
+    assert MARKER in names and TIMESERIES not in names and PARTIAL in names
+    back = RunLog.load(out / PARTIAL)
+    n = len(back)
+    assert n >= 2 * ROW_GROUP_ROWS and n % ROW_GROUP_ROWS == 0 and back.level == "full"
+    same = simulate(vmdsl.compile(MECHANISMS / "rock_chop.vm"), duration=n * 1e-3).log  # rows 0 .. n
+    timing = ("loop/period", "loop/compute", "loop/controller", "loop/wall")
+    for name in same.groups:
+        if name not in timing:
+            assert np.array_equal(back[name], same[name][:n], equal_nan=True), name
+    assert np.isfinite(back["wrist_pos"]).all() and np.isfinite(back["energy/port_work"]).all()

@@ -187,6 +187,11 @@ class RunFolder:
                     _remove(path / name)
         except BaseException:
             os.close(fd)
+            if not existed:  # refused (no room, ...): the folder made here goes again
+                with suppress(OSError):
+                    (path / MARKER).unlink()
+                with suppress(OSError):
+                    path.rmdir()
             raise
         state = "replaced" if replaced else ("empty" if existed else "new")
         return cls(path, fd, state, replaced)
@@ -205,6 +210,10 @@ class RunFolder:
         no file was ever written (stopped before the run: the folder holds no run)."""
         if self._fd is None:
             return
+        for leftover in self.path.glob(f"{TMP_PREFIX}{os.getpid()}-*"):  # this run's unfinished files
+            if leftover.is_file():  # (a folder of parts the log still reads stays: RunLog.retire_parts)
+                with suppress(OSError):
+                    leftover.unlink()
         try:
             if complete or (not self.written_to and os.listdir(self.path) == [MARKER]):
                 with suppress(FileNotFoundError):
@@ -297,6 +306,10 @@ def _remove(path: Path) -> None:
 
 
 def _mb(n: float) -> str:
+    if n >= 1e12:
+        return f"{n / 1e12:.3g} TB"
+    if n >= 1e9:
+        return f"{n / 1e9:.3g} GB"
     return f"{n / 1e6:.1f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB"
 
 

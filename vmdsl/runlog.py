@@ -1,7 +1,7 @@
 """A run's time series, buffered in memory and saved as one columnar (Parquet) file.
 
 Columns are *groups*: a name and a width (``q`` has one value per joint, ``t`` has one).
-Storage is one preallocated float64 matrix, so a control tick writes a row with a few slice
+Storage is a preallocated float64 matrix, so a control tick writes a row with a few slice
 assignments and never allocates. Names follow one convention, shared by the simulator, the
 hardware loop and the recorder:
 
@@ -30,10 +30,21 @@ always has every column in float64):
 
 Every column is compressed (zstd, byte-stream split: the bytes of the floats stored by
 significance) and written in row groups of :data:`ROW_GROUP_ROWS` rows, converted one group at
-a time, so saving needs little memory beyond the log. While a run goes on, its rows can be
-streamed (:meth:`RunLog.stream_to`): each completed row group its own Parquet file in a folder,
-so a killed run leaves every group before the one being written readable
-(:meth:`RunLog.load` on the folder).
+a time.
+
+**Bounded memory.** A log that streams (:meth:`RunLog.stream_to`, what every run with an output
+folder does) holds only the rows not yet flushed: when a row group is complete it is taken out
+(:meth:`RunLog.take`), its after-run columns are filled by the log's ``fillers`` (functions of
+the rows alone, given the group and the row before it: the plant's kinematics and contact
+geometry, the energy split), and it is written as its own Parquet file in the folder (every
+column in float64, under a temporary name and renamed, so a killed run leaves every group
+before the one being written readable: :meth:`RunLog.load` on the folder) and appended to the
+final file being written (``final``), then dropped. ``log[name]`` reads a dropped column back
+from the parts (that column only, float64: the same numbers as the whole log);
+:meth:`RunLog.blocks`, :meth:`RunLog.column`, :meth:`RunLog.take_rows` and
+:meth:`RunLog.chunks` read a row group at a time. A log without a folder keeps every row and
+fills them once at the end (the same fillers, on one group). Measured on ``vmdsl simulate
+mechanisms/rock_chop.vm`` (``benchmarks/memory.py``, docs/performance.md): MEASURED_TABLE
 """
 
 from __future__ import annotations
