@@ -72,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
             last = runs[-1]
             per_second = last["parquet_mb"] / seconds if last["parquet_mb"] else float("nan")
             rows.append({**last, **med, "parquet_mb_per_s": per_second, "peaks": [r["peak_mb"] for r in runs]})
-            print(f"{seconds:7.0f} s: peak RSS {med['peak_mb']:7.1f} MB (runs {', '.join(f'{r['peak_mb']:.0f}' for r in runs)}), "
+            peaks = ", ".join(f"{r['peak_mb']:.0f}" for r in runs)
+            print(f"{seconds:7.0f} s: peak RSS {med['peak_mb']:7.1f} MB (runs {peaks}), "
                   f"wall {med['wall']:6.2f} s, timeseries {per_second:.3f} MB/s, status {last['status']} "
                   f"at {last['t_end']} s" + (f", error: {last['error']}" if last["error"] else ""), flush=True)
     base = rows[0]["peak_mb"]

@@ -588,8 +588,9 @@ class RunLog:
         return out
 
     def chunks(self):
-        """The rows as consecutive in-memory logs: each part read back (every column in float64),
-        then the rows held; each with this log's ``meta`` and no events. A log that never
+        """The rows as consecutive in-memory logs: each part read back (every column in float64;
+        a last short part, the run's tail, with the part before it), then the rows held; each
+        with this log's ``meta`` and no events. A log that never
         flushed is one chunk, itself. For what goes through a run a group at a time (the
         recording)."""
         if not self._written:
@@ -597,13 +598,27 @@ class RunLog:
             return
         import pyarrow as pa
 
-        for f in self._open_parts():
+        names = list(self.slices)
+        files = self._open_parts()
+        for k, f in enumerate(files):
             rows = f.metadata.num_rows
+            if rows < ROW_GROUP_ROWS // 2 and k > 0:
+                continue  # a short part: read with the part before it (below)
+            tail = files[k + 1] if k + 1 < len(files) and files[k + 1].metadata.num_rows < ROW_GROUP_ROWS // 2 else None
+            both = [f] if tail is None else [f, tail]
+            rows = sum(x.metadata.num_rows for x in both)
             part = RunLog(self.groups, capacity=max(rows, 1), meta=self.meta)
-            for name, s in self.slices.items():  # a column at a time: little beyond the rows
-                col = f.read(columns=[name]).column(0).combine_chunks()
-                values = np.asarray(col.flatten() if s.stop - s.start > 1 else col, dtype=np.float64)
-                part.data[:rows, s] = values.reshape(rows, -1)
+            for at in range(0, len(names), 32):  # 32 columns at a time: little beyond the rows
+                start = 0
+                for x in both:
+                    table = x.read(columns=names[at: at + 32])
+                    for name, col in zip(table.column_names, table.columns):
+                        col = col.combine_chunks()
+                        s = self.slices[name]
+                        values = np.asarray(col.flatten() if s.stop - s.start > 1 else col, dtype=np.float64)
+                        part.data[start: start + table.num_rows, s] = values.reshape(table.num_rows, -1)
+                    start += table.num_rows
+                    del table
             part.n = part.filled = rows
             pa.default_memory_pool().release_unused()
             yield part
