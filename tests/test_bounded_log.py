@@ -143,3 +143,39 @@ def test_rows_whose_part_fails_stay_in_the_log(tmp_path, monkeypatch):
     log.finish()
     assert log.stream_error == "streaming stopped at row 10: No space left on device"
     assert log.offset == 10 and len(log) == 35 and np.array_equal(log["t"], np.arange(35.0))
+
+
+def entity_rows(path) -> dict[str, int]:
+    """Temporal rows per entity path of a recording (its chunks read back)."""
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(path).stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    return rows
+
+
+def test_a_recording_sent_a_group_at_a_time_has_the_whole_runs_entities(tmp_path, small_groups):
+    """rock_chop.vm for 2.5 s in groups of 700 rows: the recording written a row group at a
+    time has the entities, and the same rows on each, as one written from the log held whole
+    (the mode lane and step plot get a row more at each group's start; the contact path
+    restarts there)."""
+    import vmdsl
+    from vmdsl.outputs import cycles_for_recording, layout_of
+    from vmdsl.record import write_recording
+    from vmdsl.simulate import plant_shapes, simulate
+    from vmdsl.sim.scene import load_scene
+
+    small_groups(700)
+    mech = vmdsl.compile(MECHANISMS / "rock_chop.vm")
+    whole = simulate(mech, duration=2.5)
+    streamed = simulate(mech, duration=2.5, out_dir=tmp_path / "run", record=True)
+    shapes = plant_shapes(load_scene("rock_chop"))
+    write_recording(tmp_path / "whole.rrd", whole.log, layout_of(mech), mech.profile, shapes=shapes,
+                    cycles=cycles_for_recording(whole.metrics), poincare_angle=streamed.section)
+    a, b = entity_rows(tmp_path / "whole.rrd"), entity_rows(tmp_path / "run" / "recording.rrd")
+    assert set(a) == set(b) and len(a) > 40
+    per_group = {"/series/mode", "/mode"}
+    assert {e: n for e, n in a.items() if e not in per_group} == {e: n for e, n in b.items() if e not in per_group}
+    assert a["/series/joints/q"] == 626 and 0 < b["/mode"] - a["/mode"] <= 4  # 250 Hz over 2.5 s; 4 groups

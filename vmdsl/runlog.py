@@ -587,10 +587,11 @@ class RunLog:
             used -= cache.popitem(last=False)[1].nbytes
         return out
 
-    def chunks(self):
+    def chunks(self, names: list[str] | None = None):
         """The rows as consecutive in-memory logs: each part read back (every column in float64;
         a last short part, the run's tail, with the part before it), then the rows held; each
-        with this log's ``meta`` and no events. A log that never
+        with this log's ``meta`` and no events; ``names``: only those columns are read back (the
+        others are NaN in the parts' chunks). A log that never
         flushed is one chunk, itself. For what goes through a run a group at a time (the
         recording)."""
         if not self._written:
@@ -598,14 +599,14 @@ class RunLog:
             return
         import pyarrow as pa
 
-        names = list(self.slices)
+        names = list(self.slices) if names is None else [n for n in self.slices if n in names]
         files = self._open_parts()
+        last = len(files) - 1  # a short last part (the run's tail) goes with the one before
+        merge = last > 0 and files[last].metadata.num_rows < files[0].metadata.num_rows // 2
         for k, f in enumerate(files):
-            rows = f.metadata.num_rows
-            if rows < ROW_GROUP_ROWS // 2 and k > 0:
-                continue  # a short part: read with the part before it (below)
-            tail = files[k + 1] if k + 1 < len(files) and files[k + 1].metadata.num_rows < ROW_GROUP_ROWS // 2 else None
-            both = [f] if tail is None else [f, tail]
+            if merge and k == last:
+                continue
+            both = [f, files[last]] if merge and k == last - 1 else [f]
             rows = sum(x.metadata.num_rows for x in both)
             part = RunLog(self.groups, capacity=max(rows, 1), meta=self.meta)
             for at in range(0, len(names), 32):  # 32 columns at a time: little beyond the rows

@@ -95,7 +95,7 @@ def write_recording(
         writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its scales, events, cycles
         scales = writer.force_scale, writer.arrow_scale = mechanism_scales(writer)
         origin = float(writer.t[0]) if len(writer.t) else None
-        for k, rows in enumerate(log.chunks()):  # the time-varying entities a row group at a time
+        for k, rows in enumerate(log.chunks(recorded_columns(log, opts))):  # the entities a row group at a time
             part = RunWriter(rec, rows, layout, profile, opts, statics=k == 0, scales=scales, origin=origin,
                              robot=writer.robot)
             write_scene(part, shapes)
@@ -114,6 +114,18 @@ def write_recording(
         rec.flush()
         rec.disconnect()
     return path
+
+
+def recorded_columns(log: RunLog, opts: RecordOptions) -> list[str]:
+    """The columns a recording reads per row (what :func:`write_scene`, :func:`write_mechanism`,
+    :func:`write_contact` and :func:`write_series` plot): a long run's parts are read back with
+    these only."""
+    quantities = set(opts.quantities) | {"force", "force_vec"}
+    contact = {"contact/found", "contact/point", "contact/force", "contact/point_link", "contact/normal_force"}
+    return [name for name in log.groups
+            if name in ("t", "mode", "q", "dq", "tau", "wrench", "food/force") or name in contact
+            or name.startswith(("point/", "energy/"))
+            or (name.startswith("element/") and name.rsplit("/", 1)[-1] in quantities)]
 
 
 def _checked(path, log, profile, opts: RecordOptions) -> tuple[Path, RobotProfile]:
