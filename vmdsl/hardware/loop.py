@@ -485,11 +485,12 @@ def run(
     out: if given, the result summary and loop statistics are printed there;
     close_backend: close the backend at the end (else only stop it); meta: merged into the
     RunLog's metadata; clock: the wall clock [s] the loop times its ticks with (``loop/*``
-    columns, deadline misses); tests pass a scripted one; partial: ``(folder, level)``: stream
-    the rows while running into ``folder`` as Parquet row groups at ``level``
-    (:meth:`vmdsl.runlog.RunLog.stream_to`; a kill loses at most the group being filled), in a
-    thread of its own for a real-time backend (see :class:`_GroupWriter`); removed once the
-    time series is saved.
+    columns, deadline misses); tests pass a scripted one; partial: ``(folder, level[, final])``:
+    stream the rows while running into ``folder`` as Parquet row groups, every column in float64,
+    each with its after-run columns and then dropped from memory, and (``final``) append them at
+    ``level`` to the file saved later (:meth:`vmdsl.runlog.RunLog.stream_to`; a kill loses at
+    most the group being filled), in a thread of its own for a real-time backend (see
+    :class:`_GroupWriter`); removed once the time series is saved.
 
     For a simulation (`vmdsl simulate`): ``out_dir`` None writes nothing (no time series, no
     traceback file: the caller writes the run's files, e.g. in ``on_finish``); ``start_checks``
