@@ -44,7 +44,11 @@ from the parts (that column only, float64: the same numbers as the whole log);
 :meth:`RunLog.blocks`, :meth:`RunLog.column`, :meth:`RunLog.take_rows` and
 :meth:`RunLog.chunks` read a row group at a time. A log without a folder keeps every row and
 fills them once at the end (the same fillers, on one group). Measured on ``vmdsl simulate
-mechanisms/rock_chop.vm`` (``benchmarks/memory.py``, docs/performance.md): MEASURED_TABLE
+mechanisms/rock_chop.vm`` with the reflex off (``benchmarks/memory.py``, docs/performance.md;
+whole command, recording on, medians of 3): peak RSS 332 MB for 20 s, 354 MB for 120 s, 414 MB
+for 600 s (1.25x the 20 s run; before: 275, 523 and 1920 MB for 590 s, 6.99x); the default
+level's file 0.46 MB per simulated second (0.39 for 600 s), the float64 parts 1.4 MB until the
+end; the 20 s command 8-21 % slower than before on this loaded 2-core machine.
 """
 
 from __future__ import annotations
