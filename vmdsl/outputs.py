@@ -50,10 +50,10 @@ TMP_PREFIX = ".tmp-"
 #: The names a run may leave in its folder; ``--force`` removes only these.
 RUN_FILES = (TIMESERIES, PARTIAL, EVENTS, METRICS, RECORDING, TRACEBACK, MARKER)
 #: Disk use of a run: the time series takes at most 1.06 x its raw float64 size (the ``full``
-#: level; the streamed copy a third of that more until the end), a recording a quarter of that
-#: plus its static part, the robot's meshes (measured on rock_chop.vm: 1.85 + 1.84 MB for 1 s,
-#: 38.2 + 9.0 MB for 20 s).
-PARQUET_SHARE, PARTIAL_SHARE, RECORDING_SHARE, RECORDING_STATIC = 1.06, 0.35, 0.25, 2e6  # [-], [-], [-], [B]
+#: level), the streamed parts (every column in float64, fastest zstd) as much again until the
+#: end, a recording a quarter of that plus its static part, the robot's meshes (measured on
+#: rock_chop.vm: 1.85 + 1.84 MB for 1 s, 38.2 + 9.0 MB for 20 s).
+PARQUET_SHARE, PARTIAL_SHARE, RECORDING_SHARE, RECORDING_STATIC = 1.06, 1.0, 0.25, 2e6  # [-], [-], [-], [B]
 
 
 class OutputError(UserError):
@@ -187,6 +187,11 @@ class RunFolder:
                     _remove(path / name)
         except BaseException:
             os.close(fd)
+            if not existed:  # refused (no room, ...): the folder made here goes again
+                with suppress(OSError):
+                    (path / MARKER).unlink()
+                with suppress(OSError):
+                    path.rmdir()
             raise
         state = "replaced" if replaced else ("empty" if existed else "new")
         return cls(path, fd, state, replaced)
@@ -205,6 +210,10 @@ class RunFolder:
         no file was ever written (stopped before the run: the folder holds no run)."""
         if self._fd is None:
             return
+        for leftover in self.path.glob(f"{TMP_PREFIX}{os.getpid()}-*"):  # this run's unfinished files
+            if leftover.is_file():  # (a folder of parts the log still reads stays: RunLog.retire_parts)
+                with suppress(OSError):
+                    leftover.unlink()
         try:
             if complete or (not self.written_to and os.listdir(self.path) == [MARKER]):
                 with suppress(FileNotFoundError):
@@ -297,6 +306,10 @@ def _remove(path: Path) -> None:
 
 
 def _mb(n: float) -> str:
+    if n >= 1e12:
+        return f"{n / 1e12:.3g} TB"
+    if n >= 1e9:
+        return f"{n / 1e9:.3g} GB"
     return f"{n / 1e6:.1f} MB" if n >= 1e6 else f"{n / 1e3:.0f} kB"
 
 
@@ -378,7 +391,7 @@ def write_outputs(out_dir, log: RunLog, mech, *, shapes=(), metrics=None, record
     if log.stream_error:
         done.errors.append(f"{PARTIAL} was not complete: {log.stream_error}")
     if "timeseries" in done.files:
-        remove_partial(out)
+        log.retire_parts(out / PARTIAL)
     done.attempt("events", out / EVENTS, lambda: write_text(
         out / EVENTS, json.dumps(log.events, indent=1, default=_json_default)))
     if record:

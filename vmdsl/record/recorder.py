@@ -21,7 +21,7 @@ from vmdsl.geometry import Shape
 from vmdsl.periodic import Crossings
 from vmdsl.record.columns import RecordError
 from vmdsl.record.layout import ELEMENT_QUANTITIES, MechanismLayout, energy_terms
-from vmdsl.record.mechanism import write_mechanism
+from vmdsl.record.mechanism import mechanism_scales, write_mechanism
 from vmdsl.record.scene import write_contact, write_scene
 from vmdsl.record.series import (
     section_crossings_of,
@@ -93,11 +93,20 @@ def write_recording(
     rec = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4().hex)
     try:
         rec.save(path, default_blueprint=blueprint)
-        writer = RunWriter(rec, log, layout, profile, opts)
-        write_scene(writer, shapes)
-        write_mechanism(writer)
-        write_contact(writer)
-        write_series(writer)
+        writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its scales, events, cycles
+        scales = writer.force_scale, writer.arrow_scale = mechanism_scales(writer)
+        origin = float(writer.t[0]) if len(writer.t) else None
+        for k, rows in enumerate(log.chunks(recorded_columns(log, opts))):  # the entities a row group at a time
+            part = RunWriter(rec, rows, layout, profile, opts, statics=k == 0, scales=scales, origin=origin,
+                             robot=writer.robot)
+            write_scene(part, shapes)
+            write_mechanism(part)
+            write_contact(part)
+            write_series(part)
+            if k == 0:  # what the robot's visuals lack, once
+                writer.missing += part.missing
+            rec.flush()  # written to the file before the next group is read (rerun would queue it)
+            del rows, part  # before the next group is read
         write_events(writer)
         write_cycles(writer, cycles or [])
         write_poincare(writer, cross)
@@ -106,6 +115,18 @@ def write_recording(
         rec.flush()
         rec.disconnect()
     return path
+
+
+def recorded_columns(log: RunLog, opts: RecordOptions) -> list[str]:
+    """The columns a recording reads per row (what :func:`write_scene`, :func:`write_mechanism`,
+    :func:`write_contact` and :func:`write_series` plot): a long run's parts are read back with
+    these only."""
+    quantities = set(opts.quantities) | {"force", "force_vec"}
+    contact = {"contact/found", "contact/point", "contact/force", "contact/point_link", "contact/normal_force"}
+    return [name for name in log.groups
+            if name in ("t", "mode", "q", "dq", "tau", "wrench", "food/force") or name in contact
+            or name.startswith(("point/", "energy/"))
+            or (name.startswith("element/") and name.rsplit("/", 1)[-1] in quantities)]
 
 
 def _checked(path, log, profile, opts: RecordOptions) -> tuple[Path, RobotProfile]:
@@ -139,8 +160,9 @@ def mechanism_centroid(log: RunLog, layout: MechanismLayout) -> tuple[float, flo
 
     if len(log) == 0:
         return None
-    rows = [np.asarray(log[f"point/{p.name}"][0], dtype=float) for p in layout.points
-            if f"point/{p.name}" in log]
+    names = [f"point/{p.name}" for p in layout.points if f"point/{p.name}" in log]
+    first = next(log.blocks(names), {}) if names else {}  # the first row group only
+    rows = [np.asarray(first[name][0], dtype=float) for name in names if name in first]
     rows = [r for r in rows if np.all(np.isfinite(r))]
     if not rows:
         return None
