@@ -27,12 +27,14 @@ TIMING = ("loop/period", "loop/compute", "loop/controller", "loop/wall")
 
 
 def log_difference(a, b) -> dict[str, float]:
-    """Largest |a - b| per column of two run logs (NaN in both counts as equal), but the
+    """Largest |a - b| per column of two run logs (NaN in both counts as equal, in one only as
+    infinite), but the
     wall-clock columns (:data:`TIMING`)."""
     assert len(a) == len(b) and a.names() == b.names()
     da, db = a.data[:len(a)], b.data[:len(b)]
     diff = np.abs(da - db)
     diff[np.isnan(da) & np.isnan(db)] = 0.0
+    diff[np.isnan(da) != np.isnan(db)] = np.inf  # a value on one side only is a difference
     return {name: float(diff[:, sl].max()) for name, sl in a.slices.items() if diff[:, sl].size and name not in TIMING}
 
 

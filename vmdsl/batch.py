@@ -367,7 +367,7 @@ def _simulate_c(mech, scene, plant, duration: float):
     from .runlog import RunLog, check_log_size
     from .runtime import ParameterError
     from .sim.backend import MujocoBackend, plant_groups, wrist_and_knife
-    from .sim.energy import split_groups
+    from .sim.energy import fill_split, split_groups
     from .sim.plant import PlantFault
     from .sim.startpose import start_pose
     from .simulate import SimResult, _warn_first_tick
@@ -415,6 +415,7 @@ def _simulate_c(mech, scene, plant, duration: float):
     wall = time.perf_counter() - wall0
     a = time.perf_counter()
     wrist_and_knife(plant, log, scene)
+    fill_split(log, mech)  # the energy split (the Python loop's log fills it a row group at a time)
     post = time.perf_counter() - a
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
