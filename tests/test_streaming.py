@@ -102,11 +102,11 @@ def test_rows_stream_as_row_groups_while_the_log_fills(tmp_path):
     log.stream_to(folder, "full", rows=10)
     for i in range(rows):
         log.new_row()[:] = full.data[i]
-        log.stream(i)  # rows before i are complete
+        log.flush()  # the groups complete so far
     assert sorted(p.name for p in folder.iterdir()) == ["part-000000.parquet", "part-000001.parquet"]
     (folder / f".tmp-{os.getpid()}-part-000002.parquet").write_bytes(b"PAR1")  # a kill while writing
     assert np.array_equal(RunLog.load(folder).data[:20], full.data[:20], equal_nan=True) and len(RunLog.load(folder)) == 20
-    log.end_stream()
+    log.finish()
     back = RunLog.load(folder)
     assert len(back) == rows and np.array_equal(back.data[:rows], full.data[:rows], equal_nan=True) and log.stream_error is None
 
@@ -118,7 +118,7 @@ def test_a_failed_stream_write_stops_streaming_and_says_why(tmp_path):
     folder.rmdir()  # the folder is gone: the next write fails
     for i in range(30):
         log.new_row()[:] = i
-        log.stream(i)
+        log.flush()
     assert log.stream_error.startswith("streaming stopped at row 0: ") and len(log) == 30
 
 

@@ -272,10 +272,9 @@ class RunLog:
                 table = part.read(columns=list(names))
                 out = {}
                 for name in names:
-                    col = table.column(name).combine_chunks()
                     width = self.slices[name].stop - self.slices[name].start
-                    values = np.asarray(col.flatten() if width > 1 else col, dtype=np.float64)
-                    out[name] = values.reshape(-1, width)[:left] if width > 1 else values[:left]
+                    values = _values(table.column(name), width)[:left]
+                    out[name] = values if width > 1 else values[:, 0]
                 left -= len(out[names[0]]) if names else 0
                 yield out
                 if left <= 0:
@@ -359,7 +358,7 @@ class RunLog:
                 arrays.append(col)
                 continue
             width = self.slices[f.name].stop - self.slices[f.name].start
-            values = np.asarray(col.flatten() if width > 1 else col, dtype=np.float64).astype(kind)
+            values = _values(col, width).reshape(-1).astype(kind)
             arrays.append(pa.array(values) if width == 1 else pa.FixedSizeListArray.from_arrays(pa.array(values), width))
         return pa.Table.from_arrays(arrays, schema=schema)
 
@@ -461,10 +460,6 @@ class RunLog:
             dropped += len(chunk)
         return dropped
 
-    def stream(self, upto: int | None = None) -> None:
-        """:meth:`flush` (``upto`` is ignored; kept for older callers)."""
-        self.flush()
-
     def finish(self) -> None:
         """The run ended: streaming, the rows held are written as a last, shorter part;
         without it, the fillers fill the rows held. Calling it again does nothing."""
@@ -480,8 +475,6 @@ class RunLog:
             first = self.filled - self.offset
             self._fill(Chunk(self.data[first: self.n], self.slices, self.filled,
                              self.data[first - 1].copy() if first > 0 else self._prev))
-
-    end_stream = finish
 
     def _fill(self, chunk: Chunk) -> None:
         if len(chunk) == 0 or chunk.start + len(chunk) <= self.filled:
@@ -580,8 +573,7 @@ class RunLog:
         out = np.empty((self.offset, width))
         at = 0
         for part in self._open_parts():
-            col = part.read(columns=[name]).column(0).combine_chunks()
-            values = np.asarray(col.flatten() if width > 1 else col, dtype=np.float64).reshape(-1, width)
+            values = _values(part.read(columns=[name]).column(0), width)
             out[at: at + len(values)] = values
             at += len(values)
         out.flags.writeable = False  # kept for the next reader: nobody writes into it
@@ -618,10 +610,8 @@ class RunLog:
                 for x in both:
                     table = x.read(columns=names[at: at + 32])
                     for name, col in zip(table.column_names, table.columns):
-                        col = col.combine_chunks()
                         s = self.slices[name]
-                        values = np.asarray(col.flatten() if s.stop - s.start > 1 else col, dtype=np.float64)
-                        part.data[start: start + table.num_rows, s] = values.reshape(table.num_rows, -1)
+                        part.data[start: start + table.num_rows, s] = _values(col, s.stop - s.start)
                     start += table.num_rows
                     del table
             part.n = part.filled = rows
@@ -686,13 +676,9 @@ class RunLog:
         groups: dict[str, int] = {}
         blocks = []
         for name in table.column_names:
-            col = table.column(name).combine_chunks()
-            if hasattr(col.type, "list_size"):
-                width = col.type.list_size
-                block = np.asarray(col.flatten(), dtype=np.float64).reshape(-1, width)
-            else:
-                width = 1
-                block = np.asarray(col, dtype=np.float64).reshape(-1, 1)
+            col = table.column(name)
+            width = getattr(col.type, "list_size", 1)
+            block = _values(col, width)
             groups[RENAMED.get(name, name)] = width
             blocks.append(block)
         md = schema_md or {}
@@ -704,6 +690,13 @@ class RunLog:
         log.n = table.num_rows
         log.filled = log.n
         return log
+
+
+def _values(col, width: int) -> np.ndarray:
+    """An Arrow column of a run log file (plain, or fixed-size lists of ``width``) as a
+    (rows, width) float64 array."""
+    col = col.combine_chunks() if hasattr(col, "combine_chunks") else col
+    return np.asarray(col.flatten() if width > 1 else col, dtype=np.float64).reshape(-1, width)
 
 
 #: How every run log file is written: zstd, floats split by byte significance (smooth signals
