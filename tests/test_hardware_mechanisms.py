@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 import signal
 
 import numpy as np
@@ -92,16 +93,23 @@ def test_nan_from_a_parameter_override_stops_safely(tmp_path):
 
 
 def test_rock_chop_without_a_board_stops_at_the_velocity_limit(tmp_path):
-    """The paper's fast set with a 5 ms follower and nothing to cut into: the arm speeds up
-    towards the cut reference under the missing board until a joint passes 90% of its speed
-    limit (joint 3 at ~0.9 s); the loop stops it, keeps the log, and says so. (The fast set's own
-    tau = 15 ms peaks at 87-90% of a limit, too close to the threshold for a reliable test; the
-    default set, tau = 0.1 s, stays well below it without a board.)"""
+    """The paper's fast set with a 5 ms follower, k2 doubled and nothing to cut into: the arm
+    speeds up towards the cut reference under the missing board until a joint passes 90% of its
+    speed limit (joint 3 at ~0.87 s, its velocity still rising by ~11 rad/s^2); the loop stops it,
+    keeps the log, and says so. With the set's own k2 = 200 N/m the first stroke peaks just
+    under the threshold and a later one may or may not cross it, depending on the loop's timing;
+    the default set, tau = 0.1 s, stays well below it without a board. The result line reports
+    the last row the mechanism evaluated, not the fault's row (which holds the robot state only)."""
     r = run_cli("run", str(MECHANISMS / "rock_chop.vm"), "--sim", "--scene", "rock_chop", "--duration", "4s",
-                "--params", "fast", "--set", "tau=5 ms", "--out", str(tmp_path))
+                "--params", "fast", "--set", "tau=5 ms", "--set", "k2=400 N/m", "--out", str(tmp_path))
     assert r.returncode == 23 and "joint_velocity_limit" in r.stderr, r.stderr
     log = RunLog.load(tmp_path / "timeseries.parquet")
-    assert 500 < len(log) < 4000 and (tmp_path / "recording.rrd").exists()
+    assert 500 < len(log) < 1500 and (tmp_path / "recording.rrd").exists()
+    result = next(line for line in r.stdout.splitlines() if line.startswith("result at t"))
+    assert not re.search(r"\bnan\b", result) and re.search(r"p1 -> pa [0-9.]+ mm", result), result
+    # the energy it reports is what acts on the robot, apart from the followers' bookkeeping
+    assert re.search(r"stored acting on the robot [0-9.]+ J \(peak [0-9.]+ J", result), result
+    assert "followers' bookkeeping (not felt by the robot)" in result, result
 
 
 def test_rock_chop_from_its_profile_pose_is_refused(tmp_path):

@@ -483,7 +483,11 @@ def result_line(run: Run) -> str | None:
         return None
     log = run.log
     t = log["t"]
-    ok = np.flatnonzero(np.isfinite(t))
+    finite = np.isfinite(t)
+    if "energy/stored" in log:  # a fault's row holds the robot state, not the mechanism's
+        evaluated = finite & np.isfinite(log["energy/stored"])
+        finite = evaluated if evaluated.any() else finite
+    ok = np.flatnonzero(finite)
     if not len(ok):
         return None
     last = int(ok[-1])
@@ -496,14 +500,24 @@ def result_line(run: Run) -> str | None:
             d = float(np.linalg.norm(log[a][last] - log[b][last]))
             parts.append(f"{ends[0]} -> {ends[1]} {_length(d)} ({name})")
     energy = []
-    if "energy/stored" in log:
-        stored = log["energy/stored"][: last + 1]
+    split = "energy/acting_stored" in log and np.isfinite(log["energy/acting_stored"][last])
+    stored_key = "energy/acting_stored" if split else "energy/stored"
+    if stored_key in log:
+        stored = log[stored_key][: last + 1]
         peak = int(np.nanargmax(stored)) if np.any(np.isfinite(stored)) else 0
-        energy.append(f"stored {stored[-1]:.4g} J (peak {stored[peak]:.4g} J at {t[peak]:.2f} s)")
-    for key, word in (("energy/virtual_kinetic", "virtual kinetic"), ("energy/injected", "injected"),
-                      ("energy/dissipated", "dissipated")):
+        word = "stored acting on the robot" if split else "stored"
+        energy.append(f"{word} {stored[-1]:.4g} J (peak {stored[peak]:.4g} J at {t[peak]:.2f} s)")
+    terms = ((("energy/port_work", "port work on the arm"), ("energy/acting_dissipated", "dissipated"),
+              ("energy/follower_dissipated", "followers' bookkeeping (not felt by the robot): dissipated"),
+              ("energy/follower_stored", "peak stored"))
+             if split else
+             (("energy/virtual_kinetic", "virtual kinetic"), ("energy/injected", "injected"),
+              ("energy/dissipated", "dissipated")))
+    for key, word in terms:
         if key in log:
-            energy.append(f"{word} {log[key][last]:.4g} J")
+            v = log[key]
+            value = float(np.nanmax(v[: last + 1])) if word == "peak stored" else v[last]
+            energy.append(f"{word} {value:.4g} J")
     faults = [e for e in run.events if e.get("kind") in ("fault", "stop")]
     fault = ("; " + "; ".join(f"{e.get('kind')} at {e.get('t', 0):.3f} s: {e.get('reason')}" for e in faults)
              if faults else "; no faults")

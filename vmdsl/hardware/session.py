@@ -19,8 +19,11 @@ CONTROL_RATE = 1000.0  # [Hz] of a Franka arm
 
 def loop_log_width(mech) -> int:
     """Values per tick the loop logs at most: t, q, dq, tau, wrench, tau_ext, the torque
-    request, four timings and the energy (see ``_Runner._prepare``), plus the mechanism's."""
-    return 5 * mech.profile.nq + 12 + sum(mech.log_groups().values())
+    request, four timings and the energy (see ``_Runner._prepare``), plus the mechanism's and
+    its energy split (:func:`vmdsl.sim.energy.split_groups`)."""
+    from vmdsl.sim.energy import split_groups
+
+    return 5 * mech.profile.nq + 12 + sum(mech.log_groups().values()) + sum(split_groups(True).values())
 
 
 def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, sim: bool = False,
@@ -46,6 +49,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
     from vmdsl.analysis import Options, run_analyses
     from vmdsl.outputs import PARTIAL, RunFolder, estimate_bytes, write_outputs
     from vmdsl.runlog import DEFAULT_LOG_LEVEL, check_log_size
+    from vmdsl.sim.energy import SplitFiller, split_groups
 
     backend_opener(mech.profile, backend)  # an unknown backend: a UserError before the folder is taken
     width = loop_log_width(mech)
@@ -60,7 +64,8 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
             target = Target(address=robot_ip, simulate=sim, realtime=realtime, connect_timeout=connect_timeout,
                             state_timeout=state_timeout, q0=q0, scene=scene, seed=seed)
             robot = open_backend(mech.profile, target, stack, name=backend)
-            controller = MechanismController(mech)
+            # the energy split: what acts on the robot apart from the followers' bookkeeping
+            controller = MechanismController(mech, extra_groups=split_groups(True))
 
             def on_finish(log, result):
                 if controller.contexts:
@@ -76,6 +81,7 @@ def run_on_robot(mech, robot_ip: str | None, duration: float, out_dir: Path, *, 
 
             result = run(controller, robot, duration, folder.path, energy_bound=energy_bound,
                          on_finish=on_finish, out=out, meta=meta,
+                         on_start=lambda log: log.fillers.append(SplitFiller(mech)),
                          max_deadline_misses=robot.max_deadline_misses,
                          partial=(folder.file(PARTIAL), DEFAULT_LOG_LEVEL))
     finally:  # INCOMPLETE stays unless every file is in place
