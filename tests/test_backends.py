@@ -186,7 +186,7 @@ def test_the_mujoco_plant_runs_in_the_hardware_loop(tmp_path):
 
     scene = load_scene("rock_chop")
     mech = vmdsl.compile(MECHANISMS / "rock_chop.vm", overrides=[f"x0={scene.slice_x0}m"])
-    reference = simulate(mech, scene, 1.5, seed=0).log
+    reference = simulate(mech, scene, 1.5, seed=0, loop="python").log  # the same loop (C differs by ~1e-15)
     assert list(reference.groups) == list(log_groups(mech, True))  # what simulate sizes its log by is what it logs
     spec = model_spec(scene)
     backend = MujocoBackend(Plant(spec, seed=0), start_pose(spec), scene)

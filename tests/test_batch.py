@@ -52,7 +52,7 @@ def relative(diffs: dict, log) -> dict[str, float]:
 ])
 def test_the_c_loop_logs_what_the_python_loop_logs(scene, params, duration):
     mech, sc = rock(params), load_scene(scene)
-    a = simulate(mech, sc, duration, seed=3, record=False)
+    a = simulate(mech, sc, duration, seed=3, record=False, loop="python")
     b, loop = batch.simulate(mech, sc, duration, seed=3)
     assert loop == "c"
     assert (b.status, b.reason, b.duration, len(b.log)) == (a.status, a.reason, a.duration, len(a.log))
@@ -71,7 +71,7 @@ def metric_values(m) -> list[float]:
 
 def test_the_metrics_are_the_python_loops():
     mech, sc = rock("sim"), load_scene("rock_chop")
-    a = simulate(mech, sc, 4.0, record=False)
+    a = simulate(mech, sc, 4.0, record=False, loop="python")
     b, _ = batch.simulate(mech, sc, 4.0)
     assert a.metrics.n_cycles >= 2
     assert np.allclose(metric_values(b.metrics), metric_values(a.metrics), rtol=1e-9, atol=0.0)
@@ -83,7 +83,7 @@ def test_the_metrics_are_the_python_loops():
 ])
 def test_faults_stop_at_the_same_tick_with_the_same_message(overrides, reason):
     mech, sc = rock(**overrides), load_scene("rock_chop")
-    a = simulate(mech, sc, 1.0, record=False)
+    a = simulate(mech, sc, 1.0, record=False, loop="python")
     b, loop = batch.simulate(mech, sc, 1.0)
     assert loop == "c" and a.reason == reason
     assert (b.status, b.reason, b.message, b.duration, len(b.log)) == (a.status, a.reason, a.message, a.duration,
@@ -229,3 +229,87 @@ def test_a_certificate_with_its_crossings_in_c_is_the_python_one(monkeypatch):
     assert c.runs == python.runs and c.located_switches == python.located_switches
     assert np.max(np.abs(c.fixed_point - python.fixed_point)) < TRAJECTORY_TOL
     assert np.allclose(np.sort_complex(c.eigenvalues), np.sort_complex(python.eigenvalues), rtol=0.0, atol=1e-8)
+
+
+# ------------------------------------------------------------ vmdsl simulate on the C loop
+
+
+def test_simulate_streams_the_c_loop_and_logs_what_the_python_loop_logs(tmp_path):
+    """`vmdsl simulate`'s default (loop auto) ticks in C a row group at a time: 10.5 s is a
+    complete group (10 000 rows, written by another thread while C ticks on) and a last, shorter
+    one; the saved file holds what the Python loop's holds."""
+    from vmdsl.runlog import RunLog
+
+    mech, sc = rock(), load_scene("rock_chop")
+    a = simulate(mech, sc, 10.5, out_dir=tmp_path / "py", record=False, loop="python", log_level="full")
+    b = simulate(mech, sc, 10.5, out_dir=tmp_path / "c", record=False, log_level="full")
+    assert (a.loop, b.loop) == ("python", "c")
+    assert (b.status, b.duration, len(b.log)) == (a.status, a.duration, len(a.log)) == ("completed", 10.5, 10501)
+    la, lb = (RunLog.load(tmp_path / name / "timeseries.parquet") for name in ("py", "c"))
+    diffs = relative(log_difference(la, lb), la)
+    worst = max(diffs, key=diffs.get)
+    assert diffs[worst] < TRAJECTORY_TOL, (worst, diffs[worst])
+    assert np.all(np.isfinite(lb["energy/acting_dissipated"])) and np.all(np.isfinite(lb["wrist_vel"]))
+    assert np.all(np.isnan(lb["loop/compute"])) and np.all(np.isfinite(la["loop/compute"][:-1]))
+    assert b.metrics.period.mean == pytest.approx(a.metrics.period.mean, rel=1e-9)
+    import json
+
+    assert json.loads((tmp_path / "c" / "metrics.json").read_text())["loop"] == "c"
+
+
+def test_a_stop_request_ends_the_c_loop_at_the_next_check_and_keeps_the_rows():
+    from vmdsl.hardware.loop import CHECK_TICKS
+
+    class Stop:  # a StopRequests whose signal came at t = 0.5 s
+        reason = None
+
+    stop, seen = Stop(), []
+
+    def on_check(t, ctx):
+        seen.append(t)
+        if t >= 0.5:
+            stop.reason = "Ctrl-C (SIGINT)"
+
+    from vmdsl.sim.plant import Plant
+
+    mech, sc = rock(), load_scene("rock_chop")
+    plant = Plant(sc, seed=0, control_period=mech.control_period)
+    r = batch.run_c(mech, sc, plant, 2.0, stop=stop, on_check=on_check)
+    k = round(0.6 / plant.dt)  # the first check at or after 0.5 s
+    assert seen[:3] == pytest.approx([i * CHECK_TICKS * plant.dt for i in (1, 2, 3)])
+    assert (r.status, r.reason) == ("interrupted", "interrupted") and "Ctrl-C (SIGINT) at t = 0.600 s" in r.message
+    assert len(r.log) == k + 1 and np.all(np.isfinite(r.log["energy/stored"]))  # the last row complete
+    assert r.log.events[-1]["kind"] == "stop"
+
+
+def test_loop_c_says_why_it_does_not_cover_a_run(tmp_path):
+    from conftest import run_cli
+
+    r = run_cli("simulate", ROCK, "--scene", "rock_chop_carrot", "--duration", "0.01s", "--loop", "c",
+                "--no-record", "--out", str(tmp_path / "run"))
+    assert r.returncode == 2 and "--loop c: the C loop does not run this: the scene has food" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    r = run_cli("simulate", ROCK, "--duration", "0.05s", "--loop", "python", "--no-record", "--out", str(tmp_path / "p"))
+    assert r.returncode == 33  # no complete cycle in 0.05 s
+    assert "x real time, Python loop)" in r.stdout, r.stdout + r.stderr
+
+
+def test_the_kinematics_kernel_is_the_python_reference():
+    """vmdsl.sim.backend.fill_kinematics' one C call for every row against its MuJoCo call per
+    row from Python: the same floats (the same MuJoCo functions on the same inputs)."""
+    from vmdsl.sim.backend import fill_kinematics
+    from vmdsl.sim.plant import Plant
+
+    mech, sc = rock(), load_scene("rock_chop")
+    plant = Plant(sc, seed=0, control_period=mech.control_period)
+    log = batch.run_c(mech, sc, plant, 1.5).log
+    raw, sl = log.data[:log.n].copy(), log.slices
+    raw[:, sl["contact/force"]] *= -1  # as logged (the fill turns it into the force on the blade)
+    filled = {}
+    for kernel in ("python", "c"):
+        table = raw.copy()
+        fill_kinematics(plant, table, sl, sc, 0, kernel=kernel)
+        filled[kernel] = table
+    assert np.array_equal(filled["c"], filled["python"], equal_nan=True)
+    assert np.array_equal(filled["c"], log.data[:log.n], equal_nan=True)  # what the run's filler wrote
+    assert np.all(np.isfinite(filled["c"][:, sl["wrist_vel"]])) and np.any(filled["c"][:, sl["contact/found"].start] > 0)

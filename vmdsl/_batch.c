@@ -23,6 +23,7 @@
 #include <Python.h>
 #include <dlfcn.h>
 #include <math.h>
+#include <stdint.h>
 #include <string.h>
 
 #include "kernel/vm.h"
@@ -31,8 +32,10 @@ typedef void (*mj_stage_fn)(const void *m, void *d);
 typedef void (*mj_apply_fn)(const void *m, void *d, const double *force, const double *torque,
                             const double *point, int body, double *qfrc);
 typedef void (*mj_state_fn)(const void *m, const void *d, double *state, int sig);
+typedef void (*mj_jac_fn)(const void *m, const void *d, double *jacp, double *jacr, int id);
 
-static mj_stage_fn mj_step_p, mj_kinematics_p;
+static mj_stage_fn mj_step_p, mj_kinematics_p, mj_comPos_p;
+static mj_jac_fn mj_jacSite_p;
 static mj_apply_fn mj_applyFT_p;
 static mj_state_fn mj_getState_p;
 
@@ -46,10 +49,15 @@ static PyObject *batch_bind(PyObject *mod, PyObject *args) {
     mj_stage_fn kin = (mj_stage_fn)dlsym(lib, "mj_kinematics");
     mj_apply_fn apply = (mj_apply_fn)dlsym(lib, "mj_applyFT");
     mj_state_fn get = (mj_state_fn)dlsym(lib, "mj_getState");
-    if (!step || !kin || !apply || !get) {
-        PyErr_Format(PyExc_OSError, "%s lacks mj_step, mj_kinematics, mj_applyFT or mj_getState", path);
+    mj_stage_fn com = (mj_stage_fn)dlsym(lib, "mj_comPos");
+    mj_jac_fn jac = (mj_jac_fn)dlsym(lib, "mj_jacSite");
+    if (!step || !kin || !apply || !get || !com || !jac) {
+        PyErr_Format(PyExc_OSError, "%s lacks mj_step, mj_kinematics, mj_applyFT, mj_getState, mj_comPos or "
+                     "mj_jacSite", path);
         return NULL;
     }
+    mj_comPos_p = com;
+    mj_jacSite_p = jac;
     mj_step_p = step;
     mj_kinematics_p = kin;
     mj_applyFT_p = apply;
@@ -115,6 +123,8 @@ typedef struct {
     PyObject *noise_keep;
     double *table;                /* the log (rows x width), or NULL */
     Py_ssize_t rows, width;
+    long row0;                    /* the tick whose row is the table's first (set_table) */
+    PyObject *table_keep;
     int *plan, nplan, *applied, napplied;
     PyObject *keep;
     /* the loop's state between calls */
@@ -139,6 +149,7 @@ static void Loop_dealloc(Loop *self) {
         PyMem_Free(self->slot[i].ctx); PyMem_Free(self->slot[i].mj); PyMem_Free(self->slot[i].ctrl);
     }
     Py_XDECREF(self->noise_keep);
+    Py_XDECREF(self->table_keep);
     Py_XDECREF(self->keep);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -255,6 +266,7 @@ static int Loop_init(Loop *self, PyObject *args, PyObject *kwds) {
     }
     self->table = NULL;
     self->rows = self->width = 0;
+    self->row0 = 0;
     if (table != Py_None) {
         if (PyObject_GetBuffer(table, &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_ND) < 0) return -1;
         if (view.ndim != 2 || view.itemsize != 8) {
@@ -273,6 +285,30 @@ static int Loop_init(Loop *self, PyObject *args, PyObject *kwds) {
     self->keep = Py_BuildValue("(OOO)", buffers, reals, table);
     self->ready = self->keep != NULL;
     return self->keep ? 0 : -1;
+}
+
+/* set_table(table, row0): log into another table of the same width (rows x width float64), tick
+ * row0's row its first: a log held a row group at a time (vmdsl.runlog.RunLog.stream_to) */
+static PyObject *Loop_set_table(Loop *self, PyObject *args) {
+    PyObject *table;
+    long row0;
+    Py_buffer view;
+    if (!PyArg_ParseTuple(args, "Ol", &table, &row0)) return NULL;
+    if (!self->table) { PyErr_SetString(PyExc_ValueError, "the Loop was made without a log table"); return NULL; }
+    if (PyObject_GetBuffer(table, &view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_ND) < 0) return NULL;
+    if (view.ndim != 2 || view.itemsize != 8 || view.shape[1] != self->width) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_ValueError, "the log table is a 2-D float64 array as wide as the first");
+        return NULL;
+    }
+    self->table = view.buf;
+    self->rows = view.shape[0];
+    self->row0 = row0;
+    PyBuffer_Release(&view);
+    Py_INCREF(table);
+    Py_XDECREF(self->table_keep);
+    self->table_keep = table;
+    Py_RETURN_NONE;
 }
 
 /* set_noise(block, gen): the sensor's noise rows (n x 6 float64), block number gen (history) */
@@ -326,6 +362,7 @@ static void kinematics(Loop *L) {
 }
 
 static void fill(Loop *L, const int *plan, int n, long k, double t) {
+    k -= L->row0;
     if (!L->table || k < 0 || k >= L->rows) return;
     double *row = L->table + (Py_ssize_t)k * L->width;
     for (int r = 0; r < n; r++) {
@@ -595,6 +632,7 @@ static PyMethodDef Loop_methods[] = {
     {"state", (PyCFunction)Loop_state, METH_NOARGS, "state() -> (k, at, tick, window_steps, noise_next, fresh, status)"},
     {"set_state", (PyCFunction)Loop_set_state, METH_VARARGS, "set_state(k, at, tick, window_steps, noise_next, fresh)"},
     {"set_noise", (PyCFunction)Loop_set_noise, METH_VARARGS, "set_noise(block, gen): the sensor's noise rows (n x 6)"},
+    {"set_table", (PyCFunction)Loop_set_table, METH_VARARGS, "set_table(table, row0): log into table, tick row0 its first row"},
     {"keep_history", (PyCFunction)Loop_keep_history, METH_VARARGS, "keep_history(sig, nstate): keep the last two tick starts"},
     {"forget", (PyCFunction)Loop_forget, METH_NOARGS, "forget(): drop the kept states"},
     {"watch", (PyCFunction)Loop_watch, METH_VARARGS, "watch(buffer, offset, level, from_k): stop at an upward crossing"},
@@ -615,8 +653,101 @@ static PyTypeObject LoopType = {
     .tp_methods = Loop_methods,
 };
 
+/* kinematics_rows(model, data, qpos, q, sources, pieces, out, site, jacp, jacr): for each row i of
+ * q (n x nq): qpos = q[i], mj_kinematics and mj_comPos on data, the site's Jacobian into jacp[i]
+ * and jacr[i] (3 x nv each), and the pieces (source, offset, column, count: sources[source][offset
+ * ..] -> out[i, column ..]) copied from MuJoCo's arrays into row i of out (n x width); the GIL is
+ * released. What vmdsl.sim.backend.fill_kinematics reads of every logged pose. */
+static PyObject *batch_kinematics_rows(PyObject *mod, PyObject *args) {
+    unsigned long long am, ad;
+    PyObject *qpos_o, *q_o, *sources, *pieces_o, *out_o, *jp_o, *jr_o;
+    int site;
+    if (!PyArg_ParseTuple(args, "KKOOOOOiOO", &am, &ad, &qpos_o, &q_o, &sources, &pieces_o, &out_o, &site, &jp_o,
+                          &jr_o))
+        return NULL;
+    if (!mj_kinematics_p || !mj_comPos_p || !mj_jacSite_p) {
+        PyErr_SetString(PyExc_RuntimeError, "bind() first");
+        return NULL;
+    }
+    if (!PyTuple_Check(sources)) { PyErr_SetString(PyExc_TypeError, "sources: a tuple of arrays"); return NULL; }
+    Py_ssize_t nqpos, nout, njp, njr, npieces, nsrc = PyTuple_GET_SIZE(sources);
+    double *qpos = buffer_of(qpos_o, &nqpos), *q, *out, *jp, *jr;
+    if (!qpos) return NULL;
+    Py_buffer qv, ov;
+    if (PyObject_GetBuffer(q_o, &qv, PyBUF_C_CONTIGUOUS | PyBUF_ND) < 0) return NULL;
+    if (qv.ndim != 2 || qv.itemsize != 8 || qv.shape[1] > nqpos) {
+        PyBuffer_Release(&qv);
+        PyErr_SetString(PyExc_ValueError, "q: a 2-D float64 array, at most as wide as qpos");
+        return NULL;
+    }
+    const Py_ssize_t n = qv.shape[0], nq = qv.shape[1];
+    q = qv.buf;
+    if (PyObject_GetBuffer(out_o, &ov, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_ND) < 0) {
+        PyBuffer_Release(&qv);
+        return NULL;
+    }
+    const Py_ssize_t width = ov.ndim == 2 ? ov.shape[1] : 0;
+    const int out_ok = ov.ndim == 2 && ov.itemsize == 8 && ov.shape[0] == n;
+    out = ov.buf;
+    nout = ov.len / 8;
+    PyBuffer_Release(&ov);
+    if (!out_ok) {
+        PyBuffer_Release(&qv);
+        PyErr_SetString(PyExc_ValueError, "out: a 2-D float64 array with a row per row of q");
+        return NULL;
+    }
+    jp = buffer_of(jp_o, &njp);
+    jr = jp ? buffer_of(jr_o, &njr) : NULL;
+    if (!jr) { PyBuffer_Release(&qv); return NULL; }
+    const Py_ssize_t nv = n ? njp / (3 * n) : 0;
+    if (njp != 3 * nv * n || njr != njp) {
+        PyBuffer_Release(&qv);
+        PyErr_SetString(PyExc_ValueError, "jacp and jacr: n x 3 x nv float64 arrays");
+        return NULL;
+    }
+    double **src = PyMem_Calloc(nsrc > 0 ? nsrc : 1, sizeof(double *));
+    Py_ssize_t *srclen = PyMem_Calloc(nsrc > 0 ? nsrc : 1, sizeof(Py_ssize_t));
+    int *pieces = NULL;
+    if (!src || !srclen) { PyErr_NoMemory(); goto fail; }
+    for (Py_ssize_t i = 0; i < nsrc; i++)
+        if (!(src[i] = buffer_of(PyTuple_GET_ITEM(sources, i), &srclen[i]))) goto fail;
+    if (!(pieces = int_copy(pieces_o, &npieces))) goto fail;
+    npieces /= 4;
+    for (Py_ssize_t r = 0; r < npieces; r++) {
+        const int *p = pieces + 4 * r;
+        if (p[0] < 0 || p[0] >= nsrc || p[1] < 0 || p[3] < 0 || p[1] + p[3] > srclen[p[0]] || p[2] < 0 ||
+            p[2] + p[3] > width) {
+            PyErr_Format(PyExc_ValueError, "piece %zd is out of its source's or the output's bounds", r);
+            goto fail;
+        }
+    }
+    (void)nout;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        memcpy(qpos, q + i * nq, sizeof(double) * nq);
+        mj_kinematics_p((const void *)(uintptr_t)am, (void *)(uintptr_t)ad);
+        mj_comPos_p((const void *)(uintptr_t)am, (void *)(uintptr_t)ad);
+        mj_jacSite_p((const void *)(uintptr_t)am, (const void *)(uintptr_t)ad, jp + i * 3 * nv, jr + i * 3 * nv, site);
+        double *row = out + i * width;
+        for (Py_ssize_t r = 0; r < npieces; r++) {
+            const int *p = pieces + 4 * r;
+            memcpy(row + p[2], src[p[0]] + p[1], sizeof(double) * p[3]);
+        }
+    }
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&qv);
+    PyMem_Free(src); PyMem_Free(srclen); PyMem_Free(pieces);
+    Py_RETURN_NONE;
+fail:
+    PyBuffer_Release(&qv);
+    PyMem_Free(src); PyMem_Free(srclen); PyMem_Free(pieces);
+    return NULL;
+}
+
 static PyMethodDef module_methods[] = {
     {"bind", batch_bind, METH_VARARGS, "bind(path): MuJoCo's functions from the library at path"},
+    {"kinematics_rows", batch_kinematics_rows, METH_VARARGS,
+     "kinematics_rows(model, data, qpos, q, sources, pieces, out, site, jacp, jacr): MuJoCo's kinematics of each row of q"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -195,6 +195,11 @@ class CLoop:
             raise Refused(f"the plant's MuJoCo frames differ from the robot's pinocchio model by {err:.3g} "
                           f"(more than {FRAME_TOL:g}): its base is not the world frame")
 
+    def log_into(self, table: np.ndarray, row0: int) -> None:
+        """From now on fill ``table`` (as wide as the first), tick ``row0``'s row its first: a
+        log held a row group at a time."""
+        self._loop.set_table(table, int(row0))
+
     def keep_history(self) -> None:
         """From now on keep the whole state at the start of the last two ticks
         (:meth:`snapshot`): what locating a switch inside its tick needs."""
@@ -328,11 +333,12 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, cut_mod
         plant = Plant(scene, seed=seed, control_period=mech.control_period)  # the controller's rate
         why = refusal(mech, plant)
     if why is not None:
-        return (simulate_py(mech, scene, duration, seed=seed, record=False, cut_mode=cut_mode, analyses=analyses),
+        return (simulate_py(mech, scene, duration, seed=seed, record=False, cut_mode=cut_mode, analyses=analyses,
+                            loop="python"),
                 f"python: {why}")
     from .simulate import _finish
 
-    result = _simulate_c(mech, scene, plant, duration)
+    result = run_c(mech, scene, plant, duration)
     _finish(result, mech, scene, duration, seed, cut_mode, None, analyses)
     return result, "c"
 
@@ -358,69 +364,105 @@ def c_plan(mech, plant, ctx, slices: dict[str, slice]) -> list[tuple[int, int, i
     return pieces
 
 
-def _simulate_c(mech, scene, plant, duration: float):
+def run_c(mech, scene, plant, duration: float, *, partial=None, stop=None, on_check=None):
     """The loop of vmdsl.simulate._simulate_plant (the run loop, :func:`vmdsl.hardware.loop.run`)
     with its ticks in C: the same columns, rows and events; the loop's per-tick timing columns
     (``loop/period``, ``loop/compute``, ``loop/controller``, ``loop/wall``) are NaN, a C tick is
-    not timed on its own."""
-    from .hardware.loop import MechanismController, controller_fault, loop_groups
-    from .runlog import RunLog, check_log_size
+    not timed on its own. Returns a :class:`vmdsl.simulate.SimResult`.
+
+    ``partial``: ``(folder, level, final)`` of :meth:`vmdsl.runlog.RunLog.stream_to`: the log
+    then holds one row group; each complete group gets its after-run columns (the plant's
+    kinematics, the energy split) and is written in a thread of its own while C ticks on (the
+    loop runs without the GIL), as the run loop does for a robot. Without it the whole log is
+    held and those columns are filled at the end. ``stop`` (a
+    :class:`vmdsl.stopsignals.StopRequests`) is looked at and ``on_check(t, ctx)`` called every
+    :data:`vmdsl.hardware.loop.CHECK_TICKS` ticks; a stop request ends the run there,
+    ``interrupted``, its last row complete."""
+    from .hardware.loop import CHECK_TICKS, MechanismController, _GroupWriter, controller_fault, loop_groups
+    from .runlog import ROW_GROUP_ROWS, SLACK_ROWS, RunLog, check_log_size
     from .runtime import ParameterError
-    from .sim.backend import MujocoBackend, plant_groups, wrist_and_knife
-    from .sim.energy import fill_split, split_groups
+    from .sim.backend import MujocoBackend, fill_chunk, plant_groups
+    from .sim.energy import SplitFiller, split_groups
     from .sim.plant import PlantFault
     from .sim.startpose import start_pose
     from .simulate import SimResult, _warn_first_tick
 
     q0 = start_pose(plant.spec)
     plant.reset(q0)
-    _warn_first_tick(mech, q0, scene)
     ctx = mech.new_context(q0)
     dt = plant.dt
     n = int(round(duration / dt))
     nq = mech.profile.nq
     groups = {**loop_groups(nq, MujocoBackend.has_wrench, MujocoBackend.has_tau_ext, False),  # no energy monitor in simulate
               **MechanismController(mech, extra_groups=split_groups(True)).log_groups(), **plant_groups(plant)}
-    check_log_size(duration, 1.0 / dt, sum(groups.values()), "--duration")
-    log = RunLog(groups, capacity=n + 1, meta={"scene": scene.name, "scene_values": dict(scene.values),
-                                               "q0": q0.tolist(), "control_period": dt,
-                                               "contact_link": scene.knife_link})
-    sl, table = log.slices, log.data
-    for name in ("loop/period", "loop/compute", "loop/controller", "loop/wall"):
-        table[:, sl[name]] = np.nan
-    pieces = c_plan(mech, plant, ctx, sl)
+    check_log_size(duration, 1.0 / dt, sum(groups.values()), "--duration", streamed=partial is not None)
+    held = n + 1 if partial is None else min(n + 1, ROW_GROUP_ROWS + SLACK_ROWS)  # streaming: one row group
+    log = RunLog(groups, capacity=held, meta={"scene": scene.name, "scene_values": dict(scene.values),
+                                              "q0": q0.tolist(), "control_period": dt,
+                                              "contact_link": scene.knife_link})
+    post = [0.0]
+
+    def kinematics(chunk):  # the plant's after-run columns (vmdsl.sim.backend.fill_chunk), timed
+        start = time.perf_counter()
+        fill_chunk(plant, chunk, scene)
+        post[0] += time.perf_counter() - start
+
+    log.fillers += [kinematics, SplitFiller(mech)]  # the run loop's order: the backend's, then the split
+    sl = log.slices
+    pieces = c_plan(mech, plant, ctx, sl)  # this and the loop may refuse: before anything is written
     fill = _gather([plant.data.qpos, plant.data.qvel, ctx.buf, plant.wrench, plant._contact], pieces).run
     applied_fill = _gather([plant.data.ctrl], [(0, 0, sl["tau"].start, nq)]).run
-    loop = CLoop(mech, plant, ctx, table=table, plan=pieces, applied=[(sl["tau"].start, nq)])
+    loop = CLoop(mech, plant, ctx, table=log.data, plan=pieces, applied=[(sl["tau"].start, nq)])
+    _warn_first_tick(mech, q0, scene)
+    if partial is not None:
+        log.stream_to(*partial)
+    writer = _GroupWriter(log, background=partial is not None)  # the groups written while C ticks on
+
+    def fill_row(k: int) -> None:  # row k from the plant and the context as they are now
+        fill(log.data, k - log.offset, k * dt)
+
     status, reason, message = "completed", "completed", f"simulated {duration:g} s"
     k = 0
     wall0 = time.perf_counter()
     try:
-        k = loop.advance(0, n, on_row=lambda i: fill(table, i, i * dt))
-        mech.step(ctx, n * dt, plant.q, plant.dq, plant.wrench)  # the last row: the controller only
-        fill(table, n, n * dt)
-        applied_fill(table, n, n * dt)  # the torque held
-    except PlantFault as fault:
-        k = loop.k
-        status, reason = "fault", fault.reason
-        message = f"stopped at t = {fault.time:.3f} s: {fault}"
-        if fault.reason == "reflex":  # the row of the tick that tripped it
-            fill(table, k + 1, (k + 1) * dt)
-            k += 1
-    except (ParameterError, FloatingPointError, ValueError) as exc:
-        k = loop.k if k < n else n
-        status = "fault"
-        reason, message = controller_fault(exc, f"at t={k * dt:.3f} s")
-    log.n = k + 1
+        try:
+            while k < n:
+                end = min(n, k + CHECK_TICKS, log.offset + min(writer.due, log.data.shape[0]))
+                loop.log_into(log.data, log.offset)
+                k = loop.advance(k, end, on_row=fill_row)
+                log.n = k - log.offset
+                if log.n >= writer.due:
+                    writer.push()  # a complete row group: written (another thread) and dropped
+                if on_check is not None:
+                    on_check(k * dt, ctx)
+                if stop is not None and stop.reason and k < n:
+                    status, reason = "interrupted", "interrupted"
+                    message = f"interrupted by {stop.reason} at t = {k * dt:.3f} s"
+                    break
+            mech.step(ctx, k * dt, plant.q, plant.dq, plant.wrench)  # the last row: the controller only
+            fill_row(k)
+            applied_fill(log.data, k - log.offset, k * dt)  # the torque held
+        except PlantFault as fault:
+            k = loop.k
+            status, reason = "fault", fault.reason
+            message = f"stopped at t = {fault.time:.3f} s: {fault}"
+            if fault.reason == "reflex":  # the row of the tick that tripped it
+                fill_row(k + 1)
+                k += 1
+        except (ParameterError, FloatingPointError, ValueError) as exc:
+            k = loop.k if k < n else n
+            status = "fault"
+            reason, message = controller_fault(exc, f"at t={k * dt:.3f} s")
+        log.n = k + 1 - log.offset
+    finally:
+        writer.close()
     wall = time.perf_counter() - wall0
-    a = time.perf_counter()
-    wrist_and_knife(plant, log, scene)
-    fill_split(log, mech)  # the energy split (the Python loop's log fills it a row group at a time)
-    post = time.perf_counter() - a
+    log.finish()  # the rows since the last complete group: their after-run columns, their part
     log.events.extend(ev.to_dict() for ev in ctx.events)
     if status != "completed":
-        log.events.append({"t": k * dt, "kind": "fault", "reason": reason, "message": message})
-    return SimResult(status, reason, message, log, k * dt, wall, timing={"post": post})
+        log.events.append({"t": k * dt, "kind": "fault" if status == "fault" else "stop", "reason": reason,
+                           "message": message})
+    return SimResult(status, reason, message, log, k * dt, wall, timing={"post": post[0]})
 
 
 def _gather(sources: list, pieces: list[tuple[int, int, int, int]]):

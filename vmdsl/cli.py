@@ -258,7 +258,7 @@ def _simulate(args, bar) -> int:
         with StopRequests(sys.stderr) as stop:  # Ctrl-C and SIGTERM stop the run, which saves what it has
             result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
                               live=args.live, cut_mode=args.cut_mode, progress=bar, meta=meta,
-                              force=args.force, stop=stop, log_level=args.log_level)
+                              force=args.force, stop=stop, log_level=args.log_level, loop=args.loop)
             bar.stage("summarizing")
             text = summary_table(result, mech, cycles=args.cycles)
     except SceneError as exc:
@@ -829,6 +829,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(also element details), full (every column in float64); docs/cli.md")
     p.add_argument("--cut-mode", help="the mode that is the cutting phase (default: 'cut')")
     p.add_argument("--cycles", action="store_true", help="print every cycle (period, forces, work)")
+    p.add_argument("--loop", choices=("auto", "c", "python"), default="auto",
+                   help="what ticks a run with a robot: auto (the C loop where it covers the run: no food, no "
+                        "--live; else python), c, or python (the run loop of `vmdsl run`, each tick timed)")
     p.set_defaults(func=cmd_simulate)
 
     _add_summary_parser(sub)

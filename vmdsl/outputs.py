@@ -433,6 +433,8 @@ def run_summary(log: RunLog, mech, metrics, result) -> dict:
     if result is not None and getattr(result, "wall", 0):
         summary["realtime_factor"] = result.realtime_factor
         summary["timing_s"] = result.timing
+        if getattr(result, "loop", None):
+            summary["loop"] = result.loop  # what ticked it: c or python
     if metrics is not None:
         summary["metrics"] = metrics.to_dict()
         from .success import judge_run  # the run's verdict (docs/fidelity.md, "Success")

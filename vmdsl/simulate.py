@@ -27,6 +27,7 @@ from .stopsignals import StopRequests
 #: Seeds of the sensor noise: numpy's generators take any non-negative integer; we keep
 #: them to 32 bits so a seed is the same number in every tool that reads metrics.json.
 SEED_RANGE = (0, 2**32 - 1)
+LOOPS = ("auto", "c", "python")  # what ticks a run with a robot (simulate's ``loop``, --loop)
 
 
 @dataclass
@@ -48,6 +49,7 @@ class SimResult:
     write_errors: list[str] = field(default_factory=list)
     section: float | None = None  # the Poincare section q1 [rad] of the analyses (vmdsl.analysis)
     food: dict | None = None  # the cutting model's report (FoodState.report()) when the scene has food
+    loop: str = "python"  # what ticked it: "c" (vmdsl.batch.run_c) or "python" (the run loop)
 
     @property
     def ok(self) -> bool:
@@ -215,7 +217,7 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
              record: bool = True, live: bool | str = False, cut_mode: str | None = None,
              progress: "Progress | TextIO | None" = None, meta: dict | None = None, force: bool = False,
              stop: StopRequests | None = None, analyses: tuple[str, ...] | None = None,
-             log_level: str = DEFAULT_LOG_LEVEL) -> SimResult:
+             log_level: str = DEFAULT_LOG_LEVEL, loop: str = "auto") -> SimResult:
     """Run ``mech`` (a compiled :class:`vmdsl.runtime.Mechanism`) for ``duration`` [s] on
     ``scene`` (a :class:`vmdsl.sim.scene.Scene`; ignored without a robot). ``cut_mode``
     names the cutting phase for the metrics (default: a mode called ``cut``, if any).
@@ -235,7 +237,14 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     A failed write is in ``result.write_errors``. ``log_level``: what timeseries.parquet holds
     (vmdsl.runlog.LOG_LEVELS); while running, the rows are streamed into the folder's
     ``timeseries.partial`` (what a killed run leaves). ``live``: stream to a rerun viewer while running
-    (True spawns one; a string is the URL of a running viewer)."""
+    (True spawns one; a string is the URL of a running viewer). ``loop``: what ticks a run
+    with a robot (:data:`LOOPS`): ``auto`` the C loop (:func:`vmdsl.batch.run_c`, the same rows
+    without the per-tick timing columns) where it covers the run (no live viewer, no food, ...:
+    :func:`vmdsl.batch.refusal`), else the Python run loop; ``c`` that or a UserError saying
+    why not; ``python`` the run loop of `vmdsl run` (:func:`vmdsl.hardware.loop.run`), timed per
+    tick. ``result.loop`` says which ran."""
+    if loop not in LOOPS:
+        raise UserError(f"loop {loop!r} is not one of {', '.join(LOOPS)}")
     with_plant = mech.profile is not None
     if with_plant and scene is None:
         from .sim.scene import load_scene
@@ -267,7 +276,12 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
             # streamed: the parts, and timeseries.parquet a row group at a time (under its temporary name)
             partial = ((folder.file(PARTIAL), log_level, temporary_name(folder.file(TIMESERIES)))
                        if folder is not None else None)
-            result = _run(mech, scene, duration, seed, bar, live, stop, partial)
+            # the recording's libraries (rerun: ~0.35 s) load while the run goes on (the C loop
+            # frees the interpreter; the Python loop shares it): out of the wait for the files
+            preload = _Preload(RECORDING_MODULES) if folder is not None and record else None
+            result = _run(mech, scene, duration, seed, bar, live, stop, partial, loop)
+            if preload is not None:
+                preload.wait()
             if stop is not None:
                 stop.saving()
             bar.stage("computing the metrics")
@@ -283,6 +297,32 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     return result
 
 
+#: What writing the recording imports (vmdsl.record.recorder, rerun and its blueprints).
+RECORDING_MODULES = ("rerun", "rerun.blueprint", "vmdsl.record.recorder", "vmdsl.record.blueprint")
+
+
+class _Preload:
+    """Import ``modules`` in a thread of their own (an import that fails is left to the code
+    that needs the module, which then reports it)."""
+
+    def __init__(self, modules: tuple[str, ...]):
+        self.modules = modules
+        self.thread = threading.Thread(target=self._load, name="vmdsl-preload", daemon=True)
+        self.thread.start()
+
+    def _load(self) -> None:
+        import importlib
+
+        for name in self.modules:
+            try:
+                importlib.import_module(name)
+            except Exception:
+                return
+
+    def wait(self) -> None:
+        self.thread.join()
+
+
 def check_seed(seed: int, option: str = "--seed") -> int:
     """``seed`` if it is a whole number in :data:`SEED_RANGE`; else a UserError."""
     lo, hi = SEED_RANGE
@@ -292,10 +332,10 @@ def check_seed(seed: int, option: str = "--seed") -> int:
     return int(seed)
 
 
-def _run(mech, scene, duration, seed, progress, live, stop, partial=None) -> SimResult:
+def _run(mech, scene, duration, seed, progress, live, stop, partial=None, loop="auto") -> SimResult:
     if mech.profile is None:
         return _simulate_virtual(mech, duration, progress, stop, partial)
-    return _simulate_plant(mech, scene, duration, seed, progress, live, stop, partial)
+    return _simulate_plant(mech, scene, duration, seed, progress, live, stop, partial, loop)
 
 
 def _finish(result: SimResult, mech, scene, duration, seed, cut_mode, meta, analyses) -> None:
@@ -364,8 +404,9 @@ def _warn_first_tick(mech, q0, scene) -> None:
         print(warning.render(color=False), file=sys.stderr)
 
 
-def _simulate_plant(mech, scene, duration, seed, bar, live, stop=None, partial=None) -> SimResult:
-    """The scene's MuJoCo plant driven by the run loop of `vmdsl run` (:func:`vmdsl.hardware.loop.run`,
+def _simulate_plant(mech, scene, duration, seed, bar, live, stop=None, partial=None, loop="auto") -> SimResult:
+    """The scene's MuJoCo plant driven in C (``loop`` auto or c, :func:`_simulate_plant_c`) or by
+    the run loop of `vmdsl run` (:func:`vmdsl.hardware.loop.run`,
     the plant a :class:`vmdsl.sim.backend.MujocoBackend`): the plant's own limits (no margins,
     no refusal at the start: the plant checks its state), its faults named as the plant names
     them, the progress bar and the stop requests checked every 0.2 s, the live viewer fed
@@ -379,6 +420,10 @@ def _simulate_plant(mech, scene, duration, seed, bar, live, stop=None, partial=N
 
     bar.stage("building the MuJoCo plant")
     plant = Plant(scene, seed=seed, control_period=mech.control_period)  # the controller's rate (issue 13)
+    if loop != "python":
+        result = _simulate_plant_c(mech, scene, plant, duration, bar, live, stop, partial, loop)
+        if result is not None:
+            return result
     q0 = start_pose(plant.spec)
     _warn_first_tick(mech, q0, scene)
     backend = MujocoBackend(plant, q0, scene, stage=bar.stage)
@@ -434,6 +479,27 @@ def _simulate_plant(mech, scene, duration, seed, bar, live, stop=None, partial=N
         log.events.append({"t": t_end, "kind": kind, "reason": result.reason, "message": message})
     return SimResult(status, result.reason, message, log, t_end, wall, timing={"post": backend.after_run_time},
                      food=food)
+
+
+def _simulate_plant_c(mech, scene, plant, duration, bar, live, stop, partial, loop) -> SimResult | None:
+    """The run in C (:func:`vmdsl.batch.run_c`), or None where the C loop does not cover it
+    (``loop`` auto: the Python loop runs it; ``loop`` c: a UserError saying why)."""
+    from .batch import Refused, refusal, run_c
+
+    why = "a live viewer (fed from the Python loop every tick)" if live else refusal(mech, plant)
+    if why is None:
+        try:
+            bar.stage("simulating")
+            result = run_c(mech, scene, plant, duration, partial=partial, stop=stop,
+                           on_check=lambda t, ctx: bar.update(t, f"mode {ctx.mode}"))
+        except Refused as exc:
+            why = exc.reason
+        else:
+            result.loop = "c"
+            return result
+    if loop == "c":
+        raise UserError(f"--loop c: the C loop does not run this: {why}", "leave --loop out (auto) or use --loop python")
+    return None
 
 
 def _simulate_virtual(mech, duration, stream, stop=None, partial=None) -> SimResult:

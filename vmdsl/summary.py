@@ -585,7 +585,8 @@ def _speed_and_files(run: Run) -> list[str]:
     rtf, t_end = info.get("realtime_factor"), info.get("t_end")
     wall = info.get("wall") or (t_end / rtf if rtf and t_end else None)
     if wall and t_end is not None and run.meta.get("backend") != "franka":
-        out.append(f"simulated {t_end:.2f} s in {wall:.2f} s ({t_end / wall:.1f}x real time)")
+        loop = {"c": ", C loop", "python": ", Python loop"}.get(info.get("loop"), "")
+        out.append(f"simulated {t_end:.2f} s in {wall:.2f} s ({t_end / wall:.1f}x real time{loop})")
     files = info.get("files") or {}
     if files and run.path is not None:
         out.append(("wrote: " if run.fresh else "files: ") + ", ".join(str(run.path / Path(p).name) for p in files.values()))

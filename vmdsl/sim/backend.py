@@ -85,10 +85,13 @@ def fill_chunk(plant: Plant, chunk, scene) -> None:
         chunk.data[:] = rows[len(rows) - len(chunk):]
 
 
-def fill_kinematics(plant: Plant, out: np.ndarray, sl: dict[str, slice], scene, first: int) -> None:
+def fill_kinematics(plant: Plant, out: np.ndarray, sl: dict[str, slice], scene, first: int,
+                    kernel: str = "c") -> None:
     """Fill the plant's after-run columns of the rows ``out`` (run rows ``first`` on; the first
     one's contact is seen at its own pose) from their joint states (MuJoCo kinematics on a
-    copy of the plant's data; cheaper after the run than inside the 1 kHz loop), in place."""
+    copy of the plant's data; cheaper after the run than inside the 1 kHz loop), in place.
+    ``kernel``: "c" the poses of all rows in one C call (:func:`_poses`), "python" a MuJoCo call
+    per row from Python (the reference; also where the C loop's library is not bound)."""
     import mujoco
 
     model = plant.model
@@ -105,31 +108,13 @@ def fill_kinematics(plant: Plant, out: np.ndarray, sl: dict[str, slice], scene, 
     # a contact that carries no force has no net-force point (MuJoCo's sensor writes 0, 0, 0)
     pointless = found & ~np.any(force != 0.0, axis=1)
     point[pointless] = np.nan
-    jv = np.zeros((n, 3, model.nv))  # the wrist site's Jacobian per row, linear and angular
-    jw = np.zeros((n, 3, model.nv))
     kframe = sites.get("knife_frame", wrist)
     load = list(plant._unknown_load)  # bodies whose weight the arm does not compensate
     load_mass = float(sum(model.body_mass[b] for b in load))
     link = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, plant.spec.link)
-    # per row, one copy of each MuJoCo array's rows needed (the columns are set after the loop)
     points = [wrist, tip, heel, kframe]
-    site_pos, k_mat = np.zeros((n, 4, 3)), np.zeros((n, 9))
-    link_pos, link_rot = np.zeros((n, 3)), np.zeros((n, 9))
-    load_pos = np.zeros((n, len(load), 3))
-    qpos, xpos, xmat, xipos = data.qpos, data.xpos, data.xmat, data.xipos
-    site_xpos, site_xmat = data.site_xpos, data.site_xmat
-    kinematics, com_pos, jac_site = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_jacSite
-    for i in range(n):
-        qpos[:] = q[i]
-        kinematics(model, data)
-        com_pos(model, data)
-        jac_site(model, data, jv[i], jw[i], wrist)
-        site_pos[i] = site_xpos[points]
-        k_mat[i] = site_xmat[kframe]
-        link_pos[i] = xpos[link]
-        link_rot[i] = xmat[link]
-        if load:
-            load_pos[i] = xipos[load]
+    site_pos, k_mat, link_pos, link_rot, load_pos, jv, jw = _poses(model, data, np.ascontiguousarray(q[:n]), points,
+                                                                     kframe, link, load, wrist, kernel)
     out[:n, sl["wrist_pos"]] = site_pos[:, 0]
     out[:n, sl["knife_tip"]] = site_pos[:, 1]
     out[:n, sl["knife_heel"]] = site_pos[:, 2]
@@ -182,6 +167,62 @@ def fill_kinematics(plant: Plant, out: np.ndarray, sl: dict[str, slice], scene, 
                                                         scene.knife, scene.board.top).gap
     every = int(round(1.0 / (plant.spec.sensor.rate * plant.dt)))
     out[:n, sl["wrench_fresh"].start] = (np.arange(first, first + n) % every == 0)
+
+
+def _poses(model, data, q: np.ndarray, points: list[int], kframe: int, link: int, load: list[int], wrist: int,
+           kernel: str = "c"):
+    """Per row of ``q`` (n x nq, the arm's joints first in qpos), after MuJoCo's kinematics and
+    centre-of-mass stage on ``data``: the positions of the sites ``points`` (n x 4 x 3), the
+    site ``kframe``'s rotation (n x 9, row-major), body ``link``'s position (n x 3) and rotation
+    (n x 9), the centres of mass of the bodies ``load`` (n x len(load) x 3) and the site
+    ``wrist``'s translational and rotational Jacobians (n x 3 x nv each) [m, -]. ``kernel`` "c":
+    one call of ``vmdsl._batch.kinematics_rows`` (the GIL released), 2-3 us a row against ~12 us
+    for the Python loop of ``kernel`` "python", which it falls back to where vmdsl.batch cannot
+    bind MuJoCo's library."""
+    import mujoco
+
+    n = len(q)
+    jv, jw = np.zeros((n, 3, model.nv)), np.zeros((n, 3, model.nv))
+    width = 3 * len(points) + 9 + 3 + 9 + 3 * len(load)
+    if kernel == "c":
+        from vmdsl import batch
+
+        try:
+            batch._bind()
+        except batch.Refused:
+            kernel = "python"
+    if kernel == "c":
+        from vmdsl import _batch
+
+        rows = np.empty((n, width))
+        pieces = [(0, 3 * p, 3 * i, 3) for i, p in enumerate(points)]
+        col = 3 * len(points)
+        pieces += [(1, 9 * kframe, col, 9), (2, 3 * link, col + 9, 3), (3, 9 * link, col + 12, 9)]
+        pieces += [(4, 3 * b, col + 21 + 3 * j, 3) for j, b in enumerate(load)]
+        _batch.kinematics_rows(model._address, data._address, data.qpos, q,
+                               (data.site_xpos, data.site_xmat, data.xpos, data.xmat, data.xipos),
+                               np.array(pieces, dtype=np.int32).reshape(-1), rows, int(wrist), jv, jw)
+        return (rows[:, :col].reshape(n, len(points), 3), rows[:, col: col + 9], rows[:, col + 9: col + 12],
+                rows[:, col + 12: col + 21], rows[:, col + 21:].reshape(n, len(load), 3), jv, jw)
+    site_pos, k_mat = np.zeros((n, len(points), 3)), np.zeros((n, 9))
+    link_pos, link_rot = np.zeros((n, 3)), np.zeros((n, 9))
+    load_pos = np.zeros((n, len(load), 3))
+    qpos, xpos, xmat, xipos = data.qpos, data.xpos, data.xmat, data.xipos
+    site_xpos, site_xmat = data.site_xpos, data.site_xmat
+    kinematics, com_pos, jac_site = mujoco.mj_kinematics, mujoco.mj_comPos, mujoco.mj_jacSite
+    nq = q.shape[1]
+    for i in range(n):
+        qpos[:nq] = q[i]
+        kinematics(model, data)
+        com_pos(model, data)
+        jac_site(model, data, jv[i], jw[i], wrist)
+        site_pos[i] = site_xpos[points]
+        k_mat[i] = site_xmat[kframe]
+        link_pos[i] = xpos[link]
+        link_rot[i] = xmat[link]
+        if load:
+            load_pos[i] = xipos[load]
+    return site_pos, k_mat, link_pos, link_rot, load_pos, jv, jw
 
 
 class _PlantState(RobotState):
