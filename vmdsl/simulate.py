@@ -297,8 +297,9 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     return result
 
 
-#: What writing the recording imports (vmdsl.record.recorder, rerun and its blueprints).
-RECORDING_MODULES = ("rerun", "rerun.blueprint", "vmdsl.record.recorder", "vmdsl.record.blueprint")
+#: What writing the recording imports that costs (rerun and its blueprints: ~0.35 s), none of
+#: which imports vmdsl (an import in two threads at once cannot then wait on each other).
+RECORDING_MODULES = ("rerun", "rerun.blueprint")
 
 
 class _Preload:
