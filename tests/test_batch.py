@@ -289,6 +289,10 @@ def test_loop_c_says_why_it_does_not_cover_a_run(tmp_path):
                 "--no-record", "--out", str(tmp_path / "run"))
     assert r.returncode == 2 and "--loop c: the C loop does not run this: the scene has food" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
+    r = run_cli("simulate", "mechanisms/switching_1dof.vm", "--duration", "0.01s", "--loop", "c", "--no-record",
+                "--out", str(tmp_path / "alone"))
+    assert r.returncode == 2 and "a mechanism without a robot" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "alone").exists() and not (tmp_path / "run").exists()  # refused before the folder
     r = run_cli("simulate", ROCK, "--duration", "0.05s", "--loop", "python", "--no-record", "--out", str(tmp_path / "p"))
     assert r.returncode == 33  # no complete cycle in 0.05 s
     assert "x real time, Python loop)" in r.stdout, r.stdout + r.stderr

@@ -251,7 +251,15 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
 
         scene = load_scene("rock_chop")
     rate = 1.0 / (scene.physics.control_period if with_plant else mech.control_period)
-    width = sum(log_groups(mech, with_plant, with_food=with_plant and getattr(scene.food, "cutting", None) is not None).values())
+    with_food = with_plant and getattr(scene.food, "cutting", None) is not None
+    if loop == "c":  # what the C loop does not cover and is known now: an error before the folder is taken
+        why = ("a mechanism without a robot (its loop is the kernel alone)" if not with_plant else
+               "a live viewer (fed from the Python loop every tick)" if live else
+               "the scene has food (the cutting model steps in Python)" if with_food else None)
+        if why:
+            raise UserError(f"--loop c: the C loop does not run this: {why}", "leave --loop out (auto) or use "
+                            "--loop python")
+    width = sum(log_groups(mech, with_plant, with_food=with_food).values())
     rows = check_log_size(duration, rate, width, "--duration", streamed=out_dir is not None)
     column_type("t", log_level)  # a bad level: ValueError before the run
     check_seed(seed)
