@@ -148,14 +148,15 @@ class Chunk:
     @property
     def in_place(self) -> bool:
         """:meth:`with_prev` is a view of the rows (what is written into it is theirs)."""
-        return self.ext is not None
+        return self.ext is not None or self.prev is None
 
     def with_prev(self) -> np.ndarray:
         """The rows with ``prev`` first (the rows alone when there is no ``prev``): a view when
-        the log's buffer keeps the row before in front of them (:attr:`in_place`), else a copy."""
+        the log's buffer keeps the row before in front of them or there is no row before
+        (:attr:`in_place`), else a copy."""
         if self.ext is not None:
             return self.ext
-        return self.data.copy() if self.prev is None else np.vstack([self.prev[None, :], self.data])
+        return self.data if self.prev is None else np.vstack([self.prev[None, :], self.data])
 
 
 @dataclass
