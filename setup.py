@@ -23,6 +23,7 @@ setup(
             "vmdsl._food",
             sources=["vmdsl/food/_food.c"],
             extra_compile_args=["-O3", "-std=c99", "-ffp-contract=off"],
+            libraries=["dl"],  # the plant coupling finds MuJoCo's mj_step1 & co. with dlopen
         ),
     ]
 )

@@ -6,8 +6,16 @@
  * kept alive here) and updates them in place on every step:
  *   step(points, velocities, normal, ref, dt, t) -> new severed columns
  *   set_edge(edge_local, points, velocities); step_rigid(rot, pos, twist, dt, t) -> new severed
+ *   couple(model, data, ...); plant_steps(n): the plant's physics steps with the food, all in C
  * The wrench on the knife (force [N], torque about ref [N*m]) and the energy accumulators are
  * written to the `out` buffer given at construction.
+ *
+ * The plant coupling (vmdsl/sim/plant.py, docs/food.md "Coupling to the plant") reaches MuJoCo as
+ * vmdsl/_batch.c does, without its structs: bind(path) looks up mj_step1, mj_step2 and
+ * mj_objectVelocity in the libmujoco the mujoco package loaded, the model and data are opaque
+ * addresses (MjModel._address), and the arrays a step reads or writes (the knife body's xmat and
+ * xipos, its xfrc_applied, the wrist sensor's reading and window sum) are float64 views into
+ * MuJoCo's data and the plant's, bound once.
  *
  * Grid: cell c = ix * ny + iy, x0 + ix * dx .. x0 + (ix + 1) * dx; each cell holds up to NI
  * material intervals [lo, hi] (sorted from the top down, empty ones have lo == hi) with a
@@ -16,12 +24,13 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <dlfcn.h>
 #include <math.h>
 #include <string.h>
 
 #define NI 4
 enum { OUT_F = 0, OUT_T = 3, OUT_FRACTURE = 6, OUT_FRICTION = 7, OUT_STORE = 8, OUT_REALIZED = 9,
-       OUT_PREV_DT = 10, OUT_SEV_LO = 14, OUT_SEV_HI = 15, OUT_SIZE = 16 };
+       OUT_PREV_DT = 10, OUT_TIME = 11, OUT_SEV_LO = 14, OUT_SEV_HI = 15, OUT_SIZE = 16 };
 enum { P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM, P_SIZE };
 
 typedef struct {
@@ -34,7 +43,23 @@ typedef struct {
     int nviews, nedge_views;
     Py_ssize_t nedge;
     int new_severed;
+    /* the plant coupling (couple): MuJoCo's model and data (kept alive here) and the views */
+    PyObject *mj_model, *mj_data;
+    const void *mjm;
+    void *mjd;
+    int body, objtype, mean;
+    double dt;
+    const double *xmat, *xipos, *user, *ft;
+    double *xfrc, *window;
+    Py_buffer plant_views[6];
+    int nplant_views;
 } Cutter;
+
+typedef void (*mj_stage_fn)(const void *m, void *d);
+typedef void (*mj_velocity_fn)(const void *m, const void *d, int objtype, int objid, double *res,
+                               int flg_local);
+static mj_stage_fn mj_step1_p, mj_step2_p;
+static mj_velocity_fn mj_objectVelocity_p;
 
 static double overlap(double lo, double hi, double a, double b) {
     const double top = hi < b ? hi : b;
@@ -243,6 +268,9 @@ static int get_doubles(Cutter *self, PyObject *obj, Py_ssize_t want, double **pt
 static void Cutter_dealloc(Cutter *self) {
     for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
     for (int i = 0; i < self->nedge_views; i++) PyBuffer_Release(&self->edge_views[i]);
+    for (int i = 0; i < self->nplant_views; i++) PyBuffer_Release(&self->plant_views[i]);
+    Py_XDECREF(self->mj_model);
+    Py_XDECREF(self->mj_data);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -327,17 +355,10 @@ static PyObject *Cutter_set_edge(Cutter *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* step_rigid(rot (9,) row-major body->world, pos (3,), twist (6,) = angular [rad/s] then
-   linear [m/s] velocity of the body origin, world axes (MuJoCo's mj_objectVelocity layout),
-   dt, t) -> int; the blade normal is the body's x axis, the torque is about pos */
-static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
-    PyObject *Ro, *po, *to;
-    double dt, t;
-    if (!PyArg_ParseTuple(args, "OOOdd", &Ro, &po, &to, &dt, &t)) return NULL;
-    if (!self->nedge) { PyErr_SetString(PyExc_RuntimeError, "step_rigid before set_edge"); return NULL; }
-    double R[9], pos[3], tw[6];
-    if (read_vec(Ro, R, 9, "rot") < 0 || read_vec(po, pos, 3, "pos") < 0 || read_vec(to, tw, 6, "twist") < 0)
-        return NULL;
+/* the world edge of the rigid knife at pose (R, pos) moving with twist tw, stepped through the
+   food; the realized work of the last wrench booked first */
+static void rigid(Cutter *self, const double R[9], const double pos[3], const double tw[6], double dt,
+                  double t) {
     const double *w = tw, *v = tw + 3;
     double *out = self->out;
     if (out[OUT_PREV_DT] > 0.0)  /* the last wrench (about the body origin, body-fixed during the
@@ -359,7 +380,125 @@ static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
     const double b[3] = {R[0], R[3], R[6]};
     edge(self, P, V, n, b, pos, dt, t);
     out[OUT_PREV_DT] = dt;
+}
+
+/* step_rigid(rot (9,) row-major body->world, pos (3,), twist (6,) = angular [rad/s] then
+   linear [m/s] velocity of the body origin, world axes (MuJoCo's mj_objectVelocity layout),
+   dt, t) -> int; the blade normal is the body's x axis, the torque is about pos */
+static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
+    PyObject *Ro, *po, *to;
+    double dt, t;
+    if (!PyArg_ParseTuple(args, "OOOdd", &Ro, &po, &to, &dt, &t)) return NULL;
+    if (!self->nedge) { PyErr_SetString(PyExc_RuntimeError, "step_rigid before set_edge"); return NULL; }
+    double R[9], pos[3], tw[6];
+    if (read_vec(Ro, R, 9, "rot") < 0 || read_vec(po, pos, 3, "pos") < 0 || read_vec(to, tw, 6, "twist") < 0)
+        return NULL;
+    rigid(self, R, pos, tw, dt, t);
     return PyLong_FromLong(self->new_severed);
+}
+
+/* bind(path): MuJoCo's functions for plant_steps, from the library at path (the one the mujoco
+   package loaded) */
+static PyObject *food_bind(PyObject *mod, PyObject *args) {
+    const char *path;
+    if (!PyArg_ParseTuple(args, "s", &path)) return NULL;
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { PyErr_Format(PyExc_OSError, "cannot open %s: %s", path, dlerror()); return NULL; }
+    mj_stage_fn step1 = (mj_stage_fn)dlsym(lib, "mj_step1"), step2 = (mj_stage_fn)dlsym(lib, "mj_step2");
+    mj_velocity_fn velocity = (mj_velocity_fn)dlsym(lib, "mj_objectVelocity");
+    if (!step1 || !step2 || !velocity) {
+        PyErr_Format(PyExc_OSError, "%s lacks mj_step1, mj_step2 or mj_objectVelocity", path);
+        return NULL;
+    }
+    mj_step1_p = step1;
+    mj_step2_p = step2;
+    mj_objectVelocity_p = velocity;
+    Py_RETURN_NONE;
+}
+
+static int plant_view(Cutter *self, PyObject *obj, int writable, Py_ssize_t want, double **ptr, const char *name) {
+    Py_buffer *view = &self->plant_views[self->nplant_views];
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    self->nplant_views++;
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0 || view->len != want * 8) {
+        PyErr_Format(PyExc_ValueError, "couple: %s must be %zd contiguous float64", name, want);
+        return -1;
+    }
+    *ptr = (double *)view->buf;
+    return 0;
+}
+
+/* couple(model, data, body, objtype, dt, xmat (9,), xipos (3,), xfrc (6,), user (6,), window (6,),
+          ft (6,), mean): the knife body (its mjtObj type for mj_objectVelocity, MuJoCo's
+          physics step dt [s]) and the views plant_steps reads and writes: the body's pose,
+          its xfrc_applied row, the user's wrench on it, the wrist sensor's window sum and reading
+          (added to the sum after each step when mean) */
+static PyObject *Cutter_couple(Cutter *self, PyObject *args) {
+    PyObject *mo, *dobj, *bufs[6];
+    int body, objtype, mean;
+    double dt;
+    if (!PyArg_ParseTuple(args, "OOiidOOOOOOp", &mo, &dobj, &body, &objtype, &dt, &bufs[0], &bufs[1],
+                          &bufs[2], &bufs[3], &bufs[4], &bufs[5], &mean))
+        return NULL;
+    if (!mj_step1_p) { PyErr_SetString(PyExc_RuntimeError, "couple: bind() MuJoCo first"); return NULL; }
+    if (!self->nedge) { PyErr_SetString(PyExc_RuntimeError, "couple before set_edge"); return NULL; }
+    if (self->mj_model) { PyErr_SetString(PyExc_RuntimeError, "Cutter already coupled"); return NULL; }
+    if (!(dt > 0.0 && dt <= 0.01)) { PyErr_SetString(PyExc_ValueError, "couple: dt must be in (0, 0.01] s"); return NULL; }
+    PyObject *ma = PyObject_GetAttrString(mo, "_address"), *da = PyObject_GetAttrString(dobj, "_address");
+    void *m = ma ? PyLong_AsVoidPtr(ma) : NULL, *d = da ? PyLong_AsVoidPtr(da) : NULL;
+    Py_XDECREF(ma);
+    Py_XDECREF(da);
+    if (PyErr_Occurred()) return NULL;
+    if (!m || !d) { PyErr_SetString(PyExc_ValueError, "couple: null MuJoCo model or data"); return NULL; }
+    double *xmat, *xipos, *user, *ft;
+    if (plant_view(self, bufs[0], 0, 9, &xmat, "xmat") < 0 || plant_view(self, bufs[1], 0, 3, &xipos, "xipos") < 0 ||
+        plant_view(self, bufs[2], 1, 6, &self->xfrc, "xfrc") < 0 || plant_view(self, bufs[3], 0, 6, &user, "user") < 0 ||
+        plant_view(self, bufs[4], 1, 6, &self->window, "window") < 0 || plant_view(self, bufs[5], 0, 6, &ft, "ft") < 0) {
+        for (int i = 0; i < self->nplant_views; i++) PyBuffer_Release(&self->plant_views[i]);
+        self->nplant_views = 0;
+        return NULL;
+    }
+    self->xmat = xmat;
+    self->xipos = xipos;
+    self->user = user;
+    self->ft = ft;
+    Py_INCREF(mo);
+    Py_INCREF(dobj);
+    self->mj_model = mo;
+    self->mj_data = dobj;
+    self->mjm = m;
+    self->mjd = d;
+    self->body = body;
+    self->objtype = objtype;
+    self->dt = dt;
+    self->mean = mean;
+    Py_RETURN_NONE;
+}
+
+/* plant_steps(n) -> 0 when the n physics steps are done with no column severed, else the number
+   of steps done, the last of which severed columns (the caller looks at them and goes on). One
+   step, as vmdsl/sim/plant.py's Python path does it: mj_step1 (position and velocity stages),
+   the knife body's twist at its centre of mass, the food's step at t += dt, xfrc_applied = the
+   user's wrench + the food's, mj_step2 (the wrist sensor feels it), the sensor's window sum. */
+static PyObject *Cutter_plant_steps(Cutter *self, PyObject *arg) {
+    const long n = PyLong_AsLong(arg);
+    if (n == -1 && PyErr_Occurred()) return NULL;
+    if (!self->mj_model) { PyErr_SetString(PyExc_RuntimeError, "plant_steps before couple"); return NULL; }
+    double *out = self->out;
+    for (long i = 1; i <= n; i++) {
+        mj_step1_p(self->mjm, self->mjd);
+        double tw[6];
+        mj_objectVelocity_p(self->mjm, self->mjd, self->objtype, self->body, tw, 0);
+        out[OUT_TIME] += self->dt;
+        rigid(self, self->xmat, self->xipos, tw, self->dt, out[OUT_TIME]);
+        for (int k = 0; k < 6; k++) self->xfrc[k] = self->user[k] + out[k];
+        mj_step2_p(self->mjm, self->mjd);
+        if (self->mean)
+            for (int k = 0; k < 6; k++) self->window[k] += self->ft[k];
+        if (self->new_severed) return PyLong_FromLong(i);
+    }
+    return PyLong_FromLong(0);
 }
 
 static PyMethodDef Cutter_methods[] = {
@@ -367,6 +506,10 @@ static PyMethodDef Cutter_methods[] = {
     {"set_edge", (PyCFunction)Cutter_set_edge, METH_VARARGS, "set_edge(edge_local, points, velocities)"},
     {"step_rigid", (PyCFunction)Cutter_step_rigid, METH_VARARGS,
      "step_rigid(rot, pos, twist, dt, t) -> new severed columns"},
+    {"couple", (PyCFunction)Cutter_couple, METH_VARARGS,
+     "couple(model, data, body, objtype, dt, xmat, xipos, xfrc, user, window, ft, mean)"},
+    {"plant_steps", (PyCFunction)Cutter_plant_steps, METH_O,
+     "plant_steps(n) -> 0 (all done, nothing severed) or the steps done up to one that severed columns"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -382,7 +525,12 @@ static PyTypeObject CutterType = {
     .tp_methods = Cutter_methods,
 };
 
-static struct PyModuleDef food_module = {PyModuleDef_HEAD_INIT, "_food", "Cutting model kernel.", -1, NULL};
+static PyMethodDef food_methods[] = {
+    {"bind", food_bind, METH_VARARGS, "bind(path): mj_step1, mj_step2 and mj_objectVelocity of the libmujoco at path"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef food_module = {PyModuleDef_HEAD_INIT, "_food", "Cutting model kernel.", -1, food_methods};
 
 PyMODINIT_FUNC PyInit__food(void) {
     if (PyType_Ready(&CutterType) < 0) return NULL;

@@ -3,7 +3,9 @@
 :class:`FoodState` holds one food item's crack-front height map and steps it with the knife's
 edge: ``step(points, velocities, blade_normal, dt, ref)`` for any sampled edge, or
 ``step_rigid(rot, pos, twist, dt)`` for a rigid knife whose edge was given in its
-body frame (the fast path: one C call). Both return the wrench the food applies to the knife,
+body frame (one C call), or, coupled to a MuJoCo plant once (:meth:`FoodState.couple`),
+``plant_steps(n)``: the plant's physics steps with the food, MuJoCo's stages included, in one
+C call (the fast path). The first two return the wrench the food applies to the knife,
 ``[fx, fy, fz, tx, ty, tz]`` (force [N], world axes; torque [N*m] about ``ref``, or about the
 body origin ``pos``), which the plant applies for the next physics step (``mj_applyFT``
 into ``qfrc_applied``, or ``xfrc_applied``), so the wrist sensor feels it.
@@ -31,7 +33,8 @@ except ImportError as exc:  # pragma: no cover - the package builds it (setup.py
     _CCutter = None
     _IMPORT_ERROR = exc
 
-OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_SEV_LO, OUT_SEV_HI, OUT_SIZE = 6, 7, 8, 9, 14, 15, 16
+OUT_FRACTURE, OUT_FRICTION, OUT_STORE, OUT_REALIZED, OUT_TIME, OUT_SEV_LO, OUT_SEV_HI, OUT_SIZE = \
+    6, 7, 8, 9, 11, 14, 15, 16
 EVENT_WINDOW = 0.006  # planes are looked for this far [m] either side of newly severed columns
 EVENT_PERIOD = 0.05  # and at most this often [s] (a check costs ~100 numpy calls)
 
@@ -103,7 +106,6 @@ class FoodState:
         self.tsev = np.full(cells, np.nan)
         self.out = np.zeros(OUT_SIZE)
         self.wrench = self.out[:6]
-        self.time = 0.0
         self._events: list[SeparationEvent] = []
         self._pending: list[int] | None = None  # x cell range with severances not yet looked at
         self._next_check = 0.0
@@ -159,6 +161,47 @@ class FoodState:
         if self._cutter.step_rigid(rot if rot.ndim == 1 else rot.reshape(-1), pos, twist, dt, self.time):
             self._severed()
         return self.wrench
+
+    def couple(self, model, data, body: int, user_wrench: np.ndarray, window_sum: np.ndarray,
+               reading: np.ndarray, mean: bool) -> bool:
+        """Bind the food to a MuJoCo plant for :meth:`plant_steps`: ``model``, ``data``
+        (``mujoco.MjModel``, ``MjData``), the knife ``body`` (id; the edge is in the frame of its
+        centre of mass, ``xipos``/``xmat``), the ``user_wrench`` (6,) [N, N*m] added to the
+        food's in its ``xfrc_applied`` row, the wrist sensor's ``window_sum`` (6,) to which its
+        ``reading`` (6,) is added after each step when ``mean``. False, and nothing bound, when
+        the C path is not available (``kernel="python"``, a mujoco package without
+        ``_address``, no libmujoco): the caller steps with :meth:`step_rigid` then."""
+        import mujoco
+
+        if self.kernel != "c" or self.edge_local is None or not _bind_mujoco():
+            return False
+        if not (hasattr(model, "_address") and hasattr(data, "_address")):
+            return False
+        self._cutter.couple(model, data, int(body), int(mujoco.mjtObj.mjOBJ_BODY), float(model.opt.timestep),
+                            data.xmat[body], data.xipos[body], data.xfrc_applied[body], user_wrench,
+                            window_sum, reading, bool(mean))
+        self._plant_steps = self._cutter.plant_steps
+        return True
+
+    def plant_steps(self, n: int) -> None:
+        """Advance the coupled plant (:meth:`couple`) by ``n`` physics steps of MuJoCo's
+        timestep, each the food's :meth:`step_rigid` between ``mj_step1`` and ``mj_step2``,
+        with :attr:`wrench` + the user's wrench in the knife's ``xfrc_applied``, in C; the
+        steps that sever columns come back here for :meth:`_severed`."""
+        done = self._plant_steps(n)
+        while done:
+            self._severed()
+            n -= done
+            done = self._plant_steps(n) if n else 0
+
+    @property
+    def time(self) -> float:
+        """The food's time [s]: the physics steps' ``dt`` summed since it was made."""
+        return float(self.out[OUT_TIME])
+
+    @time.setter
+    def time(self, value: float) -> None:
+        self.out[OUT_TIME] = value
 
     @staticmethod
     def _check_dt(dt: float) -> None:
@@ -238,6 +281,30 @@ class FoodState:
         """Planes, slices, events and the paper's accuracy metrics as plain data (for
         metrics.json); see :func:`vmdsl.food.metrics.food_report`."""
         return food_report(self)
+
+
+_MUJOCO_BOUND: bool | None = None
+
+
+def _bind_mujoco() -> bool:
+    """Look up mj_step1, mj_step2 and mj_objectVelocity in the libmujoco the mujoco package
+    loaded (once); False when there is none or it lacks them."""
+    global _MUJOCO_BOUND
+    if _MUJOCO_BOUND is None:
+        import glob
+        import os
+
+        import mujoco
+
+        from vmdsl import _food
+
+        found = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
+        try:
+            _food.bind(found[-1])
+            _MUJOCO_BOUND = True
+        except (IndexError, OSError):
+            _MUJOCO_BOUND = False
+    return _MUJOCO_BOUND
 
 
 class KnifeEdge:

@@ -249,17 +249,45 @@ class Plant(SiteQueries):
         self._food_dt = float(self.model.opt.timestep)
         self._knife_xfrc = self.data.xfrc_applied[self.knife_body]  # view
         self._user_xfrc = np.zeros(6)
+        self._food_coupling = "c"
         self.food = self._new_food()
 
+    @property
+    def food_coupling(self) -> str | None:
+        """How the food is stepped with the physics: ``"c"`` (default: each physics step in one C
+        call, :meth:`~vmdsl.food.FoodState.plant_steps`), ``"python"`` (the reference path,
+        :meth:`_food_step`: the same steps through MuJoCo's Python bindings; also what a
+        ``kernel="python"`` food or a mujoco package without addresses gets); None without
+        food. Settable between steps."""
+        if self.food is None:
+            return None
+        return "c" if self._food_c else "python"
+
+    @food_coupling.setter
+    def food_coupling(self, how: str) -> None:
+        if how not in ("c", "python"):
+            raise ValueError(f"food_coupling = {how!r}: must be 'c' or 'python'")
+        if self.food is None:
+            raise ValueError("food_coupling: the plant has no food")
+        self._food_coupling = how
+        if how == "c" and not self._food_c:
+            self._food_c = self.food.couple(self.model, self.data, self.knife_body, self._user_xfrc,
+                                            self._window_sum, self._ft, self._mean)
+        elif how == "python":
+            self._food_c = False
+
     def _new_food(self):
-        return self._food_spec.placed.state(edge_local=self._food_edge)
+        food = self._food_spec.placed.state(edge_local=self._food_edge)
+        self._food_c = self._food_coupling == "c" and food.couple(
+            self.model, self.data, self.knife_body, self._user_xfrc, self._window_sum, self._ft, self._mean)
+        return food
 
     def _food_step(self) -> None:
-        """One physics step with the food (docs/food.md, "Coupling to the plant"): the
-        position and velocity stage at the state about to be stepped (``mj_step1``), the
+        """One physics step with the food, in Python (docs/food.md, "Coupling to the plant"):
+        the position and velocity stage at the state about to be stepped (``mj_step1``), the
         food's wrench on the knife from the knife body's pose and twist (at its centre of
         mass), applied with the user's wrench during the step (``mj_step2``: the wrist sensor
-        feels it)."""
+        feels it). The reference for the C path (:attr:`food_coupling`)."""
         m, d, kb = self.model, self.data, self.knife_body
         mujoco.mj_step1(m, d)
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, kb, self._food_twist, 0)
@@ -284,10 +312,13 @@ class Plant(SiteQueries):
             self._bad_command(cmd.tolist())
         model, data, sensor = self.model, self.data, self.sensor
         if self.food is not None:
-            for _ in range(self._substeps):
-                self._food_step()
-                if self._mean:
-                    _accumulate(self._window_sum, self._ft)
+            if self._food_c:  # the steps, the food's wrench and the sensor's window sum in C
+                self.food.plant_steps(self._substeps)
+            else:
+                for _ in range(self._substeps):
+                    self._food_step()
+                    if self._mean:
+                        _accumulate(self._window_sum, self._ft)
         elif self._substeps == 1:
             mujoco.mj_step(model, data)
             if self._mean:
