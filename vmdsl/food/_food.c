@@ -37,6 +37,7 @@ typedef struct {
     PyObject_HEAD
     int nx, ny, m;
     double x0, y0, dx, dy;
+    double clear[5];  /* x below, x above, y below, y above, z above which no column is stepped [m] */
     double par[P_SIZE];
     double *lo, *hi, *R, *ztop, *zbot, *zc, *S, *xcut, *tsev, *out;
     Py_buffer views[10], edge_views[3];
@@ -135,11 +136,13 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
     const double vn = vip[0] * nrm[0] + vip[1] * nrm[1] + vip[2] * nrm[2];
     const double dy = g->dy, v0 = g->par[P_V0];
     double *out = g->out;
+    double slip = -1.0;  /* tanh(vp / v0), once needed */
 
     /* flank friction on the wetted blade above the edge (both sides) */
     const double wet = material(g, c, z, g->ztop[c]);
     if (wet > 0.0 && vp > 0.0) {
-        const double ff = g->par[P_MU] * g->par[P_PFLANK] * 2.0 * wet * dy * tanh(vp / v0);
+        slip = tanh(vp / v0);
+        const double ff = g->par[P_MU] * g->par[P_PFLANK] * 2.0 * wet * dy * slip;
         const double s = -ff / vp;
         const double f[3] = {s * vip[0], s * vip[1], s * vip[2]};
         add_force(g, f, p, ref);
@@ -153,7 +156,8 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
     if (inside >= 0) {  /* a running crack: the fracture force, slice/push scaled, smoothed */
         if (vn > 0.0 && vp > 0.0) {
             const double emax = fracture_energy(g, c, z, front) * dy;
-            double w = g->R[c * NI + inside] * dl * vn * tanh(vp / v0) * dt;
+            if (slip < 0.0) slip = tanh(vp / v0);
+            double w = g->R[c * NI + inside] * dl * vn * slip * dt;
             if (w > emax) w = emax;
             if (w > 0.0) {
                 double left;
@@ -224,6 +228,13 @@ static void edge(Cutter *g, const double *P, const double *V, Py_ssize_t n, cons
         const double *pa = P + 3 * i, *pb = P + 3 * i + 3, *va = V + 3 * i, *vb = V + 3 * i + 3;
         const double sy = pb[1] - pa[1];
         if (sy == 0.0) continue;
+        /* a segment clear of the grid (by a cell in x and y, or above every column) has no
+           column to step: skipped before the divisions below (the same result, cheaper) */
+        const double *clear = g->clear;
+        if ((pa[0] < clear[0] && pb[0] < clear[0]) || (pa[0] > clear[1] && pb[0] > clear[1]) ||
+            (pa[1] < clear[2] && pb[1] < clear[2]) || (pa[1] > clear[3] && pb[1] > clear[3]) ||
+            (pa[2] > clear[4] && pb[2] > clear[4]))
+            continue;
         const double ya = sy > 0 ? pa[1] : pb[1], yb = sy > 0 ? pb[1] : pa[1];
         int i0 = (int)ceil((ya - y0) / dy - 0.5), i1 = (int)ceil((yb - y0) / dy - 0.5) - 1;
         if (i0 < 0) i0 = 0;
@@ -243,7 +254,7 @@ static void edge(Cutter *g, const double *P, const double *V, Py_ssize_t n, cons
             const double yc = y0 + (iy + 0.5) * dy;
             const double u = (yc - pa[1]) / sy;
             const double p[3] = {pa[0] + u * s[0], yc, pa[2] + u * s[2]};
-            const double ix_f = floor((p[0] - g->x0) / g->dx);
+            const double ix_f = (p[0] - g->x0) / g->dx;  /* its floor is the column (no call) */
             if (!(ix_f >= 0.0 && ix_f < (double)g->nx)) continue;
             const double v[3] = {va[0] + u * (vb[0] - va[0]), va[1] + u * (vb[1] - va[1]),
                                  va[2] + u * (vb[2] - va[2])};
@@ -293,6 +304,12 @@ static int Cutter_init(Cutter *self, PyObject *args, PyObject *kwds) {
     const char *names[10] = {"lo", "hi", "R", "ztop", "zbot", "zc", "S", "xcut", "tsev", "out"};
     for (int i = 0; i < 10; i++)
         if (get_doubles(self, bufs[i], sizes[i], ptrs[i], names[i]) < 0) return -1;
+    double top = -INFINITY;  /* the columns' tops are fixed (only the fronts move) */
+    for (Py_ssize_t c = 0; c < cells; c++)
+        if (self->ztop[c] > top) top = self->ztop[c];
+    const double clear[5] = {self->x0 - self->dx, self->x0 + (self->nx + 1) * self->dx, self->y0 - self->dy,
+                             self->y0 + (self->ny + 1) * self->dy, top + 1e-6};
+    memcpy(self->clear, clear, sizeof clear);
     return 0;
 }
 
