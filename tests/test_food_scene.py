@@ -146,6 +146,65 @@ def test_a_carrot_run_separates_a_plane_and_the_wrist_feels_it():
     assert (fracture, friction) == (food["energy"]["fracture"], food["energy"]["friction"])
 
 
+def _replay(scene, cmds, q0, coupling, switch_at=None, push_every=7, push=0.05):
+    """The logged commands from q0 on a plant stepping the food with ``coupling`` (``"c"`` or
+    ``"python"``; the other one from tick ``switch_at`` on); a hand-applied knife wrench every
+    ``push_every`` ticks (``push`` [N] down: the user's wrench the food's is added to). Per tick:
+    the food's ``out`` (wrench, books, time), the knife's xfrc_applied after the step (zero on
+    a push's tick: cleared), the wrist sensor, the joint state; then the cracks and events."""
+    plant = Plant(scene, seed=0)
+    plant.reset(q0)
+    plant.food_coupling = coupling
+    other = {"c": "python", "python": "c"}[coupling]
+    xfrc, rows = [], []
+    for k, cmd in enumerate(cmds):
+        if k == switch_at:
+            plant.food_coupling = other
+        if k % push_every == 0:
+            plant.apply_knife_wrench([0.0, 0.0, -push], [0.1 * push, 0.0, 0.0])
+        plant.step(cmd)
+        xfrc.append(plant._knife_xfrc.copy() if k % push_every else np.zeros(6))  # cleared after a push
+        rows.append(np.concatenate([plant.food.out, plant.wrench, plant.q, plant.dq]))
+    food = plant.food
+    return np.array(rows), np.array(xfrc), [a.copy() for a in (food.zc, food.S, food.xcut, food.tsev)], \
+        food.events, plant.food_coupling
+
+
+@pytest.mark.parametrize("timestep", [0.001, 0.0005])
+def test_the_c_coupling_steps_as_the_python_path_to_the_bit(timestep):
+    """Plant.food_coupling "c" (mj_step1, the food, xfrc_applied, mj_step2 and the sensor's
+    window sum in one C call) against "python" (the same through MuJoCo's Python bindings and
+    FoodState.step_rigid), on the closed-loop carrot run's commands (one and two physics steps a
+    tick), and switched from one to the other half-way: every tick's food wrench, books and
+    time, the knife's xfrc_applied, the wrist sensor and the joint state identical, and so the
+    cracks and the separation events."""
+    run = _carrot_run(True)
+    log = run.log
+    cmds, q0 = log["loop/tau_request"][:-1].copy(), log["q"][0].copy()
+    scene = load_scene("rock_chop_carrot", {"physics.timestep": timestep})
+    c = _replay(scene, cmds, q0, "c")
+    py = _replay(scene, cmds, q0, "python")
+    half = _replay(scene, cmds, q0, "python", switch_at=len(cmds) // 2)
+    assert (c[4], py[4], half[4]) == ("c", "python", "c")
+    for other in (py, half):
+        np.testing.assert_array_equal(c[0], other[0])
+        np.testing.assert_array_equal(c[1], other[1])
+        for a, b in zip(c[2], other[2]):
+            np.testing.assert_array_equal(a, b)
+        assert c[3] == other[3]
+    # not a trivial agreement: the knife cut and separated planes, the food's force acted on a
+    # tenth of the ticks; xfrc_applied is the food's wrench alone on the ticks without a push
+    force = np.linalg.norm(c[0][:, :3], axis=1)
+    assert (force > 1.0).mean() > 0.05 and c[0][-1, 6] > 0.3  # [N], fracture [J]: 9%, 0.63-0.75 J
+    assert len(c[3]) >= 2  # 3-4 (the pushes move the open-loop run off the closed loop's 9)
+    unpushed = np.arange(len(cmds)) % 7 != 0
+    np.testing.assert_array_equal(c[1][unpushed], c[0][unpushed, :6])
+    if timestep == 0.001:  # without the pushes, the closed loop's run (C) again, to the bit
+        alone = _replay(scene, cmds, q0, "c", push=0.0)
+        np.testing.assert_array_equal(log["food/force"][1:], alone[0][:, :3])
+        assert [(e.time, e.x) for e in alone[3]] == [(e["time"], e["x"]) for e in run.food["events"]]
+
+
 def test_the_food_books_balance_in_a_run():
     """taken = toughness x crack area (from the height map) + friction + the store of
     initiations not completed, to rounding; the realised work (each wrench against the velocity

@@ -120,6 +120,7 @@ class FoodState:
         else:
             self._cutter = ReferenceCutter(*args)
         self.kernel = kernel
+        self._plant_steps = None  # the C coupling's step, once coupled
         self.edge_local = None
         if edge_local is not None:
             e = np.ascontiguousarray(edge_local, dtype=float)
@@ -170,9 +171,12 @@ class FoodState:
         food's in its ``xfrc_applied`` row, the wrist sensor's ``window_sum`` (6,) to which its
         ``reading`` (6,) is added after each step when ``mean``. False, and nothing bound, when
         the C path is not available (``kernel="python"``, a mujoco package without
-        ``_address``, no libmujoco): the caller steps with :meth:`step_rigid` then."""
+        ``_address``, no libmujoco): the caller steps with :meth:`step_rigid` then. A food is
+        coupled to one plant: calls after the first change nothing (True)."""
         import mujoco
 
+        if self._plant_steps is not None:
+            return True
         if self.kernel != "c" or self.edge_local is None or not _bind_mujoco():
             return False
         if not (hasattr(model, "_address") and hasattr(data, "_address")):
