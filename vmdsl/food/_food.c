@@ -40,6 +40,7 @@ typedef struct {
     double clear[5];  /* x below, x above, y below, y above, z above which no column is stepped [m] */
     double par[P_SIZE];
     double *lo, *hi, *R, *ztop, *zbot, *zc, *S, *xcut, *tsev, *out;
+    unsigned char *nk;  /* intervals to look at in each cell: up to its last non-empty one */
     Py_buffer views[10], edge_views[3];
     int nviews, nedge_views;
     Py_ssize_t nedge;
@@ -71,21 +72,21 @@ static double overlap(double lo, double hi, double a, double b) {
 /* material length in [a, b] of cell c [m] */
 static double material(const Cutter *g, int c, double a, double b) {
     double s = 0.0;
-    for (int k = 0; k < NI; k++) s += overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
+    for (int k = 0; k < g->nk[c]; k++) s += overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
     return s;
 }
 
 /* fracture energy per unit width to move the front from b down to a [J/m] */
 static double fracture_energy(const Cutter *g, int c, double a, double b) {
     double s = 0.0;
-    for (int k = 0; k < NI; k++) s += g->R[c * NI + k] * overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
+    for (int k = 0; k < g->nk[c]; k++) s += g->R[c * NI + k] * overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
     return s;
 }
 
 /* the front after spending energy e per unit width [J/m] from z down through the intervals
    k0.. (all of them from k0 = 0; one when only_one); *left: what could not be spent [J/m] */
 static double descend(const Cutter *g, int c, double z, double e, int k0, int only_one, double *left) {
-    for (int k = k0; k < NI; k++) {
+    for (int k = k0; k < g->nk[c]; k++) {
         const double lo = g->lo[c * NI + k], hi = g->hi[c * NI + k], r = g->R[c * NI + k];
         const double top = hi < z ? hi : z;
         if (top <= lo) continue;
@@ -151,7 +152,7 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
     const double front = g->zc[c];
     if (!(z < front)) return;
     int inside = -1;
-    for (int k = 0; k < NI; k++)
+    for (int k = 0; k < g->nk[c]; k++)
         if (g->lo[c * NI + k] < front && front < g->hi[c * NI + k]) { inside = k; break; }
     if (inside >= 0) {  /* a running crack: the fracture force, slice/push scaled, smoothed */
         if (vn > 0.0 && vp > 0.0) {
@@ -173,7 +174,7 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
         }
     } else {  /* no crack in the material below the front yet: the initiation penalty */
         int ks = -1;
-        for (int k = 0; k < NI; k++) {
+        for (int k = 0; k < g->nk[c]; k++) {
             const double lo = g->lo[c * NI + k], hi = g->hi[c * NI + k];
             if (hi > lo && hi <= front) { ks = k; break; }
         }
@@ -279,6 +280,7 @@ static int get_doubles(Cutter *self, PyObject *obj, Py_ssize_t want, double **pt
 static void Cutter_dealloc(Cutter *self) {
     for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
     for (int i = 0; i < self->nedge_views; i++) PyBuffer_Release(&self->edge_views[i]);
+    PyMem_Free(self->nk);
     for (int i = 0; i < self->nplant_views; i++) PyBuffer_Release(&self->plant_views[i]);
     Py_XDECREF(self->mj_model);
     Py_XDECREF(self->mj_data);
@@ -304,7 +306,17 @@ static int Cutter_init(Cutter *self, PyObject *args, PyObject *kwds) {
     const char *names[10] = {"lo", "hi", "R", "ztop", "zbot", "zc", "S", "xcut", "tsev", "out"};
     for (int i = 0; i < 10; i++)
         if (get_doubles(self, bufs[i], sizes[i], ptrs[i], names[i]) < 0) return -1;
-    double top = -INFINITY;  /* the columns' tops are fixed (only the fronts move) */
+    /* the intervals and the columns' tops are fixed (only the fronts move): an empty interval
+       (lo == hi) adds nothing to any sum and stops no search, so those after a cell's last
+       non-empty one are left out of its loops */
+    self->nk = PyMem_Malloc(cells);
+    if (!self->nk) { PyErr_NoMemory(); return -1; }
+    for (Py_ssize_t c = 0; c < cells; c++) {
+        self->nk[c] = 0;
+        for (int k = 0; k < NI; k++)
+            if (self->hi[c * NI + k] > self->lo[c * NI + k]) self->nk[c] = (unsigned char)(k + 1);
+    }
+    double top = -INFINITY;
     for (Py_ssize_t c = 0; c < cells; c++)
         if (self->ztop[c] > top) top = self->ztop[c];
     const double clear[5] = {self->x0 - self->dx, self->x0 + (self->nx + 1) * self->dx, self->y0 - self->dy,
