@@ -8,9 +8,11 @@ by whether the edge was inside the food (the wrench is non-zero) or outside it. 
 [us per tick] over ``--repeats`` fresh runs, the min .. max of those medians; the mean per
 tick over a run, the separation checks included (calls over 2 ms dropped: on a shared
 machine they are the scheduler's 4 ms time slices, not the model); then the general
-entry ``FoodState.step`` (points and velocities given), the per-tick plant-side coupling (read
-the knife body's pose and velocity from MuJoCo, step, add the wrench to ``xfrc_applied``), and
-``Plant.step`` with the knife in the air, so the ratio of food to plant comes from one run.
+entry ``FoodState.step`` (points and velocities given), and ``Plant.step`` with the knife in the
+air: on the carrot scene with its food stepped in C (``Plant.food_coupling = "c"``: MuJoCo's
+stages, the food and ``xfrc_applied`` in one call) and through the Python path (``"python"``:
+MuJoCo's bindings and ``FoodState.step_rigid``), and on the scene without food, so the ratio of
+food to plant comes from one run.
 """
 
 from __future__ import annotations
@@ -78,7 +80,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--edge", type=int, default=80, help="edge points")
     args = ap.parse_args()
-    scene = load_scene("rock_chop", {"tool.gravity_compensated": True, "start.clearance": 0.03})
+    air = {"tool.gravity_compensated": True, "start.clearance": 0.03}  # zero torque holds the knife up
+    scene = load_scene("rock_chop", air)
     knife = scene.knife
     item = vegetable("carrot")
     center, board_z = (0.5, 0.2), 0.025
@@ -86,18 +89,13 @@ def main() -> None:
     states = scripted_states(knife, item, center, board_z)
     plant = Plant(scene, seed=0)
     m, d = plant.model, plant.data
-    body = plant.knife_body
-    vel6 = np.zeros(6)
-    coupled = FoodState(item, center, board_z, edge_local=edge)
-
-    def couple():  # what the plant does per physics step (the knife is in the air here)
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_XBODY, body, vel6, 0)
-        w = coupled.step_rigid(d.xmat[body], d.xpos[body], vel6, DT)
-        d.xfrc_applied[body, :3] += w[:3]
-        d.xfrc_applied[body, 3:] += w[3:]
+    carrot = load_scene("rock_chop_carrot", air)
+    fed = {how: Plant(carrot, seed=0) for how in ("c", "python")}
+    assert all(p.food is not None for p in fed.values())
 
     zero = np.zeros(plant.nq)
-    rows: dict[str, list[float]] = {k: [] for k in ("in", "out", "mean", "general", "couple", "plant", "mj_step")}
+    rows: dict[str, list[float]] = {k: [] for k in ("in", "out", "mean", "general", "food c", "food python",
+                                                    "plant", "mj_step")}
     n_in = n_out = dropped = 0
     for _ in range(args.repeats):  # interleaved, so the machine's load hits every row alike
         inside, outside = timed_run(item, center, board_z, edge, states)
@@ -109,24 +107,29 @@ def main() -> None:
         dropped = len(inside) + len(outside) - len(every)
         rows["general"].append(statistics.median(general_entry(item, center, board_z, edge, states)))
         plant.reset()
-        for key, fn in (("couple", couple), ("plant", lambda: plant.step(zero)),
-                        ("mj_step", lambda: mujoco.mj_step(m, d))):
+        for how, p in fed.items():
+            p.reset()
+            p.food_coupling = how
+        for key, fn in (("food c", lambda: fed["c"].step(zero)), ("food python", lambda: fed["python"].step(zero)),
+                        ("plant", lambda: plant.step(zero)), ("mj_step", lambda: mujoco.mj_step(m, d))):
             times = []
             for _ in range(1000):
                 t0 = time.perf_counter()
                 fn()
                 times.append((time.perf_counter() - t0) * 1e6)
             rows[key].append(statistics.median(times))
-            d.xfrc_applied[body] = 0.0
     print(f"cutting model per physics step, carrot 25 mm, knife 1 with {args.edge} edge points: "
           f"median, min .. max of {args.repeats} run medians [us]")
     print(row(f"FoodState.step_rigid, edge inside the food ({n_in} ticks)", rows["in"]))
     print(row(f"FoodState.step_rigid, edge outside the food ({n_out} ticks)", rows["out"]))
     print(row(f"step_rigid, mean per tick of a run ({dropped} calls > 2 ms dropped)", rows["mean"]))
     print(row("FoodState.step (points given), inside", rows["general"]))
-    print(row("plant-side coupling: pose + velocity + step + xfrc (air)", rows["couple"]))
-    print(row("Plant.step(0), knife in the air", rows["plant"]))
+    print(row("Plant.step(0) with food, C coupling, knife in the air", rows["food c"]))
+    print(row("Plant.step(0) with food, Python coupling, knife in the air", rows["food python"]))
+    print(row("Plant.step(0) without food, knife in the air", rows["plant"]))
     print(row("mj_step alone", rows["mj_step"]))
+    taken = [p.food.energy.total for p in fed.values()]
+    print(f"  (the food plants' knife in the air: food energy taken {taken[0]:.3g}, {taken[1]:.3g} J)")
     inside, plant_step = statistics.median(rows["in"]), statistics.median(rows["plant"])
     print(f"  ratio food inside / Plant.step: {inside / plant_step:.3f}; "
           f"inside / outside: {inside / statistics.median(rows['out']):.2f}")
