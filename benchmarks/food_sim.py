@@ -5,7 +5,10 @@ without the food.
 
     python benchmarks/food_sim.py [--duration 10] [--repeat 5]
 
-Medians over the repeats, all measured in this one run.
+Medians over the repeats, all measured in this one run; the replays alternate (food, no food,
+food, ...), and "paired" is the median of each repeat's difference. On a shared machine the
+minimum over the repeats is the least disturbed replay: the difference of the minima is given
+too.
 """
 
 from __future__ import annotations
@@ -54,11 +57,15 @@ def main() -> None:
         for name, scene in scenes.items():
             tick[name].append(replay(scene, logs[name]))
     med = {k: statistics.median(v) for k, v in tick.items()}
+    low = {k: min(v) for k, v in tick.items()}
+    paired = statistics.median(a - b for a, b in zip(tick["food"], tick["no food"]))
     print(f"carrot rock chop, {args.duration:g} s, medians of {args.repeat}")
     for name in ("no food", "food"):
-        print(f"  Plant.step {name:8s} {1e6 * med[name]:6.2f} us/tick   run {statistics.median(rtf[name]):5.1f}x real time")
+        print(f"  Plant.step {name:8s} {1e6 * med[name]:6.2f} us/tick (min {1e6 * low[name]:6.2f})   "
+              f"run {statistics.median(rtf[name]):5.1f}x real time")
     print(f"  the food adds {1e6 * (med['food'] - med['no food']):.2f} us/tick "
-          f"(ratio {med['food'] / med['no food']:.2f})")
+          f"(ratio {med['food'] / med['no food']:.2f}; paired {1e6 * paired:.2f}; "
+          f"minima {1e6 * (low['food'] - low['no food']):.2f}, ratio {low['food'] / low['no food']:.2f})")
 
 
 if __name__ == "__main__":
