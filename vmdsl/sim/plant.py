@@ -270,17 +270,17 @@ class Plant(SiteQueries):
         if self.food is None:
             raise ValueError("food_coupling: the plant has no food")
         self._food_coupling = how
-        if how == "c" and not self._food_c:
-            self._food_c = self.food.couple(self.model, self.data, self.knife_body, self._user_xfrc,
-                                            self._window_sum, self._ft, self._mean)
-        elif how == "python":
-            self._food_c = False
+        self._food_c = self._couple(self.food)
 
     def _new_food(self):
         food = self._food_spec.placed.state(edge_local=self._food_edge)
-        self._food_c = self._food_coupling == "c" and food.couple(
-            self.model, self.data, self.knife_body, self._user_xfrc, self._window_sum, self._ft, self._mean)
+        self._food_c = self._couple(food)
         return food
+
+    def _couple(self, food) -> bool:
+        """Whether ``food`` steps in C with this plant (binding it once, if it can)."""
+        return self._food_coupling == "c" and food.couple(self.model, self.data, self.knife_body, self._user_xfrc,
+                                                          self._window_sum, self._ft, self._mean)
 
     def _food_step(self) -> None:
         """One physics step with the food, in Python (docs/food.md, "Coupling to the plant"):
