@@ -3,7 +3,9 @@
  * vmdsl/food/reference.py (the tests compare the two to 1e-12).
  *
  * Cutter(...) keeps pointers to the food's grid arrays (owned by vmdsl.food.model.FoodState,
- * kept alive here) and updates them in place on every step:
+ * kept alive here) and updates them in place on every step (the fronts, stores and times; the
+ * intervals, toughness and column extents are fixed: what it derives from them, at
+ * construction, are each cell's intervals to look at and the box outside which no column is):
  *   step(points, velocities, normal, ref, dt, t) -> new severed columns
  *   set_edge(edge_local, points, velocities); step_rigid(rot, pos, twist, dt, t) -> new severed
  *   couple(model, data, ...); plant_steps(n): the plant's physics steps with the food, all in C
