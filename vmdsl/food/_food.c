@@ -3,11 +3,21 @@
  * vmdsl/food/reference.py (the tests compare the two to 1e-12).
  *
  * Cutter(...) keeps pointers to the food's grid arrays (owned by vmdsl.food.model.FoodState,
- * kept alive here) and updates them in place on every step:
+ * kept alive here) and updates them in place on every step (the fronts, stores and times; the
+ * intervals, toughness and column extents are fixed: what it derives from them, at
+ * construction, are each cell's intervals to look at and the box outside which no column is):
  *   step(points, velocities, normal, ref, dt, t) -> new severed columns
  *   set_edge(edge_local, points, velocities); step_rigid(rot, pos, twist, dt, t) -> new severed
+ *   couple(model, data, ...); plant_steps(n): the plant's physics steps with the food, all in C
  * The wrench on the knife (force [N], torque about ref [N*m]) and the energy accumulators are
  * written to the `out` buffer given at construction.
+ *
+ * The plant coupling (vmdsl/sim/plant.py, docs/food.md "Coupling to the plant") reaches MuJoCo as
+ * vmdsl/_batch.c does, without its structs: bind(path) looks up mj_step1, mj_step2 and
+ * mj_objectVelocity in the libmujoco the mujoco package loaded, the model and data are opaque
+ * addresses (MjModel._address), and the arrays a step reads or writes (the knife body's xmat and
+ * xipos, its xfrc_applied, the wrist sensor's reading and window sum) are float64 views into
+ * MuJoCo's data and the plant's, bound once.
  *
  * Grid: cell c = ix * ny + iy, x0 + ix * dx .. x0 + (ix + 1) * dx; each cell holds up to NI
  * material intervals [lo, hi] (sorted from the top down, empty ones have lo == hi) with a
@@ -16,25 +26,44 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <dlfcn.h>
 #include <math.h>
 #include <string.h>
 
 #define NI 4
 enum { OUT_F = 0, OUT_T = 3, OUT_FRACTURE = 6, OUT_FRICTION = 7, OUT_STORE = 8, OUT_REALIZED = 9,
-       OUT_PREV_DT = 10, OUT_SEV_LO = 14, OUT_SEV_HI = 15, OUT_SIZE = 16 };
+       OUT_PREV_DT = 10, OUT_TIME = 11, OUT_SEV_LO = 14, OUT_SEV_HI = 15, OUT_SIZE = 16 };
 enum { P_MU, P_PFLANK, P_V0, P_LINIT, P_DINIT, P_FILM, P_SIZE };
 
 typedef struct {
     PyObject_HEAD
     int nx, ny, m;
     double x0, y0, dx, dy;
+    double clear[5];  /* x below, x above, y below, y above, z above which no column is stepped [m] */
     double par[P_SIZE];
     double *lo, *hi, *R, *ztop, *zbot, *zc, *S, *xcut, *tsev, *out;
+    unsigned char *nk;  /* intervals to look at in each cell: up to its last non-empty one */
     Py_buffer views[10], edge_views[3];
     int nviews, nedge_views;
     Py_ssize_t nedge;
     int new_severed;
+    /* the plant coupling (couple): MuJoCo's model and data (kept alive here) and the views */
+    PyObject *mj_model, *mj_data;
+    const void *mjm;
+    void *mjd;
+    int body, objtype, mean;
+    double dt;
+    const double *xmat, *xipos, *user, *ft;
+    double *xfrc, *window;
+    Py_buffer plant_views[6];
+    int nplant_views;
 } Cutter;
+
+typedef void (*mj_stage_fn)(const void *m, void *d);
+typedef void (*mj_velocity_fn)(const void *m, const void *d, int objtype, int objid, double *res,
+                               int flg_local);
+static mj_stage_fn mj_step1_p, mj_step2_p;
+static mj_velocity_fn mj_objectVelocity_p;
 
 static double overlap(double lo, double hi, double a, double b) {
     const double top = hi < b ? hi : b;
@@ -45,21 +74,21 @@ static double overlap(double lo, double hi, double a, double b) {
 /* material length in [a, b] of cell c [m] */
 static double material(const Cutter *g, int c, double a, double b) {
     double s = 0.0;
-    for (int k = 0; k < NI; k++) s += overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
+    for (int k = 0; k < g->nk[c]; k++) s += overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
     return s;
 }
 
 /* fracture energy per unit width to move the front from b down to a [J/m] */
 static double fracture_energy(const Cutter *g, int c, double a, double b) {
     double s = 0.0;
-    for (int k = 0; k < NI; k++) s += g->R[c * NI + k] * overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
+    for (int k = 0; k < g->nk[c]; k++) s += g->R[c * NI + k] * overlap(g->lo[c * NI + k], g->hi[c * NI + k], a, b);
     return s;
 }
 
 /* the front after spending energy e per unit width [J/m] from z down through the intervals
    k0.. (all of them from k0 = 0; one when only_one); *left: what could not be spent [J/m] */
 static double descend(const Cutter *g, int c, double z, double e, int k0, int only_one, double *left) {
-    for (int k = k0; k < NI; k++) {
+    for (int k = k0; k < g->nk[c]; k++) {
         const double lo = g->lo[c * NI + k], hi = g->hi[c * NI + k], r = g->R[c * NI + k];
         const double top = hi < z ? hi : z;
         if (top <= lo) continue;
@@ -110,11 +139,13 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
     const double vn = vip[0] * nrm[0] + vip[1] * nrm[1] + vip[2] * nrm[2];
     const double dy = g->dy, v0 = g->par[P_V0];
     double *out = g->out;
+    double slip = -1.0;  /* tanh(vp / v0), once needed */
 
     /* flank friction on the wetted blade above the edge (both sides) */
     const double wet = material(g, c, z, g->ztop[c]);
     if (wet > 0.0 && vp > 0.0) {
-        const double ff = g->par[P_MU] * g->par[P_PFLANK] * 2.0 * wet * dy * tanh(vp / v0);
+        slip = tanh(vp / v0);
+        const double ff = g->par[P_MU] * g->par[P_PFLANK] * 2.0 * wet * dy * slip;
         const double s = -ff / vp;
         const double f[3] = {s * vip[0], s * vip[1], s * vip[2]};
         add_force(g, f, p, ref);
@@ -123,12 +154,13 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
     const double front = g->zc[c];
     if (!(z < front)) return;
     int inside = -1;
-    for (int k = 0; k < NI; k++)
+    for (int k = 0; k < g->nk[c]; k++)
         if (g->lo[c * NI + k] < front && front < g->hi[c * NI + k]) { inside = k; break; }
     if (inside >= 0) {  /* a running crack: the fracture force, slice/push scaled, smoothed */
         if (vn > 0.0 && vp > 0.0) {
             const double emax = fracture_energy(g, c, z, front) * dy;
-            double w = g->R[c * NI + inside] * dl * vn * tanh(vp / v0) * dt;
+            if (slip < 0.0) slip = tanh(vp / v0);
+            double w = g->R[c * NI + inside] * dl * vn * slip * dt;
             if (w > emax) w = emax;
             if (w > 0.0) {
                 double left;
@@ -144,7 +176,7 @@ static void column(Cutter *g, int ix, int iy, const double p[3], const double v[
         }
     } else {  /* no crack in the material below the front yet: the initiation penalty */
         int ks = -1;
-        for (int k = 0; k < NI; k++) {
+        for (int k = 0; k < g->nk[c]; k++) {
             const double lo = g->lo[c * NI + k], hi = g->hi[c * NI + k];
             if (hi > lo && hi <= front) { ks = k; break; }
         }
@@ -199,6 +231,13 @@ static void edge(Cutter *g, const double *P, const double *V, Py_ssize_t n, cons
         const double *pa = P + 3 * i, *pb = P + 3 * i + 3, *va = V + 3 * i, *vb = V + 3 * i + 3;
         const double sy = pb[1] - pa[1];
         if (sy == 0.0) continue;
+        /* a segment clear of the grid (by a cell in x and y, or above every column) has no
+           column to step: skipped before the divisions below (the same result, cheaper) */
+        const double *clear = g->clear;
+        if ((pa[0] < clear[0] && pb[0] < clear[0]) || (pa[0] > clear[1] && pb[0] > clear[1]) ||
+            (pa[1] < clear[2] && pb[1] < clear[2]) || (pa[1] > clear[3] && pb[1] > clear[3]) ||
+            (pa[2] > clear[4] && pb[2] > clear[4]))
+            continue;
         const double ya = sy > 0 ? pa[1] : pb[1], yb = sy > 0 ? pb[1] : pa[1];
         int i0 = (int)ceil((ya - y0) / dy - 0.5), i1 = (int)ceil((yb - y0) / dy - 0.5) - 1;
         if (i0 < 0) i0 = 0;
@@ -218,7 +257,7 @@ static void edge(Cutter *g, const double *P, const double *V, Py_ssize_t n, cons
             const double yc = y0 + (iy + 0.5) * dy;
             const double u = (yc - pa[1]) / sy;
             const double p[3] = {pa[0] + u * s[0], yc, pa[2] + u * s[2]};
-            const double ix_f = floor((p[0] - g->x0) / g->dx);
+            const double ix_f = (p[0] - g->x0) / g->dx;  /* its floor is the column (no call) */
             if (!(ix_f >= 0.0 && ix_f < (double)g->nx)) continue;
             const double v[3] = {va[0] + u * (vb[0] - va[0]), va[1] + u * (vb[1] - va[1]),
                                  va[2] + u * (vb[2] - va[2])};
@@ -243,6 +282,10 @@ static int get_doubles(Cutter *self, PyObject *obj, Py_ssize_t want, double **pt
 static void Cutter_dealloc(Cutter *self) {
     for (int i = 0; i < self->nviews; i++) PyBuffer_Release(&self->views[i]);
     for (int i = 0; i < self->nedge_views; i++) PyBuffer_Release(&self->edge_views[i]);
+    PyMem_Free(self->nk);
+    for (int i = 0; i < self->nplant_views; i++) PyBuffer_Release(&self->plant_views[i]);
+    Py_XDECREF(self->mj_model);
+    Py_XDECREF(self->mj_data);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -265,6 +308,22 @@ static int Cutter_init(Cutter *self, PyObject *args, PyObject *kwds) {
     const char *names[10] = {"lo", "hi", "R", "ztop", "zbot", "zc", "S", "xcut", "tsev", "out"};
     for (int i = 0; i < 10; i++)
         if (get_doubles(self, bufs[i], sizes[i], ptrs[i], names[i]) < 0) return -1;
+    /* the intervals and the columns' tops are fixed (only the fronts move): an empty interval
+       (lo == hi) adds nothing to any sum and stops no search, so those after a cell's last
+       non-empty one are left out of its loops */
+    self->nk = PyMem_Malloc(cells);
+    if (!self->nk) { PyErr_NoMemory(); return -1; }
+    for (Py_ssize_t c = 0; c < cells; c++) {
+        self->nk[c] = 0;
+        for (int k = 0; k < NI; k++)
+            if (self->hi[c * NI + k] > self->lo[c * NI + k]) self->nk[c] = (unsigned char)(k + 1);
+    }
+    double top = -INFINITY;
+    for (Py_ssize_t c = 0; c < cells; c++)
+        if (self->ztop[c] > top) top = self->ztop[c];
+    const double clear[5] = {self->x0 - self->dx, self->x0 + (self->nx + 1) * self->dx, self->y0 - self->dy,
+                             self->y0 + (self->ny + 1) * self->dy, top + 1e-6};
+    memcpy(self->clear, clear, sizeof clear);
     return 0;
 }
 
@@ -327,17 +386,10 @@ static PyObject *Cutter_set_edge(Cutter *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* step_rigid(rot (9,) row-major body->world, pos (3,), twist (6,) = angular [rad/s] then
-   linear [m/s] velocity of the body origin, world axes (MuJoCo's mj_objectVelocity layout),
-   dt, t) -> int; the blade normal is the body's x axis, the torque is about pos */
-static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
-    PyObject *Ro, *po, *to;
-    double dt, t;
-    if (!PyArg_ParseTuple(args, "OOOdd", &Ro, &po, &to, &dt, &t)) return NULL;
-    if (!self->nedge) { PyErr_SetString(PyExc_RuntimeError, "step_rigid before set_edge"); return NULL; }
-    double R[9], pos[3], tw[6];
-    if (read_vec(Ro, R, 9, "rot") < 0 || read_vec(po, pos, 3, "pos") < 0 || read_vec(to, tw, 6, "twist") < 0)
-        return NULL;
+/* the world edge of the rigid knife at pose (R, pos) moving with twist tw, stepped through the
+   food; the realized work of the last wrench booked first */
+static void rigid(Cutter *self, const double R[9], const double pos[3], const double tw[6], double dt,
+                  double t) {
     const double *w = tw, *v = tw + 3;
     double *out = self->out;
     if (out[OUT_PREV_DT] > 0.0)  /* the last wrench (about the body origin, body-fixed during the
@@ -359,7 +411,125 @@ static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
     const double b[3] = {R[0], R[3], R[6]};
     edge(self, P, V, n, b, pos, dt, t);
     out[OUT_PREV_DT] = dt;
+}
+
+/* step_rigid(rot (9,) row-major body->world, pos (3,), twist (6,) = angular [rad/s] then
+   linear [m/s] velocity of the body origin, world axes (MuJoCo's mj_objectVelocity layout),
+   dt, t) -> int; the blade normal is the body's x axis, the torque is about pos */
+static PyObject *Cutter_step_rigid(Cutter *self, PyObject *args) {
+    PyObject *Ro, *po, *to;
+    double dt, t;
+    if (!PyArg_ParseTuple(args, "OOOdd", &Ro, &po, &to, &dt, &t)) return NULL;
+    if (!self->nedge) { PyErr_SetString(PyExc_RuntimeError, "step_rigid before set_edge"); return NULL; }
+    double R[9], pos[3], tw[6];
+    if (read_vec(Ro, R, 9, "rot") < 0 || read_vec(po, pos, 3, "pos") < 0 || read_vec(to, tw, 6, "twist") < 0)
+        return NULL;
+    rigid(self, R, pos, tw, dt, t);
     return PyLong_FromLong(self->new_severed);
+}
+
+/* bind(path): MuJoCo's functions for plant_steps, from the library at path (the one the mujoco
+   package loaded) */
+static PyObject *food_bind(PyObject *mod, PyObject *args) {
+    const char *path;
+    if (!PyArg_ParseTuple(args, "s", &path)) return NULL;
+    void *lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
+    if (!lib) { PyErr_Format(PyExc_OSError, "cannot open %s: %s", path, dlerror()); return NULL; }
+    mj_stage_fn step1 = (mj_stage_fn)dlsym(lib, "mj_step1"), step2 = (mj_stage_fn)dlsym(lib, "mj_step2");
+    mj_velocity_fn velocity = (mj_velocity_fn)dlsym(lib, "mj_objectVelocity");
+    if (!step1 || !step2 || !velocity) {
+        PyErr_Format(PyExc_OSError, "%s lacks mj_step1, mj_step2 or mj_objectVelocity", path);
+        return NULL;
+    }
+    mj_step1_p = step1;
+    mj_step2_p = step2;
+    mj_objectVelocity_p = velocity;
+    Py_RETURN_NONE;
+}
+
+static int plant_view(Cutter *self, PyObject *obj, int writable, Py_ssize_t want, double **ptr, const char *name) {
+    Py_buffer *view = &self->plant_views[self->nplant_views];
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    self->nplant_views++;
+    if (view->itemsize != 8 || view->format == NULL || strcmp(view->format, "d") != 0 || view->len != want * 8) {
+        PyErr_Format(PyExc_ValueError, "couple: %s must be %zd contiguous float64", name, want);
+        return -1;
+    }
+    *ptr = (double *)view->buf;
+    return 0;
+}
+
+/* couple(model, data, body, objtype, dt, xmat (9,), xipos (3,), xfrc (6,), user (6,), window (6,),
+          ft (6,), mean): the knife body (its mjtObj type for mj_objectVelocity, MuJoCo's
+          physics step dt [s]) and the views plant_steps reads and writes: the body's pose,
+          its xfrc_applied row, the user's wrench on it, the wrist sensor's window sum and reading
+          (added to the sum after each step when mean) */
+static PyObject *Cutter_couple(Cutter *self, PyObject *args) {
+    PyObject *mo, *dobj, *bufs[6];
+    int body, objtype, mean;
+    double dt;
+    if (!PyArg_ParseTuple(args, "OOiidOOOOOOp", &mo, &dobj, &body, &objtype, &dt, &bufs[0], &bufs[1],
+                          &bufs[2], &bufs[3], &bufs[4], &bufs[5], &mean))
+        return NULL;
+    if (!mj_step1_p) { PyErr_SetString(PyExc_RuntimeError, "couple: bind() MuJoCo first"); return NULL; }
+    if (!self->nedge) { PyErr_SetString(PyExc_RuntimeError, "couple before set_edge"); return NULL; }
+    if (self->mj_model) { PyErr_SetString(PyExc_RuntimeError, "Cutter already coupled"); return NULL; }
+    if (!(dt > 0.0 && dt <= 0.01)) { PyErr_SetString(PyExc_ValueError, "couple: dt must be in (0, 0.01] s"); return NULL; }
+    PyObject *ma = PyObject_GetAttrString(mo, "_address"), *da = PyObject_GetAttrString(dobj, "_address");
+    void *m = ma ? PyLong_AsVoidPtr(ma) : NULL, *d = da ? PyLong_AsVoidPtr(da) : NULL;
+    Py_XDECREF(ma);
+    Py_XDECREF(da);
+    if (PyErr_Occurred()) return NULL;
+    if (!m || !d) { PyErr_SetString(PyExc_ValueError, "couple: null MuJoCo model or data"); return NULL; }
+    double *xmat, *xipos, *user, *ft;
+    if (plant_view(self, bufs[0], 0, 9, &xmat, "xmat") < 0 || plant_view(self, bufs[1], 0, 3, &xipos, "xipos") < 0 ||
+        plant_view(self, bufs[2], 1, 6, &self->xfrc, "xfrc") < 0 || plant_view(self, bufs[3], 0, 6, &user, "user") < 0 ||
+        plant_view(self, bufs[4], 1, 6, &self->window, "window") < 0 || plant_view(self, bufs[5], 0, 6, &ft, "ft") < 0) {
+        for (int i = 0; i < self->nplant_views; i++) PyBuffer_Release(&self->plant_views[i]);
+        self->nplant_views = 0;
+        return NULL;
+    }
+    self->xmat = xmat;
+    self->xipos = xipos;
+    self->user = user;
+    self->ft = ft;
+    Py_INCREF(mo);
+    Py_INCREF(dobj);
+    self->mj_model = mo;
+    self->mj_data = dobj;
+    self->mjm = m;
+    self->mjd = d;
+    self->body = body;
+    self->objtype = objtype;
+    self->dt = dt;
+    self->mean = mean;
+    Py_RETURN_NONE;
+}
+
+/* plant_steps(n) -> 0 when the n physics steps are done with no column severed, else the number
+   of steps done, the last of which severed columns (the caller looks at them and goes on). One
+   step, as vmdsl/sim/plant.py's Python path does it: mj_step1 (position and velocity stages),
+   the knife body's twist at its centre of mass, the food's step at t += dt, xfrc_applied = the
+   user's wrench + the food's, mj_step2 (the wrist sensor feels it), the sensor's window sum. */
+static PyObject *Cutter_plant_steps(Cutter *self, PyObject *arg) {
+    const long n = PyLong_AsLong(arg);
+    if (n == -1 && PyErr_Occurred()) return NULL;
+    if (!self->mj_model) { PyErr_SetString(PyExc_RuntimeError, "plant_steps before couple"); return NULL; }
+    double *out = self->out;
+    for (long i = 1; i <= n; i++) {
+        mj_step1_p(self->mjm, self->mjd);
+        double tw[6];
+        mj_objectVelocity_p(self->mjm, self->mjd, self->objtype, self->body, tw, 0);
+        out[OUT_TIME] += self->dt;
+        rigid(self, self->xmat, self->xipos, tw, self->dt, out[OUT_TIME]);
+        for (int k = 0; k < 6; k++) self->xfrc[k] = self->user[k] + out[k];
+        mj_step2_p(self->mjm, self->mjd);
+        if (self->mean)
+            for (int k = 0; k < 6; k++) self->window[k] += self->ft[k];
+        if (self->new_severed) return PyLong_FromLong(i);
+    }
+    return PyLong_FromLong(0);
 }
 
 static PyMethodDef Cutter_methods[] = {
@@ -367,6 +537,10 @@ static PyMethodDef Cutter_methods[] = {
     {"set_edge", (PyCFunction)Cutter_set_edge, METH_VARARGS, "set_edge(edge_local, points, velocities)"},
     {"step_rigid", (PyCFunction)Cutter_step_rigid, METH_VARARGS,
      "step_rigid(rot, pos, twist, dt, t) -> new severed columns"},
+    {"couple", (PyCFunction)Cutter_couple, METH_VARARGS,
+     "couple(model, data, body, objtype, dt, xmat, xipos, xfrc, user, window, ft, mean)"},
+    {"plant_steps", (PyCFunction)Cutter_plant_steps, METH_O,
+     "plant_steps(n) -> 0 (all done, nothing severed) or the steps done up to one that severed columns"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -382,7 +556,12 @@ static PyTypeObject CutterType = {
     .tp_methods = Cutter_methods,
 };
 
-static struct PyModuleDef food_module = {PyModuleDef_HEAD_INIT, "_food", "Cutting model kernel.", -1, NULL};
+static PyMethodDef food_methods[] = {
+    {"bind", food_bind, METH_VARARGS, "bind(path): mj_step1, mj_step2 and mj_objectVelocity of the libmujoco at path"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef food_module = {PyModuleDef_HEAD_INIT, "_food", "Cutting model kernel.", -1, food_methods};
 
 PyMODINIT_FUNC PyInit__food(void) {
     if (PyType_Ready(&CutterType) < 0) return NULL;
