@@ -4,6 +4,16 @@ the libraries they may load cost to import. Each a new process, as a user runs i
 ``--runs`` runs; which of the heavy libraries each command loaded.
 
     PYTHONPATH=. python benchmarks/startup.py [--runs 7] [--against DIR]
+    PYTHONPATH=. python benchmarks/startup.py --phases [--runs 5] [--against DIR]
+
+``--phases`` times the phases of the whole 20 s rock chop, recording on (`vmdsl simulate
+mechanisms/rock_chop.vm`), each run a new process whose functions are wrapped with
+``perf_counter`` stamps (:data:`PHASE_RUNNER`): python's start, the imports before the check,
+the check (``vmdsl.cli._check_only``), the set-up from the check to the first tick (with the
+progress bar's stages in it), the run, the analyses (``vmdsl.simulate._finish``), the files and
+the summary, the interpreter's exit. The stamps of two processes compare: ``perf_counter`` is
+the system's monotonic clock on Linux. Run it with ``env -u PYTHONDONTWRITEBYTECODE`` (a user's
+install has its .pyc files; without them each run compiles vmdsl's modules again).
 
 ``--against DIR`` times another checkout the same way, each run of the two trees in turn, and
 prints the ratios (``git archive main | tar -x -C DIR``; for the simulate rows its kernel must be
@@ -16,7 +26,9 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import math
 import os
+import re
 import resource
 import statistics
 import subprocess
@@ -93,12 +105,131 @@ def import_times(runs: int) -> dict[str, float]:
     return {"python start-up": base} | {m: statistics.median(v) - base for m, v in times.items()}
 
 
+# runs `vmdsl simulate ARGV` with perf_counter stamps at the phase boundaries, written as JSON to $PHASES_OUT
+PHASE_RUNNER = r"""
+import json, os, sys, time
+stamps, stages = {"script": time.perf_counter()}, []
+import vmdsl.cli as cli
+import vmdsl.simulate as sim
+
+def stamped(owner, name, before, after=None):
+    inner = getattr(owner, name)
+    def call(*args, **kwargs):
+        stamps.setdefault(before, time.perf_counter())
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            if after:
+                stamps[after] = time.perf_counter()
+    setattr(owner, name, call)
+
+stamped(cli, "_check_only", "check", "checked")
+stamped(sim, "_finish", "finish", "finished")
+stamped(sim.Progress, "update", "first_tick")  # the bar's first update: after the first tick
+stage = sim.Progress.stage
+def staged(self, text):
+    stages.append((text, time.perf_counter()))
+    return stage(self, text)
+sim.Progress.stage = staged
+sys.argv = ["vmdsl"] + sys.argv[1:]
+try:
+    code = cli.main()
+finally:
+    stamps["returned"] = time.perf_counter()
+    with open(os.environ["PHASES_OUT"], "w") as out:
+        json.dump({"stamps": stamps, "stages": stages}, out)
+sys.exit(code)
+"""
+
+#: (name, from stamp, to stamp) of the phases: "start" is before the process, "exit" after it
+PHASES = (
+    ("python start-up", "start", "script"),
+    ("imports before the check", "script", "check"),
+    ("check (vmdsl.cli._check_only)", "check", "checked"),
+    ("set-up: check to first tick", "checked", "first_tick"),
+    ("simulation (first tick to _finish)", "first_tick", "finish"),
+    ("analyses (vmdsl.simulate._finish)", "finish", "finished"),
+    ("files and summary", "finished", "returned"),
+    ("interpreter exit", "returned", "exit"),
+    ("whole command", "start", "exit"),
+)
+
+
+class PhaseTree:
+    """One checkout's phase times [s] of the 20 s rock chop, and its set-up stages'."""
+
+    def __init__(self, root: Path, tmp: Path):
+        self.root, self.tmp = root, tmp
+        self.env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg", "NO_COLOR": "1",
+                    "PHASES_OUT": str(tmp / "phases.json")}
+        self.times: dict[str, list[float]] = {name: [] for name, _, _ in PHASES}
+        self.stages: dict[str, list[float]] = {}
+        self.outputs: list[str] = []
+
+    def run_once(self) -> None:
+        argv = ["simulate", "mechanisms/rock_chop.vm", "--out", str(self.tmp / "run"), "--force"]
+        start = time.perf_counter()
+        result = subprocess.run([sys.executable, "-c", PHASE_RUNNER, *argv], cwd=self.root, env=self.env,
+                                capture_output=True, text=True)
+        stamps = {"start": start, "exit": time.perf_counter()}
+        if result.returncode != 0:
+            raise SystemExit(f"{self.root}: vmdsl {' '.join(argv)} failed:\n{result.stderr}")
+        found = json.loads((self.tmp / "phases.json").read_text())
+        stamps |= found["stamps"]
+        for name, a, b in PHASES:
+            self.times[name].append(stamps[b] - stamps[a])
+        stages = [(text, t) for text, t in found["stages"] if t < stamps["first_tick"]]
+        stages = [(text, t) for (text, t), (_, t_next) in zip(stages, stages[1:] + [("", math.inf)])
+                  if t_next > stamps["checked"]]  # the stages of the set-up, not the check's
+        for (text, t), (_, t_next) in zip(stages, stages[1:] + [("", stamps["first_tick"])]):
+            key = text.replace(str(self.root) + "/", "")
+            self.stages.setdefault(key, []).append(max(t_next, stamps["checked"]) - max(t, stamps["checked"]))
+        self.outputs.append(" | ".join(line.strip() for line in result.stdout.splitlines()
+                                       if re.match(r"\s*(period \[s\] +[0-9]|per cutting phase)", line)))
+
+
+def phases_main(args) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        trees = [PhaseTree(ROOT, Path(tmp) / "here")]
+        if args.against:
+            trees.append(PhaseTree(args.against.resolve(), Path(tmp) / "against"))
+        for tree in trees:
+            tree.tmp.mkdir()
+        for i in range(args.runs):
+            for tree in trees if i % 2 == 0 else trees[::-1]:
+                tree.run_once()
+    here = trees[0]
+    print(f"vmdsl simulate mechanisms/rock_chop.vm (20 s, recording on): phases, medians of {args.runs} runs"
+          + (f", this tree and {args.against} in turn" if args.against else ""))
+    report = {}
+    for name in list(here.times) + [f"  {s}" for s in here.stages]:
+        values = here.times.get(name) or here.stages.get(name.strip())
+        line = f"  {name:<44} {statistics.median(values) * 1e3:6.0f} ms"
+        entry = {"median": statistics.median(values)}
+        if args.against:
+            other = trees[1].times.get(name) or trees[1].stages.get(name.strip())
+            if other:
+                line += (f"   against {statistics.median(other) * 1e3:6.0f} ms, ratio "
+                         f"{statistics.median(values) / statistics.median(other):.2f}")
+                entry["against"] = statistics.median(other)
+        print(line)
+        report[name.strip()] = entry
+    for tree in trees:
+        print(f"  results of {tree.root}: {sorted(set(tree.outputs))}")
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--against", type=Path, help="another checkout of vmdsl, timed in turn with this one")
     ap.add_argument("--json", type=Path, help="write the medians here")
+    ap.add_argument("--phases", action="store_true",
+                    help="the phases of the whole 20 s rock chop instead of the commands' start-up")
     args = ap.parse_args()
+    if args.phases:
+        return phases_main(args)
     with tempfile.TemporaryDirectory() as tmp:
         trees = [Tree(ROOT, Path(tmp))] + ([Tree(args.against.resolve(), Path(tmp))] if args.against else [])
         for i in range(args.runs):
