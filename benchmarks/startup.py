@@ -108,19 +108,21 @@ def import_times(runs: int) -> dict[str, float]:
 # runs `vmdsl simulate ARGV` with perf_counter stamps at the phase boundaries, written as JSON to $PHASES_OUT
 PHASE_RUNNER = r"""
 import json, os, sys, time
-stamps, stages = {"script": time.perf_counter()}, []
+def now():
+    return time.perf_counter(), time.process_time()
+stamps, stages = {"script": now()}, []
 import vmdsl.cli as cli
 import vmdsl.simulate as sim
 
 def stamped(owner, name, before, after=None):
     inner = getattr(owner, name)
     def call(*args, **kwargs):
-        stamps.setdefault(before, time.perf_counter())
+        stamps.setdefault(before, now())
         try:
             return inner(*args, **kwargs)
         finally:
             if after:
-                stamps[after] = time.perf_counter()
+                stamps[after] = now()
     setattr(owner, name, call)
 
 stamped(cli, "_check_only", "check", "checked")
@@ -128,14 +130,14 @@ stamped(sim, "_finish", "finish", "finished")
 stamped(sim.Progress, "update", "first_tick")  # the bar's first update: after the first tick
 stage = sim.Progress.stage
 def staged(self, text):
-    stages.append((text, time.perf_counter()))
+    stages.append((text, *now()))
     return stage(self, text)
 sim.Progress.stage = staged
 sys.argv = ["vmdsl"] + sys.argv[1:]
 try:
     code = cli.main()
 finally:
-    stamps["returned"] = time.perf_counter()
+    stamps["returned"] = now()
     with open(os.environ["PHASES_OUT"], "w") as out:
         json.dump({"stamps": stamps, "stages": stages}, out)
 sys.exit(code)
@@ -156,36 +158,42 @@ PHASES = (
 
 
 class PhaseTree:
-    """One checkout's phase times [s] of the 20 s rock chop, and its set-up stages'."""
+    """One checkout's phase times of the 20 s rock chop, and its set-up stages': wall and CPU
+    (the process's user + system, all its threads) [s]."""
 
     def __init__(self, root: Path, tmp: Path):
         self.root, self.tmp = root, tmp
         self.env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg", "NO_COLOR": "1",
                     "PHASES_OUT": str(tmp / "phases.json")}
-        self.times: dict[str, list[float]] = {name: [] for name, _, _ in PHASES}
-        self.stages: dict[str, list[float]] = {}
+        self.times: dict[str, list[tuple[float, float]]] = {name: [] for name, _, _ in PHASES}
+        self.stages: dict[str, list[tuple[float, float]]] = {}
         self.outputs: list[str] = []
 
     def run_once(self) -> None:
         argv = ["simulate", "mechanisms/rock_chop.vm", "--out", str(self.tmp / "run"), "--force"]
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), children_cpu()
         result = subprocess.run([sys.executable, "-c", PHASE_RUNNER, *argv], cwd=self.root, env=self.env,
                                 capture_output=True, text=True)
-        stamps = {"start": start, "exit": time.perf_counter()}
+        stamps = {"start": (start, 0.0), "exit": (time.perf_counter(), children_cpu() - cpu)}
         if result.returncode != 0:
             raise SystemExit(f"{self.root}: vmdsl {' '.join(argv)} failed:\n{result.stderr}")
         found = json.loads((self.tmp / "phases.json").read_text())
         stamps |= found["stamps"]
         for name, a, b in PHASES:
-            self.times[name].append(stamps[b] - stamps[a])
-        stages = [(text, t) for text, t in found["stages"] if t < stamps["first_tick"]]
-        stages = [(text, t) for (text, t), (_, t_next) in zip(stages, stages[1:] + [("", math.inf)])
-                  if t_next > stamps["checked"]]  # the stages of the set-up, not the check's
-        for (text, t), (_, t_next) in zip(stages, stages[1:] + [("", stamps["first_tick"])]):
-            key = text.replace(str(self.root) + "/", "")
-            self.stages.setdefault(key, []).append(max(t_next, stamps["checked"]) - max(t, stamps["checked"]))
+            self.times[name].append((stamps[b][0] - stamps[a][0], stamps[b][1] - stamps[a][1]))
+        checked, first = stamps["checked"], stamps["first_tick"]
+        stages = [(text, wall, cpu) for text, wall, cpu in found["stages"] if checked[0] < wall < first[0]]
+        before = [s for s in found["stages"] if s[1] <= checked[0]]
+        stages = before[-1:] + stages  # the stage shown when the check returned goes on after it
+        for (text, *a), (_, *b) in zip(stages, stages[1:] + [("", *first)]):
+            a = [max(x, c) for x, c in zip(a, checked)]
+            self.stages.setdefault(text.replace(str(self.root) + "/", ""), []).append((b[0] - a[0], b[1] - a[1]))
         self.outputs.append(" | ".join(line.strip() for line in result.stdout.splitlines()
                                        if re.match(r"\s*(period \[s\] +[0-9]|per cutting phase)", line)))
+
+
+def _medians(values: list[tuple[float, float]]) -> tuple[float, float]:
+    return statistics.median(v[0] for v in values), statistics.median(v[1] for v in values)
 
 
 def phases_main(args) -> None:
@@ -200,18 +208,19 @@ def phases_main(args) -> None:
                 tree.run_once()
     here = trees[0]
     print(f"vmdsl simulate mechanisms/rock_chop.vm (20 s, recording on): phases, medians of {args.runs} runs"
-          + (f", this tree and {args.against} in turn" if args.against else ""))
+          + (f", this tree and {args.against} in turn" if args.against else "") + ": wall, cpu [ms]")
     report = {}
     for name in list(here.times) + [f"  {s}" for s in here.stages]:
-        values = here.times.get(name) or here.stages.get(name.strip())
-        line = f"  {name:<44} {statistics.median(values) * 1e3:6.0f} ms"
-        entry = {"median": statistics.median(values)}
+        wall, cpu = _medians(here.times.get(name) or here.stages[name.strip()])
+        line = f"  {name:<44} {wall * 1e3:6.0f} {cpu * 1e3:6.0f}"
+        entry = {"wall": wall, "cpu": cpu}
         if args.against:
             other = trees[1].times.get(name) or trees[1].stages.get(name.strip())
             if other:
-                line += (f"   against {statistics.median(other) * 1e3:6.0f} ms, ratio "
-                         f"{statistics.median(values) / statistics.median(other):.2f}")
-                entry["against"] = statistics.median(other)
+                o_wall, o_cpu = _medians(other)
+                line += (f"   against {o_wall * 1e3:6.0f} {o_cpu * 1e3:6.0f}   ratios {wall / o_wall:.2f} "
+                         f"{cpu / o_cpu if o_cpu > 0 else math.nan:.2f}")
+                entry |= {"against_wall": o_wall, "against_cpu": o_cpu}
         print(line)
         report[name.strip()] = entry
     for tree in trees:

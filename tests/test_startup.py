@@ -12,7 +12,7 @@ import pytest
 
 from conftest import MECHANISMS, ROOT
 
-HEAVY = ("numpy", "lark", "mujoco", "pinocchio", "pyarrow", "rerun", "matplotlib", "scipy")
+HEAVY = ("numpy", "lark", "mujoco", "pinocchio", "pyarrow", "rerun", "matplotlib", "scipy", "glfw")
 
 # runs the vmdsl command of argv[1:], then writes the heavy libraries it loaded to the pipe $LOADED_FD
 RUNNER = r"""

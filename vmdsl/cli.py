@@ -881,6 +881,9 @@ def _version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # vmdsl never renders with MuJoCo: without this, `import mujoco` loads its OpenGL context
+    # and glfw (~60 ms); a user's own MUJOCO_GL wins
+    os.environ.setdefault("MUJOCO_GL", "disable")
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
