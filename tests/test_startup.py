@@ -92,3 +92,101 @@ def test_simulate_checks_the_file_once(tmp_path, monkeypatch, argv):
     monkeypatch.setattr(vmdsl.checker, "_check", counted)
     assert main(argv + ["--no-record", "--out", str(tmp_path / "run")]) in (0, 33)
     assert calls == [argv[1]]
+
+
+# ---------------------------------------------------------------- the parser's cache
+
+
+@pytest.fixture
+def parser_cache(monkeypatch, tmp_path):
+    """vmdsl.parser with its parser made again and cached in ``tmp_path/cache``; ``built``
+    counts the parsers built from the grammar (not loaded)."""
+    from vmdsl import parser
+
+    built = []
+    real = parser.Lark
+
+    class Counting:
+        load = staticmethod(real.load)
+
+        def __new__(cls, *args, **kwargs):
+            built.append(1)
+            return real(*args, **kwargs)
+
+    monkeypatch.setattr(parser, "Lark", Counting)
+    monkeypatch.setenv("VMDSL_CACHE_DIR", str(tmp_path / "cache"))
+    parser._parser.cache_clear()
+    yield parser, built
+    parser._parser.cache_clear()
+
+
+def _cache_path(parser):
+    return parser.cache_file(parser._GRAMMAR.read_text().replace("__UNIT__", parser.UNIT_PATTERN.replace("/", "\\/")))
+
+
+def _parses(lark_parser) -> list:
+    """The trees of every bundled mechanism (and its imports)."""
+    files = sorted(MECHANISMS.rglob("*.vm")) + sorted((ROOT / "vmdsl" / "library").rglob("*.vm"))
+    return [lark_parser.parse(f.read_text(), start="start") for f in files]
+
+
+def test_the_parser_is_built_once_then_loaded_from_the_users_cache(parser_cache):
+    parser, built = parser_cache
+    first = parser._parser()
+    path = _cache_path(parser)
+    assert built == [1] and path.is_file()
+    assert path.stat().st_mode & 0o777 == 0o600 and path.parent.stat().st_mode & 0o777 == 0o700
+    parser._parser.cache_clear()
+    loaded = parser._parser()
+    assert built == [1]  # loaded, not built
+    from lark import Lark
+
+    fresh = Lark(parser._GRAMMAR.read_text().replace("__UNIT__", parser.UNIT_PATTERN.replace("/", "\\/")),
+                 **parser._LARK_OPTIONS)
+    expected = _parses(fresh)
+    assert len(expected) > 20 and _parses(loaded) == expected and _parses(first) == expected
+
+
+def test_a_cache_that_cannot_be_written_only_costs_time(parser_cache, monkeypatch, tmp_path):
+    parser, built = parser_cache
+    (tmp_path / "a_file").write_text("")
+    monkeypatch.setenv("VMDSL_CACHE_DIR", str(tmp_path / "a_file" / "cache"))  # its folder cannot be made
+    from vmdsl.checker import check
+
+    assert check(MECHANISMS / "rock_chop.vm").ok
+    parser._parser.cache_clear()
+    assert check(MECHANISMS / "rock_chop.vm").ok
+    assert built == [1, 1]
+    monkeypatch.setenv("VMDSL_CACHE_DIR", "")  # no cache
+    assert parser.cache_file("grammar") is None
+
+
+def test_a_changed_cache_file_runs_no_code_and_is_replaced(parser_cache, tmp_path):
+    import pickle
+
+    parser, built = parser_cache
+    path = _cache_path(parser)
+    path.parent.mkdir(mode=0o700)
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))  # would create the marker file when unpickled
+
+    path.write_bytes(pickle.dumps({"data": Payload(), "memo": {}}))
+    path.chmod(0o600)
+    assert parser._parser().parse("robot arm = fr3", start="start") is not None
+    assert not marker.exists() and built == [1]
+    parser._parser.cache_clear()
+    parser._parser()
+    assert built == [1]  # the rebuilt parser replaced it
+
+
+def test_a_cache_file_others_may_write_is_not_loaded(parser_cache):
+    parser, built = parser_cache
+    parser._parser()
+    path = _cache_path(parser)
+    path.chmod(0o666)
+    parser._parser.cache_clear()
+    parser._parser()
+    assert built == [1, 1] and path.stat().st_mode & 0o777 == 0o600

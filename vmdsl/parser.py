@@ -23,13 +23,92 @@ STATEMENT_KEYWORDS = (
 )
 
 
+# keep_all_tokens instead of propagate_positions: the builder takes every node's extent
+# from its first and last token, which is cheaper than lark's position propagation
+_LARK_OPTIONS = dict(parser="lalr", lexer="contextual", keep_all_tokens=True, maybe_placeholders=False,
+                     start=["start", "value"])
+
+
 @functools.lru_cache(maxsize=1)
 def _parser() -> Lark:
+    """The LALR parser: built from the grammar (~140 ms) once per grammar and lark version, then
+    loaded from the user's cache (~15 ms; :func:`cache_file`)."""
     grammar = _GRAMMAR.read_text().replace("__UNIT__", UNIT_PATTERN.replace("/", "\\/"))
-    # keep_all_tokens instead of propagate_positions: the builder takes every node's extent
-    # from its first and last token, which is cheaper than lark's position propagation
-    return Lark(grammar, parser="lalr", lexer="contextual", keep_all_tokens=True,
-                maybe_placeholders=False, cache=True, start=["start", "value"])
+    path = cache_file(grammar)
+    parser = _load_cached(path) if path is not None else None
+    if parser is None:
+        parser = Lark(grammar, **_LARK_OPTIONS)
+        if path is not None:
+            _save_cached(parser, path)
+    return parser
+
+
+def cache_file(grammar: str) -> Path | None:
+    """Where the parser built from ``grammar`` is cached: ``$VMDSL_CACHE_DIR`` (empty: no
+    cache), else ``$XDG_CACHE_HOME/vmdsl``, else ``~/.cache/vmdsl``; the file is named by a
+    hash of the grammar, the options, lark's and Python's versions. None without a home."""
+    import hashlib
+    import os
+    import sys
+
+    import lark
+
+    root = os.environ.get("VMDSL_CACHE_DIR")
+    if root is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        root = os.path.join(base, "vmdsl") if os.path.isabs(base) else ""
+    if not root:
+        return None
+    key = repr((grammar, sorted(_LARK_OPTIONS.items()), lark.__version__, sys.version_info[:2]))
+    return Path(root) / f"parser-{hashlib.sha256(key.encode()).hexdigest()[:24]}.pickle"
+
+
+def _load_cached(path: Path) -> Lark | None:
+    """The cached parser at ``path``, or None: missing, unreadable, not a regular file of this
+    user that only they may write, or not a parser's data. Only plain data is unpickled (lark's
+    tokens aside), so a changed file cannot run code."""
+    import os
+    import pickle
+    import stat
+
+    class PlainData(pickle.Unpickler):
+        def find_class(self, module, name):
+            if (module, name) == ("lark.lexer", "Token"):
+                return Token
+            raise pickle.UnpicklingError(f"{module}.{name} in a parser cache")
+
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as f:
+        info = os.fstat(fd)
+        owner = os.getuid() if hasattr(os, "getuid") else info.st_uid
+        if not stat.S_ISREG(info.st_mode) or info.st_uid != owner or info.st_mode & 0o022:
+            return None
+        try:
+            return Lark.load(PlainData(f).load())
+        except Exception:  # a truncated or foreign file: build the parser again
+            return None
+
+
+def _save_cached(parser: Lark, path: Path) -> None:
+    """Write ``parser`` to ``path`` (a folder only this user may enter, the file replaced at
+    once); nothing when it cannot be written (a read-only home, a full disk)."""
+    import os
+    import pickle
+    import tempfile
+
+    tmp = None
+    try:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".parser-", suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            parser.save(f)
+        os.replace(tmp, path)
+    except (OSError, pickle.PicklingError):
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
 
 
 def parse(source: Source, start: str = "start"):
