@@ -190,3 +190,29 @@ def test_a_cache_file_others_may_write_is_not_loaded(parser_cache):
     parser._parser.cache_clear()
     parser._parser()
     assert built == [1, 1] and path.stat().st_mode & 0o777 == 0o600
+
+
+def test_simulate_builds_the_plant_specification_and_finds_the_start_pose_once(tmp_path, monkeypatch):
+    """One run asks for its scene's specification and start pose several times (before taking
+    the folder, for the plant, the backend and the recording's shapes): each is made once."""
+    import vmdsl.sim.model
+    import vmdsl.sim.startpose
+    from vmdsl.cli import main
+
+    calls = {"spec": 0, "ik": 0}
+    make_spec, solve = vmdsl.sim.model._model_spec, vmdsl.sim.startpose.solve_ik
+
+    def counted_spec(scene):
+        calls["spec"] += 1
+        return make_spec(scene)
+
+    def counted_ik(*args, **kwargs):
+        calls["ik"] += 1
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(vmdsl.sim.model, "_model_spec", counted_spec)
+    monkeypatch.setattr(vmdsl.sim.startpose, "solve_ik", counted_ik)
+    argv = ["simulate", str(MECHANISMS / "rock_chop.vm"), "--duration", "0.001", "--out", str(tmp_path / "run")]
+    assert main(argv) == 33  # no_cycles, with its recording (the shapes)
+    assert calls == {"spec": 1, "ik": 1}
+    assert (tmp_path / "run" / "recording.rrd").is_file()

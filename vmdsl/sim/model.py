@@ -141,9 +141,23 @@ def as_model(scene_or_spec) -> ModelSpec:
     return scene_or_spec if isinstance(scene_or_spec, ModelSpec) else model_spec(scene_or_spec)
 
 
+#: The last scene made into a specification and its specification: one run asks for it
+#: several times (the start pose, the plant, the recording's shapes); both are immutable.
+_LAST_SPEC: list[tuple[Scene, ModelSpec]] = []
+
+
 def model_spec(scene: Scene) -> ModelSpec:
-    """The plant of ``scene`` as a :class:`ModelSpec`. Raises :class:`SceneError` when the
-    start target does not fit (a blade longer than the board)."""
+    """The plant of ``scene`` as a :class:`ModelSpec` (the same object for the same scene).
+    Raises :class:`SceneError` when the start target does not fit (a blade longer than the
+    board)."""
+    if _LAST_SPEC and _LAST_SPEC[0][0] is scene:
+        return _LAST_SPEC[0][1]
+    spec = _model_spec(scene)
+    _LAST_SPEC[:] = [(scene, spec)]
+    return spec
+
+
+def _model_spec(scene: Scene) -> ModelSpec:
     if scene.knife is None:
         return _bare_spec(scene)
     k = scene.knife

@@ -59,10 +59,25 @@ def start_pose(model, *, tol: float = 1e-10, max_iter: int = 300) -> np.ndarray:
     joint turned towards the target), with a null-space pull towards that seed and joint
     ranges enforced (``LIMIT_MARGIN`` inside).
 
-    tol: twist error norm to reach [m, rad]. Raises :class:`SceneError` if it cannot.
+    tol: twist error norm to reach [m, rad]. Raises :class:`SceneError` if it cannot. The last
+    pose found is kept for the same profile and target (a run asks three times: before taking
+    its folder, for the plant and for the backend).
     """
     spec = as_model(model)
     profile, target = spec.profile, spec.start
+    last = _LAST_POSE[0] if _LAST_POSE else None
+    if last is not None and last[0] is profile and last[1] is target and last[2] == (tol, max_iter):
+        return last[3].copy()
+    q = _start_pose(profile, target, tol, max_iter)
+    _LAST_POSE[:] = [(profile, target, (tol, max_iter), q.copy())]
+    return q
+
+
+#: (profile, start target, (tol, max_iter), pose) of the last :func:`start_pose` (both immutable)
+_LAST_POSE: list[tuple] = []
+
+
+def _start_pose(profile: RobotProfile, target, tol: float, max_iter: int) -> np.ndarray:
     if target.q:  # given as joint angles (the scene checked them against the ranges)
         return np.array(target.q, dtype=float)
     seed = target.seed
