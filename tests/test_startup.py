@@ -216,3 +216,81 @@ def test_simulate_builds_the_plant_specification_and_finds_the_start_pose_once(t
     assert main(argv) == 33  # no_cycles, with its recording (the shapes)
     assert calls == {"spec": 1, "ik": 1}
     assert (tmp_path / "run" / "recording.rrd").is_file()
+
+
+def _bundled_files():
+    return sorted(MECHANISMS.rglob("*.vm")) + sorted((ROOT / "vmdsl" / "library").rglob("*.vm"))
+
+
+def test_a_files_syntax_tree_is_parsed_once_then_read_from_the_cache(parser_cache, monkeypatch):
+    from vmdsl import nodes
+    from vmdsl.source import Source
+
+    parser, _ = parser_cache
+    parsed = []
+    real = parser._parse
+    monkeypatch.setattr(parser, "_parse", lambda source, start: parsed.append(source.name) or real(source, start))
+    files = _bundled_files()
+    first = [parser.parse(Source(str(f), f.read_text())) for f in files]
+    assert len(parsed) == len(files) > 20
+    for f, tree in zip(files, first):
+        source = Source(str(f), f.read_text())
+        again = parser.parse(source)
+        assert nodes.dump(again) == nodes.dump(tree) == nodes.dump(real(source, "start"))
+        spans = [item.span for item in again.items]
+        assert spans and all(span.source is source for span in spans)  # the caller's source, not a copy
+    assert len(parsed) == len(files)  # the second time, every tree came from the cache
+
+
+def test_a_changed_file_or_a_syntax_error_is_parsed_again(parser_cache, monkeypatch):
+    from vmdsl.diagnostics import DiagnosticError
+    from vmdsl.source import Source
+
+    parser, _ = parser_cache
+    parsed = []
+    real = parser._parse
+    monkeypatch.setattr(parser, "_parse", lambda source, start: parsed.append(source.text) or real(source, start))
+    one = parser.parse(Source("m.vm", "param k = 30 N/m\n"))
+    other = parser.parse(Source("m.vm", "param k = 40 N/m\n"))  # the same name, another text
+    assert (one.items[0].value.value, other.items[0].value.value) == (30.0, 40.0) and len(parsed) == 2
+    for _ in range(2):
+        with pytest.raises(DiagnosticError):
+            parser.parse(Source("bad.vm", "param k = \n"))
+    assert len(parsed) == 4
+
+
+def test_a_changed_tree_cache_runs_no_code(parser_cache, tmp_path):
+    import pickle
+
+    from vmdsl.source import Source
+
+    parser, _ = parser_cache
+    source = Source("m.vm", "param k = 30 N/m\n")
+    path = parser._tree_file(source)
+    marker = tmp_path / "ran"
+
+    class Payload:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    path.parent.mkdir(parents=True, mode=0o700)
+    path.write_bytes(pickle.dumps((parser._text_key(source), Payload())))
+    path.chmod(0o600)
+    assert parser.parse(source).items[0].value.value == 30.0
+    assert not marker.exists()
+
+
+def test_the_tree_cache_keeps_the_last_files(parser_cache, monkeypatch):
+    from vmdsl.source import Source
+
+    parser, _ = parser_cache
+    monkeypatch.setattr(parser, "TREE_ENTRIES", 3)
+    import time
+
+    for i in range(5):
+        source = Source(f"m{i}.vm", f"param k = {i} N/m\n")
+        parser.parse(source)
+        stamp = time.time() - 100 + i  # distinct ages (file times may be coarser than these writes)
+        os.utime(parser._tree_file(source), (stamp, stamp))
+    kept = sorted(p.name for p in parser._tree_file(Source("m0.vm", "")).parent.glob("*.pickle"))
+    assert kept == sorted(parser._tree_file(Source(f"m{i}.vm", "")).name for i in (2, 3, 4))

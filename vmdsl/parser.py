@@ -39,37 +39,41 @@ def _parser() -> Lark:
     if parser is None:
         parser = Lark(grammar, **_LARK_OPTIONS)
         if path is not None:
-            _save_cached(parser, path)
+            _write_private(path, parser.save)
     return parser
 
 
-def cache_file(grammar: str) -> Path | None:
-    """Where the parser built from ``grammar`` is cached: ``$VMDSL_CACHE_DIR`` (empty: no
-    cache), else ``$XDG_CACHE_HOME/vmdsl``, else ``~/.cache/vmdsl``; the file is named by a
-    hash of the grammar, the options, lark's and Python's versions. None without a home."""
-    import hashlib
+def cache_root() -> Path | None:
+    """The user's cache folder of vmdsl: ``$VMDSL_CACHE_DIR`` (empty: no cache), else
+    ``$XDG_CACHE_HOME/vmdsl``, else ``~/.cache/vmdsl``; None without a home."""
     import os
-    import sys
-
-    import lark
 
     root = os.environ.get("VMDSL_CACHE_DIR")
     if root is None:
         base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         root = os.path.join(base, "vmdsl") if os.path.isabs(base) else ""
-    if not root:
+    return Path(root) if root else None
+
+
+def cache_file(grammar: str) -> Path | None:
+    """Where the parser built from ``grammar`` is cached, in :func:`cache_root`: named by a hash
+    of the grammar, the options, lark's and Python's versions."""
+    import hashlib
+    import sys
+
+    import lark
+
+    root = cache_root()
+    if root is None:
         return None
     key = repr((grammar, sorted(_LARK_OPTIONS.items()), lark.__version__, sys.version_info[:2]))
-    return Path(root) / f"parser-{hashlib.sha256(key.encode()).hexdigest()[:24]}.pickle"
+    return root / f"parser-{hashlib.sha256(key.encode()).hexdigest()[:24]}.pickle"
 
 
 def _load_cached(path: Path) -> Lark | None:
-    """The cached parser at ``path``, or None: missing, unreadable, not a regular file of this
-    user that only they may write, or not a parser's data. Only plain data is unpickled (lark's
-    tokens aside), so a changed file cannot run code."""
-    import os
+    """The cached parser at ``path``, or None (missing, not this user's own, not a parser's
+    data). Only plain data is unpickled (lark's tokens aside), so a changed file cannot run code."""
     import pickle
-    import stat
 
     class PlainData(pickle.Unpickler):
         def find_class(self, module, name):
@@ -77,24 +81,37 @@ def _load_cached(path: Path) -> Lark | None:
                 return Token
             raise pickle.UnpicklingError(f"{module}.{name} in a parser cache")
 
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
-    except OSError:
+    f = _open_private(path)
+    if f is None:
         return None
-    with os.fdopen(fd, "rb") as f:
-        info = os.fstat(fd)
-        owner = os.getuid() if hasattr(os, "getuid") else info.st_uid
-        if not stat.S_ISREG(info.st_mode) or info.st_uid != owner or info.st_mode & 0o022:
-            return None
+    with f:
         try:
             return Lark.load(PlainData(f).load())
         except Exception:  # a truncated or foreign file: build the parser again
             return None
 
 
-def _save_cached(parser: Lark, path: Path) -> None:
-    """Write ``parser`` to ``path`` (a folder only this user may enter, the file replaced at
-    once); nothing when it cannot be written (a read-only home, a full disk)."""
+def _open_private(path: Path):
+    """``path`` opened for reading when it is a regular file of this user that nobody else may
+    write (checked on the open file, links not followed), else None."""
+    import os
+    import stat
+
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    info = os.fstat(fd)
+    owner = os.getuid() if hasattr(os, "getuid") else info.st_uid
+    if not stat.S_ISREG(info.st_mode) or info.st_uid != owner or info.st_mode & 0o022:
+        os.close(fd)
+        return None
+    return os.fdopen(fd, "rb")
+
+
+def _write_private(path: Path, write) -> None:
+    """``write(file)`` into ``path``, in a folder only this user may enter, the file replaced
+    at once; nothing when it cannot be written (a read-only home, a full disk)."""
     import os
     import pickle
     import tempfile
@@ -102,16 +119,118 @@ def _save_cached(parser: Lark, path: Path) -> None:
     tmp = None
     try:
         path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".parser-", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".vmdsl-", suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
-            parser.save(f)
+            write(f)
         os.replace(tmp, path)
     except (OSError, pickle.PicklingError):
         if tmp is not None:
             Path(tmp).unlink(missing_ok=True)
 
 
+# ---------------------------------------------------------------- syntax trees of files, cached
+
+#: The modules whose code decides a file's syntax tree (with the grammar): a cached tree is
+#: used only if they are the ones that made it.
+_TREE_CODE = ("grammar.lark", "parser.py", "nodes.py", "source.py", "units.py")
+
+
+@functools.lru_cache(maxsize=1)
+def _tree_code() -> str:
+    import hashlib
+    import sys
+
+    import lark
+
+    h = hashlib.sha256(repr((lark.__version__, sys.version_info[:2])).encode())
+    for name in _TREE_CODE:
+        h.update(Path(__file__).with_name(name).read_bytes())
+    return h.hexdigest()
+
+
+def _tree_file(source: Source) -> Path | None:
+    """Where the syntax tree of the file ``source`` names is cached (one entry a file name)."""
+    import hashlib
+
+    root = cache_root()
+    if root is None:
+        return None
+    return root / "trees" / f"{hashlib.sha256((source.name + _tree_code()).encode()).hexdigest()[:32]}.pickle"
+
+
+def _text_key(source: Source) -> str:
+    import hashlib
+
+    return hashlib.sha256(source.text.encode()).hexdigest()
+
+
+def _cached_tree(source: Source, path: Path) -> n.Module | None:
+    """The cached tree of ``source`` (its spans in ``source``), or None: no entry for its name,
+    another text, not this user's own file. Only syntax-tree classes are unpickled."""
+    import pickle
+
+    class TreeData(pickle.Unpickler):
+        def persistent_load(self, pid):
+            if pid == "source":
+                return source
+            raise pickle.UnpicklingError(f"reference {pid!r} in a syntax-tree cache")
+
+        def find_class(self, module, name):
+            if module == "vmdsl.nodes" and isinstance(getattr(n, name, None), type) and name[0].isupper():
+                return getattr(n, name)
+            if (module, name) == ("vmdsl.source", "Span"):
+                return Span
+            raise pickle.UnpicklingError(f"{module}.{name} in a syntax-tree cache")
+
+    f = _open_private(path)
+    if f is None:
+        return None
+    with f:
+        try:
+            text_key, module = TreeData(f).load()
+        except Exception:  # truncated or foreign: parse again
+            return None
+    return module if text_key == _text_key(source) and isinstance(module, n.Module) else None
+
+
+#: The trees kept at most (the files parsed last): ~30 kB each.
+TREE_ENTRIES = 200
+
+
+def _save_tree(source: Source, module: n.Module, path: Path) -> None:
+    """Cache ``module``, the tree of ``source``, at ``path``; the oldest entries beyond
+    :data:`TREE_ENTRIES` are removed."""
+    import pickle
+
+    class TreePickler(pickle.Pickler):
+        def persistent_id(self, obj):  # the spans' source is the caller's, not a copy
+            return "source" if obj is source else None
+
+    _write_private(path, lambda f: TreePickler(f, protocol=pickle.HIGHEST_PROTOCOL).dump((_text_key(source), module)))
+    try:
+        entries = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
+        for old in entries[:-TREE_ENTRIES]:
+            old.unlink()
+    except OSError:  # a folder that cannot be listed, an entry removed meanwhile
+        pass
+
+
 def parse(source: Source, start: str = "start"):
+    """``source`` as a syntax tree (a :class:`nodes.Module`; with ``start="value"`` one
+    expression). A file's tree is kept in the user's cache (:func:`cache_root`) and used again
+    while its text and vmdsl's parser are the same (~1 ms against ~40 ms)."""
+    path = _tree_file(source) if start == "start" else None
+    if path is not None:
+        cached = _cached_tree(source, path)
+        if cached is not None:
+            return cached
+    module = _parse(source, start)
+    if path is not None:
+        _save_tree(source, module, path)
+    return module
+
+
+def _parse(source: Source, start: str):
     parser = _parser()
     try:
         tree = parser.parse(source.text, start=start)
