@@ -54,18 +54,29 @@ def run_dir(tmp_path_factory):
 
 @pytest.mark.parametrize("argv,needs", [
     (["--help"], set()),
-    (["check", "mechanisms/rock_chop.vm"], {"lark"}),
-    (["check", "mechanisms/rock_chop.vm", "--set", "k2=150 N/m"], {"lark"}),
-    (["simulate", "mechanisms/switching_1dof.vm", "--duration", "0.01", "--no-record", "--out", "{tmp}"],
-     {"numpy", "lark", "pyarrow"}),
-    (["simulate", "mechanisms/rock_chop.vm", "--duration", "0.001", "--no-record", "--out", "{tmp}"],
-     {"numpy", "lark", "mujoco", "pinocchio", "pyarrow"}),
+    (["check", "mechanisms/rock_chop.vm"], set()),
+    (["check", "mechanisms/rock_chop.vm", "--set", "k2=150 N/m"], set()),
+    (["simulate", "mechanisms/switching_1dof.vm", "--duration", "0.01", "--no-record", "--out", "{tmp}", "--force"],
+     {"numpy", "pyarrow"}),
+    (["simulate", "mechanisms/rock_chop.vm", "--duration", "0.001", "--no-record", "--out", "{tmp}", "--force"],
+     {"numpy", "mujoco", "pinocchio", "pyarrow"}),
 ], ids=["help", "check", "check-set", "simulate-no-robot", "simulate-robot"])
 def test_a_command_loads_what_it_needs(tmp_path, argv, needs):
+    """Once the files' syntax trees are cached (the second run), lark is not loaded either: a
+    number with a unit (--set, a scene's [provides]) is read without it."""
     argv = [a.replace("{tmp}", str(tmp_path / "run")) for a in argv]
-    r, loaded = run_loading(argv)
-    assert r.returncode in (0, 33), r.stderr  # 33: no_cycles in a short rock chop
+    cache = {"VMDSL_CACHE_DIR": str(tmp_path / "cache")}
+    first, loaded_first = run_loading(argv, env=cache)
+    r, loaded = run_loading(argv, env=cache)
+    assert first.returncode == r.returncode and r.returncode in (0, 33), r.stderr  # 33: no_cycles in a short rock chop
     assert loaded == needs
+    assert loaded_first == needs | ({"lark"} if argv[0] in ("check", "simulate") else set())
+
+
+def test_a_check_without_a_cache_loads_lark():
+    r, loaded = run_loading(["check", "mechanisms/rock_chop.vm"], env={"VMDSL_CACHE_DIR": ""})
+    assert r.returncode == 0, r.stderr
+    assert loaded == {"lark"}
 
 
 def test_a_summary_loads_no_simulator(run_dir):
@@ -103,8 +114,10 @@ def parser_cache(monkeypatch, tmp_path):
     counts the parsers built from the grammar (not loaded)."""
     from vmdsl import parser
 
+    import lark
+
     built = []
-    real = parser.Lark
+    real = lark.Lark
 
     class Counting:
         load = staticmethod(real.load)
@@ -113,11 +126,17 @@ def parser_cache(monkeypatch, tmp_path):
             built.append(1)
             return real(*args, **kwargs)
 
-    monkeypatch.setattr(parser, "Lark", Counting)
+    monkeypatch.setattr(lark, "Lark", Counting)
     monkeypatch.setenv("VMDSL_CACHE_DIR", str(tmp_path / "cache"))
     parser._parser.cache_clear()
     yield parser, built
     parser._parser.cache_clear()
+
+
+def lark_class():
+    import lark
+
+    return getattr(lark.Lark, "load").__self__  # the real class behind the fixture's counter
 
 
 def _cache_path(parser):
@@ -139,9 +158,7 @@ def test_the_parser_is_built_once_then_loaded_from_the_users_cache(parser_cache)
     parser._parser.cache_clear()
     loaded = parser._parser()
     assert built == [1]  # loaded, not built
-    from lark import Lark
-
-    fresh = Lark(parser._GRAMMAR.read_text().replace("__UNIT__", parser.UNIT_PATTERN.replace("/", "\\/")),
+    fresh = lark_class()(parser._GRAMMAR.read_text().replace("__UNIT__", parser.UNIT_PATTERN.replace("/", "\\/")),
                  **parser._LARK_OPTIONS)
     expected = _parses(fresh)
     assert len(expected) > 20 and _parses(loaded) == expected and _parses(first) == expected
@@ -294,3 +311,41 @@ def test_the_tree_cache_keeps_the_last_files(parser_cache, monkeypatch):
         os.utime(parser._tree_file(source), (stamp, stamp))
     kept = sorted(p.name for p in parser._tree_file(Source("m0.vm", "")).parent.glob("*.pickle"))
     assert kept == sorted(parser._tree_file(Source(f"m{i}.vm", "")).name for i in (2, 3, 4))
+
+
+@pytest.mark.parametrize("text", [
+    "0.42 m", "150 N/m", "150N/m", "30", " 2 mm ", "1e-05 m", "1.5e3 N*s/m", "3.", "0.06 rad", "10 N*m/rad",
+    "2 m/s^2", "7 ms", "1 kg*m^2", "12 s\t",
+])
+def test_a_plain_number_is_read_as_the_grammar_reads_it(text):
+    """A number with a unit (what a scene provides, most --set values) is read without lark;
+    the node is the one the grammar's parse builds, spans included."""
+    from lark import Token
+
+    from vmdsl import parser
+    from vmdsl.source import Source
+
+    source = Source("--set v", text)
+    fast = parser._plain_number(source)
+    tree = parser._Build(source, Token).transform(parser._parser().parse(text, start="value"))
+    assert fast is not None and type(fast) is type(tree)
+    assert (fast.value, fast.unit, fast.span.start, fast.span.end) == (tree.value, tree.unit, tree.span.start, tree.span.end)
+    assert (fast.unit_span.start, fast.unit_span.end) == (tree.unit_span.start, tree.unit_span.end) if tree.unit else \
+        fast.unit_span is None
+
+
+@pytest.mark.parametrize("text", ["-1 m", "(0, 1, 2) m", "k1", "2 * k", "3 mm2", "1 m # note", ".5 m", "1..4", "2 m\n"])
+def test_anything_else_goes_to_the_grammar(text):
+    from vmdsl import parser
+    from vmdsl.source import Source
+
+    assert parser._plain_number(Source("--set v", text)) is None
+
+
+def test_the_plain_number_is_the_grammars_number():
+    import re
+
+    from vmdsl import parser
+
+    grammar = (ROOT / "vmdsl" / "grammar.lark").read_text()
+    assert re.search(r"^NUMBER: /(.*?)/ ", grammar, re.M).group(1) == parser._NUMBER.pattern

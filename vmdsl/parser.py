@@ -7,13 +7,16 @@ import functools
 import re
 from pathlib import Path
 
-from lark import Lark, Token, Transformer
-from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
+from typing import TYPE_CHECKING
 
 from . import nodes as n
 from .diagnostics import Diagnostic, DiagnosticError
 from .source import Source, Span
 from .units import UNIT_PATTERN, UNITS
+
+if TYPE_CHECKING:  # lark is imported by the first parse that needs it: a cached tree needs none
+    from lark import Lark, Token
+    from lark.exceptions import UnexpectedInput
 
 _GRAMMAR = Path(__file__).with_name("grammar.lark")
 
@@ -33,6 +36,8 @@ _LARK_OPTIONS = dict(parser="lalr", lexer="contextual", keep_all_tokens=True, ma
 def _parser() -> Lark:
     """The LALR parser: built from the grammar (~140 ms) once per grammar and lark version, then
     loaded from the user's cache (~15 ms; :func:`cache_file`)."""
+    from lark import Lark
+
     grammar = _GRAMMAR.read_text().replace("__UNIT__", UNIT_PATTERN.replace("/", "\\/"))
     path = cache_file(grammar)
     parser = _load_cached(path) if path is not None else None
@@ -74,6 +79,8 @@ def _load_cached(path: Path) -> Lark | None:
     """The cached parser at ``path``, or None (missing, not this user's own, not a parser's
     data). Only plain data is unpickled (lark's tokens aside), so a changed file cannot run code."""
     import pickle
+
+    from lark import Lark, Token
 
     class PlainData(pickle.Unpickler):
         def find_class(self, module, name):
@@ -137,14 +144,15 @@ _TREE_CODE = ("grammar.lark", "parser.py", "nodes.py", "source.py", "units.py")
 
 @functools.lru_cache(maxsize=1)
 def _tree_code() -> str:
+    """A hash of the code that makes syntax trees: :data:`_TREE_CODE`, lark's ``__init__.py``
+    (its version; read, not imported), Python's version."""
     import hashlib
+    import importlib.util
     import sys
 
-    import lark
-
-    h = hashlib.sha256(repr((lark.__version__, sys.version_info[:2])).encode())
-    for name in _TREE_CODE:
-        h.update(Path(__file__).with_name(name).read_bytes())
+    h = hashlib.sha256(repr(sys.version_info[:2]).encode())
+    for path in [Path(__file__).with_name(name) for name in _TREE_CODE] + [Path(importlib.util.find_spec("lark").origin)]:
+        h.update(path.read_bytes())
     return h.hexdigest()
 
 
@@ -231,6 +239,13 @@ def parse(source: Source, start: str = "start"):
 
 
 def _parse(source: Source, start: str):
+    if start == "value":
+        plain = _plain_number(source)
+        if plain is not None:
+            return plain
+    from lark import Token
+    from lark.exceptions import UnexpectedInput
+
     parser = _parser()
     try:
         tree = parser.parse(source.text, start=start)
@@ -239,10 +254,30 @@ def _parse(source: Source, start: str):
         if diag.code in ("E100", "E102") and diag.hint is None:
             diag = _explain_stray_unit(source, parser, start, diag)
         raise DiagnosticError([diag]) from None
-    try:
-        return _Build(source).transform(tree)
-    except VisitError as exc:  # a bug in the builder, never a user error
-        raise exc.orig_exc from None
+    return _Build(source, Token).transform(tree)
+
+
+#: The grammar's NUMBER (tests/test_startup.py keeps them equal) and UNIT, as lark's lexer
+#: matches them (the first alternative that matches, not the longest).
+_NUMBER = re.compile(r"(?:[0-9]+(?:\.(?!\.)[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_UNIT = re.compile(UNIT_PATTERN)
+_BLANKS = re.compile(r"[ \t]*")
+
+
+def _plain_number(source: Source) -> n.Number | None:
+    """A value that is one number with an optional unit (``0.42 m``, what a scene provides),
+    as the grammar's ``number`` rule builds it, without lark; None for anything else."""
+    text = source.text
+    at = _BLANKS.match(text).end()
+    if not "0" <= text[at:at + 1] <= "9":
+        return None
+    number = _NUMBER.match(text, at)
+    unit = _UNIT.match(text, _BLANKS.match(text, number.end()).end())
+    last = unit or number
+    if _BLANKS.match(text, last.end()).end() != len(text):
+        return None
+    return n.Number(source.span(at, last.end()), float(number.group()), unit.group() if unit else None,
+                    source.span(unit.start(), unit.end()) if unit else None)
 
 
 def parse_expression(text: str, name: str = "<value>") -> tuple[n.Expr, Source]:
@@ -260,6 +295,8 @@ def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
     """A word right after a number or ')' that is not a unit, on the line of the error or the
     one before: ``30 Nm``. The grammar reads it as the start of a component, so the parser
     only fails later; name the real mistake instead. Emits: E103."""
+    from lark.exceptions import UnexpectedCharacters
+
     from .components import CATEGORIES
 
     if isinstance(exc, UnexpectedCharacters):
@@ -294,6 +331,8 @@ def _explain_stray_unit(source: Source, parser: Lark, start: str, diag: Diagnost
     """A unit name after a value that cannot take one (``(1) m``, ``p.z m``, ``30 N/m m``) is
     read as the category of a new component statement, so the parser only fails a few tokens
     later; add a hint naming the stray unit."""
+    from lark.exceptions import UnexpectedInput
+
     ip = parser.parse_interactive(source.text, start=start)
     prev = suspect = None
     try:
@@ -415,6 +454,8 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
     """The diagnostic for lark's exception: an unexpected character, the end of the file, a
     misspelt unit, or an unexpected token with what was expected there.
     Emits: E101, E102, E103, E100."""
+    from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedToken
+
     if isinstance(exc, UnexpectedCharacters):
         pos = exc.pos_in_stream
         ch = source.text[pos] if pos < len(source.text) else ""
@@ -500,8 +541,8 @@ class _Extent:
         self.start_pos, self.end_pos, self.empty = start, end, start is None
 
 
-def _bounds(c, outer=None):
-    if isinstance(c, Token):
+def _bounds(c, token, outer=None):
+    if isinstance(c, token):
         return (c.start_pos, c.end_pos) if c.start_pos is not None else None
     if outer and id(c) in outer:  # a parenthesised expression: its extent includes ( )
         return outer[id(c)]
@@ -511,7 +552,7 @@ def _bounds(c, outer=None):
     if isinstance(c, (list, tuple)):
         first = last = None
         for x in c:
-            b = _bounds(x, outer)
+            b = _bounds(x, token, outer)
             if b is not None:
                 first = b if first is None else first
                 last = b
@@ -519,17 +560,22 @@ def _bounds(c, outer=None):
     return None
 
 
-class _Build(Transformer):
-    def __init__(self, source: Source):
-        super().__init__()
-        self.src = source
+class _Build:
+    """lark's tree -> nodes, bottom up (as a lark ``Transformer`` without token callbacks: one
+    method per rule, given the rule's extent and its children that carry content)."""
+
+    def __init__(self, source: Source, token: type):
+        self.src, self.token = source, token  # token: lark's Token class
         self.outer: dict[int, tuple[int, int]] = {}  # id(expression) -> extent with its parentheses
+
+    def transform(self, tree):
+        return self._call_userfunc(tree, [self.transform(c) if hasattr(c, "children") else c for c in tree.children])
 
     def _call_userfunc(self, tree, new_children=None):
         children = tree.children if new_children is None else new_children
-        extent = _bounds(children, self.outer)
+        extent = _bounds(children, self.token, self.outer)
         meta = _Extent(*extent) if extent else _Extent(None, None)
-        kept = [c for c in children if not isinstance(c, Token) or c.type in _CONTENT]
+        kept = [c for c in children if not isinstance(c, self.token) or c.type in _CONTENT]
         return getattr(self, tree.data)(meta, kept)
 
     def _span(self, meta) -> Span:
@@ -784,7 +830,7 @@ class _Build(Transformer):
         for r in rest:
             if isinstance(r, list):
                 args = tuple(r)
-            elif isinstance(r, Token) and r.type == "UNIT":
+            elif isinstance(r, self.token) and r.type == "UNIT":
                 unit = r
         name = callee.id if isinstance(callee, n.Name) else callee.span.text
         target = None if isinstance(callee, n.Name) else callee
