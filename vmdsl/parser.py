@@ -6,7 +6,6 @@ from __future__ import annotations
 import functools
 import re
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 from . import nodes as n

@@ -52,6 +52,10 @@ def knife_frame_model(profile: RobotProfile):
     return _knife_model(profile)
 
 
+#: (profile, start target, (tol, max_iter), pose) of the last :func:`start_pose` (both immutable)
+_LAST_POSE: list[tuple] = []
+
+
 def start_pose(model, *, tol: float = 1e-10, max_iter: int = 300) -> np.ndarray:
     """Joint positions [rad] reaching the start target of ``model`` (a
     :class:`~vmdsl.sim.model.ModelSpec`, or a scene made into one), found by damped least
@@ -71,10 +75,6 @@ def start_pose(model, *, tol: float = 1e-10, max_iter: int = 300) -> np.ndarray:
     q = _start_pose(profile, target, tol, max_iter)
     _LAST_POSE[:] = [(profile, target, (tol, max_iter), q.copy())]
     return q
-
-
-#: (profile, start target, (tol, max_iter), pose) of the last :func:`start_pose` (both immutable)
-_LAST_POSE: list[tuple] = []
 
 
 def _start_pose(profile: RobotProfile, target, tol: float, max_iter: int) -> np.ndarray:
