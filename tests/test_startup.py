@@ -328,10 +328,12 @@ def test_a_plain_number_is_read_as_the_grammar_reads_it(text):
     source = Source("--set v", text)
     fast = parser._plain_number(source)
     tree = parser._Build(source, Token).transform(parser._parser().parse(text, start="value"))
+    def extent(span):
+        return None if span is None else (span.start, span.end)
+
     assert fast is not None and type(fast) is type(tree)
-    assert (fast.value, fast.unit, fast.span.start, fast.span.end) == (tree.value, tree.unit, tree.span.start, tree.span.end)
-    assert (fast.unit_span.start, fast.unit_span.end) == (tree.unit_span.start, tree.unit_span.end) if tree.unit else \
-        fast.unit_span is None
+    assert (fast.value, fast.unit, extent(fast.span), extent(fast.unit_span)) == \
+        (tree.value, tree.unit, extent(tree.span), extent(tree.unit_span))
 
 
 @pytest.mark.parametrize("text", ["-1 m", "(0, 1, 2) m", "k1", "2 * k", "3 mm2", "1 m # note", ".5 m", "1..4", "2 m\n"])

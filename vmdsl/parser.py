@@ -150,7 +150,8 @@ def _tree_code() -> str:
     import sys
 
     h = hashlib.sha256(repr(sys.version_info[:2]).encode())
-    for path in [Path(__file__).with_name(name) for name in _TREE_CODE] + [Path(importlib.util.find_spec("lark").origin)]:
+    paths = [Path(__file__).with_name(name) for name in _TREE_CODE] + [Path(importlib.util.find_spec("lark").origin)]
+    for path in paths:
         h.update(path.read_bytes())
     return h.hexdigest()
 
