@@ -6,14 +6,16 @@ from __future__ import annotations
 import functools
 import re
 from pathlib import Path
-
-from lark import Lark, Token, Transformer
-from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken, VisitError
+from typing import TYPE_CHECKING
 
 from . import nodes as n
 from .diagnostics import Diagnostic, DiagnosticError
 from .source import Source, Span
 from .units import UNIT_PATTERN, UNITS
+
+if TYPE_CHECKING:  # lark is imported by the first parse that needs it: a cached tree needs none
+    from lark import Lark, Token
+    from lark.exceptions import UnexpectedInput
 
 _GRAMMAR = Path(__file__).with_name("grammar.lark")
 
@@ -23,16 +25,227 @@ STATEMENT_KEYWORDS = (
 )
 
 
+# keep_all_tokens instead of propagate_positions: the builder takes every node's extent
+# from its first and last token, which is cheaper than lark's position propagation
+_LARK_OPTIONS = dict(parser="lalr", lexer="contextual", keep_all_tokens=True, maybe_placeholders=False,
+                     start=["start", "value"])
+
+
 @functools.lru_cache(maxsize=1)
 def _parser() -> Lark:
+    """The LALR parser: built from the grammar (~140 ms) once per grammar and lark version, then
+    loaded from the user's cache (~15 ms; :func:`cache_file`)."""
+    from lark import Lark
+
     grammar = _GRAMMAR.read_text().replace("__UNIT__", UNIT_PATTERN.replace("/", "\\/"))
-    # keep_all_tokens instead of propagate_positions: the builder takes every node's extent
-    # from its first and last token, which is cheaper than lark's position propagation
-    return Lark(grammar, parser="lalr", lexer="contextual", keep_all_tokens=True,
-                maybe_placeholders=False, cache=True, start=["start", "value"])
+    path = cache_file(grammar)
+    parser = _load_cached(path) if path is not None else None
+    if parser is None:
+        parser = Lark(grammar, **_LARK_OPTIONS)
+        if path is not None:
+            _write_private(path, parser.save)
+    return parser
+
+
+def cache_root() -> Path | None:
+    """The user's cache folder of vmdsl: ``$VMDSL_CACHE_DIR`` (empty: no cache), else
+    ``$XDG_CACHE_HOME/vmdsl``, else ``~/.cache/vmdsl``; None without a home."""
+    import os
+
+    root = os.environ.get("VMDSL_CACHE_DIR")
+    if root is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        root = os.path.join(base, "vmdsl") if os.path.isabs(base) else ""
+    return Path(root) if root else None
+
+
+def cache_file(grammar: str) -> Path | None:
+    """Where the parser built from ``grammar`` is cached, in :func:`cache_root`: named by a hash
+    of the grammar, the options, lark's and Python's versions."""
+    import hashlib
+    import sys
+
+    import lark
+
+    root = cache_root()
+    if root is None:
+        return None
+    key = repr((grammar, sorted(_LARK_OPTIONS.items()), lark.__version__, sys.version_info[:2]))
+    return root / f"parser-{hashlib.sha256(key.encode()).hexdigest()[:24]}.pickle"
+
+
+def _load_cached(path: Path) -> Lark | None:
+    """The cached parser at ``path``, or None (missing, not this user's own, not a parser's
+    data). Only plain data is unpickled (lark's tokens aside), so a changed file cannot run code."""
+    import pickle
+
+    from lark import Lark, Token
+
+    class PlainData(pickle.Unpickler):
+        def find_class(self, module, name):
+            if (module, name) == ("lark.lexer", "Token"):
+                return Token
+            raise pickle.UnpicklingError(f"{module}.{name} in a parser cache")
+
+    f = _open_private(path)
+    if f is None:
+        return None
+    with f:
+        try:
+            return Lark.load(PlainData(f).load())
+        except Exception:  # a truncated or foreign file: build the parser again
+            return None
+
+
+def _open_private(path: Path):
+    """``path`` opened for reading when it is a regular file of this user that nobody else may
+    write (checked on the open file, links not followed), else None."""
+    import os
+    import stat
+
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    info = os.fstat(fd)
+    owner = os.getuid() if hasattr(os, "getuid") else info.st_uid
+    if not stat.S_ISREG(info.st_mode) or info.st_uid != owner or info.st_mode & 0o022:
+        os.close(fd)
+        return None
+    return os.fdopen(fd, "rb")
+
+
+def _write_private(path: Path, write) -> None:
+    """``write(file)`` into ``path``, in a folder only this user may enter, the file replaced
+    at once; nothing when it cannot be written (a read-only home, a full disk)."""
+    import os
+    import pickle
+    import tempfile
+
+    tmp = None
+    try:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".vmdsl-", suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except (OSError, pickle.PicklingError):
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------- syntax trees of files, cached
+
+#: The modules whose code decides a file's syntax tree (with the grammar): a cached tree is
+#: used only if they are the ones that made it.
+_TREE_CODE = ("grammar.lark", "parser.py", "nodes.py", "source.py", "units.py")
+
+
+@functools.lru_cache(maxsize=1)
+def _tree_code() -> str:
+    """A hash of the code that makes syntax trees: :data:`_TREE_CODE`, lark's ``__init__.py``
+    (its version; read, not imported), Python's version."""
+    import hashlib
+    import importlib.util
+    import sys
+
+    h = hashlib.sha256(repr(sys.version_info[:2]).encode())
+    paths = [Path(__file__).with_name(name) for name in _TREE_CODE] + [Path(importlib.util.find_spec("lark").origin)]
+    for path in paths:
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def _tree_file(source: Source) -> Path | None:
+    """Where the syntax tree of the file ``source`` names is cached (one entry a file name)."""
+    import hashlib
+
+    root = cache_root()
+    if root is None:
+        return None
+    return root / "trees" / f"{hashlib.sha256((source.name + _tree_code()).encode()).hexdigest()[:32]}.pickle"
+
+
+def _text_key(source: Source) -> str:
+    import hashlib
+
+    return hashlib.sha256(source.text.encode()).hexdigest()
+
+
+def _cached_tree(source: Source, path: Path) -> n.Module | None:
+    """The cached tree of ``source`` (its spans in ``source``), or None: no entry for its name,
+    another text, not this user's own file. Only syntax-tree classes are unpickled."""
+    import pickle
+
+    class TreeData(pickle.Unpickler):
+        def persistent_load(self, pid):
+            if pid == "source":
+                return source
+            raise pickle.UnpicklingError(f"reference {pid!r} in a syntax-tree cache")
+
+        def find_class(self, module, name):
+            if module == "vmdsl.nodes" and isinstance(getattr(n, name, None), type) and name[0].isupper():
+                return getattr(n, name)
+            if (module, name) == ("vmdsl.source", "Span"):
+                return Span
+            raise pickle.UnpicklingError(f"{module}.{name} in a syntax-tree cache")
+
+    f = _open_private(path)
+    if f is None:
+        return None
+    with f:
+        try:
+            text_key, module = TreeData(f).load()
+        except Exception:  # truncated or foreign: parse again
+            return None
+    return module if text_key == _text_key(source) and isinstance(module, n.Module) else None
+
+
+#: The trees kept at most (the files parsed last): ~30 kB each.
+TREE_ENTRIES = 200
+
+
+def _save_tree(source: Source, module: n.Module, path: Path) -> None:
+    """Cache ``module``, the tree of ``source``, at ``path``; the oldest entries beyond
+    :data:`TREE_ENTRIES` are removed."""
+    import pickle
+
+    class TreePickler(pickle.Pickler):
+        def persistent_id(self, obj):  # the spans' source is the caller's, not a copy
+            return "source" if obj is source else None
+
+    _write_private(path, lambda f: TreePickler(f, protocol=pickle.HIGHEST_PROTOCOL).dump((_text_key(source), module)))
+    try:
+        entries = sorted(path.parent.glob("*.pickle"), key=lambda p: p.stat().st_mtime)
+        for old in entries[:-TREE_ENTRIES]:
+            old.unlink()
+    except OSError:  # a folder that cannot be listed, an entry removed meanwhile
+        pass
 
 
 def parse(source: Source, start: str = "start"):
+    """``source`` as a syntax tree (a :class:`nodes.Module`; with ``start="value"`` one
+    expression). A file's tree is kept in the user's cache (:func:`cache_root`) and used again
+    while its text and vmdsl's parser are the same (~1 ms against ~40 ms)."""
+    path = _tree_file(source) if start == "start" else None
+    if path is not None:
+        cached = _cached_tree(source, path)
+        if cached is not None:
+            return cached
+    module = _parse(source, start)
+    if path is not None:
+        _save_tree(source, module, path)
+    return module
+
+
+def _parse(source: Source, start: str):
+    if start == "value":
+        plain = _plain_number(source)
+        if plain is not None:
+            return plain
+    from lark import Token
+    from lark.exceptions import UnexpectedInput
+
     parser = _parser()
     try:
         tree = parser.parse(source.text, start=start)
@@ -41,10 +254,30 @@ def parse(source: Source, start: str = "start"):
         if diag.code in ("E100", "E102") and diag.hint is None:
             diag = _explain_stray_unit(source, parser, start, diag)
         raise DiagnosticError([diag]) from None
-    try:
-        return _Build(source).transform(tree)
-    except VisitError as exc:  # a bug in the builder, never a user error
-        raise exc.orig_exc from None
+    return _Build(source, Token).transform(tree)
+
+
+#: The grammar's NUMBER (tests/test_startup.py keeps them equal) and UNIT, as lark's lexer
+#: matches them (the first alternative that matches, not the longest).
+_NUMBER = re.compile(r"(?:[0-9]+(?:\.(?!\.)[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_UNIT = re.compile(UNIT_PATTERN)
+_BLANKS = re.compile(r"[ \t]*")
+
+
+def _plain_number(source: Source) -> n.Number | None:
+    """A value that is one number with an optional unit (``0.42 m``, what a scene provides),
+    as the grammar's ``number`` rule builds it, without lark; None for anything else."""
+    text = source.text
+    at = _BLANKS.match(text).end()
+    if not "0" <= text[at:at + 1] <= "9":
+        return None
+    number = _NUMBER.match(text, at)
+    unit = _UNIT.match(text, _BLANKS.match(text, number.end()).end())
+    last = unit or number
+    if _BLANKS.match(text, last.end()).end() != len(text):
+        return None
+    return n.Number(source.span(at, last.end()), float(number.group()), unit.group() if unit else None,
+                    source.span(unit.start(), unit.end()) if unit else None)
 
 
 def parse_expression(text: str, name: str = "<value>") -> tuple[n.Expr, Source]:
@@ -62,6 +295,8 @@ def _misspelt_unit(source: Source, exc: UnexpectedInput) -> Diagnostic | None:
     """A word right after a number or ')' that is not a unit, on the line of the error or the
     one before: ``30 Nm``. The grammar reads it as the start of a component, so the parser
     only fails later; name the real mistake instead. Emits: E103."""
+    from lark.exceptions import UnexpectedCharacters
+
     from .components import CATEGORIES
 
     if isinstance(exc, UnexpectedCharacters):
@@ -96,6 +331,8 @@ def _explain_stray_unit(source: Source, parser: Lark, start: str, diag: Diagnost
     """A unit name after a value that cannot take one (``(1) m``, ``p.z m``, ``30 N/m m``) is
     read as the category of a new component statement, so the parser only fails a few tokens
     later; add a hint naming the stray unit."""
+    from lark.exceptions import UnexpectedInput
+
     ip = parser.parse_interactive(source.text, start=start)
     prev = suspect = None
     try:
@@ -217,6 +454,8 @@ def _syntax_diagnostic(source: Source, exc: UnexpectedInput, parser: Lark) -> Di
     """The diagnostic for lark's exception: an unexpected character, the end of the file, a
     misspelt unit, or an unexpected token with what was expected there.
     Emits: E101, E102, E103, E100."""
+    from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedToken
+
     if isinstance(exc, UnexpectedCharacters):
         pos = exc.pos_in_stream
         ch = source.text[pos] if pos < len(source.text) else ""
@@ -302,8 +541,8 @@ class _Extent:
         self.start_pos, self.end_pos, self.empty = start, end, start is None
 
 
-def _bounds(c, outer=None):
-    if isinstance(c, Token):
+def _bounds(c, token, outer=None):
+    if isinstance(c, token):
         return (c.start_pos, c.end_pos) if c.start_pos is not None else None
     if outer and id(c) in outer:  # a parenthesised expression: its extent includes ( )
         return outer[id(c)]
@@ -313,7 +552,7 @@ def _bounds(c, outer=None):
     if isinstance(c, (list, tuple)):
         first = last = None
         for x in c:
-            b = _bounds(x, outer)
+            b = _bounds(x, token, outer)
             if b is not None:
                 first = b if first is None else first
                 last = b
@@ -321,17 +560,22 @@ def _bounds(c, outer=None):
     return None
 
 
-class _Build(Transformer):
-    def __init__(self, source: Source):
-        super().__init__()
-        self.src = source
+class _Build:
+    """lark's tree -> nodes, bottom up (as a lark ``Transformer`` without token callbacks: one
+    method per rule, given the rule's extent and its children that carry content)."""
+
+    def __init__(self, source: Source, token: type):
+        self.src, self.token = source, token  # token: lark's Token class
         self.outer: dict[int, tuple[int, int]] = {}  # id(expression) -> extent with its parentheses
+
+    def transform(self, tree):
+        return self._call_userfunc(tree, [self.transform(c) if hasattr(c, "children") else c for c in tree.children])
 
     def _call_userfunc(self, tree, new_children=None):
         children = tree.children if new_children is None else new_children
-        extent = _bounds(children, self.outer)
+        extent = _bounds(children, self.token, self.outer)
         meta = _Extent(*extent) if extent else _Extent(None, None)
-        kept = [c for c in children if not isinstance(c, Token) or c.type in _CONTENT]
+        kept = [c for c in children if not isinstance(c, self.token) or c.type in _CONTENT]
         return getattr(self, tree.data)(meta, kept)
 
     def _span(self, meta) -> Span:
@@ -586,7 +830,7 @@ class _Build(Transformer):
         for r in rest:
             if isinstance(r, list):
                 args = tuple(r)
-            elif isinstance(r, Token) and r.type == "UNIT":
+            elif isinstance(r, self.token) and r.type == "UNIT":
                 unit = r
         name = callee.id if isinstance(callee, n.Name) else callee.span.text
         target = None if isinstance(callee, n.Name) else callee
