@@ -127,7 +127,9 @@ def stamped(owner, name, before, after=None):
 
 stamped(cli, "_check_only", "check", "checked")
 stamped(sim, "_finish", "finish", "finished")
-stamped(sim.Progress, "update", "first_tick")  # the bar's first update: after the first tick
+import vmdsl.batch as batch
+stamped(batch, "run_c", "first_tick")  # the C loop's start (it updates the bar every 200 ticks)
+stamped(sim.Progress, "update", "first_tick")  # the Python loop: the bar's first update, after the first tick
 stage = sim.Progress.stage
 def staged(self, text):
     stages.append((text, *now()))

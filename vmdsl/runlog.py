@@ -697,7 +697,10 @@ def _values(col, width: int) -> np.ndarray:
     """An Arrow column of a run log file (plain, or fixed-size lists of ``width``) as a
     (rows, width) float64 array."""
     col = col.combine_chunks() if hasattr(col, "combine_chunks") else col
-    return np.asarray(col.flatten() if width > 1 else col, dtype=np.float64).reshape(-1, width)
+    if width > 1:  # the list's values, sliced as the column is (flatten() would import pyarrow.compute: ~50 ms)
+        start = col.offset * width
+        col = np.asarray(col.values)[start: start + len(col) * width]
+    return np.asarray(col, dtype=np.float64).reshape(-1, width)
 
 
 #: How every run log file is written: zstd, floats split by byte significance (smooth signals
