@@ -910,5 +910,28 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERNAL
 
 
+#: Commands that leave nothing behind them once main() returns (files written, flushed and
+#: closed; no server, viewer or cluster to shut down): :func:`run` ends their process at once.
+QUICK_EXIT = ("check", "simulate")
+
+
+def run() -> None:
+    """The ``vmdsl`` command (and ``python -m vmdsl``): :func:`main`, then the process's exit.
+    After a command of :data:`QUICK_EXIT` (simulate without ``--live``) the interpreter's
+    teardown is skipped (``os._exit`` once stdout and stderr are flushed): ~0.2 s, mostly
+    rerun's shutdown of recording streams the command has already flushed and closed."""
+    argv = sys.argv[1:]
+    code = main(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    if command in QUICK_EXIT and "--live" not in argv:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more to say
+            pass
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
