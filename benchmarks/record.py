@@ -3,12 +3,20 @@ simulation it records (the loop of a real 20 s rock chop, ``vmdsl.simulate`` wit
 measured in the same run: ``SimResult.wall``, median of up to 3 runs), and the live stream's
 cost per tick.
 
-    PYTHONPATH=. python benchmarks/record.py [--repeat 5] [--json out.json]
+    PYTHONPATH=. python benchmarks/record.py [--repeat 5] [--json out.json] [--command]
     PYTHONPATH=. python benchmarks/record.py --write-example rock_chop.rrd   # just write it
 
-The run is the synthetic rock chop of tests/test_record.py (14 points, 15 elements, 7 joints,
-~45 events, ~21 cycles). Robot meshes are timed twice: cold (empty mesh cache: the URDF's
-meshes are parsed and simplified) and warm (cache filled, the normal case).
+Two runs are recorded. The synthetic rock chop of tests/test_record.py (14 points, 15
+elements, 7 joints, ~45 events, ~21 cycles, a log in memory) in several configurations;
+robot meshes are timed cold (empty mesh cache: the URDF's meshes are parsed and simplified)
+and warm (cache filled, the normal case). And the recording ``vmdsl simulate
+mechanisms/rock_chop.vm`` writes (issue 16: at most 10% of a 1.0 s command, 0.1 s): in each
+of ``--repeat`` new processes, a real 20 s rock chop streamed into a run folder as the command
+streams it (its rows read back from the parts), then ``import rerun`` timed, then the first
+``write_recording`` of the process with rerun already imported (what the command pays once
+the import is off its critical path) and the median of three more (warm in-process caches).
+``--command`` also times the whole command with and without ``--no-record`` (medians of
+``--repeat``).
 """
 
 from __future__ import annotations
@@ -53,13 +61,92 @@ def simulation_loop(seconds: float, repeat: int) -> float:
     return statistics.median(simulate(mech, scene, seconds, record=False).wall for _ in range(repeat))
 
 
+COMMAND_BUDGET = 1.0  # issue 16: the whole `vmdsl simulate` command [s]
+RECORDING_SHARE = 0.10  # ... of which the recording at most this fraction
+
+
+def command_recording(folder: Path) -> dict:
+    """One new process's numbers for the recording the command writes (run in a child by
+    :func:`real_recordings`): the run streamed into ``folder`` as `vmdsl simulate` streams it,
+    its loop [s], ``import rerun`` [s], the process's first recording [s] and the median of
+    three more [s], the file's size [MB]."""
+    import vmdsl
+    from vmdsl.outputs import cycles_for_recording, layout_of
+    from vmdsl.sim.model import model_spec
+    from vmdsl.sim.scene import load_scene
+    from vmdsl.simulate import simulate
+
+    scene = load_scene("rock_chop")
+    mech = vmdsl.compile(ROOT / "mechanisms" / "rock_chop.vm", overrides=[f"x0={scene.slice_x0!r} m"])
+    result = simulate(mech, scene, SIM_SECONDS, out_dir=folder / "run", record=False)
+    spec = model_spec(scene)
+    t0 = time.perf_counter()
+    import rerun  # noqa: F401  (what the command imports beside the run)
+    import rerun.blueprint  # noqa: F401
+
+    t_import = time.perf_counter() - t0
+    from vmdsl.record import write_recording
+
+    out = folder / "recording.rrd"
+
+    def record() -> float:
+        t1 = time.perf_counter()
+        write_recording(out, result.log, layout_of(mech), mech.profile, shapes=spec.shapes(),
+                        cycles=cycles_for_recording(result.metrics), hidden_links=spec.replaced_links,
+                        poincare_angle=result.section)
+        return time.perf_counter() - t1
+
+    first = record()
+    warm = statistics.median(record() for _ in range(3))
+    return {"loop": result.wall, "import": t_import, "first": first, "warm": warm,
+            "size_MB": out.stat().st_size / 1e6, "rows": len(result.log)}
+
+
+def real_recordings(repeat: int, tmp: Path) -> dict:
+    """Medians over ``repeat`` new processes of :func:`command_recording`'s numbers."""
+    import subprocess
+
+    runs = []
+    for k in range(repeat):
+        folder = tmp / f"real{k}"
+        folder.mkdir()
+        res = subprocess.run([sys.executable, __file__, "--child-real", str(folder)],
+                             capture_output=True, text=True, env=dict(os.environ), check=True)
+        runs.append(json.loads(res.stdout.splitlines()[-1]))
+    return {key: statistics.median(r[key] for r in runs) for key in runs[0]} | {"runs": runs}
+
+
+def command_times(repeat: int, tmp: Path) -> dict:
+    """Median wall time [s] of ``vmdsl simulate mechanisms/rock_chop.vm`` (20 s) with and
+    without ``--no-record``, alternating, over ``repeat`` runs each (pyc files written, as a
+    user's install has them)."""
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    base = [sys.executable, "-m", "vmdsl", "simulate", str(ROOT / "mechanisms" / "rock_chop.vm"),
+            "--out", str(tmp / "cmd"), "--force"]
+    walls: dict[str, list[float]] = {"with recording": [], "--no-record": []}
+    for _ in range(repeat):
+        for name, extra in (("with recording", []), ("--no-record", ["--no-record"])):
+            t0 = time.perf_counter()
+            subprocess.run(base + extra, capture_output=True, env=env, check=True, cwd=ROOT)
+            walls[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(w) for name, w in walls.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--json", help="also write the numbers to this file")
     parser.add_argument("--write-example", metavar="RRD",
                         help="only write the synthetic 20 s recording to RRD and exit")
+    parser.add_argument("--command", action="store_true",
+                        help="also time the whole `vmdsl simulate` command with and without recording")
+    parser.add_argument("--child-real", metavar="DIR", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.child_real:
+        print(json.dumps(command_recording(Path(args.child_real))))
+        return 0
     if args.write_example:
         from test_record import rock_chop_cycles, rock_chop_layout, rock_chop_log, rock_chop_shapes
 
@@ -145,9 +232,29 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:44s} {r['per_tick_us']:6.2f} us/tick (close {r['close']:.2f} s)")
     default = results["default (3D 100 Hz, series 250 Hz)"]["fraction"]
     print(f"default recording costs {default:.1%} of the simulation (budget {BUDGET:.0%})")
+
+    real = real_recordings(max(1, args.repeat), tmp)
+    results["the command's recording"] = real
+    budget = COMMAND_BUDGET * RECORDING_SHARE
+    print(f"\nthe recording `vmdsl simulate mechanisms/rock_chop.vm` writes (a real 20 s run, "
+          f"{real['rows']:.0f} rows read back from its parts, {real['size_MB']:.1f} MB), medians of "
+          f"{args.repeat} new processes:")
+    print(f"  loop of the run {real['loop']:.3f} s; import rerun {real['import']:.3f} s")
+    print(f"  first recording, rerun imported {real['first']:.3f} s "
+          f"({real['first'] / real['loop']:.1%} of the loop, {real['first'] / budget:.2f}x the "
+          f"{budget:.2f} s budget); with the import {real['first'] + real['import']:.3f} s")
+    print(f"  warm (later recordings in the process) {real['warm']:.3f} s")
+    ok = real["first"] <= budget
+    if args.command:
+        cmd = command_times(max(1, args.repeat), tmp)
+        results["command"] = cmd
+        extra = cmd["with recording"] - cmd["--no-record"]
+        print(f"  the command: {cmd['with recording']:.2f} s with the recording, "
+              f"{cmd['--no-record']:.2f} s with --no-record: the recording adds {extra:.2f} s "
+              f"({extra / cmd['with recording']:.1%} of the command)")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
-    return 0 if default < BUDGET else 1
+    return 0 if default < BUDGET and ok else 1
 
 
 if __name__ == "__main__":
