@@ -128,9 +128,10 @@ def static_columns(archetype: str, **fields) -> list[Column]:
             arr = np.ascontiguousarray(values, dtype=numpy_dtype(item.value_type))
             k = arr.shape[0]
             inner = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), type=item)
-        else:
-            k = len(values)
-            inner = pa.array(list(values), type=item)
+        else:  # a few values: converted by Arrow at once (a third of building the parts)
+            values = values.tolist() if isinstance(values, np.ndarray) else list(values)
+            cols.append(Column(desc, pa.array([values], type=typ)))
+            continue
         cols.append(Column(desc, pa.ListArray.from_arrays(
             pa.array([0, k], pa.int32()), inner, type=typ)))
     return cols
@@ -202,19 +203,19 @@ def ragged_column(archetype: str, component: str, values: np.ndarray, counts: np
     return Column(desc, pa.ListArray.from_arrays(offsets, inner, type=typ))
 
 
-def strip_column(strips: Sequence[np.ndarray]) -> Column:
-    """One line strip per row through the (k_i, 3) points ``strips[i]``; a row with fewer
-    than two points has none."""
+def strip_column(points: np.ndarray, counts: np.ndarray) -> Column:
+    """One line strip per row through ``counts[i]`` points, taken in order from ``points``
+    (sum(counts), 3); a row with fewer than two points has none (its points are skipped)."""
     desc, typ = component_spec("LineStrips3D", "strips")
     strip_type = typ.value_type
-    kept = [np.asarray(p, dtype=np.float32).reshape(-1, 3) for p in strips]
-    per_row = np.array([1 if len(p) >= 2 else 0 for p in kept])
-    points = [p for p in kept if len(p) >= 2]
-    flat = np.concatenate(points).reshape(-1) if points else np.zeros(0, np.float32)
+    counts = np.asarray(counts, dtype=np.int64)
+    drawn = counts >= 2
+    keep = np.repeat(drawn, counts)  # the points of the rows drawn
+    flat = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 3)[keep]).reshape(-1)
     inner = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=strip_type.value_type)
-    point_offsets = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int32)
+    point_offsets = np.concatenate([[0], np.cumsum(counts[drawn])]).astype(np.int32)
     lines = pa.ListArray.from_arrays(pa.array(point_offsets, pa.int32()), inner, type=strip_type)
-    row_offsets = np.concatenate([[0], np.cumsum(per_row)]).astype(np.int32)
+    row_offsets = np.concatenate([[0], np.cumsum(drawn)]).astype(np.int32)
     return Column(desc, pa.ListArray.from_arrays(pa.array(row_offsets, pa.int32()), lines, type=typ))
 
 

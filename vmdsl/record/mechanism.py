@@ -96,12 +96,17 @@ def _points(w: RunWriter) -> dict[str, np.ndarray]:
 
 def mechanism_scales(w: RunWriter) -> tuple[float, float]:
     """(element force scale [N], arrow scale [m/N]) of the writer's whole log: what
-    :func:`write_mechanism` sets from it (reads the element forces at the 3D samples only)."""
+    :func:`write_mechanism` sets from it (reads the element forces at the 3D samples only,
+    one read of each row group)."""
     ended = [e for e in w.layout.elements if e.ends is not None]
-    vecs = {e.name: w.log.take_rows(f"element/{e.name}/force_vec", w.i3) for e in ended
-            if f"element/{e.name}/force_vec" in w.log}  # the 3D samples only, a row group at a time
+    vec_names = {e.name: f"element/{e.name}/force_vec" for e in ended
+                 if f"element/{e.name}/force_vec" in w.log}
+    force_names = {e.name: f"element/{e.name}/force" for e in ended
+                   if e.name not in vec_names and f"element/{e.name}/force" in w.log}
+    at = w.rows_of([*vec_names.values(), *force_names.values()], w.i3)
+    vecs = {name: at[column] for name, column in vec_names.items()}
     forces = [np.sqrt(np.einsum("ij,ij->i", vecs[e.name], vecs[e.name])) if e.name in vecs
-              else np.abs(w.log.take_rows(f"element/{e.name}/force", w.i3)[:, 0]) if f"element/{e.name}/force" in w.log
+              else np.abs(at[force_names[e.name]][:, 0]) if e.name in force_names
               else None for e in ended]
     force_scale = _nanmax(forces)
     vmax = _nanmax([np.sqrt(np.einsum("ij,ij->i", v, v)) for v in _resultants(w, vecs).values()])

@@ -12,10 +12,14 @@ entity paths and timelines.
 
 from __future__ import annotations
 
+import gc
+import itertools
 import os
 import uuid
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
 
 from vmdsl.geometry import Shape
 from vmdsl.periodic import Crossings
@@ -24,9 +28,11 @@ from vmdsl.record.layout import ELEMENT_QUANTITIES, MechanismLayout, energy_term
 from vmdsl.record.mechanism import mechanism_scales, write_mechanism
 from vmdsl.record.scene import write_contact, write_scene
 from vmdsl.record.series import (
+    mode_runs,
     section_crossings_of,
     write_cycles,
     write_events,
+    write_mode,
     write_poincare,
     write_series,
     write_summary,
@@ -86,27 +92,40 @@ def write_recording(
     cross = crossings if crossings is not None else section_crossings_of(
         log, opts.poincare_joint, opts.poincare_angle)
     path.parent.mkdir(parents=True, exist_ok=True)
-    blueprint = default_blueprint(
-        layout, energy_terms=energy_terms(log.groups), has_cycles=bool(cycles),
-        has_crossings=cross is not None and len(cross) > 0, look_at=mechanism_centroid(log, layout),
-        has_params=any(name.startswith("param/") for name in log.groups))
     rec = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4().hex)
+    collecting = gc.isenabled()
+    # Python's cyclic collector paused while writing: the arrays and columns are freed by
+    # reference counting (no cycles worth collecting), and a collection the allocations here
+    # trigger walks every object of the process (after a simulation: 0.14 s, measured)
+    gc.disable()
     try:
+        writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its samples, events, cycles
+        samples = np.union1d(writer.i3, writer.iscalar)
+        # one batch (a 20 s run): its scales are the run's; several: the run's read first
+        scales = mechanism_scales(writer) if len(samples) > BATCH_ROWS else None
+        modes: list[tuple[np.ndarray, np.ndarray]] = []
+        batches = sampled_batches(log, samples, recorded_columns(log, opts), modes)
+        first = next(batches)
+        blueprint = default_blueprint(
+            layout, energy_terms=energy_terms(log.groups), has_cycles=bool(cycles),
+            has_crossings=cross is not None and len(cross) > 0, look_at=first_centroid(first, layout),
+            has_params=any(name.startswith("param/") for name in log.groups))
         rec.save(path, default_blueprint=blueprint)
-        writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its scales, events, cycles
-        scales = writer.force_scale, writer.arrow_scale = mechanism_scales(writer)
         origin = float(writer.t[0]) if len(writer.t) else None
-        for k, rows in enumerate(log.chunks(recorded_columns(log, opts))):  # the entities a row group at a time
+        for k, rows in enumerate(itertools.chain([first], batches)):
             part = RunWriter(rec, rows, layout, profile, opts, statics=k == 0, scales=scales, origin=origin,
                              robot=writer.robot)
             write_scene(part, shapes)
             write_mechanism(part)
             write_contact(part)
-            write_series(part)
+            write_series(part, mode=False)
             if k == 0:  # what the robot's visuals lack, once
                 writer.missing += part.missing
-            rec.flush()  # written to the file before the next group is read (rerun would queue it)
-            del rows, part  # before the next group is read
+            if scales is None:
+                writer.force_scale, writer.arrow_scale = part.force_scale, part.arrow_scale
+            rec.flush()  # written to the file before the next batch is read (rerun would queue it)
+            del rows, part  # before the next batch is read
+        write_mode_groups(writer, modes)
         write_events(writer)
         write_cycles(writer, cycles or [])
         write_poincare(writer, cross)
@@ -114,7 +133,75 @@ def write_recording(
     finally:
         rec.flush()
         rec.disconnect()
+        if collecting:
+            gc.enable()
     return path
+
+
+
+BATCH_ROWS = 8192
+"""The most sampled rows (the 3D and the series samples together) sent in one batch [-]: a
+20 s run at 1 kHz is one batch (6,000 rows, every entity one ``send_columns`` call), a longer
+run several, each at most this many rows of the log's width in memory (16 MB for 250 columns)."""
+
+
+def sampled_batches(log: RunLog, rows: np.ndarray, names: list[str],
+                    modes: list[tuple[np.ndarray, np.ndarray]]):
+    """The log's ``rows`` (sorted indices: the 3D and series samples) as in-memory logs of at
+    most :data:`BATCH_ROWS` rows (the columns ``names``, the others NaN; always one, empty
+    for an empty log), read a row group at a time (:meth:`RunLog.blocks`: one read of each
+    part). ``modes`` gets each row group's mode changes (:func:`mode_runs` over every row,
+    not only the samples), a last short group with the one before (as the groups are
+    drawn since the run log streams them)."""
+    names = [n for n in names if n in log]
+    done, start, batch = 0, 0, None
+    sizes: list[int] = []
+    for block in log.blocks(names) if names else ():
+        n = len(block["t"])
+        if "mode" in block:
+            _add_mode_group(modes, sizes, n, mode_runs(block["t"], block["mode"]))
+        lo, hi = np.searchsorted(rows, [start, start + n])
+        take = rows[lo:hi] - start
+        at = 0
+        while at < len(take):
+            if batch is None:
+                batch = RunLog(log.groups, capacity=min(BATCH_ROWS, len(rows) - done), meta=log.meta)
+            k = min(len(take) - at, batch.capacity - batch.n)
+            picked = take[at: at + k]
+            for name in names:
+                batch.data[batch.n: batch.n + k, log.slices[name]] = block[name][picked].reshape(k, -1)
+            batch.n = batch.filled = batch.n + k
+            at += k
+            done += k
+            if batch.n == batch.capacity:
+                yield batch
+                batch = None
+        start += n
+    if batch is not None or done == 0:
+        yield batch if batch is not None else RunLog(log.groups, capacity=1, meta=log.meta)
+
+
+def _add_mode_group(modes: list, sizes: list[int], rows: int, runs: tuple[np.ndarray, np.ndarray]) -> None:
+    """Append a row group's mode changes; a group shorter than half the first (the run's tail)
+    joins the one before instead (replacing it if that one was joined already: only the last
+    group can be short)."""
+    if sizes and rows < sizes[0] // 2:
+        t0, m0 = modes.pop()
+        runs = mode_runs(np.concatenate([t0, runs[0]]), np.concatenate([m0, runs[1]]))
+        rows += sizes.pop()
+    modes.append(runs)
+    sizes.append(rows)
+
+
+def write_mode_groups(w: RunWriter, modes: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    """The mode lane and step plot, a row group's changes at a time (:func:`write_mode`)."""
+    if "mode" not in w.log:
+        w.missing.append("mode")
+        return
+    for k, (t, mode) in enumerate(modes):
+        write_mode(w, t, mode, statics=k == 0)
+    if not modes:
+        write_mode(w, np.zeros(0), np.zeros(0))
 
 
 def recorded_columns(log: RunLog, opts: RecordOptions) -> list[str]:
@@ -125,7 +212,7 @@ def recorded_columns(log: RunLog, opts: RecordOptions) -> list[str]:
     contact = {"contact/found", "contact/point", "contact/force", "contact/point_link", "contact/normal_force"}
     return [name for name in log.groups
             if name in ("t", "mode", "q", "dq", "tau", "wrench", "food/force") or name in contact
-            or name.startswith(("point/", "energy/"))
+            or name.startswith(("point/", "energy/", "param/"))
             or (name.startswith("element/") and name.rsplit("/", 1)[-1] in quantities)]
 
 
@@ -154,15 +241,13 @@ def _checked(path, log, profile, opts: RecordOptions) -> tuple[Path, RobotProfil
         raise RecordError(str(exc)) from None
 
 
-def mechanism_centroid(log: RunLog, layout: MechanismLayout) -> tuple[float, float, float] | None:
-    """Mean position of the mechanism's points at the first tick [m], None if unknown."""
-    import numpy as np
-
+def first_centroid(log: RunLog, layout: MechanismLayout) -> tuple[float, float, float] | None:
+    """Mean position of the mechanism's points at the log's first row [m] (the run's first
+    tick: the first batch of :func:`sampled_batches`), None if unknown."""
     if len(log) == 0:
         return None
     names = [f"point/{p.name}" for p in layout.points if f"point/{p.name}" in log]
-    first = next(log.blocks(names), {}) if names else {}  # the first row group only
-    rows = [np.asarray(first[name][0], dtype=float) for name in names if name in first]
+    rows = [np.asarray(log.data[0, log.slices[name]], dtype=float) for name in names]
     rows = [r for r in rows if np.all(np.isfinite(r))]
     if not rows:
         return None

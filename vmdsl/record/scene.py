@@ -178,8 +178,13 @@ def write_contact(w: RunWriter) -> None:
     if "contact/point_link" not in log or not link:
         return
     on_blade = w.block("contact/point_link")[i3]
-    start = np.searchsorted(w.t[i3], w.t[i3] - CONTACT_PATH)
-    strips = [on_blade[a:b + 1][found[a:b + 1]] for b, a in enumerate(start)]
+    start = np.searchsorted(w.t[i3], w.t[i3] - CONTACT_PATH)  # row b's path: rows start[b]..b in contact
+    touching = np.flatnonzero(found)
+    first = np.searchsorted(touching, start)
+    last = np.searchsorted(touching, np.arange(len(i3)), side="right")
+    counts = last - first
+    offsets = np.repeat(first - (np.cumsum(counts) - counts), counts)
+    points = on_blade[touching[np.arange(int(counts.sum())) + offsets]]
     w.style("/scene/contact/path", "LineStrips3D", (255, 40, 40, 255), 0.0015, link)
-    w.send("/scene/contact/path", [w.times3], [strip_column(strips)])
+    w.send("/scene/contact/path", [w.times3], [strip_column(points, counts)])
 

@@ -42,10 +42,12 @@ STEP_AFTER = 2
 """rerun's InterpolationMode number of a step plot (StepAfter)."""
 
 
-def write_series(w: RunWriter) -> None:
+def write_series(w: RunWriter, mode: bool = True) -> None:
     """Element quantities (one entity per quantity and category, one instance per element
     in layout order: ``/series/elements/force/spring`` holds k1, k2, ...), energy and power
-    terms, the wrist wrench, joint values, the params switch actions set and the mode."""
+    terms, the wrist wrench, joint values, the params switch actions set and (``mode``) the
+    mode, from the writer's rows (a recording sends the mode from every row instead:
+    :func:`write_mode`)."""
     rows = w.iscalar
     categories: dict[str, list[ElementSpec]] = {}
     for e in w.layout.elements:
@@ -73,9 +75,9 @@ def write_series(w: RunWriter) -> None:
         if name.startswith("param/"):
             w.series("/series/params/" + w.rr.escape_entity_path_part(name[len("param/"):]),
                      w.block(name)[rows, 0], [name[len("param/"):]])
-    mode = w.column("mode")
-    if mode is not None:
-        _mode(w, mode)
+    modes = w.column("mode") if mode else None
+    if modes is not None:
+        write_mode(w, w.t, modes)
 
 
 def _wrench(w: RunWriter, rows: np.ndarray) -> None:
@@ -96,19 +98,34 @@ def _wrench(w: RunWriter, rows: np.ndarray) -> None:
                  ["|food force|"])
 
 
-def _mode(w: RunWriter, mode: np.ndarray) -> None:
+def mode_runs(t: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(times [s], modes) of the rows where the finite ``mode`` changes (its first finite row
+    included) and of its last finite row: all :func:`write_mode` draws of them (the same
+    from these rows as from all)."""
+    t, mode = np.asarray(t, dtype=float), np.asarray(mode, dtype=float)
+    ok = np.flatnonzero(np.isfinite(mode))
+    if ok.size == 0:
+        return np.zeros(0), np.zeros(0)
+    m = mode[ok]
+    starts = np.flatnonzero(np.concatenate([[True], m[1:] != m[:-1]]))
+    keep = ok[np.unique(np.append(starts, ok.size - 1))]
+    return t[keep], mode[keep]
+
+
+def write_mode(w: RunWriter, t: np.ndarray, mode: np.ndarray, statics: bool = True) -> None:
     """Mode index as a step plot and mode names as a state lane, one row per change (and the
-    last tick)."""
-    w.static_fields("/series/mode", "SeriesLines", names=["mode"], interpolation_mode=[STEP_AFTER])
+    last tick) of ``mode`` at times ``t`` [s]; ``statics``: the plot's style too."""
+    if statics:
+        w.static_fields("/series/mode", "SeriesLines", names=["mode"], interpolation_mode=[STEP_AFTER])
     ok = np.flatnonzero(np.isfinite(mode))
     if ok.size == 0:
         return
     m = mode[ok]
     idx = ok[np.concatenate([[0], np.flatnonzero(m[1:] != m[:-1]) + 1])]
-    w.send("/series/mode", [sim_times(np.append(w.t[idx], w.t[ok[-1]]))],
+    w.send("/series/mode", [sim_times(np.append(t[idx], t[ok[-1]]))],
            [scalar_column("Scalars", "scalars", np.append(mode[idx], mode[ok[-1]]))])
     names = [mode_name(w.layout.modes, v) for v in mode[idx]]
-    w.send("/mode", [sim_times(w.t[idx])], [text_column("StateChange", "state", names)])
+    w.send("/mode", [sim_times(t[idx])], [text_column("StateChange", "state", names)])
 
 
 def mode_name(modes: Sequence[str], index: float) -> str:

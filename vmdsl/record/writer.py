@@ -162,6 +162,20 @@ class RunWriter:
         self.missing.append(name)
         return None
 
+    def rows_of(self, names: Sequence[str], rows: np.ndarray) -> dict[str, np.ndarray]:
+        """Column groups ``names`` at the sorted log ``rows``, each (len(rows), width), read
+        a row group at a time (one read of each part of a long run for all of them)."""
+        out = {name: np.empty((len(rows), self.log.slices[name].stop - self.log.slices[name].start))
+               for name in names}
+        start = 0
+        for block in self.log.blocks(list(names)) if names else ():
+            n = len(block[names[0]])
+            lo, hi = np.searchsorted(rows, [start, start + n])
+            for name in names:
+                out[name][lo:hi] = block[name][rows[lo:hi] - start].reshape(hi - lo, -1)
+            start += n
+        return out
+
     def columns_at(self, rows: np.ndarray, names: Sequence[str]) -> np.ndarray:
         """(len(rows), k) values of the width-1 groups ``names`` at log rows ``rows``."""
         out = np.empty((len(rows), len(names)))
