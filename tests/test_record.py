@@ -574,6 +574,57 @@ def test_empty_log_and_missing_columns(tmp_path):
                           capture_output=True).returncode == 0
 
 
+def streamed_copy(log: RunLog, folder: Path, rows: int) -> RunLog:
+    """``log`` as a run log streamed into ``folder`` in row groups of ``rows`` (as `vmdsl
+    simulate` streams it: every column read back from the parts)."""
+    out = RunLog(dict(log.groups), capacity=1, meta=dict(log.meta), events=list(log.events))
+    out.stream_to(folder, rows=rows)
+    for row in log.data[: len(log)]:
+        out.new_row()[:] = row
+        out.flush()
+    out.finish()
+    assert out.offset == len(log) and out.n == 0  # every row on disk only
+    return out
+
+
+def recorded_differences(a: Path, b: Path) -> list[str]:
+    """What differs between two recordings, entity by entity (tests/compare_recordings.py)."""
+    from compare_recordings import compare, read_entities
+
+    return compare(read_entities(a), read_entities(b), atol=1e-6)
+
+
+def test_a_streamed_run_sent_in_batches_is_the_whole_logs_recording(tmp_path, run, monkeypatch):
+    """The synthetic run streamed in row groups of 700 rows and sent in batches of at most
+    300 sampled rows (4 batches; the scales read first, over the whole run): every entity, row
+    and value (element colours, arrows, series) as in the recording of the log held whole, but
+    the mode lane and step plot, drawn a row group at a time (a row more at each group's
+    start: at most 2 per group after the first)."""
+    import vmdsl.record.recorder as recorder
+
+    log, layout, cycles, shapes = run
+    whole = write_recording(tmp_path / "whole.rrd", log, layout, "fr3", shapes, cycles=cycles)
+    streamed = streamed_copy(log, tmp_path / "parts", 700)
+    batches = []
+    sampled = recorder.sampled_batches
+
+    def counted(*args):
+        for batch, rows in sampled(*args):
+            batches.append(len(batch))
+            yield batch, rows
+
+    monkeypatch.setattr(recorder, "BATCH_ROWS", 300)
+    monkeypatch.setattr(recorder, "sampled_batches", counted)
+    parts = write_recording(tmp_path / "parts.rrd", streamed, layout, "fr3", shapes, cycles=cycles)
+    assert batches == [300] * 4  # the 3D (100 Hz) and series (250 Hz) samples of 4 s: 1,200
+    differences = recorded_differences(whole, parts)
+    assert [d.split(":")[0] for d in differences] == ["/mode", "/mode StateChange", "/series/mode",
+                                                      "/series/mode Scalars"]
+    rows = {e: r["rows"] for e, r in store_rows(read_store(whole)).items()}
+    extra = {e: r["rows"] - rows[e] for e, r in store_rows(read_store(parts)).items() if e.endswith("mode")}
+    assert extra == {"/mode": 5, "/series/mode": 10}  # 6 groups, 1 + 1 (the last tick) a group
+
+
 def test_mechanism_without_robot(tmp_path, run):
     log, layout, cycles, shapes = run
     path = write_recording(tmp_path / "norobot.rrd", log, layout, None, cycles=cycles)

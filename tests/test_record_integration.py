@@ -113,6 +113,28 @@ def test_recording_shows_the_contact_point_its_force_and_its_path_on_the_blade(s
     assert np.ptp(in_spine[:, 1]) > 0.05  # it rolls along the blade within a cycle
 
 
+def test_the_contact_path_goes_on_across_batches(simulated, tmp_path, monkeypatch):
+    """The 3 s run streamed in row groups of 500 rows and sent in batches of 200 sampled rows:
+    the contact path (the last second of contact points on the blade) continues from one batch
+    into the next, as in the recording of the log held whole; nothing else differs but the
+    mode lane and step plot (drawn a row group at a time)."""
+    import vmdsl
+    import vmdsl.record.recorder as recorder
+    from test_record import recorded_differences, streamed_copy
+    from vmdsl.outputs import layout_of
+    from vmdsl.record import write_recording
+
+    mech = vmdsl.compile(MECHANISMS / "rock_chop.vm")
+    log = RunLog.load(simulated / "timeseries.parquet")
+    whole = write_recording(tmp_path / "whole.rrd", log, layout_of(mech), mech.profile)
+    monkeypatch.setattr(recorder, "BATCH_ROWS", 200)  # 901 samples: 5 batches of 0.67 s
+    parts = write_recording(tmp_path / "parts.rrd", streamed_copy(log, tmp_path / "parts", 500),
+                            layout_of(mech), mech.profile)
+    assert {d.split(" ")[0].rstrip(":") for d in recorded_differences(whole, parts)} == {"/mode", "/series/mode"}
+    _, strips, _ = _entity_rows(parts, "/scene/contact/path", "LineStrips3D:strips")
+    assert len(strips) == 301 and len(strips[-1][0]) >= 50  # the last: a second, from three batches
+
+
 @pytest.fixture(scope="module")
 def recorded_rock_chop(tmp_path_factory):
     """The rock chop for 8 s, seed 0, with its recording (several complete cycles)."""

@@ -102,19 +102,23 @@ def write_recording(
         writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its samples, events, cycles
         samples = np.union1d(writer.i3, writer.iscalar)
         # one batch (a 20 s run): its scales are the run's; several: the run's read first
-        scales = mechanism_scales(writer) if len(samples) > BATCH_ROWS else None
+        scales = None
+        if len(samples) > BATCH_ROWS:
+            scales = writer.force_scale, writer.arrow_scale = mechanism_scales(writer)
         modes: list[tuple[np.ndarray, np.ndarray]] = []
         batches = sampled_batches(log, samples, recorded_columns(log, opts), modes)
         first = next(batches)
         blueprint = default_blueprint(
             layout, energy_terms=energy_terms(log.groups), has_cycles=bool(cycles),
-            has_crossings=cross is not None and len(cross) > 0, look_at=first_centroid(first, layout),
+            has_crossings=cross is not None and len(cross) > 0, look_at=first_centroid(first[0], layout),
             has_params=any(name.startswith("param/") for name in log.groups))
         rec.save(path, default_blueprint=blueprint)
-        origin = float(writer.t[0]) if len(writer.t) else None
-        for k, rows in enumerate(itertools.chain([first], batches)):
-            part = RunWriter(rec, rows, layout, profile, opts, statics=k == 0, scales=scales, origin=origin,
+        path_before = None
+        for k, (rows, taken) in enumerate(itertools.chain([first], batches)):
+            own = (np.flatnonzero(np.isin(taken, writer.i3)), np.flatnonzero(np.isin(taken, writer.iscalar)))
+            part = RunWriter(rec, rows, layout, profile, opts, statics=k == 0, scales=scales, samples=own,
                              robot=writer.robot)
+            part.path_before = path_before
             write_scene(part, shapes)
             write_mechanism(part)
             write_contact(part)
@@ -123,6 +127,7 @@ def write_recording(
                 writer.missing += part.missing
             if scales is None:
                 writer.force_scale, writer.arrow_scale = part.force_scale, part.arrow_scale
+            path_before = part.path_after
             rec.flush()  # written to the file before the next batch is read (rerun would queue it)
             del rows, part  # before the next batch is read
         write_mode_groups(writer, modes)
@@ -149,7 +154,7 @@ def sampled_batches(log: RunLog, rows: np.ndarray, names: list[str],
                     modes: list[tuple[np.ndarray, np.ndarray]]):
     """The log's ``rows`` (sorted indices: the 3D and series samples) as in-memory logs of at
     most :data:`BATCH_ROWS` rows (the columns ``names``, the others NaN; always one, empty
-    for an empty log), read a row group at a time (:meth:`RunLog.blocks`: one read of each
+    for an empty log), each with the rows it took, read a row group at a time (:meth:`RunLog.blocks`: one read of each
     part). ``modes`` gets each row group's mode changes (:func:`mode_runs` over every row,
     not only the samples), a last short group with the one before (as the groups are
     drawn since the run log streams them)."""
@@ -174,11 +179,12 @@ def sampled_batches(log: RunLog, rows: np.ndarray, names: list[str],
             at += k
             done += k
             if batch.n == batch.capacity:
-                yield batch
+                yield batch, rows[done - batch.n: done]
                 batch = None
         start += n
     if batch is not None or done == 0:
-        yield batch if batch is not None else RunLog(log.groups, capacity=1, meta=log.meta)
+        yield (batch, rows[done - batch.n: done]) if batch is not None else (
+            RunLog(log.groups, capacity=1, meta=log.meta), rows[:0])
 
 
 def _add_mode_group(modes: list, sizes: list[int], rows: int, runs: tuple[np.ndarray, np.ndarray]) -> None:

@@ -160,7 +160,8 @@ def write_contact(w: RunWriter) -> None:
     board (``/scene/contact/point``), the board's force on the blade as an arrow
     (``/scene/contact/force``, :data:`CONTACT_ARROW`), both only while MuJoCo reports a
     contact, and the point's path along the blade over the last :data:`CONTACT_PATH` seconds,
-    drawn in the knife link's frame so it moves with the blade (``/scene/contact/path``)."""
+    drawn in the knife link's frame so it moves with the blade (``/scene/contact/path``; a
+    batch's first second continues the batch before's, ``w.path_before``)."""
     log, i3 = w.log, w.i3
     if not all(f"contact/{c}" in log for c in ("found", "point", "force")) or not len(i3):
         return
@@ -177,14 +178,20 @@ def write_contact(w: RunWriter) -> None:
     link = log.meta.get("contact_link")
     if "contact/point_link" not in log or not link:
         return
-    on_blade = w.block("contact/point_link")[i3]
-    start = np.searchsorted(w.t[i3], w.t[i3] - CONTACT_PATH)  # row b's path: rows start[b]..b in contact
-    touching = np.flatnonzero(found)
+    # the rows before this batch's (w.path_before: the last second of the batch before) and its own
+    t0, found0, blade0 = w.path_before or (np.zeros(0), np.zeros(0, bool), np.zeros((0, 3)))
+    times = np.concatenate([t0, w.t[i3]])
+    touched = np.concatenate([found0, found])
+    on_blade = np.concatenate([blade0, w.block("contact/point_link")[i3]])
+    rows = np.arange(len(t0), len(times))
+    start = np.searchsorted(times, times[rows] - CONTACT_PATH)  # row b's path: rows start..b in contact
+    touching = np.flatnonzero(touched)
     first = np.searchsorted(touching, start)
-    last = np.searchsorted(touching, np.arange(len(i3)), side="right")
-    counts = last - first
+    counts = np.searchsorted(touching, rows, side="right") - first
     offsets = np.repeat(first - (np.cumsum(counts) - counts), counts)
     points = on_blade[touching[np.arange(int(counts.sum())) + offsets]]
+    recent = times >= times[-1] - CONTACT_PATH
+    w.path_after = times[recent], touched[recent], on_blade[recent]
     w.style("/scene/contact/path", "LineStrips3D", (255, 40, 40, 255), 0.0015, link)
     w.send("/scene/contact/path", [w.times3], [strip_column(points, counts)])
 

@@ -81,12 +81,14 @@ class RunWriter:
     statics: False sends only time-varying data (the live stream's batches, a recording's
     later row groups); scales: fixed (element force [N], arrow [m/N]) scales instead of the
     log's largest values; origin: the time [s] the 3D and series samples are counted from
-    (None: the log's first); robot: the robot's visuals when already loaded."""
+    (None: the log's first); samples: the log's rows of the 3D and of the series samples (a
+    batch of a run's samples: the run's, default: the log's own times decimated from
+    ``origin``); robot: the robot's visuals when already loaded."""
 
     def __init__(self, rec, log: RunLog, layout: MechanismLayout, profile: RobotProfile | NoRobot,
                  opts: RecordOptions, *, statics: bool = True,
                  scales: tuple[float, float] | None = None, origin: float | None = None,
-                 robot=None) -> None:
+                 samples: tuple[np.ndarray, np.ndarray] | None = None, robot=None) -> None:
         import rerun as rr
 
         self.rr = rr
@@ -96,8 +98,9 @@ class RunWriter:
         self.profile = profile
         self.opts = opts
         self.t = np.asarray(log["t"], dtype=float)
-        self.i3 = decimation_indices(self.t, opts.decimate_3d, origin)
-        self.iscalar = decimation_indices(self.t, opts.scalar_rate, origin)
+        self.i3, self.iscalar = samples if samples is not None else (
+            decimation_indices(self.t, opts.decimate_3d, origin),
+            decimation_indices(self.t, opts.scalar_rate, origin))
         self.times3 = sim_times(self.t[self.i3])
         self.times_scalar = sim_times(self.t[self.iscalar])
         self.robot = robot if robot is not None else robot_visuals(profile, opts.robot_meshes)
@@ -107,6 +110,10 @@ class RunWriter:
         self.force_scale = 0.0
         self.statics = statics
         self.scales = scales
+        #: the contact path's last second of 3D rows (times [s], in contact, points [m]) of the
+        #: batch before, and of this one (set by write_contact): a path across batches
+        self.path_before: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.path_after: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def send(self, entity: str, times: Sequence[Times], columns: Sequence[Column]) -> None:
         """Temporal rows of ``entity`` (nothing when there are no rows)."""
