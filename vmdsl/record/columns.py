@@ -4,7 +4,8 @@ rerun's archetype ``.columns()`` conversion costs 0.2-0.6 ms a call; these helpe
 Arrow list arrays a component column is made of (one list per row) directly, reading each
 component's descriptor and Arrow type once from rerun (:func:`component_spec`). A column of
 ``n`` rows: :func:`fixed_column` (one fixed-size vector a row, e.g. positions),
-:func:`scalar_column` (k numbers a row), :func:`text_column`, :func:`segment_column` (one
+:func:`scalar_column` (k numbers a row), :func:`text_column` (one string a row; the same
+on every row: :func:`repeated_text_column`), :func:`segment_column` (one
 2-point line strip a row), :func:`ragged_column` (a varying number of vectors a row),
 :func:`strip_column` (one line strip a row); :func:`static_columns` makes the single row of
 a static chunk. Index columns: :func:`sim_times`, :func:`cycle_numbers`; which rows a rate
@@ -177,6 +178,15 @@ def text_column(archetype: str, component: str, values: Sequence[str]) -> Column
     desc, typ = component_spec(archetype, component)
     flat = pa.array(list(values), pa.string())
     return Column(desc, pa.ListArray.from_arrays(_offsets(len(values)), flat, type=typ))
+
+
+def repeated_text_column(archetype: str, component: str, value: str, rows: int) -> Column:
+    """The string ``value`` on each of ``rows`` rows (built from numpy, without a Python list)."""
+    desc, typ = component_spec(archetype, component)
+    raw = value.encode()
+    offsets = pa.py_buffer((np.arange(rows + 1, dtype=np.int32) * len(raw)).tobytes())
+    flat = pa.StringArray.from_buffers(rows, offsets, pa.py_buffer(raw * rows))
+    return Column(desc, pa.ListArray.from_arrays(_offsets(rows), flat, type=typ))
 
 
 def segment_column(a: np.ndarray, b: np.ndarray) -> Column:

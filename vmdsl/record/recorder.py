@@ -128,7 +128,8 @@ def write_recording(
             if scales is None:
                 writer.force_scale, writer.arrow_scale = part.force_scale, part.arrow_scale
             path_before = part.path_after
-            rec.flush()  # written to the file before the next batch is read (rerun would queue it)
+            if scales is not None:  # several batches: written to the file before the next is read
+                rec.flush()  # (rerun would queue it); the last is encoded while the rest is built
             del rows, part  # before the next batch is read
         write_mode_groups(writer, modes)
         write_events(writer)

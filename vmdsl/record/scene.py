@@ -17,6 +17,7 @@ from vmdsl.record.columns import (
     fixed_column,
     pack_rgba,
     ragged_column,
+    repeated_text_column,
     rotation_quaternions,
     strip_column,
     text_column,
@@ -74,8 +75,8 @@ def write_robot(w: RunWriter) -> None:
         trans, quat = joint.transforms(values)
         columns = [fixed_column("Transform3D", "translation", trans),
                    fixed_column("Transform3D", "quaternion", quat),
-                   text_column("Transform3D", "parent_frame", [joint.parent] * len(values)),
-                   text_column("Transform3D", "child_frame", [joint.child] * len(values))]
+                   repeated_text_column("Transform3D", "parent_frame", joint.parent, len(values)),
+                   repeated_text_column("Transform3D", "child_frame", joint.child, len(values))]
         if times:
             w.send(entity, times, columns)
         else:
