@@ -625,6 +625,29 @@ def test_a_streamed_run_sent_in_batches_is_the_whole_logs_recording(tmp_path, ru
     assert extra == {"/mode": 5, "/series/mode": 10}  # 6 groups, 1 + 1 (the last tick) a group
 
 
+def test_crossings_gathered_a_row_group_at_a_time_are_the_logs(tmp_path, run):
+    """SectionPass over the row groups of the synthetic run streamed in groups of 919 rows (the
+    5 crossings of its 4 s; the second, between rows 918 and 919, between two groups) finds the crossings
+    vmdsl.periodic.log_crossings finds, to the bit: times, rows, states."""
+    from vmdsl.periodic import log_crossings
+    from vmdsl.record.series import SectionPass
+
+    log = run[0]
+    streamed = streamed_copy(log, tmp_path / "parts", 919)
+    angle = float(np.mean(log["q"][:, 0]))
+    expected = log_crossings(log, angle)
+    section, start = SectionPass(angle), 0
+    for block in streamed.blocks(["t", "q", "dq"]):
+        section.add(start, block["t"], block["q"], block["dq"])
+        start += len(block["t"])
+    found = section.crossings()
+    assert len(expected) == 5 and expected.index[1] == 918  # across the first group's end
+    for name in ("times", "index", "fraction", "q", "dq"):
+        assert np.array_equal(getattr(found, name), getattr(expected, name)), name
+    assert (found.joint, found.qbar) == (expected.joint, expected.qbar)
+    assert len(SectionPass(angle).crossings()) == 0
+
+
 def test_mechanism_without_robot(tmp_path, run):
     log, layout, cycles, shapes = run
     path = write_recording(tmp_path / "norobot.rrd", log, layout, None, cycles=cycles)

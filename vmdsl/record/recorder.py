@@ -28,6 +28,7 @@ from vmdsl.record.layout import ELEMENT_QUANTITIES, MechanismLayout, energy_term
 from vmdsl.record.mechanism import mechanism_scales, write_mechanism
 from vmdsl.record.scene import write_contact, write_scene
 from vmdsl.record.series import (
+    SectionPass,
     mode_runs,
     section_crossings_of,
     write_cycles,
@@ -89,8 +90,6 @@ def write_recording(
     from vmdsl.record.blueprint import default_blueprint
 
     shapes = list(shapes)
-    cross = crossings if crossings is not None else section_crossings_of(
-        log, opts.poincare_joint, opts.poincare_angle)
     path.parent.mkdir(parents=True, exist_ok=True)
     rec = rr.RecordingStream(application_id, recording_id=recording_id or uuid.uuid4().hex)
     collecting = gc.isenabled()
@@ -102,12 +101,27 @@ def write_recording(
         writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its samples, events, cycles
         samples = np.union1d(writer.i3, writer.iscalar)
         # one batch (a 20 s run): its scales are the run's; several: the run's read first
-        scales = None
-        if len(samples) > BATCH_ROWS:
+        scales, cross, section = None, crossings, None
+        if len(samples) > BATCH_ROWS:  # several batches: what depends on the whole run first
             scales = writer.force_scale, writer.arrow_scale = mechanism_scales(writer)
+        elif cross is None and opts.poincare_angle is not None and {"q", "dq"} <= set(log.groups) \
+                and len(log) >= 2 and log.groups["q"] > opts.poincare_joint:
+            section = SectionPass(opts.poincare_angle, opts.poincare_joint)  # from the rows read below
+        if cross is None and section is None:
+            cross = section_crossings_of(log, opts.poincare_joint, opts.poincare_angle)
         modes: list[tuple[np.ndarray, np.ndarray]] = []
-        batches = sampled_batches(log, samples, recorded_columns(log, opts), modes)
-        first = next(batches)
+        sizes: list[int] = []
+
+        def each_group(start: int, block: dict) -> None:
+            if "mode" in block:
+                _add_mode_group(modes, sizes, len(block["t"]), mode_runs(block["t"], block["mode"]))
+            if section is not None:
+                section.add(start, block["t"], block["q"], block["dq"])
+
+        batches = sampled_batches(log, samples, recorded_columns(log, opts), each_group)
+        first = next(batches)  # a single batch: every row group read (the crossings complete)
+        if section is not None:
+            cross = section.crossings()
         blueprint = default_blueprint(
             layout, energy_terms=energy_terms(log.groups), has_cycles=bool(cycles),
             has_crossings=cross is not None and len(cross) > 0, look_at=first_centroid(first[0], layout),
@@ -144,28 +158,24 @@ def write_recording(
     return path
 
 
-
 BATCH_ROWS = 8192
 """The most sampled rows (the 3D and the series samples together) sent in one batch [-]: a
 20 s run at 1 kHz is one batch (6,000 rows, every entity one ``send_columns`` call), a longer
 run several, each at most this many rows of the log's width in memory (16 MB for 250 columns)."""
 
 
-def sampled_batches(log: RunLog, rows: np.ndarray, names: list[str],
-                    modes: list[tuple[np.ndarray, np.ndarray]]):
+def sampled_batches(log: RunLog, rows: np.ndarray, names: list[str], each_group=None):
     """The log's ``rows`` (sorted indices: the 3D and series samples) as in-memory logs of at
     most :data:`BATCH_ROWS` rows (the columns ``names``, the others NaN; always one, empty
-    for an empty log), each with the rows it took, read a row group at a time (:meth:`RunLog.blocks`: one read of each
-    part). ``modes`` gets each row group's mode changes (:func:`mode_runs` over every row,
-    not only the samples), a last short group with the one before (as the groups are
-    drawn since the run log streams them)."""
+    for an empty log), each with the log rows it took, read a row group at a time
+    (:meth:`RunLog.blocks`: one read of each part); ``each_group(start, block)`` sees every
+    row group read (its first row, its columns: every row, not only the samples)."""
     names = [n for n in names if n in log]
     done, start, batch = 0, 0, None
-    sizes: list[int] = []
     for block in log.blocks(names) if names else ():
         n = len(block["t"])
-        if "mode" in block:
-            _add_mode_group(modes, sizes, n, mode_runs(block["t"], block["mode"]))
+        if each_group is not None:
+            each_group(start, block)
         lo, hi = np.searchsorted(rows, [start, start + n])
         take = rows[lo:hi] - start
         at = 0
@@ -189,9 +199,9 @@ def sampled_batches(log: RunLog, rows: np.ndarray, names: list[str],
 
 
 def _add_mode_group(modes: list, sizes: list[int], rows: int, runs: tuple[np.ndarray, np.ndarray]) -> None:
-    """Append a row group's mode changes; a group shorter than half the first (the run's tail)
-    joins the one before instead (replacing it if that one was joined already: only the last
-    group can be short)."""
+    """Append a row group's mode changes (:func:`mode_runs`: the mode is drawn a row group at
+    a time, as since the run log streams them); a group shorter than half the first (the
+    run's tail) joins the one before instead (only the last group can be short)."""
     if sizes and rows < sizes[0] // 2:
         t0, m0 = modes.pop()
         runs = mode_runs(np.concatenate([t0, runs[0]]), np.concatenate([m0, runs[1]]))

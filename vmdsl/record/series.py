@@ -232,6 +232,42 @@ def section_crossings_of(log: RunLog, joint: int = 0, angle: float | None = None
     return section_crossings(t, q, angle, joint=joint, dq=np.gradient(q, t, axis=0))
 
 
+class SectionPass:
+    """The crossings :func:`section_crossings_of` finds (with ``dq``), gathered a row group at
+    a time from the groups a recording reads anyway (:meth:`add`, in row order): each group
+    with the row before it, so that a crossing between two groups counts once; the same
+    numbers as :func:`vmdsl.periodic.log_crossings`, without reading ``q`` and ``dq`` again."""
+
+    def __init__(self, angle: float, joint: int = 0) -> None:
+        self.angle, self.joint = float(angle), int(joint)
+        self.found: list[Crossings] = []
+        self.offsets: list[int] = []
+        self.last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the row before the next group
+
+    def add(self, start: int, t: np.ndarray, q: np.ndarray, dq: np.ndarray) -> None:
+        """The group of rows ``start`` .. of times ``t`` [s], ``q`` (n, nq) [rad] and ``dq``."""
+        if not len(t):
+            return
+        if self.last is not None:
+            t, q, dq = (np.concatenate([np.asarray(before)[None], now]) for before, now in zip(self.last, (t, q, dq)))
+            start -= 1
+        self.found.append(section_crossings(t, q, self.angle, joint=self.joint, dq=dq))
+        self.offsets.append(start)
+        self.last = t[-1], q[-1], dq[-1]
+
+    def crossings(self) -> Crossings:
+        """Every crossing of the groups added (index: the run's row before each crossing)."""
+        nq = self.last[1].shape[0] if self.last is not None else self.joint + 1
+        parts = self.found or [section_crossings(np.zeros(0), np.zeros((0, nq)), self.angle,
+                                                 joint=self.joint, dq=np.zeros((0, nq)))]
+        offsets = self.offsets or [0]
+        return Crossings(np.concatenate([c.times for c in parts]),
+                         np.concatenate([c.index + o for c, o in zip(parts, offsets)]),
+                         np.concatenate([c.fraction for c in parts]),
+                         np.concatenate([c.q for c in parts]).reshape(-1, nq),
+                         np.concatenate([c.dq for c in parts]).reshape(-1, nq), self.joint, self.angle)
+
+
 def write_poincare(w: RunWriter, cross: Crossings | None) -> None:
     """The section: one Points2D row per crossing k (on ``cycle`` = k and its time), the
     return step |x_k - x_(k-1)| and the period between crossings."""
