@@ -15,8 +15,9 @@ of ``--repeat`` new processes, a real 20 s rock chop streamed into a run folder 
 streams it (its rows read back from the parts), then ``import rerun`` timed, then the first
 ``write_recording`` of the process with rerun already imported (what the command pays once
 the import is off its critical path) and the median of three more (warm in-process caches).
-``--command`` also times the whole command with and without ``--no-record`` (medians of
-``--repeat``).
+``--command`` also times ``write_recording`` inside the command (``vmdsl.cli.main`` in a new
+process, rerun imported before the run) and the whole command with and without
+``--no-record`` (medians of ``--repeat``).
 """
 
 from __future__ import annotations
@@ -116,6 +117,65 @@ def real_recordings(repeat: int, tmp: Path) -> dict:
     return {key: statistics.median(r[key] for r in runs) for key in runs[0]} | {"runs": runs}
 
 
+def recording_in_the_command(folder: Path) -> dict:
+    """One new process's ``vmdsl simulate mechanisms/rock_chop.vm`` (``vmdsl.cli.main``, run in
+    a child by :func:`in_command`) with rerun imported before the run (as a background import
+    would leave it): the import [s], ``write_recording`` in it [s] (wall and CPU), the garbage
+    collector's time during the recording and during the whole command [s]."""
+    import contextlib
+    import gc
+    import io
+
+    spent = {"gc": 0.0, "since": 0.0}
+
+    def on_gc(phase, _info):
+        if phase == "start":
+            spent["since"] = time.perf_counter()
+        else:
+            spent["gc"] += time.perf_counter() - spent["since"]
+
+    gc.callbacks.append(on_gc)
+    t0 = time.perf_counter()
+    import rerun  # noqa: F401
+    import rerun.blueprint  # noqa: F401
+
+    out = {"import": time.perf_counter() - t0}
+    import vmdsl.record
+    from vmdsl.cli import main as cli
+
+    write = vmdsl.record.write_recording
+
+    def timed(*args, **kwargs):  # what vmdsl.outputs calls
+        gc0, c0, t1 = spent["gc"], time.process_time(), time.perf_counter()
+        try:
+            return write(*args, **kwargs)
+        finally:
+            out.update(recording=time.perf_counter() - t1, cpu=time.process_time() - c0,
+                       gc_during=spent["gc"] - gc0)
+
+    vmdsl.record.write_recording = timed
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            cli(["simulate", str(ROOT / "mechanisms" / "rock_chop.vm"), "--out", str(folder), "--force"])
+        except SystemExit:
+            pass
+    out["gc_command"] = spent["gc"]
+    return out
+
+
+def in_command(repeat: int, tmp: Path) -> dict:
+    """Medians over ``repeat`` new processes of :func:`recording_in_the_command`."""
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    runs = []
+    for k in range(repeat):
+        res = subprocess.run([sys.executable, __file__, "--child-command", str(tmp / f"cmd{k}")],
+                             capture_output=True, text=True, env=env, check=True)
+        runs.append(json.loads(res.stdout.splitlines()[-1]))
+    return {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+
+
 def command_times(repeat: int, tmp: Path) -> dict:
     """Median wall time [s] of ``vmdsl simulate mechanisms/rock_chop.vm`` (20 s) with and
     without ``--no-record``, alternating, over ``repeat`` runs each (pyc files written, as a
@@ -143,9 +203,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--command", action="store_true",
                         help="also time the whole `vmdsl simulate` command with and without recording")
     parser.add_argument("--child-real", metavar="DIR", help=argparse.SUPPRESS)
+    parser.add_argument("--child-command", metavar="DIR", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child_real:
         print(json.dumps(command_recording(Path(args.child_real))))
+        return 0
+    if args.child_command:
+        print(json.dumps(recording_in_the_command(Path(args.child_command))))
         return 0
     if args.write_example:
         from test_record import rock_chop_cycles, rock_chop_layout, rock_chop_log, rock_chop_shapes
@@ -246,6 +310,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  warm (later recordings in the process) {real['warm']:.3f} s")
     ok = real["first"] <= budget
     if args.command:
+        inside = in_command(max(1, args.repeat), tmp)
+        results["recording inside the command"] = inside
+        print(f"  inside the command (rerun imported before the run): {inside['recording']:.3f} s "
+              f"(CPU {inside['cpu']:.3f} s, of which the garbage collector {inside['gc_during']:.3f} s; "
+              f"the collector over the whole command {inside['gc_command']:.3f} s)")
         cmd = command_times(max(1, args.repeat), tmp)
         results["command"] = cmd
         extra = cmd["with recording"] - cmd["--no-record"]
