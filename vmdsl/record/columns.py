@@ -129,7 +129,7 @@ def static_columns(archetype: str, **fields) -> list[Column]:
             arr = np.ascontiguousarray(values, dtype=numpy_dtype(item.value_type))
             k = arr.shape[0]
             inner = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), type=item)
-        else:  # a few values: converted by Arrow at once (a third of building the parts)
+        else:  # a few values: one Arrow conversion (2-3x faster than building the offsets)
             values = values.tolist() if isinstance(values, np.ndarray) else list(values)
             cols.append(Column(desc, pa.array([values], type=typ)))
             continue

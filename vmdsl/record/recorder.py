@@ -95,14 +95,15 @@ def write_recording(
     collecting = gc.isenabled()
     # Python's cyclic collector paused while writing: the arrays and columns are freed by
     # reference counting (no cycles worth collecting), and a collection the allocations here
-    # trigger walks every object of the process (after a simulation: 0.14 s, measured)
+    # trigger walks every object of the process (after a simulation: 0.05-0.14 s, measured;
+    # it comes after the recording instead)
     gc.disable()
     try:
         writer = RunWriter(rec, log, layout, profile, opts)  # the whole run: its samples, events, cycles
         samples = np.union1d(writer.i3, writer.iscalar)
-        # one batch (a 20 s run): its scales are the run's; several: the run's read first
+        # one batch (a 20 s run) sets the scales itself, and the crossings come from its reads
         scales, cross, section = None, crossings, None
-        if len(samples) > BATCH_ROWS:  # several batches: what depends on the whole run first
+        if len(samples) > BATCH_ROWS:  # several batches: the scales of the whole run first
             scales = writer.force_scale, writer.arrow_scale = mechanism_scales(writer)
         elif cross is None and opts.poincare_angle is not None and {"q", "dq"} <= set(log.groups) \
                 and len(log) >= 2 and log.groups["q"] > opts.poincare_joint:

@@ -20,7 +20,6 @@ from vmdsl.record.columns import (
     repeated_text_column,
     rotation_quaternions,
     strip_column,
-    text_column,
 )
 from vmdsl.record.meshes import vertex_normals
 from vmdsl.record.writer import RunWriter
