@@ -1029,5 +1029,9 @@ def test_a_param_set_by_switches_is_plotted_in_its_own_tab(tmp_path, run):
     assert rows["/series/params/k2"]["rows"] == len(decimation_indices(log["t"], 250.0))
     views = blueprint_views(path)
     assert views["parameters set by switches"]["origin"] == "/series/params"
+    # streamed (read back from the parts, as vmdsl simulate's): the same values, not NaN
+    streamed = write_recording(tmp_path / "streamed.rrd", streamed_copy(adapted, tmp_path / "parts", 700),
+                               layout, "fr3", robot_meshes="none")
+    assert [d for d in recorded_differences(path, streamed) if "params" in d] == []
     plain = write_recording(tmp_path / "plain.rrd", log, layout, "fr3", robot_meshes="none")
     assert "parameters set by switches" not in blueprint_views(plain)
