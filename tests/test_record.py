@@ -574,6 +574,80 @@ def test_empty_log_and_missing_columns(tmp_path):
                           capture_output=True).returncode == 0
 
 
+def streamed_copy(log: RunLog, folder: Path, rows: int) -> RunLog:
+    """``log`` as a run log streamed into ``folder`` in row groups of ``rows`` (as `vmdsl
+    simulate` streams it: every column read back from the parts)."""
+    out = RunLog(dict(log.groups), capacity=1, meta=dict(log.meta), events=list(log.events))
+    out.stream_to(folder, rows=rows)
+    for row in log.data[: len(log)]:
+        out.new_row()[:] = row
+        out.flush()
+    out.finish()
+    assert out.offset == len(log) and out.n == 0  # every row on disk only
+    return out
+
+
+def recorded_differences(a: Path, b: Path) -> list[str]:
+    """What differs between two recordings, entity by entity (tests/compare_recordings.py)."""
+    from compare_recordings import compare, read_entities
+
+    return compare(read_entities(a), read_entities(b), atol=1e-6)
+
+
+def test_a_streamed_run_sent_in_batches_is_the_whole_logs_recording(tmp_path, run, monkeypatch):
+    """The synthetic run streamed in row groups of 700 rows and sent in batches of at most
+    300 sampled rows (4 batches; the scales read first, over the whole run): every entity, row
+    and value (element colours, arrows, series) as in the recording of the log held whole, but
+    the mode lane and step plot, drawn a row group at a time (a row more at each group's
+    start: at most 2 per group after the first)."""
+    import vmdsl.record.recorder as recorder
+
+    log, layout, cycles, shapes = run
+    whole = write_recording(tmp_path / "whole.rrd", log, layout, "fr3", shapes, cycles=cycles)
+    streamed = streamed_copy(log, tmp_path / "parts", 700)
+    batches = []
+    sampled = recorder.sampled_batches
+
+    def counted(*args):
+        for batch, rows in sampled(*args):
+            batches.append(len(batch))
+            yield batch, rows
+
+    monkeypatch.setattr(recorder, "BATCH_ROWS", 300)
+    monkeypatch.setattr(recorder, "sampled_batches", counted)
+    parts = write_recording(tmp_path / "parts.rrd", streamed, layout, "fr3", shapes, cycles=cycles)
+    assert batches == [300] * 4  # the 3D (100 Hz) and series (250 Hz) samples of 4 s: 1,200
+    differences = recorded_differences(whole, parts)
+    assert [d.split(":")[0] for d in differences] == ["/mode", "/mode StateChange", "/series/mode",
+                                                      "/series/mode Scalars"]
+    rows = {e: r["rows"] for e, r in store_rows(read_store(whole)).items()}
+    extra = {e: r["rows"] - rows[e] for e, r in store_rows(read_store(parts)).items() if e.endswith("mode")}
+    assert extra == {"/mode": 5, "/series/mode": 10}  # 6 groups, 1 + 1 (the last tick) a group
+
+
+def test_crossings_gathered_a_row_group_at_a_time_are_the_logs(tmp_path, run):
+    """SectionPass over the row groups of the synthetic run streamed in groups of 919 rows (the
+    5 crossings of its 4 s; the second, between rows 918 and 919, between two groups) finds the crossings
+    vmdsl.periodic.log_crossings finds, to the bit: times, rows, states."""
+    from vmdsl.periodic import log_crossings
+    from vmdsl.record.series import SectionPass
+
+    log = run[0]
+    streamed = streamed_copy(log, tmp_path / "parts", 919)
+    angle = float(np.mean(log["q"][:, 0]))
+    expected = log_crossings(log, angle)
+    section, start = SectionPass(angle), 0
+    for block in streamed.blocks(["t", "q", "dq"]):
+        section.add(start, block["t"], block["q"], block["dq"])
+        start += len(block["t"])
+    found = section.crossings()
+    assert len(expected) == 5 and expected.index[1] == 918  # across the first group's end
+    for name in ("times", "index", "fraction", "q", "dq"):
+        assert np.array_equal(getattr(found, name), getattr(expected, name)), name
+    assert (found.joint, found.qbar) == (expected.joint, expected.qbar)
+    assert len(SectionPass(angle).crossings()) == 0
+
+
 def test_mechanism_without_robot(tmp_path, run):
     log, layout, cycles, shapes = run
     path = write_recording(tmp_path / "norobot.rrd", log, layout, None, cycles=cycles)
@@ -955,5 +1029,9 @@ def test_a_param_set_by_switches_is_plotted_in_its_own_tab(tmp_path, run):
     assert rows["/series/params/k2"]["rows"] == len(decimation_indices(log["t"], 250.0))
     views = blueprint_views(path)
     assert views["parameters set by switches"]["origin"] == "/series/params"
+    # streamed (read back from the parts, as vmdsl simulate's): the same values, not NaN
+    streamed = write_recording(tmp_path / "streamed.rrd", streamed_copy(adapted, tmp_path / "parts", 700),
+                               layout, "fr3", robot_meshes="none")
+    assert [d for d in recorded_differences(path, streamed) if "params" in d] == []
     plain = write_recording(tmp_path / "plain.rrd", log, layout, "fr3", robot_meshes="none")
     assert "parameters set by switches" not in blueprint_views(plain)

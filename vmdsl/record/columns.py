@@ -4,7 +4,8 @@ rerun's archetype ``.columns()`` conversion costs 0.2-0.6 ms a call; these helpe
 Arrow list arrays a component column is made of (one list per row) directly, reading each
 component's descriptor and Arrow type once from rerun (:func:`component_spec`). A column of
 ``n`` rows: :func:`fixed_column` (one fixed-size vector a row, e.g. positions),
-:func:`scalar_column` (k numbers a row), :func:`text_column`, :func:`segment_column` (one
+:func:`scalar_column` (k numbers a row), :func:`text_column` (one string a row; the same
+on every row: :func:`repeated_text_column`), :func:`segment_column` (one
 2-point line strip a row), :func:`ragged_column` (a varying number of vectors a row),
 :func:`strip_column` (one line strip a row); :func:`static_columns` makes the single row of
 a static chunk. Index columns: :func:`sim_times`, :func:`cycle_numbers`; which rows a rate
@@ -128,9 +129,10 @@ def static_columns(archetype: str, **fields) -> list[Column]:
             arr = np.ascontiguousarray(values, dtype=numpy_dtype(item.value_type))
             k = arr.shape[0]
             inner = pa.FixedSizeListArray.from_arrays(pa.array(arr.reshape(-1)), type=item)
-        else:
-            k = len(values)
-            inner = pa.array(list(values), type=item)
+        else:  # a few values: one Arrow conversion (2-3x faster than building the offsets)
+            values = values.tolist() if isinstance(values, np.ndarray) else list(values)
+            cols.append(Column(desc, pa.array([values], type=typ)))
+            continue
         cols.append(Column(desc, pa.ListArray.from_arrays(
             pa.array([0, k], pa.int32()), inner, type=typ)))
     return cols
@@ -178,6 +180,15 @@ def text_column(archetype: str, component: str, values: Sequence[str]) -> Column
     return Column(desc, pa.ListArray.from_arrays(_offsets(len(values)), flat, type=typ))
 
 
+def repeated_text_column(archetype: str, component: str, value: str, rows: int) -> Column:
+    """The string ``value`` on each of ``rows`` rows (built from numpy, without a Python list)."""
+    desc, typ = component_spec(archetype, component)
+    raw = value.encode()
+    offsets = pa.py_buffer((np.arange(rows + 1, dtype=np.int32) * len(raw)).tobytes())
+    flat = pa.StringArray.from_buffers(rows, offsets, pa.py_buffer(raw * rows))
+    return Column(desc, pa.ListArray.from_arrays(_offsets(rows), flat, type=typ))
+
+
 def segment_column(a: np.ndarray, b: np.ndarray) -> Column:
     """One 2-point line strip per row, from ``a`` (n, 3) to ``b`` (n, 3)."""
     desc, typ = component_spec("LineStrips3D", "strips")
@@ -202,19 +213,19 @@ def ragged_column(archetype: str, component: str, values: np.ndarray, counts: np
     return Column(desc, pa.ListArray.from_arrays(offsets, inner, type=typ))
 
 
-def strip_column(strips: Sequence[np.ndarray]) -> Column:
-    """One line strip per row through the (k_i, 3) points ``strips[i]``; a row with fewer
-    than two points has none."""
+def strip_column(points: np.ndarray, counts: np.ndarray) -> Column:
+    """One line strip per row through ``counts[i]`` points, taken in order from ``points``
+    (sum(counts), 3); a row with fewer than two points has none (its points are skipped)."""
     desc, typ = component_spec("LineStrips3D", "strips")
     strip_type = typ.value_type
-    kept = [np.asarray(p, dtype=np.float32).reshape(-1, 3) for p in strips]
-    per_row = np.array([1 if len(p) >= 2 else 0 for p in kept])
-    points = [p for p in kept if len(p) >= 2]
-    flat = np.concatenate(points).reshape(-1) if points else np.zeros(0, np.float32)
+    counts = np.asarray(counts, dtype=np.int64)
+    drawn = counts >= 2
+    keep = np.repeat(drawn, counts)  # the points of the rows drawn
+    flat = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 3)[keep]).reshape(-1)
     inner = pa.FixedSizeListArray.from_arrays(pa.array(flat), type=strip_type.value_type)
-    point_offsets = np.concatenate([[0], np.cumsum([len(p) for p in points])]).astype(np.int32)
+    point_offsets = np.concatenate([[0], np.cumsum(counts[drawn])]).astype(np.int32)
     lines = pa.ListArray.from_arrays(pa.array(point_offsets, pa.int32()), inner, type=strip_type)
-    row_offsets = np.concatenate([[0], np.cumsum(per_row)]).astype(np.int32)
+    row_offsets = np.concatenate([[0], np.cumsum(drawn)]).astype(np.int32)
     return Column(desc, pa.ListArray.from_arrays(pa.array(row_offsets, pa.int32()), lines, type=typ))
 
 

@@ -42,10 +42,12 @@ STEP_AFTER = 2
 """rerun's InterpolationMode number of a step plot (StepAfter)."""
 
 
-def write_series(w: RunWriter) -> None:
+def write_series(w: RunWriter, mode: bool = True) -> None:
     """Element quantities (one entity per quantity and category, one instance per element
     in layout order: ``/series/elements/force/spring`` holds k1, k2, ...), energy and power
-    terms, the wrist wrench, joint values, the params switch actions set and the mode."""
+    terms, the wrist wrench, joint values, the params switch actions set and (``mode``) the
+    mode, from the writer's rows (a recording sends the mode from every row instead:
+    :func:`write_mode`)."""
     rows = w.iscalar
     categories: dict[str, list[ElementSpec]] = {}
     for e in w.layout.elements:
@@ -73,9 +75,9 @@ def write_series(w: RunWriter) -> None:
         if name.startswith("param/"):
             w.series("/series/params/" + w.rr.escape_entity_path_part(name[len("param/"):]),
                      w.block(name)[rows, 0], [name[len("param/"):]])
-    mode = w.column("mode")
-    if mode is not None:
-        _mode(w, mode)
+    modes = w.column("mode") if mode else None
+    if modes is not None:
+        write_mode(w, w.t, modes)
 
 
 def _wrench(w: RunWriter, rows: np.ndarray) -> None:
@@ -96,19 +98,34 @@ def _wrench(w: RunWriter, rows: np.ndarray) -> None:
                  ["|food force|"])
 
 
-def _mode(w: RunWriter, mode: np.ndarray) -> None:
+def mode_runs(t: np.ndarray, mode: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(times [s], modes) of the rows where the finite ``mode`` changes (its first finite row
+    included) and of its last finite row: all :func:`write_mode` draws of them (the same
+    from these rows as from all)."""
+    t, mode = np.asarray(t, dtype=float), np.asarray(mode, dtype=float)
+    ok = np.flatnonzero(np.isfinite(mode))
+    if ok.size == 0:
+        return np.zeros(0), np.zeros(0)
+    m = mode[ok]
+    starts = np.flatnonzero(np.concatenate([[True], m[1:] != m[:-1]]))
+    keep = ok[np.unique(np.append(starts, ok.size - 1))]
+    return t[keep], mode[keep]
+
+
+def write_mode(w: RunWriter, t: np.ndarray, mode: np.ndarray, statics: bool = True) -> None:
     """Mode index as a step plot and mode names as a state lane, one row per change (and the
-    last tick)."""
-    w.static_fields("/series/mode", "SeriesLines", names=["mode"], interpolation_mode=[STEP_AFTER])
+    last tick) of ``mode`` at times ``t`` [s]; ``statics``: the plot's style too."""
+    if statics:
+        w.static_fields("/series/mode", "SeriesLines", names=["mode"], interpolation_mode=[STEP_AFTER])
     ok = np.flatnonzero(np.isfinite(mode))
     if ok.size == 0:
         return
     m = mode[ok]
     idx = ok[np.concatenate([[0], np.flatnonzero(m[1:] != m[:-1]) + 1])]
-    w.send("/series/mode", [sim_times(np.append(w.t[idx], w.t[ok[-1]]))],
+    w.send("/series/mode", [sim_times(np.append(t[idx], t[ok[-1]]))],
            [scalar_column("Scalars", "scalars", np.append(mode[idx], mode[ok[-1]]))])
     names = [mode_name(w.layout.modes, v) for v in mode[idx]]
-    w.send("/mode", [sim_times(w.t[idx])], [text_column("StateChange", "state", names)])
+    w.send("/mode", [sim_times(t[idx])], [text_column("StateChange", "state", names)])
 
 
 def mode_name(modes: Sequence[str], index: float) -> str:
@@ -213,6 +230,42 @@ def section_crossings_of(log: RunLog, joint: int = 0, angle: float | None = None
     t = np.asarray(log["t"], dtype=float)
     q = np.asarray(log["q"], dtype=float).reshape(len(t), -1)
     return section_crossings(t, q, angle, joint=joint, dq=np.gradient(q, t, axis=0))
+
+
+class SectionPass:
+    """The crossings :func:`section_crossings_of` finds (with ``dq``), gathered a row group at
+    a time from the groups a recording reads anyway (:meth:`add`, in row order): each group
+    with the row before it, so that a crossing between two groups counts once; the same
+    numbers as :func:`vmdsl.periodic.log_crossings`, without reading ``q`` and ``dq`` again."""
+
+    def __init__(self, angle: float, joint: int = 0) -> None:
+        self.angle, self.joint = float(angle), int(joint)
+        self.found: list[Crossings] = []
+        self.offsets: list[int] = []
+        self.last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the row before the next group
+
+    def add(self, start: int, t: np.ndarray, q: np.ndarray, dq: np.ndarray) -> None:
+        """The group of rows ``start`` .. of times ``t`` [s], ``q`` (n, nq) [rad] and ``dq``."""
+        if not len(t):
+            return
+        if self.last is not None:
+            t, q, dq = (np.concatenate([np.asarray(before)[None], now]) for before, now in zip(self.last, (t, q, dq)))
+            start -= 1
+        self.found.append(section_crossings(t, q, self.angle, joint=self.joint, dq=dq))
+        self.offsets.append(start)
+        self.last = t[-1], q[-1], dq[-1]
+
+    def crossings(self) -> Crossings:
+        """Every crossing of the groups added (index: the run's row before each crossing)."""
+        nq = self.last[1].shape[0] if self.last is not None else self.joint + 1
+        parts = self.found or [section_crossings(np.zeros(0), np.zeros((0, nq)), self.angle,
+                                                 joint=self.joint, dq=np.zeros((0, nq)))]
+        offsets = self.offsets or [0]
+        return Crossings(np.concatenate([c.times for c in parts]),
+                         np.concatenate([c.index + o for c, o in zip(parts, offsets)]),
+                         np.concatenate([c.fraction for c in parts]),
+                         np.concatenate([c.q for c in parts]).reshape(-1, nq),
+                         np.concatenate([c.dq for c in parts]).reshape(-1, nq), self.joint, self.angle)
 
 
 def write_poincare(w: RunWriter, cross: Crossings | None) -> None:
