@@ -159,8 +159,7 @@ def entity_rows(path) -> dict[str, int]:
 def test_a_recording_sent_a_group_at_a_time_has_the_whole_runs_entities(tmp_path, small_groups):
     """rock_chop.vm for 2.5 s in groups of 700 rows: the recording written a row group at a
     time has the entities, and the same rows on each, as one written from the log held whole
-    (the mode lane and step plot get a row more at each group's start; the contact path
-    restarts there)."""
+    (the mode lane and step plot get a row more at each group's start)."""
     import vmdsl
     from vmdsl.outputs import cycles_for_recording, layout_of
     from vmdsl.record import write_recording

@@ -254,6 +254,9 @@ def _simulate(args, bar) -> int:
         return EXIT_INPUT
     out = Path(args.out) if args.out else Path("runs") / Path(args.file).stem
     meta = {"mechanism": args.file, "params": args.params, "set": args.set, "argv": sys.argv[1:]}
+    import gc
+
+    gc.freeze()  # what the set-up made (modules, models) stays out of every later full collection
     try:
         with StopRequests(sys.stderr) as stop:  # Ctrl-C and SIGTERM stop the run, which saves what it has
             result = simulate(mech, scene, args.duration, seed=args.seed, out_dir=out, record=args.record,
