@@ -1,7 +1,8 @@
 """Cost of the cutting model in `vmdsl simulate`: the carrot scene's rock chop (rock_chop.vm,
 ``--params carrot``), each run's logged commands replayed on its plant, with the food and on
 the same plant without it (``Plant.step`` per tick [us]), and the whole run's real-time factor with and
-without the food.
+without the food, both through the Python run loop (a food run's: without food `vmdsl simulate`
+ticks in C by default, `benchmarks/batch.py`).
 
     python benchmarks/food_sim.py [--duration 10] [--repeat 5]
 
@@ -49,7 +50,7 @@ def main() -> None:
     scenes = {"food": carrot, "no food": bare}
     for _ in range(args.repeat):
         for name, scene in scenes.items():
-            result = simulate(mech, scene, args.duration, seed=0, record=False)
+            result = simulate(mech, scene, args.duration, seed=0, record=False, loop="python")  # both: one loop
             rtf[name].append(result.realtime_factor)
             logs[name] = result.log
     tick = {"food": [], "no food": []}

@@ -1,7 +1,8 @@
 """Real-time factor of a 20 s rock chop on the default FR3 scene: controller plus physics, the
 time series kept in memory, and the CPU time per tick of the whole call (the figure to compare
 between two trees on a loaded machine); the same run driven by the run loop directly (`vmdsl run
---backend mujoco`; simulate runs that loop too); the share of the loop spent in physics, the
+--backend mujoco`; simulate runs that loop with --loop python, the figures here, and its C twin by
+default, also given); the share of the loop spent in physics, the
 controller and logging; the cost of the blade-board contact columns (row gather, MuJoCo contact sensor) with and
 without them; and the cost of writing the rerun recording relative to the simulation.
 
@@ -195,7 +196,7 @@ def main() -> None:
     runs, cpu = [], []
     for _ in range(args.repeat):
         a = time.thread_time()
-        runs.append(simulate(mech, scene, args.duration, seed=0))
+        runs.append(simulate(mech, scene, args.duration, seed=0, loop="python"))
         cpu.append(time.thread_time() - a)
     ticks = len(runs[0].log)
     rtf = statistics.median(r.realtime_factor for r in runs)
@@ -208,7 +209,12 @@ def main() -> None:
           f"us/tick (median of {args.repeat})")
 
     # the same loop called directly (vmdsl run --backend mujoco), interleaved with simulate
-    pairs = [(simulate(mech, scene, args.duration, seed=0).wall, robot_loop_wall(mech, scene, args.duration))
+    c_runs = [simulate(mech, scene, args.duration, seed=0, loop="c") for _ in range(args.repeat)]
+    c_wall = statistics.median(r.wall for r in c_runs)
+    print(f"the C loop (vmdsl simulate's default, --loop c; its row groups written by another thread): "
+          f"{statistics.median(r.realtime_factor for r in c_runs):.1f}x real time ({c_wall / ticks * 1e6:.1f} us/tick, "
+          f"{wall / c_wall:.2f}x the Python loop's speed)")
+    pairs = [(simulate(mech, scene, args.duration, seed=0, loop="python").wall, robot_loop_wall(mech, scene, args.duration))
              for _ in range(args.repeat)]
     sim_wall, loop_wall = (statistics.median(p[i] for p in pairs) for i in (0, 1))
     print(f"the run loop called directly (vmdsl.hardware.loop.run, MuJoCo backend): {loop_wall / ticks * 1e6:.1f} "
