@@ -53,10 +53,15 @@ def metrics(folder: Path) -> dict:
     return json.loads((folder / "metrics.json").read_text())
 
 
+#: Long enough that a signal 0.3 s after the folder is taken arrives while the run goes on: the
+#: C loop simulates 60 s in ~1 s (vmdsl simulate's default, docs/cli.md).
+LONG = "120s"
+
+
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_stops_simulate_which_saves_what_it_has(tmp_path, signum):
     out = tmp_path / "out"
-    proc = start("simulate", ROCK, "--duration", "60s", "--out", str(out))
+    proc = start("simulate", ROCK, "--duration", LONG, "--out", str(out))
     time.sleep(0.3)
     proc.send_signal(signum)
     code, stdout, err = finish(proc)
@@ -65,16 +70,16 @@ def test_a_signal_stops_simulate_which_saves_what_it_has(tmp_path, signum):
     assert stdout.startswith(f"interrupted: interrupted by {name} at t = ")
     assert check_files(out) == ALL_FILES
     m = metrics(out)
-    assert (m["status"], m["reason"], m["partial"], m["duration"]) == ("interrupted", "interrupted", True, 60.0)
-    assert 0 <= m["t_end"] < 60.0 and m["errors"] == []
+    assert (m["status"], m["reason"], m["partial"], m["duration"]) == ("interrupted", "interrupted", True, 120.0)
+    assert 0 <= m["t_end"] < 120.0 and m["errors"] == []
     assert not (out / MARKER).exists() and leftovers(out) == []
     assert "Traceback" not in err
 
 
 def test_a_second_ctrl_c_while_saving_loses_nothing(tmp_path):
     out = tmp_path / "out"
-    proc = start("simulate", ROCK, "--duration", "60s", "--out", str(out))
-    time.sleep(1.0)
+    proc = start("simulate", ROCK, "--duration", LONG, "--out", str(out))
+    time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
     assert wait_for(lambda: leftovers(out)), "the files were never written"
     proc.send_signal(signal.SIGINT)  # while a file is being written
