@@ -74,15 +74,20 @@ def _bind() -> None:
     _bound = True
 
 
+#: Why the C loop does not run a mechanism without a robot, or a scene with food.
+NO_ROBOT = "a mechanism without a robot (its loop is the kernel alone)"
+WITH_FOOD = "the scene has food (the cutting model steps in Python)"
+
+
 def refusal(mech, plant=None) -> str | None:
     """Why the C loop cannot run ``mech`` on ``plant`` (a :class:`vmdsl.sim.plant.Plant`), or
     None when it can."""
     if mech.profile is None:
-        return "a mechanism without a robot (its loop is the kernel alone)"
+        return NO_ROBOT
     if plant is None:
         return None
     if plant.food is not None:
-        return "the scene has food (the cutting model steps in Python)"
+        return WITH_FOOD
     if plant.spec.sensor.tare not in ("reset", "none"):
         return f"the sensor's tare {plant.spec.sensor.tare!r} (C covers 'reset' and 'none')"
     if plant._xfrc_set:

@@ -87,13 +87,23 @@ def _load_cached(path: Path) -> Lark | None:
                 return Token
             raise pickle.UnpicklingError(f"{module}.{name} in a parser cache")
 
+    data = _unpickle_private(path, PlainData)
+    try:
+        return Lark.load(data) if data is not None else None
+    except Exception:  # a foreign file's data: build the parser again
+        return None
+
+
+def _unpickle_private(path: Path, unpickler):
+    """What ``unpickler(file).load()`` reads from ``path`` when it is this user's own file
+    (:func:`_open_private`), else None (missing, foreign, truncated)."""
     f = _open_private(path)
     if f is None:
         return None
     with f:
         try:
-            return Lark.load(PlainData(f).load())
-        except Exception:  # a truncated or foreign file: build the parser again
+            return unpickler(f).load()
+        except Exception:
             return None
 
 
@@ -190,14 +200,10 @@ def _cached_tree(source: Source, path: Path) -> n.Module | None:
                 return Span
             raise pickle.UnpicklingError(f"{module}.{name} in a syntax-tree cache")
 
-    f = _open_private(path)
-    if f is None:
+    got = _unpickle_private(path, TreeData)
+    if not (isinstance(got, tuple) and len(got) == 2):  # missing, truncated or foreign: parse again
         return None
-    with f:
-        try:
-            text_key, module = TreeData(f).load()
-        except Exception:  # truncated or foreign: parse again
-            return None
+    text_key, module = got
     return module if text_key == _text_key(source) and isinstance(module, n.Module) else None
 
 

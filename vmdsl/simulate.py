@@ -28,6 +28,7 @@ from .stopsignals import StopRequests
 #: them to 32 bits so a seed is the same number in every tool that reads metrics.json.
 SEED_RANGE = (0, 2**32 - 1)
 LOOPS = ("auto", "c", "python")  # what ticks a run with a robot (simulate's ``loop``, --loop)
+LIVE_REFUSAL = "a live viewer (fed from the Python loop every tick)"  # why --live runs in Python
 
 
 @dataclass
@@ -253,9 +254,9 @@ def simulate(mech, scene=None, duration: float = 20.0, *, seed: int = 0, out_dir
     rate = 1.0 / (scene.physics.control_period if with_plant else mech.control_period)
     with_food = with_plant and getattr(scene.food, "cutting", None) is not None
     if loop == "c":  # what the C loop does not cover and is known now: an error before the folder is taken
-        why = ("a mechanism without a robot (its loop is the kernel alone)" if not with_plant else
-               "a live viewer (fed from the Python loop every tick)" if live else
-               "the scene has food (the cutting model steps in Python)" if with_food else None)
+        from .batch import NO_ROBOT, WITH_FOOD
+
+        why = NO_ROBOT if not with_plant else LIVE_REFUSAL if live else WITH_FOOD if with_food else None
         if why:
             raise UserError(f"--loop c: the C loop does not run this: {why}", "leave --loop out (auto) or use "
                             "--loop python")
@@ -495,7 +496,7 @@ def _simulate_plant_c(mech, scene, plant, duration, bar, live, stop, partial, lo
     (``loop`` auto: the Python loop runs it; ``loop`` c: a UserError saying why)."""
     from .batch import Refused, refusal, run_c
 
-    why = "a live viewer (fed from the Python loop every tick)" if live else refusal(mech, plant)
+    why = LIVE_REFUSAL if live else refusal(mech, plant)
     if why is None:
         try:
             bar.stage("simulating")

@@ -507,16 +507,16 @@ def result_line(run: Run) -> str | None:
         peak = int(np.nanargmax(stored)) if np.any(np.isfinite(stored)) else 0
         word = "stored acting on the robot" if split else "stored"
         energy.append(f"{word} {stored[-1]:.4g} J (peak {stored[peak]:.4g} J at {t[peak]:.2f} s)")
-    terms = ((("energy/port_work", "port work on the arm"), ("energy/acting_dissipated", "dissipated"),
-              ("energy/follower_dissipated", "followers' bookkeeping (not felt by the robot): dissipated"),
-              ("energy/follower_stored", "peak stored"))
+    terms = ((("energy/port_work", "port work on the arm", False), ("energy/acting_dissipated", "dissipated", False),
+              ("energy/follower_dissipated", "followers' bookkeeping (not felt by the robot): dissipated", False),
+              ("energy/follower_stored", "peak stored", True))
              if split else
-             (("energy/virtual_kinetic", "virtual kinetic"), ("energy/injected", "injected"),
-              ("energy/dissipated", "dissipated")))
-    for key, word in terms:
+             (("energy/virtual_kinetic", "virtual kinetic", False), ("energy/injected", "injected", False),
+              ("energy/dissipated", "dissipated", False)))
+    for key, word, peak in terms:  # the value at the last row, or the largest up to it
         if key in log:
             v = log[key]
-            value = float(np.nanmax(v[: last + 1])) if word == "peak stored" else v[last]
+            value = float(np.nanmax(v[: last + 1])) if peak else v[last]
             energy.append(f"{word} {value:.4g} J")
     faults = [e for e in run.events if e.get("kind") in ("fault", "stop")]
     fault = ("; " + "; ".join(f"{e.get('kind')} at {e.get('t', 0):.3f} s: {e.get('reason')}" for e in faults)
